@@ -55,7 +55,6 @@ setup(
     maintainer_email="fdi-monitor@example.org",
     description="Observer-based online fault detection and isolation for ROS 2",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": ["fdi-monitor = fdi_monitor.cli:main"]
         + [f"{name} = {target}" for name, target in NODE_SCRIPTS.items()],
