@@ -1,0 +1,265 @@
+"""DFIM fault monitor design: simulate fault-free runs, calibrate the residual evaluation,
+write ``config/dfim_monitor.yaml`` (SPEC B.8, B.10–B.12).
+
+Protocol (SPEC B.11, kept so the numbers compare with B.11/B.12):
+
+* excitation class ``monitoring``: APRBS Ω_ref ∈ U[0, 200] rpm, holds U[0.1, 0.5] s, PRBS9
+  load 0/2 N·m, sensor noise σ = (0.5 rpm, 0.05 A, 0.1 A);
+* thresholds from 3 × 120 s fault-free runs (seeds :data:`CALIB_SEEDS`);
+* false alarms counted on 5 other fault-free 120 s runs (10 simulated minutes, seeds
+  :data:`HELDOUT_SEEDS`);
+* faults on further realisations (seeds :data:`FAULT_SEEDS`).
+
+Evaluation *variants* (``VARIANTS``) are evaluation-section templates without thresholds;
+:func:`calibrate_variant` fills the thresholds from fault-free fault signals.
+
+Command line: ``python -m dfim_fdi.monitor_design [--out config/dfim_monitor.yaml]``
+(the reproduction, :mod:`dfim_fdi.reproduce`, calls the same functions).
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import multiprocessing as mp
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from fdi_monitor.evaluation import (ActivityThreshold, ResidualEvaluator, calibrate_activity,
+                                    calibrate_kmax)
+
+__all__ = ["CHANNELS", "CALIB_SEEDS", "HELDOUT_SEEDS", "FAULT_SEEDS", "B10_AMPLITUDES", "B10_FREQUENCIES",
+           "ONSET", "VARIANTS", "sinusoid_faults", "experimental_faults", "simulate", "simulate_many",
+           "observe", "calibrate_variant", "evaluate", "monitor_document", "write_monitor",
+           "default_observer_config", "main"]
+
+CHANNELS = ("speed", "i_rd", "i_rq")
+UNITS = ("rpm", "A", "A")
+CALIB_SEEDS = (100, 101, 102)
+HELDOUT_SEEDS = (200, 201, 202, 203, 204)
+FAULT_SEEDS = (300, 301, 302)
+RUN_DURATION = 120.0
+B10_AMPLITUDES = (20.0, 5.0, 10.0)    # rpm, A, A (SPEC B.10 defaults, in sensor units)
+B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
+ONSET = 5.0
+SCENARIO = "monitoring"
+
+# Evaluation templates (thresholds are calibrated).  "calibration" says how:
+#   kmax: factor × fault-free max (SPEC B.11);  activity: LP envelope base + gain·a(k), × factor.
+VARIANTS: dict[str, dict[str, Any]] = {
+    # SPEC B.11 baseline: 1 s low pass on M f̂, 1.5 × fault-free max.
+    "b11_lowpass_1s": {"evaluation": {"signal": "lowpass", "tau": 1.0},
+                       "calibration": {"method": "kmax", "factor": 1.5}},
+    # Faster filter with the same rule.
+    "lowpass_0.2s": {"evaluation": {"signal": "lowpass", "tau": 0.2},
+                     "calibration": {"method": "kmax", "factor": 1.5}},
+    # Faster filter with an input-activity-adaptive threshold (SPEC B.12's idea).
+    "lowpass_0.2s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.2,
+                                             "adaptive": {"inputs": [0], "smooth_tau": 0.02, "decay_tau": 0.4}},
+                              "calibration": {"method": "activity", "factor": 1.5, "floor_quantile": 0.5}},
+    "lowpass_0.5s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.5,
+                                             "adaptive": {"inputs": [0], "smooth_tau": 0.02, "decay_tau": 0.8}},
+                              "calibration": {"method": "activity", "factor": 1.5, "floor_quantile": 0.5}},
+    # CUSUM on a lightly pre-filtered fault signal, normalised by its fault-free spread.
+    "cusum": {"evaluation": {"signal": "cusum", "prefilter_tau": 0.05, "drift": 1.0},
+              "calibration": {"method": "kmax", "factor": 1.5, "normalise": True}},
+}
+
+
+# ------------------------------------------------------------------------------------------
+# fault scenarios
+# ------------------------------------------------------------------------------------------
+def sinusoid_faults(amplitudes: Sequence[float] = B10_AMPLITUDES, on: Sequence[bool] = (True, True, True),
+                    onset: float = ONSET, frequencies: Sequence[float] = B10_FREQUENCIES,
+                    end: float = math.inf) -> dict:
+    """SPEC B.10/B.11 sensor faults ``A_j sin(2π f_j (t − onset))`` for ``t ≥ onset`` on the
+    channels with ``on[j]`` (amplitudes in sensor units: rpm, A, A)."""
+    return {c: {"type": "sinusoid", "amplitude": float(a), "frequency_hz": float(f), "start": float(onset),
+                "end": end}
+            for c, a, f, o in zip(CHANNELS, amplitudes, frequencies, on) if o}
+
+
+def experimental_faults(speed_amplitude: float = 3.0, current_amplitude: float = 1.0,
+                        current_channel: str = "i_rq", frequency: float = 0.2) -> dict:
+    """SPEC B.10 experimental-style scenario: speed-sensor fault for 109 ≤ t ≤ 130 s and a
+    current-sensor fault for 14 ≤ t ≤ 21 s; the waveform is unreadable in the paper, so an
+    oscillating bias ``A sin(2π·0.2 Hz·(t − start))`` of ±3 rpm / ±1 A is used [D]."""
+    if current_channel not in ("i_rd", "i_rq"):
+        raise ValueError(f"`current_channel` = {current_channel!r}: expected 'i_rd' or 'i_rq'")
+    return {"speed": {"type": "sinusoid", "amplitude": speed_amplitude, "frequency_hz": frequency,
+                      "start": 109.0, "end": 130.0, "closed": "left"},
+            current_channel: {"type": "sinusoid", "amplitude": current_amplitude, "frequency_hz": frequency,
+                              "start": 14.0, "end": 21.0, "closed": "left"}}
+
+
+# ------------------------------------------------------------------------------------------
+# simulation (parallel) and observation
+# ------------------------------------------------------------------------------------------
+def simulate(job: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """One closed-loop run: ``{seed, duration, faults (spec or None), scenario}`` → arrays
+    ``t, u (K, 1), y, y_true, faults`` (top-level so that a process pool can call it)."""
+    from dfim_fdi.plant import DfimSimulator
+
+    sim = DfimSimulator(faults=job.get("faults"), seed=int(job["seed"]), scenario=job.get("scenario", SCENARIO))
+    run = sim.run(float(job["duration"]))
+    return {"t": run.t, "u": run.u.reshape(-1, 1), "y": run.y, "y_true": run.y_true, "faults": run.faults,
+            "omega_ref": run.omega_ref, "seed": int(job["seed"])}
+
+
+def simulate_many(jobs: Sequence[Mapping[str, Any]], processes: int | None = None) -> list[dict]:
+    """Run ``jobs`` with :func:`simulate`, in ``processes`` worker processes (default: the
+    number of CPUs, at most 2 — the target machine; 1 = in this process)."""
+    jobs = list(jobs)
+    if processes is None:
+        processes = min(2, os.cpu_count() or 1)
+    if processes <= 1 or len(jobs) <= 1:
+        return [simulate(j) for j in jobs]
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    with ctx.Pool(processes) as pool:
+        return pool.map(simulate, jobs, chunksize=1)
+
+
+def default_observer_config(model: str = "dfim_multimodel.yaml", gains: Any = None,
+                            validity: str = "membership", adaptive: Mapping | None = None) -> dict:
+    """Observer section; ``gains=None`` → SPEC B.11's simple design K_P = 0, K_I = 0.1."""
+    cfg: dict[str, Any] = {"kind": "pi_multiobserver", "model": model, "validity": validity}
+    if gains is None:
+        cfg["gains"] = {"method": "b11_simple", "K_P": None, "K_I": np.diag([0.1, 0.1, 0.1]).tolist()}
+    else:
+        cfg["gains"] = gains
+    if adaptive is not None:
+        cfg["adaptive"] = dict(adaptive)
+    return cfg
+
+
+def build_observer(cfg: Mapping[str, Any], base_dir: Path):
+    """Create the observer; ``gains.K_P: null`` expands to zero K_Pi of the model's sizes."""
+    from fdi_monitor import observers
+    from fdi_monitor.multimodel import DecoupledMultiModel
+
+    cfg = copy.deepcopy(dict(cfg))
+    g = cfg.get("gains")
+    if isinstance(g, Mapping) and g.get("K_P") is None:
+        mpath = Path(cfg["model"])
+        mpath = mpath if mpath.is_absolute() else Path(base_dir) / mpath
+        mm = DecoupledMultiModel.load(mpath)
+        g = dict(g)
+        g["K_P"] = [np.zeros((lm.n, mm.n_outputs)).tolist() for lm in mm.models]
+        cfg["gains"] = g
+    return observers.create(cfg, base_dir)
+
+
+def observe(observer, run: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Warm-started batch run of ``observer`` on a simulated record."""
+    observer.reset(run["u"][0], run["y"][0])
+    b = observer.run_batch(run["u"], run["y"])
+    return {"fault_signal": b.fault_signal, "f_hat": b.f_hat, "y_hat": b.y_hat, "residual": b.residual,
+            "validities": b.validities}
+
+
+# ------------------------------------------------------------------------------------------
+# calibration and evaluation
+# ------------------------------------------------------------------------------------------
+def _evaluator(ev_cfg: Mapping[str, Any], sample_time: float) -> ResidualEvaluator:
+    return ResidualEvaluator.from_config(ev_cfg, len(CHANNELS), sample_time, CHANNELS)
+
+
+def calibrate_variant(variant: Mapping[str, Any], signals: Sequence[np.ndarray], inputs: Sequence[np.ndarray],
+                      sample_time: float, skip: float = 1.0) -> dict:
+    """Fill the thresholds of a variant from fault-free fault signals (K, 3) and inputs (K, 1).
+
+    The first ``skip`` seconds of each record (warm-start transient) are ignored, as they are
+    when counting false alarms.
+    """
+    ev = copy.deepcopy(dict(variant["evaluation"]))
+    cal = dict(variant.get("calibration") or {"method": "kmax", "factor": 1.5})
+    n0 = int(round(skip / sample_time))
+    if cal.get("normalise") and ev.get("signal") == "cusum":
+        # bias/scale of CUSUM: fault-free mean and std of the pre-filtered signal
+        filt = np.concatenate([_signed_prefilter(x, sample_time, ev.get("prefilter_tau", 0.0))[n0:] for x in signals])
+        ev["bias"] = filt.mean(axis=0).tolist()
+        ev["scale"] = np.maximum(filt.std(axis=0), 1e-9).tolist()
+    stats, acts = [], []
+    ev_tmp = dict(ev, thresholds=[1.0, 1.0, 1.0])
+    if "adaptive" in ev_tmp:
+        ev_tmp["adaptive"] = dict(ev_tmp["adaptive"], gain=[0.0, 0.0, 0.0])
+    for x, u in zip(signals, inputs):
+        e = _evaluator(ev_tmp, sample_time)
+        stats.append(e.signal.batch(x)[n0:])
+        if isinstance(e.threshold, ActivityThreshold):
+            acts.append(e.threshold.activity(u)[n0:])
+    method = cal.get("method", "kmax")
+    if method == "kmax":
+        ev["thresholds"] = calibrate_kmax(stats, float(cal.get("factor", 1.5))).tolist()
+        ev.pop("adaptive", None)
+    elif method == "activity":
+        base, gain = calibrate_activity(stats, acts, factor=float(cal.get("factor", 1.5)),
+                                        floor_quantile=cal.get("floor_quantile"))
+        ev["thresholds"] = base.tolist()
+        ev["adaptive"] = dict(ev["adaptive"], gain=gain.tolist())
+    else:
+        raise ValueError(f"variant calibration `method` = {method!r}: expected 'kmax' or 'activity'")
+    return ev
+
+
+def _signed_prefilter(x: np.ndarray, ts: float, tau: float) -> np.ndarray:
+    from scipy.signal import lfilter
+
+    if tau <= 0:
+        return np.asarray(x, dtype=float)
+    a = math.exp(-ts / tau)
+    return lfilter([1 - a], [1, -a], np.asarray(x, dtype=float), axis=0)
+
+
+def evaluate(ev_cfg: Mapping[str, Any], signal: np.ndarray, u: np.ndarray, sample_time: float,
+             isolation_mode: str = "strong") -> dict[str, np.ndarray]:
+    """Run evaluation + diagonal-signature isolation (Table 3) on one record."""
+    from fdi_monitor.evaluation import SignatureIsolator
+
+    e = _evaluator(ev_cfg, sample_time)
+    r = e.batch(signal, u)
+    iso = SignatureIsolator.diagonal(3, isolation_mode).batch(r.detected)
+    return {"statistic": r.evaluation, "threshold": r.threshold, "detected": r.detected,
+            "isolated": iso["isolated"]}
+
+
+def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], provenance: Mapping) -> dict:
+    """A complete ``fdi_monitor/monitor`` v1 mapping (CONTRACTS.md)."""
+    from fdi_monitor.multimodel import _plain
+
+    return {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
+            "observer": _plain(dict(observer_cfg)),
+            "evaluation": _plain({"source": "fault_signal", **dict(ev_cfg)}),
+            "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"},
+            "provenance": _plain(dict(provenance))}
+
+
+def write_monitor(path: str | Path, doc: Mapping[str, Any], header: str = "") -> Path:
+    path = Path(path)
+    text = yaml.safe_dump(dict(doc), sort_keys=False, default_flow_style=None, width=120)
+    comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+    path.write_text(comment + text)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Design the default monitor (the full study in :mod:`dfim_fdi.reproduce` decides the
+    variant; this entry point runs it and writes the chosen monitor file)."""
+    parser = argparse.ArgumentParser(prog="python -m dfim_fdi.monitor_design", description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default=None, help="monitor file to write (default: config/dfim_monitor.yaml)")
+    parser.add_argument("--quick", action="store_true", help="short runs (for tests)")
+    args = parser.parse_args(argv)
+    from dfim_fdi import reproduce
+
+    res = reproduce.design_monitor(quick=args.quick, monitor_out=args.out)
+    print(f"wrote {res['monitor_file']} (variant {res['variant']})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,615 @@
+"""Reproducing seed 000 (``fdi-monitor reproduce seed000 --out DIR``): every table as JSON and
+every figure as PNG in DIR (issue 4, items 1–3; SPEC B.10–B.12, D.1).
+
+1. *Published six-model plant* (SPEC D.1): :func:`dfim_fdi.published_plant.published_plant_study`
+   (the observer area's study: fault estimates for step and sinusoid faults, relative RMSE of
+   published vs LMI-feasibility vs H2 gains) → ``d1_published_plant.json`` + figures.
+2. *Nonlinear DFIM simulator with the identified multi-model* (SPEC B.11 protocol, see
+   :mod:`dfim_fdi.monitor_design`): for each observer (B.11 simple gains; designed gains if
+   shipped; membership vs adaptive validities) and each evaluation variant: thresholds from
+   3 × 120 s fault-free runs, false alarms on 5 × 120 s held-out fault-free runs (10 min),
+   B.10 sinusoidal faults one at a time and all together, the experimental-style scenario;
+   detection delay, isolation (Table 3), fault-estimate NRMSE; minimal detectable fault per
+   sensor (bisection, 3 of 3 realisations) for the baseline and the chosen monitor →
+   ``dfim_*.json``; the chosen monitor file ``dfim_monitor.yaml``.
+3. Figures like 6–12 (``fig*.png``).
+
+``quick=True`` shortens every run (for tests); the numbers are then not the published ones.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from fdi_monitor import metrics
+
+from . import monitor_design as md
+
+__all__ = ["main", "dfim_study", "design_monitor", "minimal_detectable", "published_plant_part"]
+
+TARGET_DELAY = (0.5, 1.0, 0.5)          # s: issue 4 targets (speed, i_rd, i_rq)
+B11_DELAY = (1.3, 1.8, 0.8)             # s: SPEC B.11 (τe = 1 s)
+B11_MIN_DETECTABLE = (1.4, 0.70, 0.23)  # rpm, A, A
+B12_DELAY = (0.12, 0.87, 0.28)
+B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
+SKIP = 1.0                               # s ignored at the start of every record (warm start)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating,)):
+        return None if not np.isfinite(o) else float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.bool_,)):
+        return bool(o)
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _clean(o):
+    """NaN/Inf → None so the JSON is standard."""
+    if isinstance(o, Mapping):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, (float, np.floating)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def _r(values, nd: int = 3) -> list:
+    """Round a list that may contain None/NaN (for log lines)."""
+    out = []
+    for v in values:
+        out.append(None if v is None or (isinstance(v, float) and not math.isfinite(v)) else round(float(v), nd))
+    return out
+
+
+def _write_json(out: Path, name: str, data: Any) -> Path:
+    path = out / name
+    path.write_text(json.dumps(_clean(data), indent=2, default=_json_default) + "\n")
+    return path
+
+
+# ------------------------------------------------------------------------------------------
+# settings
+# ------------------------------------------------------------------------------------------
+def _settings(quick: bool) -> dict[str, Any]:
+    if quick:
+        return {"calib": [(s, 20.0) for s in md.CALIB_SEEDS[:2]], "heldout": [(s, 20.0) for s in md.HELDOUT_SEEDS[:1]],
+                "fault_seeds": md.FAULT_SEEDS[:1], "fault_duration": 12.0, "exp_duration": 25.0,
+                "exp": {"speed_start": 15.0, "speed_end": 22.0, "cur_start": 8.0, "cur_end": 12.0},
+                "bisection_steps": 3, "mdf_seeds": md.FAULT_SEEDS[:1], "mdf_periods": 0.25}
+    return {"calib": [(s, md.RUN_DURATION) for s in md.CALIB_SEEDS],
+            "heldout": [(s, md.RUN_DURATION) for s in md.HELDOUT_SEEDS],
+            "fault_seeds": md.FAULT_SEEDS, "fault_duration": 40.0, "exp_duration": 140.0, "exp": None,
+            "bisection_steps": 7, "mdf_seeds": md.FAULT_SEEDS, "mdf_periods": 1.0}
+
+
+def _model_path(model: str | Path | None = None) -> Path:
+    from fdi_monitor.resources import config_path
+
+    if model is not None:
+        path = Path(model)
+        if not path.is_file():
+            raise FileNotFoundError(f"`model` = {str(model)!r}: file not found")
+        return path.resolve()
+    try:
+        return config_path("dfim_multimodel.yaml")
+    except FileNotFoundError:
+        raise FileNotFoundError(
+            "config/dfim_multimodel.yaml (the identified DFIM multi-model, SPEC A.11.5) is missing: "
+            "run `fdi-monitor identify` (issue 3) first") from None
+
+
+def _observer_candidates(model_path: Path) -> dict[str, dict]:
+    """Observers compared: SPEC B.11's simple design, the shipped designed gains (if any), and
+    adaptive validities (B.6) with the B.11 gains."""
+    from fdi_monitor.resources import config_path
+
+    cands = {"b11_membership": md.default_observer_config(str(model_path))}
+    try:
+        gpath = config_path("dfim_gains.yaml")
+        cands["designed_membership"] = md.default_observer_config(str(model_path), gains=str(gpath))
+    except FileNotFoundError:
+        pass
+    return cands
+
+
+# ------------------------------------------------------------------------------------------
+# the DFIM study
+# ------------------------------------------------------------------------------------------
+def _fault_jobs(st: Mapping[str, Any]) -> list[dict]:
+    jobs = []
+    dur = st["fault_duration"]
+    for seed in st["fault_seeds"]:
+        for name, on in (("speed", (1, 0, 0)), ("i_rd", (0, 1, 0)), ("i_rq", (0, 0, 1)), ("all", (1, 1, 1))):
+            jobs.append({"name": f"b10_{name}", "seed": seed, "duration": dur,
+                         "faults": md.sinusoid_faults(on=tuple(bool(o) for o in on))})
+        if st["exp"] is None:
+            ef = md.experimental_faults()
+        else:
+            e = st["exp"]
+            ef = md.experimental_faults()
+            ef["speed"].update(start=e["speed_start"], end=e["speed_end"])
+            ef["i_rq"].update(start=e["cur_start"], end=e["cur_end"])
+        jobs.append({"name": "experimental", "seed": seed, "duration": st["exp_duration"], "faults": ef})
+    return jobs
+
+
+def _windows(run: Mapping[str, np.ndarray]) -> np.ndarray:
+    return run["faults"] != 0
+
+
+def _fault_metrics(ev: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], obs: Mapping[str, np.ndarray],
+                   ts: float) -> dict[str, Any]:
+    t = run["t"]
+    active = _windows(run)
+    valid = t >= SKIP
+    delays, nrmse = [], []
+    for j in range(3):
+        win = metrics.fault_windows(active[:, j], t)
+        if not win:
+            delays.append(None)
+            nrmse.append(None)
+            continue
+        onset, end = win[0][0], win[-1][1]
+        delays.append(metrics.detection_delay(t, ev["detected"][:, j], onset, end))
+        m = active[:, j] & (t >= onset + 1.0)
+        nrmse.append(float(metrics.fault_estimate_nrmse(run["faults"][m, j], obs["fault_signal"][m, j])[0])
+                     if m.any() else None)
+    # false alarms: detections on a channel whose fault is not active (incl. cross flags),
+    # with a 2 s grace after a fault ends (the filters' memory)
+    fa = metrics.false_alarms(t[valid], ev["detected"][valid], active[valid], grace=2.0)
+    # isolation: over samples with any isolation inside fault windows
+    any_active = active.any(axis=1)
+    iso = metrics.isolation_accuracy(ev["isolated"], active, mask=any_active & valid)
+    wrong_any = bool((ev["isolated"] & ~active)[valid & any_active].any())
+    return {"delay_s": delays, "fault_nrmse": nrmse, "false_alarm_episodes": fa["episodes"].tolist(),
+            "isolation": iso, "wrong_isolation_anywhere": wrong_any}
+
+
+def _summarise(per_run: list[dict]) -> dict[str, Any]:
+    """Mean/max of delays and NRMSE per scenario over realisations."""
+    by: dict[str, list[dict]] = {}
+    for r in per_run:
+        by.setdefault(r["name"], []).append(r)
+    out = {}
+    for name, rs in by.items():
+        d = np.array([[np.nan if v is None else v for v in r["delay_s"]] for r in rs], dtype=float)
+        n = np.array([[np.nan if v is None else v for v in r["fault_nrmse"]] for r in rs], dtype=float)
+        with np.errstate(all="ignore"):
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                out[name] = {
+                    "delay_mean_s": np.nanmean(d, axis=0).tolist() if d.size else None,
+                    "delay_max_s": np.nanmax(d, axis=0).tolist() if d.size else None,
+                    "missed": int(np.sum(np.isnan(d) & ~np.isnan(n))) if d.size else 0,
+                    "fault_nrmse_mean": np.nanmean(n, axis=0).tolist() if n.size else None,
+                    "false_alarm_episodes": int(sum(sum(r["false_alarm_episodes"]) for r in rs)),
+                    "isolation_exact_mean": float(np.nanmean([r["isolation"]["exact"] if r["isolation"]["exact"]
+                                                              is not None else np.nan for r in rs])),
+                    "wrong_isolation_runs": int(sum(r["wrong_isolation_anywhere"] for r in rs)),
+                    "realisations": len(rs)}
+    return out
+
+
+def _score(summary: Mapping[str, Any], heldout_fa: int) -> float:
+    """Lower is better: infinite with held-out false alarms or missed B.10 faults; otherwise
+    the mean delay of the single-fault scenarios relative to the targets."""
+    if heldout_fa > 0:
+        return math.inf
+    tot = []
+    for j, name in enumerate(("b10_speed", "b10_i_rd", "b10_i_rq")):
+        s = summary.get(name)
+        if s is None or s["missed"] > 0 or s["delay_max_s"][j] is None or not np.isfinite(s["delay_max_s"][j]):
+            return math.inf
+        tot.append(s["delay_max_s"][j] / TARGET_DELAY[j])
+    return float(np.mean(tot))
+
+
+def minimal_detectable(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], base_dir: Path,
+                       seeds: Sequence[int], steps: int = 7, periods: float = 1.0,
+                       processes: int | None = None) -> dict[str, Any]:
+    """Smallest B.10-shaped sinusoid amplitude per sensor detected (on its own channel) in
+    every realisation, within ``periods`` periods after onset, by bisection in log amplitude
+    between 1 % and 200 % of the B.10 amplitude (SPEC B.11's definition: 3 of 3)."""
+    obs = md.build_observer(observer_cfg, base_dir)
+    ts = obs.sample_time
+    result = {}
+    for j, ch in enumerate(md.CHANNELS):
+        lo, hi = math.log(0.01 * md.B10_AMPLITUDES[j]), math.log(2.0 * md.B10_AMPLITUDES[j])
+        dur = md.ONSET + periods / md.B10_FREQUENCIES[j]
+
+        def detected_all(amp: float) -> bool:
+            on = [False, False, False]
+            on[j] = True
+            amps = [0.0, 0.0, 0.0]
+            amps[j] = amp
+            jobs = [{"seed": s, "duration": dur, "faults": md.sinusoid_faults(amps, on)} for s in seeds]
+            for run in md.simulate_many(jobs, processes):
+                o = md.observe(obs, run)
+                ev = md.evaluate(ev_cfg, o["fault_signal"], run["u"], ts)
+                t = run["t"]
+                if np.isnan(metrics.detection_delay(t, ev["detected"][:, j], md.ONSET)):
+                    return False
+            return True
+
+        if not detected_all(math.exp(hi)):
+            result[ch] = None
+            continue
+        for _ in range(steps):
+            mid = 0.5 * (lo + hi)
+            if detected_all(math.exp(mid)):
+                hi = mid
+            else:
+                lo = mid
+        result[ch] = math.exp(hi)
+    return {"amplitude": [result[c] for c in md.CHANNELS], "units": list(md.UNITS),
+            "seeds": list(seeds), "window_periods": periods, "resolution_factor": math.exp((math.log(200.0)) / 2 ** steps)}
+
+
+def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log=print,
+               model: str | Path | None = None) -> dict[str, Any]:
+    """Part 2 of the reproduction; returns the results and writes ``dfim_*.json``.
+
+    ``model`` overrides the shipped ``config/dfim_multimodel.yaml``."""
+    st = _settings(quick)
+    model_path = _model_path(model)
+    base_dir = model_path.parent
+    t0 = time.time()
+    calib_runs = md.simulate_many([{"seed": s, "duration": d} for s, d in st["calib"]], processes)
+    held_runs = md.simulate_many([{"seed": s, "duration": d} for s, d in st["heldout"]], processes)
+    fjobs = _fault_jobs(st)
+    fault_runs = md.simulate_many(fjobs, processes)
+    for j, r in zip(fjobs, fault_runs):
+        r["name"] = j["name"]
+    log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs)} runs in {time.time() - t0:.1f} s")
+
+    observers_cfg = _observer_candidates(model_path)
+    # adaptive validities (SPEC B.6) with the B.11 gains: σ from the fault-free residual spread
+    # of the membership observer (safeguard 1: large compared with the correct model's residual)
+    obs0 = md.build_observer(observers_cfg["b11_membership"], base_dir)
+    ff = [md.observe(obs0, r)["fault_signal"] for r in calib_runs]
+    spread = np.concatenate(ff).std(axis=0)
+    sigma = (10.0 * np.maximum(spread, 1e-3)).tolist()
+    observers_cfg["b11_adaptive"] = md.default_observer_config(
+        str(model_path), validity="adaptive", adaptive={"sigma": sigma, "form": "exponential",
+                                                        "filter_tau": 0.0})
+    table: dict[str, Any] = {}
+    best = (math.inf, None, None)
+    calibrated: dict[tuple[str, str], dict] = {}
+    observed: dict[str, dict] = {}
+    for oname, ocfg in observers_cfg.items():
+        obs = md.build_observer(ocfg, base_dir)
+        ts = obs.sample_time
+        o_cal = [md.observe(obs, r) for r in calib_runs]
+        o_held = [md.observe(obs, r) for r in held_runs]
+        o_fault = [md.observe(obs, r) for r in fault_runs]
+        observed[oname] = {"fault": o_fault}
+        ff_stats = {"fault_signal_std": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).std(0),
+                    "fault_signal_max": np.abs(np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal])).max(0),
+                    "fault_signal_mean": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).mean(0)}
+        table[oname] = {"observer": ocfg, "fault_free": ff_stats, "variants": {}}
+        for vname, var in md.VARIANTS.items():
+            ev_cfg = md.calibrate_variant(var, [o["fault_signal"] for o in o_cal], [r["u"] for r in calib_runs],
+                                          ts, skip=SKIP)
+            calibrated[(oname, vname)] = ev_cfg
+            fa_total = 0
+            fa_minutes = 0.0
+            for r, o in zip(held_runs, o_held):
+                ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], ts)
+                m = r["t"] >= SKIP
+                fa_total += int(metrics.alarm_episodes(ev["detected"][m]).sum())
+                fa_minutes += (r["t"][-1] - SKIP) / 60.0
+            per_run = []
+            for r, o in zip(fault_runs, o_fault):
+                ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], ts)
+                per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, ts)})
+            summ = _summarise(per_run)
+            score = _score(summ, fa_total)
+            table[oname]["variants"][vname] = {"evaluation": ev_cfg, "heldout_false_alarm_episodes": fa_total,
+                                              "heldout_minutes": fa_minutes, "scenarios": summ, "runs": per_run,
+                                              "score": score}
+            log(f"  {oname:22s} {vname:24s} FA={fa_total:3d} score={score:.3f} "
+                + " ".join(f"{k}:{_r(v['delay_max_s'], 2)}" for k, v in summ.items()
+                           if k.startswith("b10_") and v["delay_max_s"] is not None))
+            if score < best[0]:
+                best = (score, oname, vname)
+    if best[1] is None:  # nothing passed: fall back to the baseline, reported as such
+        best = (math.inf, "b11_membership", "b11_lowpass_1s")
+    _, bo, bv = best
+    log(f"  chosen: observer {bo}, evaluation {bv}")
+    mdf = {}
+    for label, (oname, vname) in {"b11_baseline": ("b11_membership", "b11_lowpass_1s"), "chosen": (bo, bv)}.items():
+        if label == "chosen" and (oname, vname) == ("b11_membership", "b11_lowpass_1s"):
+            mdf[label] = mdf["b11_baseline"]
+            continue
+        t1 = time.time()
+        mdf[label] = {"observer": oname, "variant": vname,
+                      **minimal_detectable(observers_cfg[oname], calibrated[(oname, vname)], base_dir,
+                                           st["mdf_seeds"], st["bisection_steps"], st["mdf_periods"], processes)}
+        log(f"  minimal detectable ({label}: {oname}/{vname}): {_r(mdf[label]['amplitude'])} "
+            f"[{time.time() - t1:.1f} s]")
+    validity_cmp = {}
+    for oname in ("b11_membership", "b11_adaptive"):
+        v = table[oname]["variants"]
+        validity_cmp[oname] = {vn: {"heldout_false_alarm_episodes": vv["heldout_false_alarm_episodes"],
+                                    "thresholds": vv["evaluation"]["thresholds"],
+                                    "delay_max_s": {k: s["delay_max_s"] for k, s in vv["scenarios"].items()},
+                                    "fault_nrmse_mean": {k: s["fault_nrmse_mean"] for k, s in vv["scenarios"].items()},
+                                    "score": vv["score"]} for vn, vv in v.items()}
+        validity_cmp[oname]["fault_free"] = table[oname]["fault_free"]
+    results = {"model": str(model_path), "quick": quick, "settings": st, "table": table,
+               "chosen": {"observer": bo, "variant": bv, "evaluation": calibrated[(bo, bv)],
+                          "observer_config": observers_cfg[bo]},
+               "minimal_detectable": mdf, "validities": validity_cmp,
+               "references": {"b11_delay_s": B11_DELAY, "b11_min_detectable": B11_MIN_DETECTABLE,
+                              "b12_delay_s": B12_DELAY, "b12_min_detectable": B12_MIN_DETECTABLE,
+                              "target_delay_s": TARGET_DELAY}}
+    # compact headline table
+    head = {}
+    for label, (oname, vname) in {"b11_baseline": ("b11_membership", "b11_lowpass_1s"), "chosen": (bo, bv)}.items():
+        vv = table[oname]["variants"][vname]
+        sc = vv["scenarios"]
+        head[label] = {"observer": oname, "variant": vname,
+                       "heldout_false_alarm_episodes": vv["heldout_false_alarm_episodes"],
+                       "heldout_minutes": vv["heldout_minutes"],
+                       "delay_max_s": [sc[f"b10_{c}"]["delay_max_s"][j] for j, c in enumerate(md.CHANNELS)],
+                       "delay_all_three_max_s": sc["b10_all"]["delay_max_s"],
+                       "fault_nrmse_single": [sc[f"b10_{c}"]["fault_nrmse_mean"][j] for j, c in enumerate(md.CHANNELS)],
+                       "fault_nrmse_all_three": sc["b10_all"]["fault_nrmse_mean"],
+                       "cross_flag_episodes": {k: s["false_alarm_episodes"] for k, s in sc.items()},
+                       "wrong_isolation_runs": {k: s["wrong_isolation_runs"] for k, s in sc.items()},
+                       "experimental": sc["experimental"],
+                       "minimal_detectable": mdf[label]["amplitude"],
+                       "thresholds": vv["evaluation"]["thresholds"]}
+    results["headline"] = head
+    _write_json(out, "dfim_headline.json", {**head, "references": results["references"]})
+    _write_json(out, "dfim_variants.json", {o: {v: {k: vv[k] for k in ("heldout_false_alarm_episodes", "heldout_minutes",
+                                                                       "scenarios", "score", "evaluation")}
+                                               for v, vv in t["variants"].items()} | {"fault_free": t["fault_free"]}
+                                           for o, t in table.items()})
+    _write_json(out, "dfim_runs.json", {o: {v: vv["runs"] for v, vv in t["variants"].items()} for o, t in table.items()})
+    _write_json(out, "dfim_minimal_detectable.json", mdf)
+    _write_json(out, "dfim_validities.json", validity_cmp)
+    # the chosen monitor file (absolute model path: DIR is anywhere)
+    obs_cfg = _expanded_observer(observers_cfg[bo], base_dir)
+    doc = md.monitor_document(obs_cfg, calibrated[(bo, bv)],
+                              {"made_by": "dfim_fdi.reproduce", "observer": bo, "variant": bv, "quick": quick,
+                               "calibration_seeds": [s for s, _ in st["calib"]]})
+    md.write_monitor(out / "dfim_monitor.yaml", doc, header="DFIM fault monitor chosen by `fdi-monitor reproduce seed000`")
+    results["_runs"] = {"fault": fault_runs, "observed": observed, "calibrated": calibrated,
+                        "observers": observers_cfg, "base_dir": base_dir}
+    return results
+
+
+def _expanded_observer(ocfg: Mapping[str, Any], base_dir: Path, relative_to: Path | None = None) -> dict:
+    """Observer section with K_P expanded (loadable by the observer's own from_config)."""
+    obs = md.build_observer(ocfg, base_dir)
+    cfg = dict(ocfg)
+    if isinstance(cfg.get("gains"), Mapping):
+        cfg["gains"] = {"method": cfg["gains"].get("method", ""),
+                        "K_P": [k.tolist() for k in obs.gains.K_P], "K_I": obs.gains.K_I.tolist()}
+    if relative_to is not None:
+        for key in ("model", "gains"):
+            if isinstance(cfg.get(key), str) and Path(cfg[key]).parent == relative_to:
+                cfg[key] = Path(cfg[key]).name
+    return cfg
+
+
+def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, processes: int | None = None,
+                   out_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run the DFIM study and write the chosen monitor to ``monitor_out`` (default
+    ``config/dfim_monitor.yaml`` next to the model, with paths relative to it)."""
+    import tempfile
+
+    out = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="dfim_monitor_"))
+    out.mkdir(parents=True, exist_ok=True)
+    res = dfim_study(out, quick=quick, processes=processes)
+    base_dir = res["_runs"]["base_dir"]
+    target = Path(monitor_out) if monitor_out is not None else base_dir / "dfim_monitor.yaml"
+    ch = res["chosen"]
+    obs_cfg = _expanded_observer(ch["observer_config"], base_dir,
+                                 relative_to=base_dir if target.parent.resolve() == base_dir.resolve() else None)
+    doc = md.monitor_document(obs_cfg, ch["evaluation"], {"made_by": "dfim_fdi.monitor_design",
+                                                          "observer": ch["observer"], "variant": ch["variant"],
+                                                          "quick": quick})
+    md.write_monitor(target, doc, header="DFIM fault monitor (issue 4): regenerate with `python -m dfim_fdi.monitor_design`")
+    return {"monitor_file": str(target), "variant": f"{ch['observer']}/{ch['variant']}", "results": res}
+
+
+# ------------------------------------------------------------------------------------------
+# part 1: the published plant (observer area's study)
+# ------------------------------------------------------------------------------------------
+def published_plant_part(out: Path, quick: bool = False, log=print) -> dict[str, Any]:
+    """SPEC D.1 on the published six-model plant, via
+    :func:`dfim_fdi.published_plant.published_plant_study`."""
+    try:
+        from dfim_fdi.published_plant import published_plant_study
+    except ImportError as exc:  # pragma: no cover - depends on the observer area
+        return {"status": "unavailable", "reason": str(exc)}
+    try:
+        res = published_plant_study(quick=quick)
+    except NotImplementedError:
+        return {"status": "unavailable", "reason": "dfim_fdi.published_plant.published_plant_study is not implemented yet"}
+    except TypeError:
+        res = published_plant_study()
+    traces = res.pop("traces", None) if isinstance(res, dict) else None
+    _write_json(out, "d1_published_plant.json", res)
+    if traces is not None:
+        _plot_published(out, traces)
+    return {"status": "ok", **(res if isinstance(res, dict) else {"result": res})}
+
+
+def _plot_published(out: Path, traces: Mapping[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for key, tr in traces.items():
+        if not isinstance(tr, Mapping) or "t" not in tr:
+            continue
+        t = np.asarray(tr["t"])
+        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+        for j, ax in enumerate(axes):
+            if "f" in tr:
+                ax.plot(t, np.asarray(tr["f"])[:, j], "k", lw=1.2, label="fault f")
+            for name, val in tr.items():
+                if name.startswith("f_hat"):
+                    ax.plot(t, np.asarray(val)[:, j], lw=0.9, label=name)
+            ax.set_ylabel(md.CHANNELS[j])
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7, ncol=3)
+        axes[-1].set_xlabel("t (s)")
+        fig.suptitle(f"Published six-model plant: fault estimates ({key})")
+        fig.tight_layout()
+        fig.savefig(out / f"fig_d1_{key}.png", dpi=110)
+        plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------------
+# figures (part 3)
+# ------------------------------------------------------------------------------------------
+def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = res["_runs"]
+    bo, bv = res["chosen"]["observer"], res["chosen"]["variant"]
+    ev_cfg = res["chosen"]["evaluation"]
+    fault_runs = runs["fault"]
+    obs_b = runs["observed"][bo]["fault"]
+    written = []
+
+    def pick(name):
+        for i, r in enumerate(fault_runs):
+            if r["name"] == name:
+                return i
+        return None
+
+    i_all, i_exp = pick("b10_all"), pick("experimental")
+    units = md.UNITS
+    # Fig. 6-8 analogue: measured outputs vs estimated outputs (all three faults)
+    r, o = fault_runs[i_all], obs_b[i_all]
+    t = r["t"]
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(t, r["y"][:, j], lw=0.6, label="measured y (with fault)")
+        ax.plot(t, o["y_hat"][:, j], lw=0.6, label="estimated ŷ")
+        ax.plot(t, r["y_true"][:, j], lw=0.6, alpha=0.7, label="true (fault-free sensor)")
+        ax.set_ylabel(f"{md.CHANNELS[j]} ({units[j]})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(f"DFIM, B.10 sinusoidal faults on all sensors: outputs vs estimates ({bo})")
+    fig.tight_layout()
+    fig.savefig(out / "fig06_outputs_vs_estimates.png", dpi=110)
+    plt.close(fig)
+    written.append("fig06_outputs_vs_estimates.png")
+    # Fig. 9-11 analogue: faults vs estimates M f̂
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    for j, ax in enumerate(axes):
+        ax.plot(t, r["faults"][:, j], "k", lw=1.2, label="sensor fault")
+        ax.plot(t, o["fault_signal"][:, j], lw=0.6, label="estimate M f̂")
+        ax.set_ylabel(f"{md.CHANNELS[j]} ({units[j]})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle("DFIM: sensor faults and their estimates")
+    fig.tight_layout()
+    fig.savefig(out / "fig09_faults_vs_estimates.png", dpi=110)
+    plt.close(fig)
+    written.append("fig09_faults_vs_estimates.png")
+    # residual evaluation vs threshold, and signature evolution (Fig. 12 analogue)
+    for idx, tag in ((i_all, "b10_all"), (i_exp, "experimental")):
+        r, o = fault_runs[idx], obs_b[idx]
+        t = r["t"]
+        ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], float(t[1] - t[0]))
+        fig, axes = plt.subplots(4, 1, figsize=(9, 8.5), sharex=True)
+        for j in range(3):
+            ax = axes[j]
+            ax.plot(t, ev["statistic"][:, j], lw=0.7, label="evaluation signal")
+            ax.plot(t, ev["threshold"][:, j], "r", lw=0.7, label="threshold")
+            ax.fill_between(t, 0, ev["threshold"][:, j].max() * 1.2, where=r["faults"][:, j] != 0,
+                            color="0.85", step="mid", label="fault active")
+            ax.set_ylabel(f"{md.CHANNELS[j]} ({units[j]})")
+            ax.set_ylim(0, max(float(np.percentile(ev["statistic"][:, j], 99.9)), float(ev["threshold"][:, j].max())) * 1.3)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7, ncol=3)
+        ax = axes[3]
+        for j in range(3):
+            ax.step(t, ev["isolated"][:, j] * 0.8 + j, where="post", lw=1.0, label=f"isolated: {md.CHANNELS[j]} fault")
+            ax.step(t, (r["faults"][:, j] != 0) * 0.8 + j, where="post", lw=0.8, ls="--", color="k")
+        ax.set_yticks([0.4, 1.4, 2.4], md.CHANNELS)
+        ax.set_xlabel("t (s)")
+        ax.set_title("signature evolution (solid: isolated, dashed: true fault window)", fontsize=9)
+        fig.suptitle(f"Residual evaluation ({bv}) and isolation by Table 3 — {tag}")
+        fig.tight_layout()
+        name = f"fig12_evaluation_signature_{tag}.png"
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        written.append(name)
+    # validities: membership vs adaptive on the all-faults run
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for ax, oname in zip(axes, ("b11_membership", "b11_adaptive")):
+        v = runs["observed"][oname]["fault"][i_all]["validities"]
+        if v.size:
+            ax.plot(fault_runs[i_all]["t"], v, lw=0.6)
+        ax.set_ylabel("V_i")
+        ax.set_title(oname, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(out / "fig_validities.png", dpi=110)
+    plt.close(fig)
+    written.append("fig_validities.png")
+    return written
+
+
+# ------------------------------------------------------------------------------------------
+def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
+         model: str | Path | None = None) -> int:
+    """Regenerate every seed-000 table (JSON) and figure (PNG) in ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    print(f"seed 000 reproduction → {out} (quick={quick})")
+    print("part 1: published six-model plant (SPEC D.1)")
+    p1 = published_plant_part(out, quick)
+    print(f"  {p1.get('status')}" + (f": {p1.get('reason')}" if p1.get("status") != "ok" else ""))
+    print("part 2: nonlinear DFIM simulator, identified multi-model (SPEC B.10-B.12)")
+    res = dfim_study(out, quick=quick, processes=processes, model=model)
+    print("part 3: figures")
+    figs = _figures(out, res)
+    summary = {"elapsed_s": time.time() - t0, "quick": quick, "published_plant": p1.get("status"),
+               "figures": figs, "headline": res["headline"], "references": res["references"]}
+    _write_json(out, "summary.json", summary)
+    h = res["headline"]
+    for label in ("b11_baseline", "chosen"):
+        x = h[label]
+        print(f"  {label:13s} {x['observer']}/{x['variant']}: FA {x['heldout_false_alarm_episodes']} in "
+              f"{x['heldout_minutes']:.0f} min; delays {_r(x['delay_max_s'], 2)} s; "
+              f"min detectable {_r(x['minimal_detectable'])}; "
+              f"NRMSE {_r(x['fault_nrmse_single'])}")
+    print(f"done in {time.time() - t0:.1f} s")
+    return 0

@@ -1,0 +1,148 @@
+"""``metadata.yaml``: the rosbag2 bag-directory index.
+
+Written as rosbag2 Jazzy writes it (``version: 9``): ``storage_identifier: mcap``, the
+relative path of every storage file, per-topic ``topic_metadata`` (name, type,
+``serialization_format: cdr``, ``offered_qos_profiles`` as a list of mappings,
+``type_description_hash``) with ``message_count``, start time and duration in ns, the
+``files`` list, empty ``compression_format``/``compression_mode`` (MCAP compresses chunks
+inside the storage file, which rosbag2 does not record here), ``custom_data`` and
+``ros_distro``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from .qos import QosProfile, dump_qos_profiles, parse_qos_profiles, qos_profiles_yaml
+
+__all__ = ["BAG_VERSION", "TopicEntry", "FileEntry", "build_metadata", "dump_metadata",
+           "load_metadata", "parse_topics"]
+
+#: Bag format version written (ROS 2 Jazzy's rosbag2 writes and reads 9).
+BAG_VERSION = 9
+
+
+@dataclass
+class TopicEntry:
+    """One topic of a bag: the rosbag2 ``topic_metadata`` plus its message count."""
+
+    name: str
+    type: str
+    serialization_format: str = "cdr"
+    offered_qos_profiles: list[QosProfile] = field(default_factory=list)
+    type_description_hash: str = ""
+    message_count: int = 0
+
+    def to_rosbag2(self, version: int = BAG_VERSION) -> dict:
+        qos: Any = (dump_qos_profiles(self.offered_qos_profiles, version) if version >= 9
+                    else qos_profiles_yaml(self.offered_qos_profiles, version))
+        return {
+            "topic_metadata": {
+                "name": self.name,
+                "type": self.type,
+                "serialization_format": self.serialization_format,
+                "offered_qos_profiles": qos,
+                "type_description_hash": self.type_description_hash,
+            },
+            "message_count": int(self.message_count),
+        }
+
+
+@dataclass
+class FileEntry:
+    """One storage file of a bag (``files[]`` in ``metadata.yaml``)."""
+
+    path: str
+    starting_time_ns: int
+    duration_ns: int
+    message_count: int
+
+
+def build_metadata(files: Sequence[FileEntry], topics: Sequence[TopicEntry], *,
+                   ros_distro: str = "jazzy", custom_data: dict[str, str] | None = None,
+                   version: int = BAG_VERSION) -> dict:
+    """The ``rosbag2_bagfile_information`` mapping (without the outer key)."""
+    if version not in (8, 9):
+        raise ValueError(f"bag metadata `version` = {version!r}: expected 8 or 9")
+    if custom_data is not None:
+        bad = {k: v for k, v in custom_data.items() if not isinstance(k, str)
+               or not isinstance(v, str)}
+        if bad:
+            raise ValueError(f"bag metadata `custom_data` {bad!r}: keys and values must be "
+                             f"strings (rosbag2 stores a map<string, string>)")
+    count = sum(f.message_count for f in files)
+    timed = [f for f in files if f.message_count]
+    start = min((f.starting_time_ns for f in timed), default=0)
+    end = max((f.starting_time_ns + f.duration_ns for f in timed), default=0)
+    return {
+        "version": version,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": int(max(0, end - start))},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": int(count),
+        "topics_with_message_count": [t.to_rosbag2(version) for t in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [f.path for f in files],
+        "files": [
+            {
+                "path": f.path,
+                "starting_time": {"nanoseconds_since_epoch": int(f.starting_time_ns)},
+                "duration": {"nanoseconds": int(f.duration_ns)},
+                "message_count": int(f.message_count),
+            }
+            for f in files
+        ],
+        "custom_data": dict(custom_data) if custom_data else None,
+        "ros_distro": ros_distro,
+    }
+
+
+def dump_metadata(info: dict, path: Path | None = None) -> str:
+    """YAML text of ``{rosbag2_bagfile_information: info}``; written atomically to
+    ``path`` (temporary file + rename) when given, so a reader never sees half a file."""
+    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
+                          sort_keys=False)
+    if path is not None:
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    return text
+
+
+def load_metadata(path: Path) -> dict:
+    """Read ``metadata.yaml`` and return its ``rosbag2_bagfile_information`` mapping.
+
+    Raises
+    ------
+    ValueError
+        When the file is not a rosbag2 metadata file or its version is not 1..9.
+    """
+    path = Path(path)
+    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    if not isinstance(data, dict) or "rosbag2_bagfile_information" not in data:
+        raise ValueError(f"{path}: expected a mapping with key `rosbag2_bagfile_information`")
+    info = data["rosbag2_bagfile_information"]
+    version = info.get("version")
+    if not isinstance(version, int) or not 1 <= version <= 9:
+        raise ValueError(f"{path}: `version` = {version!r}: expected an integer in 1..9")
+    return info
+
+
+def parse_topics(info: dict) -> list[TopicEntry]:
+    """Topic entries of a loaded metadata mapping (any version)."""
+    out = []
+    for item in info.get("topics_with_message_count", []) or []:
+        tm = item["topic_metadata"]
+        out.append(TopicEntry(
+            name=tm["name"], type=tm["type"],
+            serialization_format=tm.get("serialization_format", "cdr"),
+            offered_qos_profiles=parse_qos_profiles(tm.get("offered_qos_profiles")),
+            type_description_hash=tm.get("type_description_hash", "") or "",
+            message_count=int(item.get("message_count", 0)),
+        ))
+    return out

@@ -1,0 +1,23 @@
+"""Residual evaluation and isolation (generic core, SPEC B.8, B.11, B.12).
+
+Pipeline per sample: fault signal (observer output, ``p`` channels)
+→ :mod:`signals` (abs, moving RMS, low pass, Narendra index, CUSUM; optional pre-filter)
+→ :mod:`thresholds` (fixed, or rising with input activity; calibrated from fault-free data)
+→ :mod:`decision` (hysteresis, k-of-n persistence, latching, OK/WARN/ERROR level)
+→ :mod:`isolation` (fault-signature matrix, strong or weak).
+
+Every stage has a streaming ``step`` and a ``batch`` that run the same compiled kernel, so
+both paths give identical numbers.  No ROS, no files.
+"""
+from .decision import DecisionLogic
+from .evaluator import EvaluationResult, ResidualEvaluator
+from .isolation import SignatureIsolator
+from .signals import (SIGNAL_KINDS, Absolute, Cusum, EvaluationSignal, LowPass, MovingRMS, Narendra,
+                      signal_from_config)
+from .thresholds import (ActivityThreshold, FixedThreshold, calibrate_activity, calibrate_kmax,
+                         calibrate_quantile, threshold_from_config)
+
+__all__ = ["DecisionLogic", "EvaluationResult", "ResidualEvaluator", "SignatureIsolator",
+           "SIGNAL_KINDS", "Absolute", "Cusum", "EvaluationSignal", "LowPass", "MovingRMS", "Narendra",
+           "signal_from_config", "ActivityThreshold", "FixedThreshold", "calibrate_activity",
+           "calibrate_kmax", "calibrate_quantile", "threshold_from_config"]

@@ -1,0 +1,251 @@
+"""Thresholds and their calibration from fault-free data.
+
+Thresholds (streaming ``step(u) -> τ (p,)`` and ``batch(U) -> τ (K, p)``, same kernel):
+
+* :class:`FixedThreshold`: constant per channel.
+* :class:`ActivityThreshold`: ``τ_j(k) = base_j + gain_j · a(k)``, where ``a(k)`` is an
+  envelope of recent input activity (:func:`_kernels.activity`): the smoothed input's
+  rate of change, peak-held with exponential decay ``τ_d``.  Reference steps and load
+  changes drive model-mismatch transients into the residuals (SPEC B.11: raw residuals
+  spike at every reference step); this threshold rises with them and falls back to the
+  noise floor in steady state (SPEC B.12's "threshold that rises with recent input activity").
+
+Calibration (all from fault-free statistics, per channel):
+
+* :func:`calibrate_kmax`: ``factor × max`` (SPEC B.11: 1.5 × the fault-free maximum);
+* :func:`calibrate_quantile`: the empirical ``1 − rate`` quantile (target per-sample
+  false-alarm probability), optionally times a safety factor;
+* :func:`calibrate_activity`: the smallest affine envelope ``base + gain·a`` lying above the
+  fault-free statistic (a two-variable linear programme per channel), times a factor.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import _kernels as kern
+from .signals import _check_p, _check_ts, _per_channel
+
+__all__ = ["FixedThreshold", "ActivityThreshold", "calibrate_kmax", "calibrate_quantile",
+           "calibrate_activity", "threshold_from_config"]
+
+
+class FixedThreshold:
+    """Constant thresholds ``values`` (p,), all > 0."""
+
+    kind = "fixed"
+
+    def __init__(self, values: Sequence[float]):
+        self.values = np.array(values, dtype=float).reshape(-1)
+        if self.values.size == 0 or not np.all(np.isfinite(self.values)) or np.any(self.values <= 0):
+            raise ValueError(f"`thresholds` = {self.values.tolist()}: expected positive finite values, one per channel")
+        self.n_channels = self.values.size
+
+    def reset(self) -> None:
+        pass
+
+    def get_state(self) -> dict:
+        return {}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        pass
+
+    def batch(self, U: np.ndarray) -> np.ndarray:
+        K = np.asarray(U).shape[0]
+        return np.broadcast_to(self.values, (K, self.n_channels)).copy()
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        return self.values.copy()
+
+    def to_config(self) -> dict:
+        return {"thresholds": self.values.tolist()}
+
+
+class ActivityThreshold:
+    """``τ(k) = base + gain · a(k)``; ``a`` from inputs ``inputs`` (indices into ``u``).
+
+    Parameters
+    ----------
+    base, gain : sequence of float (p,)
+        Floor (> 0) and activity gain (≥ 0) per channel.
+    sample_time : float
+        Sampling period of ``u`` (s).
+    inputs : sequence of int
+        Which input components define activity (default: all of ``u``'s first component).
+    smooth_tau : float
+        Time constant (s) of the first-order smoother applied to ``u`` before differencing
+        (suppresses sensor-noise-driven input jitter); 0 disables it.
+    decay_tau : float
+        Decay time constant (s) of the peak-held envelope; match it to the residual filter.
+    """
+
+    kind = "activity"
+
+    def __init__(self, base, gain, sample_time, inputs=(0,), smooth_tau=0.01, decay_tau=1.0):
+        self.base = np.array(base, dtype=float).reshape(-1)
+        p = _check_p(self.base.size)
+        if not np.all(np.isfinite(self.base)) or np.any(self.base <= 0):
+            raise ValueError(f"`adaptive.base` = {self.base.tolist()}: expected positive finite values")
+        self.gain = _per_channel(gain, p, "adaptive.gain", nonneg=True)
+        self.sample_time = _check_ts(sample_time)
+        self.inputs = np.array(inputs, dtype=np.int64).reshape(-1)
+        if self.inputs.size == 0 or np.any(self.inputs < 0):
+            raise ValueError(f"`adaptive.inputs` = {self.inputs.tolist()}: expected non-negative input indices")
+        for name, v in (("smooth_tau", smooth_tau), ("decay_tau", decay_tau)):
+            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
+                raise ValueError(f"`adaptive.{name}` = {v!r}: expected a non-negative number of seconds")
+        if decay_tau <= 0:
+            raise ValueError(f"`adaptive.decay_tau` = {decay_tau!r}: must be > 0")
+        self.smooth_tau = float(smooth_tau)
+        self.decay_tau = float(decay_tau)
+        self._a_s = math.exp(-self.sample_time / self.smooth_tau) if self.smooth_tau > 0 else 0.0
+        self._lam = math.exp(-self.sample_time / self.decay_tau)
+        self.n_channels = p
+        self.reset()
+
+    def reset(self) -> None:
+        m = self.inputs.size
+        self._us = np.zeros(m)
+        self._up = np.zeros(m)
+        self._act = np.zeros(1)
+        self._started = np.zeros(1, dtype=np.int64)
+
+    def get_state(self) -> dict:
+        return {"us": self._us.tolist(), "up": self._up.tolist(), "act": self._act.tolist(),
+                "started": self._started.tolist()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        self._us = np.array(state["us"], dtype=float)
+        self._up = np.array(state["up"], dtype=float)
+        self._act = np.array(state["act"], dtype=float)
+        self._started = np.array(state["started"], dtype=np.int64)
+
+    def activity(self, U: np.ndarray) -> np.ndarray:
+        """Envelope ``a(k)`` for a block of inputs (K, m); advances the state."""
+        U = np.ascontiguousarray(U, dtype=float)
+        if U.ndim != 2 or U.shape[1] <= int(self.inputs.max()):
+            raise ValueError(f"activity input `u`: shape {U.shape}, needs column {int(self.inputs.max())}")
+        return kern.activity(U, self.inputs, self._a_s, self._lam, 1.0 / self.sample_time,
+                             self._us, self._up, self._act, self._started)
+
+    def batch(self, U: np.ndarray) -> np.ndarray:
+        a = self.activity(U)
+        return self.base[None, :] + self.gain[None, :] * a[:, None]
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        return self.batch(np.asarray(u, dtype=float).reshape(1, -1))[0]
+
+    def to_config(self) -> dict:
+        return {"thresholds": self.base.tolist(),
+                "adaptive": {"gain": self.gain.tolist(), "inputs": self.inputs.tolist(),
+                             "smooth_tau": self.smooth_tau, "decay_tau": self.decay_tau}}
+
+
+# -- calibration ----------------------------------------------------------------------------
+def _stack(stats: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
+    if isinstance(stats, np.ndarray):
+        S = stats
+    else:
+        if len(stats) == 0:
+            raise ValueError("`stats`: at least one fault-free record is required")
+        S = np.concatenate([np.asarray(s, dtype=float) for s in stats], axis=0)
+    S = np.asarray(S, dtype=float)
+    if S.ndim != 2 or S.shape[0] == 0:
+        raise ValueError(f"`stats`: shape {S.shape}, expected (K, p) with K > 0")
+    return S
+
+
+def calibrate_kmax(stats, factor: float = 1.5) -> np.ndarray:
+    """``factor × max_k s_j(k)`` per channel over all fault-free records (SPEC B.11)."""
+    if not factor > 0:
+        raise ValueError(f"`factor` = {factor!r}: must be > 0")
+    S = _stack(stats)
+    return factor * np.maximum(S.max(axis=0), np.finfo(float).tiny)
+
+
+def calibrate_quantile(stats, rate: float, factor: float = 1.0) -> np.ndarray:
+    """Per-channel empirical ``1 − rate`` quantile of the fault-free statistic (times
+    ``factor``): a per-sample false-alarm probability of ``rate`` on data like the
+    calibration data (``np.quantile`` with the 'higher' rule so that at most a fraction
+    ``rate`` of calibration samples exceeds the threshold)."""
+    if not (0 < rate < 1):
+        raise ValueError(f"`rate` = {rate!r}: expected a false-alarm probability in (0, 1)")
+    if not factor > 0:
+        raise ValueError(f"`factor` = {factor!r}: must be > 0")
+    S = _stack(stats)
+    q = np.quantile(S, 1.0 - rate, axis=0, method="higher")
+    return factor * np.maximum(q, np.finfo(float).tiny)
+
+
+def calibrate_activity(stats, activity, factor: float = 1.5, floor_quantile: float | None = None,
+                       max_points: int = 20000) -> tuple[np.ndarray, np.ndarray]:
+    """Fit ``base + gain·a`` above the fault-free statistic, then scale by ``factor``.
+
+    For each channel solve the linear programme ``min base + gain·mean(a)`` subject to
+    ``base + gain·a(k) ≥ s(k)`` for every (sub-sampled, top-envelope) sample and
+    ``base, gain ≥ 0``: the tightest affine envelope in the mean.  ``floor_quantile``
+    (optional) lower-bounds ``base`` by that quantile of ``s`` so that a record without
+    any activity still gets a noise-level floor.
+
+    Parameters
+    ----------
+    stats : (K, p) array or list of them
+        Fault-free statistics.
+    activity : (K,) array or list of them (same lengths)
+        Activity envelope from :meth:`ActivityThreshold.activity` on the same records.
+
+    Returns
+    -------
+    base, gain : ndarray (p,)
+    """
+    from scipy.optimize import linprog
+
+    S = _stack(stats)
+    A = np.concatenate([np.asarray(a, dtype=float).reshape(-1) for a in activity]) \
+        if not isinstance(activity, np.ndarray) else np.asarray(activity, dtype=float).reshape(-1)
+    if A.shape[0] != S.shape[0]:
+        raise ValueError(f"`activity`: {A.shape[0]} samples for {S.shape[0]} statistic samples")
+    if not factor > 0:
+        raise ValueError(f"`factor` = {factor!r}: must be > 0")
+    p = S.shape[1]
+    base = np.zeros(p)
+    gain = np.zeros(p)
+    a_mean = float(A.mean())
+    for j in range(p):
+        s = S[:, j]
+        # Only points on the upper envelope can bind: keep, per activity bin, the largest s.
+        order = np.argsort(A)
+        a_sorted, s_sorted = A[order], s[order]
+        nb = min(max_points, a_sorted.size)
+        edges = np.linspace(0, a_sorted.size, nb + 1).astype(int)
+        idx = [lo + int(np.argmax(s_sorted[lo:hi])) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+        a_c, s_c = a_sorted[idx], s_sorted[idx]
+        lo_b = float(np.quantile(s, floor_quantile)) if floor_quantile is not None else 0.0
+        res = linprog(c=[1.0, a_mean], A_ub=-np.column_stack([np.ones_like(a_c), a_c]), b_ub=-s_c,
+                      bounds=[(lo_b, None), (0, None)], method="highs")
+        if not res.success:  # pragma: no cover - the LP is always feasible (base = max s)
+            raise RuntimeError(f"calibrate_activity: channel {j}: {res.message}")
+        base[j], gain[j] = res.x
+        base[j] = max(base[j], np.finfo(float).tiny)
+    return factor * base, factor * gain
+
+
+def threshold_from_config(cfg: Mapping[str, Any], n_channels: int, sample_time: float):
+    """``thresholds: [..]`` plus optional ``adaptive: {gain, inputs, smooth_tau, decay_tau}``."""
+    if "thresholds" not in cfg:
+        raise ValueError("`evaluation.thresholds` is missing (one positive value per channel; "
+                         "calibrate them with dfim_fdi.monitor_design or the calibrate_* functions)")
+    values = np.array(cfg["thresholds"], dtype=float).reshape(-1)
+    if values.size != n_channels:
+        raise ValueError(f"`evaluation.thresholds`: {values.size} values for {n_channels} channels")
+    ad = cfg.get("adaptive")
+    if not ad:
+        return FixedThreshold(values)
+    if not isinstance(ad, Mapping) or "gain" not in ad:
+        raise ValueError("`evaluation.adaptive`: expected a mapping with `gain` (and optional "
+                         "`inputs`, `smooth_tau`, `decay_tau`)")
+    return ActivityThreshold(values, ad["gain"], sample_time, inputs=ad.get("inputs", (0,)),
+                             smooth_tau=float(ad.get("smooth_tau", 0.01)),
+                             decay_tau=float(ad.get("decay_tau", 1.0)))

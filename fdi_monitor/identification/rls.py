@@ -1,0 +1,112 @@
+"""Membership-weighted recursive least squares with forgetting (SPEC A.6) and batch WLS.
+
+Weighted RLS, target ``y(k)``, regressor ``φ(k)``, weight ``w_k`` (cluster membership)::
+
+    g(k) = P(k−1) φ(k) / (λ/w_k + φ(k)ᵀ P(k−1) φ(k))
+    θ(k) = θ(k−1) + g(k) (y(k) − φ(k)ᵀ θ(k−1))
+    P(k) = (P(k−1) − g(k) φ(k)ᵀ P(k−1)) / λ
+
+updates are skipped when ``w_k < w_min`` (10⁻³).  With ``λ = 1`` this is the weighted least
+squares solution with the prior ``θ(0)``, ``P(0)`` (A.11.5: λ = 0.995 winds up under
+membership weights during weakly exciting holds, so λ = 1 or ≥ 0.9999 is used).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["weighted_rls", "weighted_least_squares"]
+
+
+@njit(cache=True)
+def _rls(Phi, y, w, lam, P, theta, w_min):
+    n = Phi.shape[1]
+    g = np.empty(n)
+    Pphi = np.empty(n)
+    for k in range(Phi.shape[0]):
+        wk = w[k]
+        if wk < w_min:
+            continue
+        phi = Phi[k]
+        denom = lam / wk
+        for a in range(n):
+            s = 0.0
+            for b in range(n):
+                s += P[a, b] * phi[b]
+            Pphi[a] = s
+            denom += phi[a] * s
+        err = y[k]
+        for a in range(n):
+            err -= phi[a] * theta[a]
+        for a in range(n):
+            g[a] = Pphi[a] / denom
+            theta[a] += g[a] * err
+        for a in range(n):
+            for b in range(n):
+                P[a, b] = (P[a, b] - g[a] * Pphi[b]) / lam
+        # keep P symmetric against round-off drift over 10⁵ updates
+        for a in range(n):
+            for b in range(a + 1, n):
+                s = 0.5 * (P[a, b] + P[b, a])
+                P[a, b] = s
+                P[b, a] = s
+    return theta, P
+
+
+def weighted_rls(Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, lam: float = 1.0,
+                 P0: float | np.ndarray = 1e4, theta0: np.ndarray | None = None,
+                 w_min: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Run weighted RLS over the rows of ``Phi`` (K, n) with targets ``y`` (K,).
+
+    Parameters
+    ----------
+    w : (K,) weights in [0, 1] (default all 1).
+    lam : forgetting factor in (0, 1].
+    P0 : initial covariance (scalar × I or an (n, n) matrix), default 10⁴ I.
+    theta0 : initial parameters (default 0).
+    w_min : updates with ``w_k < w_min`` are skipped.
+
+    Returns ``(theta, P)``.
+    """
+    Phi = np.ascontiguousarray(Phi, dtype=float)
+    y = np.ascontiguousarray(y, dtype=float).reshape(-1)
+    if Phi.ndim != 2 or Phi.shape[0] != y.shape[0]:
+        raise ValueError(f"`Phi` {Phi.shape} and `y` {y.shape}: need (K, n) and (K,)")
+    n = Phi.shape[1]
+    w = np.ones(y.shape[0]) if w is None else np.ascontiguousarray(w, dtype=float).reshape(-1)
+    if w.shape != y.shape or np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise ValueError("`w`: expected K finite non-negative weights")
+    if not 0 < lam <= 1:
+        raise ValueError(f"`lam` = {lam}: forgetting factor must be in (0, 1]")
+    P = np.eye(n) * float(P0) if np.ndim(P0) == 0 else np.array(P0, dtype=float)
+    if P.shape != (n, n):
+        raise ValueError(f"`P0`: shape {P.shape}, expected ({n}, {n})")
+    theta = np.zeros(n) if theta0 is None else np.array(theta0, dtype=float).reshape(n)
+    return _rls(Phi, y, w, float(lam), P, theta, float(w_min))
+
+
+def weighted_least_squares(Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None = None,
+                           w_min: float = 1e-3) -> tuple[np.ndarray, float]:
+    """Batch WLS ``argmin Σ w_k (y_k − φ_kᵀθ)²`` over rows with ``w_k >= w_min`` (the λ = 1
+    limit of :func:`weighted_rls` without prior).  Columns are scaled before the SVD solve
+    so that rpm-sized and unit-sized regressors are equally well conditioned.
+
+    Returns ``(theta, weighted mean squared residual)``.
+    """
+    Phi = np.asarray(Phi, dtype=float)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    w = np.ones(y.shape[0]) if w is None else np.asarray(w, dtype=float).reshape(-1)
+    keep = w >= w_min
+    if keep.sum() < Phi.shape[1]:
+        raise ValueError(f"weighted_least_squares: {int(keep.sum())} usable rows for "
+                         f"{Phi.shape[1]} parameters")
+    sw = np.sqrt(w[keep])
+    A = Phi[keep] * sw[:, None]
+    b = y[keep] * sw
+    scale = np.sqrt((A * A).mean(axis=0))
+    scale = np.where(scale > 0, scale, 1.0)
+    theta, *_ = np.linalg.lstsq(A / scale, b, rcond=None)
+    theta = theta / scale
+    res = y[keep] - Phi[keep] @ theta
+    mse = float((w[keep] * res ** 2).sum() / w[keep].sum())
+    return theta, mse

@@ -1,0 +1,250 @@
+"""FaultMonitor: observer → residual evaluation → isolation, one object (CONTRACTS.md "Monitor").
+
+``FaultMonitor(observer, evaluator, isolator)`` runs any observer that follows the streaming
+protocol of :mod:`fdi_monitor.observers`, evaluates one of its outputs (``fault_signal`` by
+default; ``residual`` or ``f_hat`` on request) with a
+:class:`~fdi_monitor.evaluation.ResidualEvaluator`, and maps the per-channel detections to
+fault indices with a :class:`~fdi_monitor.evaluation.SignatureIsolator`.
+
+``step(t, u, y)`` and ``run_batch(t, U, Y)`` give the same numbers: the observer guarantees
+it for its part (its own contract) and every evaluation stage runs the same kernel in both
+paths.
+
+Monitor file (YAML, relative paths relative to the file)::
+
+    format: fdi_monitor/monitor
+    format_version: 1
+    channels: [speed, i_rd, i_rq]
+    observer: {kind: pi_multiobserver, model: dfim_multimodel.yaml, gains: dfim_gains.yaml}
+    evaluation: {source: fault_signal, signal: lowpass, tau: 1.0, thresholds: [..],
+                 adaptive: {gain: [..], inputs: [0], smooth_tau: .., decay_tau: ..},
+                 persistence: {k: 1, n: 1}, hysteresis: 1.0, latch: false, warn_ratio: 0.8}
+    isolation: {signature: [[1,0,0],[0,1,0],[0,0,1]], mode: strong}
+
+See docs/seed000.md for every key.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from fdi_monitor.evaluation import ResidualEvaluator, SignatureIsolator
+
+__all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor", "monitor_from_config",
+           "MonitorFileError", "FORMAT", "FORMAT_VERSION", "SOURCES"]
+
+FORMAT = "fdi_monitor/monitor"
+FORMAT_VERSION = 1
+SOURCES = ("fault_signal", "residual", "f_hat")
+_OBS_FIELDS = ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities")
+
+
+class MonitorFileError(ValueError):
+    """A monitor file is malformed (the message names the key and what was expected)."""
+
+
+@dataclass
+class MonitorStep:
+    """One monitored sample: the observer's fields plus the evaluation.
+
+    ``evaluation`` (test statistic), ``threshold``, ``detected`` (bool) and ``level``
+    (0 OK / 1 WARN / 2 ERROR) are per evaluated channel; ``isolated`` lists fault indices,
+    ``candidates`` the ambiguous ones, ``unexplained`` flags a pattern no fault explains.
+    """
+
+    t: float
+    x_hat: np.ndarray
+    y_hat: np.ndarray
+    f_hat: np.ndarray
+    residual: np.ndarray
+    fault_signal: np.ndarray
+    validities: np.ndarray
+    evaluation: np.ndarray
+    threshold: np.ndarray
+    detected: np.ndarray
+    level: np.ndarray
+    isolated: list[int] = field(default_factory=list)
+    candidates: list[int] = field(default_factory=list)
+    unexplained: bool = False
+
+
+@dataclass
+class MonitorBatch:
+    """Fields of :class:`MonitorStep` stacked on axis 0; ``isolated`` and ``candidates``
+    are (K, l) booleans here, ``unexplained`` (K,)."""
+
+    t: np.ndarray
+    x_hat: np.ndarray
+    y_hat: np.ndarray
+    f_hat: np.ndarray
+    residual: np.ndarray
+    fault_signal: np.ndarray
+    validities: np.ndarray
+    evaluation: np.ndarray
+    threshold: np.ndarray
+    detected: np.ndarray
+    level: np.ndarray
+    isolated: np.ndarray
+    candidates: np.ndarray
+    unexplained: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def __getitem__(self, k: int) -> MonitorStep:
+        v = self.validities[k] if self.validities.size else np.zeros(0)
+        return MonitorStep(float(self.t[k]), self.x_hat[k], self.y_hat[k], self.f_hat[k],
+                           self.residual[k], self.fault_signal[k], v, self.evaluation[k],
+                           self.threshold[k], self.detected[k], self.level[k],
+                           np.flatnonzero(self.isolated[k]).tolist(),
+                           np.flatnonzero(self.candidates[k]).tolist(), bool(self.unexplained[k]))
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class FaultMonitor:
+    """Observer + evaluator + isolator.
+
+    Parameters
+    ----------
+    observer
+        Any object with the observer protocol (``step``, ``run_batch``, ``reset``,
+        ``get_state``/``set_state``, ``sample_time``, ``fault_names``).
+    evaluator : ResidualEvaluator
+        Its channel count must equal the size of the evaluated observer output.
+    isolator : SignatureIsolator, optional
+        Default: diagonal signature (each channel isolates its own fault), strong mode.
+    source : str
+        Observer output to evaluate: ``fault_signal`` (default), ``residual`` or ``f_hat``.
+    channels : sequence of str, optional
+        Names of the evaluated channels (default: the evaluator's).
+    """
+
+    def __init__(self, observer: Any, evaluator: ResidualEvaluator,
+                 isolator: SignatureIsolator | None = None, source: str = "fault_signal",
+                 channels: Sequence[str] | None = None):
+        for attr in ("step", "run_batch", "reset", "sample_time"):
+            if not hasattr(observer, attr):
+                raise TypeError(f"`observer`: {type(observer).__name__} lacks `{attr}` (observer protocol, "
+                                f"CONTRACTS.md)")
+        if not isinstance(evaluator, ResidualEvaluator):
+            raise TypeError(f"`evaluator`: expected a ResidualEvaluator, got {type(evaluator).__name__}")
+        if source not in SOURCES:
+            raise ValueError(f"`source` = {source!r}: expected one of {SOURCES}")
+        self.observer, self.evaluator, self.source = observer, evaluator, source
+        p = evaluator.n_channels
+        self.isolator = isolator if isolator is not None else SignatureIsolator.diagonal(p)
+        if self.isolator.n_residuals != p:
+            raise ValueError(f"`isolator`: signature has {self.isolator.n_residuals} residual rows, the "
+                             f"evaluator has {p} channels")
+        self.channels = tuple(channels) if channels is not None else evaluator.channels
+        if len(self.channels) != p:
+            raise ValueError(f"`channels`: {len(self.channels)} names for {p} evaluated channels")
+        self.sample_time = float(observer.sample_time)
+        self.fault_names = self.isolator.fault_names
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self, u0=None, y0=None) -> None:
+        """Reset the observer (warm start from ``u0``, ``y0`` if given) and the evaluation."""
+        self.observer.reset(u0, y0)
+        self.evaluator.reset()
+
+    def reset_latches(self, channel: int | None = None) -> None:
+        self.evaluator.reset_latches(channel)
+
+    def get_state(self) -> dict:
+        return {"observer": self.observer.get_state(), "evaluator": self.evaluator.get_state()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        self.observer.set_state(state["observer"])
+        self.evaluator.set_state(state["evaluator"])
+
+    # -- processing ----------------------------------------------------------------------
+    def _signal(self, obs) -> np.ndarray:
+        x = np.asarray(getattr(obs, self.source), dtype=float)
+        if x.shape[-1] != self.evaluator.n_channels:
+            raise ValueError(f"observer `{self.source}` has {x.shape[-1]} channels, the evaluator "
+                             f"{self.evaluator.n_channels}")
+        return x
+
+    def step(self, t: float, u: np.ndarray, y: np.ndarray) -> MonitorStep:
+        """One sample: observer step, evaluation of its ``source`` output, isolation."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        obs = self.observer.step(u, np.asarray(y, dtype=float).reshape(-1))
+        ev = self.evaluator.step(self._signal(obs), u)
+        info = self.isolator.explain(ev.detected)
+        return MonitorStep(float(t), *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS),
+                           ev.evaluation, ev.threshold, ev.detected, ev.level, info["isolated"],
+                           info["candidates"], info["unexplained"])
+
+    def run_batch(self, t: np.ndarray, U: np.ndarray, Y: np.ndarray) -> MonitorBatch:
+        """A whole record: ``t`` (K,), ``U`` (K, m), ``Y`` (K, p); continues from the
+        current state (call :meth:`reset` first for a fresh run)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        U = np.asarray(U, dtype=float)
+        U = U.reshape(t.size, -1)
+        Y = np.asarray(Y, dtype=float).reshape(t.size, -1)
+        obs = self.observer.run_batch(U, Y)
+        ev = self.evaluator.batch(self._signal(obs), U)
+        iso = self.isolator.batch(ev.detected)
+        return MonitorBatch(t, *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS), ev.evaluation,
+                            ev.threshold, ev.detected, ev.level, iso["isolated"], iso["candidates"],
+                            iso["unexplained"])
+
+    def to_config(self) -> dict:
+        """The ``channels``/``evaluation``/``isolation`` sections (the observer section is the
+        caller's: it refers to files)."""
+        return {"channels": list(self.channels),
+                "evaluation": {"source": self.source, **self.evaluator.to_config()},
+                "isolation": self.isolator.to_config()}
+
+
+def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", observer: Any = None) -> FaultMonitor:
+    """Build a :class:`FaultMonitor` from a monitor mapping (see module docstring).
+
+    ``observer`` overrides the ``observer`` section (e.g. to wrap an existing object)."""
+    if not isinstance(cfg, Mapping):
+        raise MonitorFileError("monitor file: top level must be a mapping")
+    if cfg.get("format") != FORMAT:
+        raise MonitorFileError(f"`format` = {cfg.get('format')!r}: expected {FORMAT!r}")
+    if cfg.get("format_version") != FORMAT_VERSION:
+        raise MonitorFileError(f"`format_version` = {cfg.get('format_version')!r}: this version reads {FORMAT_VERSION}")
+    channels = cfg.get("channels")
+    if not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels):
+        raise MonitorFileError("`channels`: expected a non-empty list of channel names")
+    for key in ("evaluation",) + (() if observer is not None else ("observer",)):
+        if not isinstance(cfg.get(key), Mapping):
+            raise MonitorFileError(f"`{key}`: missing or not a mapping")
+    if observer is None:
+        from fdi_monitor import observers
+
+        observer = observers.create(cfg["observer"], Path(base_dir))
+    ev_cfg = dict(cfg["evaluation"])
+    source = ev_cfg.pop("source", "fault_signal")
+    try:
+        evaluator = ResidualEvaluator.from_config(ev_cfg, len(channels), float(observer.sample_time), channels)
+        isolator = SignatureIsolator.from_config(cfg.get("isolation"), len(channels),
+                                                 fault_names=getattr(observer, "fault_names", None))
+        return FaultMonitor(observer, evaluator, isolator, source=source, channels=channels)
+    except (ValueError, TypeError) as exc:
+        raise MonitorFileError(f"monitor file: {exc}") from None
+
+
+def load_monitor(path: str | Path, observer: Any = None) -> FaultMonitor:
+    """Load a monitor file (``fdi_monitor/monitor`` v1); relative paths are relative to it."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise MonitorFileError(f"{path}: not valid YAML ({exc})") from None
+    except OSError as exc:
+        raise MonitorFileError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return monitor_from_config(data, path.parent, observer=observer)
+    except MonitorFileError as exc:
+        raise MonitorFileError(f"{path}: {exc}") from None

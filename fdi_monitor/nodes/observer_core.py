@@ -1,0 +1,385 @@
+"""The observer node's core without any middleware: input checks, bookkeeping, monitor
+stepping and diagnostics composition, shared by the live node and the offline replay.
+
+Why one core for both: ARCHITECTURE.md requires that "a live run and its replay give the
+same residuals and the same flags, sample for sample".  The live node calls
+:meth:`ObserverCore.offer` per received sample (the monitor's ``step`` path); the replay
+calls :meth:`ObserverCore.process_batch` on a whole bag (the monitor's ``run_batch`` path
+between re-initialisations).  Both go through the same :class:`InputGuard` verdicts and the
+same :meth:`ObserverCore._book` bookkeeping, so the statuses are identical records.
+
+Bad input (issue 6): every problem is *counted* (``InputGuard.counts``), *reported* (WARN with
+the reason on the affected channels for ``warn_hold_s`` of stamp time, the counters in the
+status values) and *handled* so that no estimate is silently wrong:
+
+======================  =====================================================================
+problem                 handling
+======================  =====================================================================
+non-finite value        sample rejected (observer not stepped); WARN on the channel(s)
+wrong array length,     sample rejected; WARN on all channels
+missing field, wrong
+type, malformed bytes
+duplicate stamp         sample rejected; WARN on all channels
+out-of-order stamp      sample rejected; WARN on all channels
+gap ≤ max_gap_samples   sample accepted (observer steps once across the gap); WARN
+gap > max_gap_samples   observer and evaluation re-initialised from this sample (warm start);
+                        WARN "re-initialised"
+======================  =====================================================================
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from fdi_monitor.nodes.diagnostics import ERROR, OK, WARN, StatusRecord, format_value
+
+__all__ = ["Verdict", "InputGuard", "Outcome", "ObserverCore", "PROBLEM_KINDS"]
+
+PROBLEM_KINDS = ("non_finite", "wrong_length", "missing_field", "not_a_number", "wrong_type",
+                 "malformed", "duplicate", "out_of_order", "gap", "reinitialised", "unpaired")
+"""Every counted kind of input problem."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the guard decided about one received sample."""
+
+    t_ns: int | None
+    accepted: bool
+    reset: bool = False          # re-initialise the monitor from this sample
+    kind: str | None = None      # problem kind (rejected) or note ("gap", "reinitialised")
+    detail: str = ""
+    channels: tuple[int, ...] = ()   # affected fault channels; () = all
+    missing: int = 0             # samples missing just before this one
+
+
+class InputGuard:
+    """Stamp and content checks for a stream with a nominal sample time.
+
+    Parameters
+    ----------
+    sample_time : float
+        Nominal sample time in seconds (the model's ``T_s``), ``> 0``.
+    max_gap_samples : int
+        A gap of more missing samples than this since the last *accepted* sample
+        re-initialises the observer, ``≥ 0``.
+    jitter : float
+        A stamp step up to ``(1 + jitter)·T_s`` is not a gap (``0 ≤ jitter < 1``).
+    """
+
+    def __init__(self, sample_time: float, max_gap_samples: int = 50, jitter: float = 0.5):
+        if not (isinstance(sample_time, (int, float)) and sample_time > 0):
+            raise ValueError(f"InputGuard: `sample_time` = {sample_time!r}: must be a number > 0")
+        if not (isinstance(max_gap_samples, (int, np.integer)) and max_gap_samples >= 0):
+            raise ValueError(f"InputGuard: `max_gap_samples` = {max_gap_samples!r}: must be an int ≥ 0")
+        if not (0 <= jitter < 1):
+            raise ValueError(f"InputGuard: `jitter` = {jitter!r}: must be in [0, 1)")
+        self.ts_ns = int(round(sample_time * 1e9))
+        self.max_gap = int(max_gap_samples)
+        self.jitter = float(jitter)
+        self.counts: dict[str, int] = {k: 0 for k in PROBLEM_KINDS}
+        self.counts.update(received=0, accepted=0, rejected=0, missing_samples=0)
+        self._last_rx: int | None = None
+        self._last_acc: int | None = None
+
+    def _missing(self, t_ns: int, ref: int | None) -> int:
+        if ref is None:
+            return 0
+        dt = t_ns - ref
+        if dt <= (1.0 + self.jitter) * self.ts_ns:
+            return 0
+        return max(0, int(round(dt / self.ts_ns)) - 1)
+
+    def check(self, t_ns: int | None, problem: str | None = None, detail: str = "",
+              channels: Sequence[int] = ()) -> Verdict:
+        """Judge one received sample (``problem`` is the mapping's finding, if any)."""
+        c = self.counts
+        c["received"] += 1
+        if t_ns is None:
+            kind = problem or "malformed"
+            c[kind] += 1
+            c["rejected"] += 1
+            return Verdict(None, False, kind=kind, detail=detail or "message without a usable stamp")
+        t_ns = int(t_ns)
+        if self._last_rx is not None and t_ns <= self._last_rx:
+            kind = "duplicate" if t_ns == self._last_rx else "out_of_order"
+            c[kind] += 1
+            c["rejected"] += 1
+            what = ("duplicate stamp" if kind == "duplicate" else
+                    f"stamp {t_ns * 1e-9:.6f} s before the previous {self._last_rx * 1e-9:.6f} s")
+            return Verdict(t_ns, False, kind=kind, detail=what)
+        missing = self._missing(t_ns, self._last_rx)
+        if missing:
+            c["gap"] += 1
+            c["missing_samples"] += missing
+        self._last_rx = t_ns
+        if problem is not None:
+            c[problem] += 1
+            c["rejected"] += 1
+            return Verdict(t_ns, False, kind=problem, detail=detail, channels=tuple(channels),
+                           missing=missing)
+        since_acc = self._missing(t_ns, self._last_acc)
+        first = self._last_acc is None
+        self._last_acc = t_ns
+        c["accepted"] += 1
+        if first:
+            return Verdict(t_ns, True, reset=True, missing=missing)
+        if since_acc > self.max_gap:
+            c["reinitialised"] += 1
+            return Verdict(t_ns, True, reset=True, kind="reinitialised", missing=missing,
+                           detail=f"{since_acc} samples ({since_acc * self.ts_ns * 1e-9:.3f} s) "
+                                  "without valid input: observer re-initialised")
+        if missing:
+            return Verdict(t_ns, True, kind="gap", missing=missing,
+                           detail=f"gap of {missing} samples before {t_ns * 1e-9:.6f} s")
+        return Verdict(t_ns, True)
+
+
+@dataclass
+class Outcome:
+    """Result of one received sample."""
+
+    verdict: Verdict
+    step: Any | None = None                 # MonitorStep-like (accepted samples)
+    statuses: list[StatusRecord] | None = None   # due diagnostics, else None
+    stamp_ns: int | None = None             # stamp of ``statuses`` / ``step``
+
+
+class _Row:
+    """One sample of a MonitorBatch, exposing the MonitorStep attribute names."""
+
+    __slots__ = ("_b", "_k")
+
+    def __init__(self, batch: Any, k: int):
+        self._b = batch
+        self._k = k
+
+    def __getattr__(self, name: str) -> Any:
+        v = getattr(self._b, name)
+        return v[self._k]
+
+
+def _reset_monitor(monitor: Any, u: np.ndarray, y: np.ndarray) -> None:
+    # Warm start from the first valid sample (CONTRACTS.md observer protocol: reset(u0, y0)).
+    try:
+        monitor.reset(u0=u, y0=y)
+    except TypeError:
+        monitor.reset()
+
+
+class ObserverCore:
+    """Monitor + guard + diagnostics bookkeeping, backend-free.
+
+    Parameters
+    ----------
+    monitor : FaultMonitor
+        ``step(t, u, y)``, ``run_batch(t, U, Y)``, ``reset(u0, y0)`` (``fdi_monitor.monitor``).
+    channels : sequence of str
+        Fault channel names (one status each).
+    sample_time : float
+        Nominal sample time (s).
+    node_name, hardware_id : str
+        Status ``name`` is ``"<node_name>: <channel>"``; ``hardware_id`` identifies the plant.
+    output_channel : sequence of int, optional
+        For each measured output, the fault channel it belongs to (−1: all).  Default: by index
+        when there are as many outputs as channels, else all.
+    fault_scale : sequence of float, optional
+        Model → topic factor per fault channel for the reported residual/fault values.
+    fault_units : sequence of str, optional
+        Unit label per channel, shown in the value keys (``"residual [rad/s]"``).
+    max_gap_samples, warn_hold_s, diagnostics_period_s : see the node parameters.
+    """
+
+    def __init__(self, monitor: Any, channels: Sequence[str], sample_time: float, *,
+                 node_name: str = "observer", hardware_id: str = "",
+                 n_outputs: int | None = None, output_channel: Sequence[int] | None = None,
+                 fault_scale: Sequence[float] | None = None, fault_units: Sequence[str] | None = None,
+                 max_gap_samples: int = 50, warn_hold_s: float = 1.0,
+                 diagnostics_period_s: float = 0.1):
+        self.monitor = monitor
+        self.channels = tuple(channels)
+        if not self.channels:
+            raise ValueError("ObserverCore: `channels` must not be empty")
+        nc = len(self.channels)
+        if warn_hold_s < 0:
+            raise ValueError(f"ObserverCore: `warn_hold_s` = {warn_hold_s}: must be ≥ 0")
+        if diagnostics_period_s < 0:
+            raise ValueError(f"ObserverCore: `diagnostics_period_s` = {diagnostics_period_s}: must be ≥ 0")
+        self.guard = InputGuard(sample_time, max_gap_samples)
+        self.node_name = node_name
+        self.hardware_id = hardware_id
+        n_outputs = nc if n_outputs is None else int(n_outputs)
+        if output_channel is None:
+            output_channel = list(range(nc)) if n_outputs == nc else [-1] * n_outputs
+        self.output_channel = tuple(int(c) for c in output_channel)
+        self.fault_scale = np.ones(nc) if fault_scale is None else np.asarray(fault_scale, float)
+        if self.fault_scale.shape != (nc,):
+            raise ValueError(f"ObserverCore: `fault_scale` has shape {self.fault_scale.shape}, "
+                             f"expected ({nc},)")
+        units = list(fault_units) if fault_units is not None else [""] * nc
+        if len(units) != nc:
+            raise ValueError(f"ObserverCore: `fault_units` has {len(units)} entries, expected {nc}")
+        self._suffix = [f" [{u}]" if u else "" for u in units]
+        self.warn_hold_ns = int(round(warn_hold_s * 1e9))
+        self.period_ns = int(round(diagnostics_period_s * 1e9))
+        # bookkeeping state (identical in live and batch use)
+        self._warn: list[tuple[int, str] | None] = [None] * nc   # (until_ns, reason)
+        self._last_step: Any | None = None
+        self._last_pub_ns: int | None = None
+        self._last_signature: tuple | None = None
+        self._last_stamp: int | None = None
+        self.last_statuses: list[StatusRecord] | None = None
+
+    # ------------------------------------------------------------------ live path
+    def offer(self, t_ns: int | None, u: np.ndarray | None, y: np.ndarray | None,
+              problem: str | None = None, detail: str = "",
+              bad_outputs: Sequence[int] = ()) -> Outcome:
+        """One received sample (values in model units) → verdict, monitor step, statuses."""
+        verdict = self.guard.check(t_ns, problem, detail, self._channels_of(bad_outputs))
+        step = None
+        if verdict.accepted:
+            t = verdict.t_ns * 1e-9
+            if verdict.reset:
+                _reset_monitor(self.monitor, u, y)
+            step = self.monitor.step(t, u, y)
+        return self._book(verdict, step)
+
+    # ------------------------------------------------------------------ batch path
+    def process_batch(self, t_ns: Sequence[int | None], U: np.ndarray, Y: np.ndarray,
+                      problems: Sequence[tuple[str | None, str, Sequence[int]]] | None = None
+                      ) -> list[Outcome]:
+        """All samples of a recording at once: guard verdicts first, then the monitor's
+        ``run_batch`` over each stretch between re-initialisations, then the same
+        bookkeeping as :meth:`offer`, sample by sample."""
+        K = len(t_ns)
+        U = np.asarray(U, float)
+        Y = np.asarray(Y, float)
+        problems = problems if problems is not None else [(None, "", ())] * K
+        verdicts, counters = [], []
+        for k in range(K):
+            verdicts.append(self.guard.check(t_ns[k], problems[k][0], problems[k][1],
+                                             self._channels_of(problems[k][2])))
+            # the statuses of sample k show the counters as they were after sample k
+            counters.append(self._counters())
+        acc = [k for k, v in enumerate(verdicts) if v.accepted]
+        rows: dict[int, Any] = {}
+        seg: list[int] = []
+
+        def flush():
+            if not seg:
+                return
+            idx = np.array(seg)
+            _reset_monitor(self.monitor, U[idx[0]], Y[idx[0]])
+            tt = np.array([verdicts[k].t_ns for k in seg], dtype=np.int64) * 1e-9
+            batch = self.monitor.run_batch(tt, U[idx], Y[idx])
+            for j, k in enumerate(seg):
+                rows[k] = _Row(batch, j)
+
+        for k in acc:
+            if verdicts[k].reset:
+                flush()
+                seg = []
+            seg.append(k)
+        flush()
+        return [self._book(verdicts[k], rows.get(k), counters[k]) for k in range(K)]
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _channels_of(self, bad_outputs: Sequence[int]) -> tuple[int, ...]:
+        chans = set()
+        for j in bad_outputs:
+            c = self.output_channel[j] if 0 <= j < len(self.output_channel) else -1
+            if c < 0:
+                return ()
+            chans.add(c)
+        return tuple(sorted(chans))
+
+    def _counters(self) -> list[tuple[str, str]]:
+        c = self.guard.counts
+        return [("accepted", str(c["accepted"])), ("rejected", str(c["rejected"])),
+                ("gaps", str(c["gap"])), ("missing_samples", str(c["missing_samples"])),
+                ("reinitialised", str(c["reinitialised"]))]
+
+    def _book(self, verdict: Verdict, step: Any | None,
+              counters: list[tuple[str, str]] | None = None) -> Outcome:
+        stamp = verdict.t_ns if verdict.t_ns is not None else self._last_stamp
+        if verdict.t_ns is not None:
+            self._last_stamp = max(verdict.t_ns, self._last_stamp or verdict.t_ns)
+        new_reason = False
+        if verdict.kind is not None and stamp is not None:
+            reason = f"{verdict.kind}: {verdict.detail}" if verdict.detail else verdict.kind
+            targets = verdict.channels or range(len(self.channels))
+            for c in targets:
+                self._warn[c] = (stamp + self.warn_hold_ns, reason)
+            new_reason = True
+        if step is not None:
+            self._last_step = step
+        if stamp is None:
+            return Outcome(verdict, step, None, None)
+        statuses = self._compose(stamp, counters)
+        sig = tuple((s.level, s.message, s.value("detected"), s.value("isolated")) for s in statuses)
+        due = (self._last_pub_ns is None or new_reason or sig != self._last_signature
+               or stamp - self._last_pub_ns >= self.period_ns)
+        if not due:
+            return Outcome(verdict, step, None, stamp)
+        self._last_pub_ns = stamp
+        self._last_signature = sig
+        self.last_statuses = statuses
+        return Outcome(verdict, step, statuses, stamp)
+
+    def _compose(self, stamp: int, counters: list[tuple[str, str]] | None = None) -> list[StatusRecord]:
+        s = self._last_step
+        counters = counters if counters is not None else self._counters()
+        out = []
+        isolated = _isolated_names(s, self.channels) if s is not None else []
+        for j, ch in enumerate(self.channels):
+            name = f"{self.node_name}: {ch}"
+            values: list[tuple[str, str]] = []
+            if s is None:
+                level, msg = WARN, "waiting for valid input"
+            else:
+                level = int(np.asarray(s.level)[j])
+                ev = float(np.asarray(s.evaluation)[j]) * self.fault_scale[j]
+                th = float(np.asarray(s.threshold)[j]) * self.fault_scale[j]
+                fs = float(np.asarray(s.fault_signal)[j]) * self.fault_scale[j]
+                res = np.asarray(s.residual)
+                sfx = self._suffix[j]
+                if res.shape[0] == len(self.channels):
+                    values.append(("residual" + sfx, format_value(float(res[j]) * self.fault_scale[j])))
+                values += [("evaluation" + sfx, format_value(ev)), ("threshold" + sfx, format_value(th)),
+                           ("fault_estimate" + sfx, format_value(fs)),
+                           ("detected", format_value(bool(np.asarray(s.detected)[j]))),
+                           ("isolated", format_value(ch in isolated))]
+                # constant texts: the numbers are in `values`, and a message that changed with
+                # every sample would force a publication at every sample (see _book)
+                if level >= ERROR:
+                    msg = "fault detected" + (" and isolated" if ch in isolated else "")
+                elif level == WARN:
+                    msg = "evaluation above the warning level"
+                else:
+                    msg = "OK"
+            w = self._warn[j]
+            if w is not None and stamp <= w[0]:
+                level = max(level, WARN)
+                msg = w[1] if msg == "OK" or s is None else f"{msg}; {w[1]}"
+            elif w is not None:
+                self._warn[j] = None
+            out.append(StatusRecord(name, self.hardware_id, level, msg, values + counters))
+        return out
+
+
+def _isolated_names(step: Any, channels: Sequence[str]) -> list[str]:
+    iso = getattr(step, "isolated", None)
+    if iso is None:
+        return []
+    arr = np.asarray(iso)
+    if arr.dtype == bool and arr.shape == (len(channels),):
+        return [c for c, b in zip(channels, arr) if b]
+    names = []
+    for i in np.atleast_1d(arr).tolist():
+        if isinstance(i, str):
+            names.append(i)
+        elif isinstance(i, (int, np.integer)) and 0 <= int(i) < len(channels):
+            names.append(channels[int(i)])
+    return names

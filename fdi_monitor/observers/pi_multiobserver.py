@@ -1,0 +1,1100 @@
+"""Adaptive PI multiobserver for a decoupled multi-model with unknown inputs (SPEC B.1–B.8).
+
+Equations (seed 000 eq. 13 with known validities, eq. 32 with adaptive ones; SPEC B.2, B.7)::
+
+    ŷ_i(k)    = C_i x̂_i(k) + M f̂(k)
+    ŷ(k)      = Σ_i V_i(k) ŷ_i(k)
+    x̂_i(k+1) = A_i x̂_i(k) + B_i u(k) + D_i + E_i f̂(k) + K_Pi (y(k) − ŷ(k))
+    f̂(k+1)   = f̂(k) + K_I (y(k) − ŷ(k))
+
+Residual (SPEC B.8, implementable form): ``R(k) = y(k) − Σ_i V_i(k) C_i x̂_i(k)`` (→ M f in
+steady state).  ``fault_signal = M f̂`` (sensor units) when ``M`` is square, else ``f̂``.
+
+Validities ``V(k)`` come from one of three sources (``validity=``):
+
+``"given"``
+    passed by the caller with every sample (``step(u, y, validities=V)``; ``run_batch(U, Y, V)``);
+``"membership"``
+    the model's :class:`~fdi_monitor.multimodel.GaussianValidity` evaluated on ``[u(k), y(k)]``
+    (measured output; SPEC A.7);
+``"adaptive"``
+    eq. (31) as reconstructed in SPEC B.6, computed from the fault-compensated residuals of
+    the sub-observers, with every safeguard of B.6: output scale ``σ``, denominator guard
+    (hold the previous V̂ and count it), optional first-order low-pass of V̂, warm start.
+
+Implementations
+---------------
+:func:`reference_step` is a plain, readable transcription of eq. (32) with numpy products per
+local model.  It is the oracle the tests compare every fast path with.  The fast paths are numba
+kernels sharing one per-sample routine between streaming and batch use (so ``step`` in a loop
+and ``run_batch`` give the same numbers):
+
+* ``"decoupled"`` — when every ``A_i``, ``C_i``, ``E_i``, ``K_Pi``, ``K_I`` and ``M`` is square
+  diagonal (SPEC B.5 channel decoupling, eq. 33 "bank of observers"): per-channel scalar
+  recursions;
+* ``"general"`` — any heterogeneous, coupled, higher-order local models (padded blocks).
+
+``backend="auto"`` picks ``"decoupled"`` when the structure allows it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numba
+import numpy as np
+import yaml
+
+from fdi_monitor.multimodel import DecoupledMultiModel
+from fdi_monitor.observers import ObserverBatch, ObserverStep, register
+
+__all__ = ["PIGains", "AdaptiveValidityOptions", "PIMultiObserver", "reference_step",
+           "adaptive_validities_reference", "is_decoupled", "GAINS_FORMAT"]
+
+GAINS_FORMAT = "fdi_monitor/pi_gains"
+GAINS_FORMAT_VERSION = 1
+
+VALIDITY_MODES = ("given", "membership", "adaptive")
+ADAPTIVE_FORMS = ("exponential", "simple", "reinforced")
+WARM_STARTS = ("steady_state", "output", "zero")
+BACKENDS = ("auto", "decoupled", "general", "reference")
+
+
+# ----------------------------------------------------------------------------------------
+# Gains
+# ----------------------------------------------------------------------------------------
+@dataclass
+class PIGains:
+    """PI multiobserver gains ``K_Pi`` (n_i × p, one per local model) and ``K_I`` (l × p).
+
+    ``certificate`` is the plain-data form of the synthesis
+    :class:`~fdi_monitor.synthesis.certificate.Certificate` (or ``None`` for hand-set gains);
+    ``method`` says where the gains come from (``"h2"``, ``"decay"``, ``"published"`` ...).
+    """
+
+    K_P: list[np.ndarray]
+    K_I: np.ndarray
+    method: str = ""
+    certificate: dict | None = None
+    provenance: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not isinstance(self.K_P, (list, tuple)) or not self.K_P:
+            raise ValueError("`K_P`: expected a non-empty list of (n_i × p) matrices, one per local model")
+        self.K_P = [np.atleast_2d(np.asarray(k, dtype=float)) for k in self.K_P]
+        self.K_I = np.atleast_2d(np.asarray(self.K_I, dtype=float))
+        p = self.K_I.shape[1]
+        for i, k in enumerate(self.K_P):
+            if k.ndim != 2 or k.shape[1] != p:
+                raise ValueError(f"`K_P[{i}]`: shape {k.shape}, expected (n_{i}, {p}) to match K_I's {p} columns")
+        for name, arr in [("K_I", self.K_I)] + [(f"K_P[{i}]", k) for i, k in enumerate(self.K_P)]:
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"`{name}`: contains NaN or Inf")
+
+    def check(self, model: DecoupledMultiModel) -> None:
+        """Raise ``ValueError`` naming the gain whose shape does not fit ``model``."""
+        p, l = model.n_outputs, model.n_faults
+        if len(self.K_P) != model.n_models:
+            raise ValueError(f"`K_P`: {len(self.K_P)} matrices for a model with {model.n_models} local models")
+        for i, (k, lm) in enumerate(zip(self.K_P, model.models)):
+            if k.shape != (lm.n, p):
+                raise ValueError(f"`K_P[{i}]`: shape {k.shape}, expected ({lm.n}, {p}) for local model {i}")
+        if self.K_I.shape != (l, p):
+            raise ValueError(f"`K_I`: shape {self.K_I.shape}, expected ({l}, {p}) (faults × outputs)")
+
+    def to_dict(self) -> dict:
+        from fdi_monitor.multimodel import _plain
+
+        return {"format": GAINS_FORMAT, "format_version": GAINS_FORMAT_VERSION,
+                "method": self.method,
+                "K_P": [k.tolist() for k in self.K_P], "K_I": self.K_I.tolist(),
+                "certificate": _plain(self.certificate) if self.certificate is not None else None,
+                "provenance": _plain(self.provenance)}
+
+    def save(self, path: str | Path, header: str = "") -> None:
+        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
+        comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+        Path(path).write_text(comment + text)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "PIGains":
+        if not isinstance(d, Mapping):
+            raise ValueError("gains file: top level must be a mapping")
+        if d.get("format") != GAINS_FORMAT:
+            raise ValueError(f"`format` = {d.get('format')!r}: expected {GAINS_FORMAT!r}")
+        if d.get("format_version") != GAINS_FORMAT_VERSION:
+            raise ValueError(f"`format_version` = {d.get('format_version')!r}: this version reads "
+                             f"{GAINS_FORMAT_VERSION}")
+        for key in ("K_P", "K_I"):
+            if key not in d:
+                raise ValueError(f"`{key}` is missing")
+        return cls(K_P=list(d["K_P"]), K_I=d["K_I"], method=str(d.get("method") or ""),
+                   certificate=d.get("certificate"), provenance=dict(d.get("provenance") or {}))
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PIGains":
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML ({exc})") from None
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+    @classmethod
+    def diagonal(cls, kp: Sequence[Sequence[float]], ki: Sequence[float], **kw) -> "PIGains":
+        """Gains ``K_Pi = diag(kp[i])``, ``K_I = diag(ki)`` (the form of eq. 36)."""
+        return cls(K_P=[np.diag(np.asarray(k, dtype=float)) for k in kp],
+                   K_I=np.diag(np.asarray(ki, dtype=float)), **kw)
+
+
+# ----------------------------------------------------------------------------------------
+# Adaptive validity options
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AdaptiveValidityOptions:
+    """Parameters of the adaptive validities (SPEC B.6).
+
+    Parameters
+    ----------
+    sigma : array (p,)
+        Output scales σ_j: ``ρ_i = ‖diag(σ)⁻¹ r_i‖``.  Safeguard 1: σ must be large compared
+        with the residual of the correct model (SPEC D.1: ``30·[20, 5, 10]`` works on the
+        published models, ``[20, 5, 10]`` diverges).
+    form : {"exponential", "simple", "reinforced"}
+        ``"exponential"``: eq. (31) reconstructed,
+        ``V̂_i = Π_{j≠i}(1 − e^{−ρ_j²}) / Σ_l Π_{j≠l}(1 − e^{−ρ_j²})``;
+        ``"simple"``: eq. (30) normalised, ``(1 − ρ_i/Σρ)/(N − 1)``;
+        ``"reinforced"``: Ksouri-Lahmari's reinforced form of (30),
+        ``v'_i Π_{j≠i}(1 − v'_j)`` normalised.
+    denominator_floor : float
+        Safeguard 2: when the normalising denominator is below this, the previous V̂ is held
+        (and counted in the state's ``n_held``).
+    filter_tau : float
+        Optional first-order low-pass of V̂ with time constant ``filter_tau`` seconds
+        (``0`` = none): ``V̂ ← V̂_prev + λ (V̂_raw − V̂_prev)``, ``λ = 1 − exp(−T_s/τ)``.
+    compensate_fault : bool
+        Use the fault-compensated sub-observer residuals ``r_i = y − C_i x̂_i − M f̂`` (eq. 29,
+        default) or the uncompensated ``y − C_i x̂_i`` ("measured residual" of SPEC D.1).
+    """
+
+    sigma: np.ndarray
+    form: str = "exponential"
+    denominator_floor: float = 1e-12
+    filter_tau: float = 0.0
+    compensate_fault: bool = True
+
+    def __post_init__(self):
+        sigma = np.atleast_1d(np.asarray(self.sigma, dtype=float))
+        if sigma.ndim != 1 or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+            raise ValueError(f"`adaptive.sigma` = {self.sigma!r}: expected a vector of positive output scales")
+        object.__setattr__(self, "sigma", sigma)
+        if self.form not in ADAPTIVE_FORMS:
+            raise ValueError(f"`adaptive.form` = {self.form!r}: expected one of {ADAPTIVE_FORMS}")
+        if not (self.denominator_floor >= 0 and math.isfinite(self.denominator_floor)):
+            raise ValueError(f"`adaptive.denominator_floor` = {self.denominator_floor}: expected a number ≥ 0")
+        if not (self.filter_tau >= 0 and math.isfinite(self.filter_tau)):
+            raise ValueError(f"`adaptive.filter_tau` = {self.filter_tau}: expected a time constant ≥ 0 s")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None, p: int) -> "AdaptiveValidityOptions":
+        d = dict(d or {})
+        if "sigma" not in d:
+            raise ValueError("`adaptive.sigma` is missing: the output scales of SPEC B.6 (one per output) "
+                             "must be chosen for the model (large compared with the correct model's residual)")
+        unknown = set(d) - {"sigma", "form", "denominator_floor", "filter_tau", "compensate_fault"}
+        if unknown:
+            raise ValueError(f"`adaptive`: unknown keys {sorted(unknown)}")
+        sigma = np.atleast_1d(np.asarray(d.pop("sigma"), dtype=float))
+        if sigma.size == 1:
+            sigma = np.full(p, float(sigma[0]))
+        return cls(sigma=sigma, **d)
+
+    def to_dict(self) -> dict:
+        return {"sigma": self.sigma.tolist(), "form": self.form,
+                "denominator_floor": float(self.denominator_floor), "filter_tau": float(self.filter_tau),
+                "compensate_fault": bool(self.compensate_fault)}
+
+
+# ----------------------------------------------------------------------------------------
+# Reference implementation (oracle)
+# ----------------------------------------------------------------------------------------
+def adaptive_validities_reference(y: np.ndarray, local_outputs: Sequence[np.ndarray],
+                                  opts: AdaptiveValidityOptions, v_prev: np.ndarray,
+                                  sample_time: float) -> tuple[np.ndarray, bool]:
+    """Adaptive validities of SPEC B.6 from the sub-observer outputs ``ŷ_i`` (eq. 29).
+
+    Returns ``(V̂, held)``; ``held`` is True when the denominator guard kept ``v_prev``.
+    ``local_outputs`` must already include ``M f̂`` if the residual is fault-compensated.
+    """
+    N = len(local_outputs)
+    if N == 1:
+        return np.ones(1), False
+    rho2 = np.array([np.sum(((y - yi) / opts.sigma) ** 2) for yi in local_outputs])
+    if opts.form == "exponential":
+        q = -np.expm1(-rho2)                         # 1 − exp(−ρ_j²), accurate for small ρ
+        num = np.array([np.prod(np.delete(q, i)) for i in range(N)])
+        den = num.sum()
+    elif opts.form == "simple":
+        rho = np.sqrt(rho2)
+        den = rho.sum()
+        num = (den - rho) / (N - 1)                  # (1 − ρ_i/Σρ)/(N−1) · Σρ
+    else:  # reinforced
+        rho = np.sqrt(rho2)
+        s = rho.sum()
+        if s < opts.denominator_floor:
+            return v_prev.copy(), True
+        vs = (1.0 - rho / s) / (N - 1)
+        num = np.array([vs[i] * np.prod(1.0 - np.delete(vs, i)) for i in range(N)])
+        den = num.sum()
+    if not den >= opts.denominator_floor or den == 0.0:   # guard (also catches NaN)
+        return v_prev.copy(), True
+    raw = num / den
+    if opts.filter_tau > 0:
+        lam = 1.0 - math.exp(-sample_time / opts.filter_tau)
+        return v_prev + lam * (raw - v_prev), False
+    return raw, False
+
+
+def reference_step(model: DecoupledMultiModel, gains: PIGains, state: Mapping[str, Any],
+                   u: np.ndarray, y: np.ndarray, validity: str = "membership",
+                   adaptive: AdaptiveValidityOptions | None = None,
+                   validities: np.ndarray | None = None) -> tuple[ObserverStep, dict]:
+    """One sample of the PI multiobserver, eq. (32) / SPEC B.7, written plainly.
+
+    Parameters
+    ----------
+    state : mapping
+        ``{"x": [x̂_i (n_i,)], "f": f̂ (l,), "v_prev": V̂(k−1) (N,), "n_held": int, "k": int}``.
+    u, y : arrays (m,), (p,)
+        Input and measured output at sample k.
+    validity, adaptive, validities
+        Validity source (module docstring), adaptive options, and V(k) for ``"given"``.
+
+    Returns
+    -------
+    (ObserverStep, new_state)
+        Estimates at sample k and the state for sample k+1.
+    """
+    u = np.atleast_1d(np.asarray(u, dtype=float))
+    y = np.atleast_1d(np.asarray(y, dtype=float))
+    x = [np.asarray(xi, dtype=float) for xi in state["x"]]
+    f = np.asarray(state["f"], dtype=float)
+    v_prev = np.asarray(state["v_prev"], dtype=float)
+    n_held = int(state["n_held"])
+    M = model.M
+
+    Cx = [lm.C @ xi for lm, xi in zip(model.models, x)]      # C_i x̂_i
+    Mf = M @ f                                              # M f̂
+    if validity == "given":
+        V = np.asarray(validities, dtype=float)
+    elif validity == "membership":
+        V = model.validity.validities(u[None, :], y[None, :])[0]
+    elif validity == "adaptive":
+        local = [c + Mf for c in Cx] if adaptive.compensate_fault else Cx   # eq. (29)
+        V, held = adaptive_validities_reference(y, local, adaptive, v_prev, model.sample_time)
+        n_held += int(held)
+    else:
+        raise ValueError(f"`validity` = {validity!r}: expected one of {VALIDITY_MODES}")
+
+    y_hat = sum(V[i] * (Cx[i] + Mf) for i in range(model.n_models))
+    innovation = y - y_hat
+    residual = y - sum(V[i] * Cx[i] for i in range(model.n_models))      # SPEC B.8
+    fault_signal = Mf if M.shape[0] == M.shape[1] else f.copy()
+
+    x_next = [lm.A @ xi + lm.B @ u + lm.D + lm.E @ f + K @ innovation
+              for lm, xi, K in zip(model.models, x, gains.K_P)]
+    f_next = f + gains.K_I @ innovation
+
+    out = ObserverStep(x_hat=np.concatenate(x), y_hat=y_hat, f_hat=f.copy(), residual=residual,
+                       fault_signal=fault_signal, validities=np.array(V, dtype=float))
+    new_state = {"x": x_next, "f": f_next, "v_prev": np.array(V, dtype=float), "n_held": n_held,
+                 "k": int(state["k"]) + 1}
+    return out, new_state
+
+
+# ----------------------------------------------------------------------------------------
+# Structure
+# ----------------------------------------------------------------------------------------
+def _is_diag(a: np.ndarray) -> bool:
+    return a.ndim == 2 and a.shape[0] == a.shape[1] and np.count_nonzero(a - np.diag(np.diag(a))) == 0
+
+
+def is_decoupled(model: DecoupledMultiModel, gains: PIGains | None = None) -> bool:
+    """True when the per-channel decoupling of SPEC B.5 applies: every ``A_i``, ``C_i``,
+    ``E_i`` and ``M`` square diagonal of the output dimension (and the gains diagonal)."""
+    p = model.n_outputs
+    if model.n_faults != p or not _is_diag(model.M):
+        return False
+    for lm in model.models:
+        if lm.n != p or not (_is_diag(lm.A) and _is_diag(lm.C) and _is_diag(lm.E)):
+            return False
+    if gains is not None:
+        if not all(_is_diag(k) for k in gains.K_P) or not _is_diag(gains.K_I):
+            return False
+    return True
+
+
+# ----------------------------------------------------------------------------------------
+# numba kernels
+# ----------------------------------------------------------------------------------------
+# Integer header (``ip``) layout, shared by both kernels.
+_H_N, _H_P, _H_M, _H_L, _H_NMAX, _H_NTOT, _H_D, _H_MODE, _H_FORM, _H_COMP, _H_FILT, _H_SQM = range(12)
+_HEADER = 16
+_MODE = {"given": 0, "membership": 1, "adaptive": 2}
+_FORM = {"exponential": 0, "simple": 1, "reinforced": 2}
+
+
+@numba.njit(cache=True)
+def _validity_common(fp, o, ip, N, p, d):
+    """Views of the validity parameters stored after the dynamics in ``fp``."""
+    sigma = fp[o:o + p]
+    o += p
+    cent = fp[o:o + N * d].reshape((N, d))
+    o += N * d
+    zmin = fp[o:o + d]
+    o += d
+    zmax = fp[o:o + d]
+    o += d
+    floor = fp[o]
+    lam = fp[o + 1]
+    galpha = fp[o + 2]
+    return sigma, cent, zmin, zmax, floor, lam, galpha
+
+
+@numba.njit(cache=True)
+def _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, V):
+    """Normalised Chiu memberships (same arithmetic as GaussianValidity.validities)."""
+    base = _HEADER + 2 * N + 1
+    best = -np.inf
+    for i in range(N):
+        s = 0.0
+        for j in range(d):
+            is_y = ip[base + j]
+            idx = ip[base + d + j]
+            raw = y[idx] if is_y == 1 else u[idx]
+            z = (raw - zmin[j]) / (zmax[j] - zmin[j])
+            diff = z - cent[i, j]
+            s += diff * diff
+        V[i] = -galpha * s
+        if V[i] > best:
+            best = V[i]
+    tot = 0.0
+    for i in range(N):
+        V[i] = math.exp(V[i] - best)
+        tot += V[i]
+    for i in range(N):
+        V[i] = V[i] / tot
+
+
+@numba.njit(cache=True)
+def _adaptive(y, yl, sigma, form, floor, has_filt, lam, vprev, N, p, V):
+    """SPEC B.6 adaptive validities into V; returns 1 when the guard held v_prev."""
+    if N == 1:
+        V[0] = 1.0
+        return 0
+    rho2 = np.empty(N)
+    for i in range(N):
+        s = 0.0
+        for j in range(p):
+            t = (y[j] - yl[i, j]) / sigma[j]
+            s += t * t
+        rho2[i] = s
+    num = np.empty(N)
+    den = 0.0
+    if form == 0:
+        q = np.empty(N)
+        for i in range(N):
+            q[i] = -math.expm1(-rho2[i])
+        for i in range(N):
+            pr = 1.0
+            for j in range(N):
+                if j != i:
+                    pr *= q[j]
+            num[i] = pr
+            den += pr
+    elif form == 1:
+        for i in range(N):
+            den += math.sqrt(rho2[i])
+        for i in range(N):
+            num[i] = (den - math.sqrt(rho2[i])) / (N - 1)
+    else:
+        s = 0.0
+        for i in range(N):
+            s += math.sqrt(rho2[i])
+        if s < floor:
+            for i in range(N):
+                V[i] = vprev[i]
+            return 1
+        vs = np.empty(N)
+        for i in range(N):
+            vs[i] = (1.0 - math.sqrt(rho2[i]) / s) / (N - 1)
+        for i in range(N):
+            pr = vs[i]
+            for j in range(N):
+                if j != i:
+                    pr *= 1.0 - vs[j]
+            num[i] = pr
+            den += pr
+    if not den >= floor or den == 0.0:
+        for i in range(N):
+            V[i] = vprev[i]
+        return 1
+    for i in range(N):
+        raw = num[i] / den
+        V[i] = vprev[i] + lam * (raw - vprev[i]) if has_filt else raw
+    return 0
+
+
+@numba.njit(cache=True)
+def _unpack_general(fp, ip):
+    N = ip[_H_N]
+    p = ip[_H_P]
+    m = ip[_H_M]
+    l = ip[_H_L]
+    nm = ip[_H_NMAX]
+    o = 0
+    A = fp[o:o + N * nm * nm].reshape((N, nm, nm))
+    o += N * nm * nm
+    B = fp[o:o + N * nm * m].reshape((N, nm, m))
+    o += N * nm * m
+    C = fp[o:o + N * p * nm].reshape((N, p, nm))
+    o += N * p * nm
+    D = fp[o:o + N * nm].reshape((N, nm))
+    o += N * nm
+    E = fp[o:o + N * nm * l].reshape((N, nm, l))
+    o += N * nm * l
+    KP = fp[o:o + N * nm * p].reshape((N, nm, p))
+    o += N * nm * p
+    KI = fp[o:o + l * p].reshape((l, p))
+    o += l * p
+    Mm = fp[o:o + p * l].reshape((p, l))
+    o += p * l
+    return A, B, C, D, E, KP, KI, Mm, o
+
+
+@numba.njit(cache=True)
+def _sample_general(fp, ip, st, u, y, vg, xo, yo, fo, ro, so, vo):
+    """One sample of eq. (32), general local models.  Writes the outputs and updates ``st``."""
+    N = ip[_H_N]
+    p = ip[_H_P]
+    m = ip[_H_M]
+    l = ip[_H_L]
+    ntot = ip[_H_NTOT]
+    d = ip[_H_D]
+    mode = ip[_H_MODE]
+    A, B, C, D, E, KP, KI, Mm, o = _unpack_general(fp, ip)
+    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_common(fp, o, ip, N, p, d)
+    dims = ip[_HEADER:_HEADER + N]
+    offs = ip[_HEADER + N:_HEADER + 2 * N + 1]
+    x = st[0:ntot]
+    f = st[ntot:ntot + l]
+    vprev = st[ntot + l:ntot + l + N]
+    # C_i x̂_i and M f̂
+    yl = np.empty((N, p))
+    for i in range(N):
+        oi = offs[i]
+        for j in range(p):
+            s = 0.0
+            for a in range(dims[i]):
+                s += C[i, j, a] * x[oi + a]
+            yl[i, j] = s
+    mf = np.empty(p)
+    for j in range(p):
+        s = 0.0
+        for a in range(l):
+            s += Mm[j, a] * f[a]
+        mf[j] = s
+    # validities
+    if mode == 0:
+        for i in range(N):
+            vo[i] = vg[i]
+    elif mode == 1:
+        _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, vo)
+    else:
+        if ip[_H_COMP] == 1:
+            ylc = np.empty((N, p))
+            for i in range(N):
+                for j in range(p):
+                    ylc[i, j] = yl[i, j] + mf[j]
+        else:
+            ylc = yl
+        st[ntot + l + N] += _adaptive(y, ylc, sigma, ip[_H_FORM], floor, ip[_H_FILT] == 1, lam,
+                                      vprev, N, p, vo)
+    # outputs at sample k
+    innov = np.empty(p)
+    for j in range(p):
+        yh = 0.0
+        rs = 0.0
+        for i in range(N):
+            yh += vo[i] * (yl[i, j] + mf[j])
+            rs += vo[i] * yl[i, j]
+        yo[j] = yh
+        innov[j] = y[j] - yh
+        ro[j] = y[j] - rs
+    if ip[_H_SQM] == 1:
+        for j in range(p):
+            so[j] = mf[j]
+    else:
+        for a in range(l):
+            so[a] = f[a]
+    for a in range(ntot):
+        xo[a] = x[a]
+    for a in range(l):
+        fo[a] = f[a]
+    # update x̂ and f̂ (in place: compute new local state block by block)
+    xn = np.empty(ip[_H_NMAX])
+    for i in range(N):
+        oi = offs[i]
+        for a in range(dims[i]):
+            s = D[i, a]
+            for b in range(dims[i]):
+                s += A[i, a, b] * x[oi + b]
+            for b in range(m):
+                s += B[i, a, b] * u[b]
+            for b in range(l):
+                s += E[i, a, b] * f[b]
+            for j in range(p):
+                s += KP[i, a, j] * innov[j]
+            xn[a] = s
+        for a in range(dims[i]):
+            x[oi + a] = xn[a]
+    for a in range(l):
+        s = f[a]
+        for j in range(p):
+            s += KI[a, j] * innov[j]
+        f[a] = s
+    for i in range(N):
+        vprev[i] = vo[i]
+    st[ntot + l + N + 1] += 1.0
+
+
+@numba.njit(cache=True)
+def _unpack_diag(fp, ip):
+    N = ip[_H_N]
+    p = ip[_H_P]
+    m = ip[_H_M]
+    o = 0
+    a = fp[o:o + N * p].reshape((N, p))
+    o += N * p
+    b = fp[o:o + N * p * m].reshape((N, p, m))
+    o += N * p * m
+    c = fp[o:o + N * p].reshape((N, p))
+    o += N * p
+    dd = fp[o:o + N * p].reshape((N, p))
+    o += N * p
+    e = fp[o:o + N * p].reshape((N, p))
+    o += N * p
+    kp = fp[o:o + N * p].reshape((N, p))
+    o += N * p
+    ki = fp[o:o + p]
+    o += p
+    mm = fp[o:o + p]
+    o += p
+    return a, b, c, dd, e, kp, ki, mm, o
+
+
+@numba.njit(cache=True)
+def _sample_diag(fp, ip, st, u, y, vg, xo, yo, fo, ro, so, vo):
+    """One sample of eq. (32) for channel-decoupled models (SPEC B.5, eq. 33): every
+    matrix is diagonal, so each output channel is a scalar recursion per local model."""
+    N = ip[_H_N]
+    p = ip[_H_P]
+    m = ip[_H_M]
+    d = ip[_H_D]
+    mode = ip[_H_MODE]
+    ntot = N * p
+    a, b, c, dd, e, kp, ki, mm, o = _unpack_diag(fp, ip)
+    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_common(fp, o, ip, N, p, d)
+    x = st[0:ntot]
+    f = st[ntot:ntot + p]
+    vprev = st[ntot + p:ntot + p + N]
+    yl = np.empty((N, p))
+    for i in range(N):
+        for j in range(p):
+            yl[i, j] = c[i, j] * x[i * p + j]
+    mf = np.empty(p)
+    for j in range(p):
+        mf[j] = mm[j] * f[j]
+    if mode == 0:
+        for i in range(N):
+            vo[i] = vg[i]
+    elif mode == 1:
+        _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, vo)
+    else:
+        if ip[_H_COMP] == 1:
+            ylc = np.empty((N, p))
+            for i in range(N):
+                for j in range(p):
+                    ylc[i, j] = yl[i, j] + mf[j]
+        else:
+            ylc = yl
+        st[ntot + p + N] += _adaptive(y, ylc, sigma, ip[_H_FORM], floor, ip[_H_FILT] == 1, lam,
+                                      vprev, N, p, vo)
+    innov = np.empty(p)
+    for j in range(p):
+        yh = 0.0
+        rs = 0.0
+        for i in range(N):
+            yh += vo[i] * (yl[i, j] + mf[j])
+            rs += vo[i] * yl[i, j]
+        yo[j] = yh
+        innov[j] = y[j] - yh
+        ro[j] = y[j] - rs
+        so[j] = mf[j]
+        fo[j] = f[j]
+    for q in range(ntot):
+        xo[q] = x[q]
+    for i in range(N):
+        for j in range(p):
+            q = i * p + j
+            s = dd[i, j] + a[i, j] * x[q]
+            for r in range(m):
+                s += b[i, j, r] * u[r]
+            s += e[i, j] * f[j] + kp[i, j] * innov[j]
+            x[q] = s
+    for j in range(p):
+        f[j] = f[j] + ki[j] * innov[j]
+    for i in range(N):
+        vprev[i] = vo[i]
+    st[ntot + p + N + 1] += 1.0
+
+
+@numba.njit(cache=True)
+def _buf_offsets(ip):
+    ntot = ip[_H_NTOT]
+    p = ip[_H_P]
+    l = ip[_H_L]
+    ls = p if ip[_H_SQM] == 1 else l
+    o1 = ntot
+    o2 = o1 + p
+    o3 = o2 + l
+    o4 = o3 + p
+    o5 = o4 + ls
+    return o1, o2, o3, o4, o5, o5 + ip[_H_N]
+
+
+# Streaming and batch kernels call the same per-sample routine, so `step` in a loop and
+# `run_batch` perform identical arithmetic.  (Written out per structure rather than built by
+# a factory so that numba can cache them on disk.)
+@numba.njit(cache=True)
+def _step_general(fp, ip, st, u, y, vg, buf):
+    o1, o2, o3, o4, o5, o6 = _buf_offsets(ip)
+    _sample_general(fp, ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3], buf[o3:o4],
+                    buf[o4:o5], buf[o5:o6])
+
+
+@numba.njit(cache=True)
+def _batch_general(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV):
+    nv = VG.shape[0]
+    for k in range(U.shape[0]):
+        _sample_general(fp, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k])
+
+
+@numba.njit(cache=True)
+def _step_diag(fp, ip, st, u, y, vg, buf):
+    o1, o2, o3, o4, o5, o6 = _buf_offsets(ip)
+    _sample_diag(fp, ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3], buf[o3:o4],
+                 buf[o4:o5], buf[o5:o6])
+
+
+@numba.njit(cache=True)
+def _batch_diag(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV):
+    nv = VG.shape[0]
+    for k in range(U.shape[0]):
+        _sample_diag(fp, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k])
+
+
+# ----------------------------------------------------------------------------------------
+# The observer
+# ----------------------------------------------------------------------------------------
+class PIMultiObserver:
+    """Adaptive PI multiobserver (SPEC B.2, B.7) with the streaming protocol of CONTRACTS.md.
+
+    Parameters
+    ----------
+    model : DecoupledMultiModel
+        Local models ``(A_i, B_i, C_i, D_i, E_i)``, ``M``, sample time and (optionally) the
+        membership validity function.
+    gains : PIGains
+        ``K_Pi`` and ``K_I`` (e.g. from :func:`fdi_monitor.synthesis.pi_lmi.design_h2`).
+    validity : {"membership", "adaptive", "given"} or None
+        Validity source; ``None`` → ``"membership"`` if the model has a validity function,
+        else ``"adaptive"``.
+    adaptive : AdaptiveValidityOptions or mapping, optional
+        Required for ``validity="adaptive"`` (at least ``sigma``).
+    warm_start : {"steady_state", "output", "zero"}
+        How :meth:`reset` initialises x̂ from the first sample (SPEC B.6 safeguard 3):
+        each local model's equilibrium for ``u0``; that equilibrium shifted so that
+        ``C_i x̂_i = y0`` (least squares); or zero.  ``f̂(0) = 0`` in every case.
+    initial_validities : array (N,), optional
+        V̂(0) (held value of the guard and start of the low-pass); default: memberships at the
+        first sample if the model has them, else the adaptive validities at the first sample,
+        else uniform.
+    backend : {"auto", "decoupled", "general", "reference"}
+        Implementation (module docstring).  ``"reference"`` runs :func:`reference_step`.
+    fault_names : sequence of str, optional
+        Names of the fault channels (default: the output names when ``M`` is square).
+    """
+
+    kind = "pi_multiobserver"
+
+    def __init__(self, model: DecoupledMultiModel, gains: PIGains, validity: str | None = None,
+                 adaptive: AdaptiveValidityOptions | Mapping | None = None,
+                 warm_start: str = "steady_state", initial_validities: Sequence[float] | None = None,
+                 backend: str = "auto", fault_names: Sequence[str] | None = None):
+        if not isinstance(model, DecoupledMultiModel):
+            raise TypeError(f"`model`: expected a DecoupledMultiModel, got {type(model).__name__}")
+        if not isinstance(gains, PIGains):
+            raise TypeError(f"`gains`: expected PIGains, got {type(gains).__name__}")
+        gains.check(model)
+        if validity is None:
+            validity = "membership" if model.validity is not None else "adaptive"
+        if validity not in VALIDITY_MODES:
+            raise ValueError(f"`validity` = {validity!r}: expected one of {VALIDITY_MODES}")
+        if validity == "membership" and model.validity is None:
+            raise ValueError("`validity` = 'membership': the model has no validity function; "
+                             "use 'adaptive' or 'given'")
+        if validity == "adaptive":
+            if adaptive is None:
+                raise ValueError("`adaptive`: options (at least `sigma`) are required for validity='adaptive'")
+            if isinstance(adaptive, Mapping):
+                adaptive = AdaptiveValidityOptions.from_dict(adaptive, model.n_outputs)
+            if not isinstance(adaptive, AdaptiveValidityOptions):
+                raise TypeError(f"`adaptive`: expected AdaptiveValidityOptions or a mapping, "
+                                f"got {type(adaptive).__name__}")
+            if adaptive.sigma.size != model.n_outputs:
+                raise ValueError(f"`adaptive.sigma`: {adaptive.sigma.size} scales, expected {model.n_outputs} "
+                                 f"(one per output)")
+        elif isinstance(adaptive, Mapping):
+            adaptive = AdaptiveValidityOptions.from_dict(adaptive, model.n_outputs)
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"`warm_start` = {warm_start!r}: expected one of {WARM_STARTS}")
+        if backend not in BACKENDS:
+            raise ValueError(f"`backend` = {backend!r}: expected one of {BACKENDS}")
+        decoupled = is_decoupled(model, gains)
+        if backend == "auto":
+            backend = "decoupled" if decoupled else "general"
+        if backend == "decoupled" and not decoupled:
+            raise ValueError("`backend` = 'decoupled': the model/gains are not channel-diagonal "
+                             "(A_i, C_i, E_i, M, K_Pi, K_I must be square diagonal); use 'general'")
+        self.model = model
+        self.gains = gains
+        self.validity = validity
+        self.adaptive = adaptive
+        self.warm_start = warm_start
+        self.backend = backend
+        N, p, l = model.n_models, model.n_outputs, model.n_faults
+        self._square_m = model.M.shape[0] == model.M.shape[1]
+        if fault_names is None:
+            fault_names = model.output_names if self._square_m else tuple(f"f{j}" for j in range(l))
+        if len(fault_names) != l:
+            raise ValueError(f"`fault_names`: {len(fault_names)} names, expected {l}")
+        self.output_names = tuple(model.output_names)
+        self.fault_names = tuple(fault_names)
+        self.sample_time = float(model.sample_time)
+        self._dims = model.state_dims
+        self._offsets = np.concatenate([[0], np.cumsum(self._dims)]).astype(int)
+        self._n = int(self._offsets[-1])
+        self._ls = p if self._square_m else l            # length of fault_signal
+        if initial_validities is not None:
+            v0 = np.asarray(initial_validities, dtype=float).reshape(-1)
+            if v0.size != N or np.any(v0 < 0) or not np.isclose(v0.sum(), 1.0):
+                raise ValueError(f"`initial_validities`: expected {N} non-negative numbers summing to 1")
+            self._v0 = v0
+        else:
+            self._v0 = None
+        self._fp, self._ip = self._pack()
+        if backend == "decoupled":
+            self._kstep, self._kbatch = _step_diag, _batch_diag
+        else:
+            self._kstep, self._kbatch = _step_general, _batch_general
+        self._buflen = self._n + 2 * p + l + self._ls + N
+        self._sl = self._slices()
+        self._vg_dummy = np.full(N, 1.0 / N)
+        self._st = np.zeros(self._n + l + N + 2)
+        self.reset()
+
+    # -- packing for the kernels -----------------------------------------------------------
+    def _pack(self) -> tuple[np.ndarray, np.ndarray]:
+        model, gains = self.model, self.gains
+        N, p, m, l = model.n_models, model.n_outputs, model.n_inputs, model.n_faults
+        val = model.validity
+        d = len(val.signals) if val is not None else 0
+        ad = self.adaptive
+        nmax = max(self._dims)
+        ip = np.zeros(_HEADER + 2 * N + 1 + 2 * d, dtype=np.int64)
+        ip[[_H_N, _H_P, _H_M, _H_L, _H_NMAX, _H_NTOT, _H_D]] = [N, p, m, l, nmax, self._n, d]
+        ip[_H_MODE] = _MODE[self.validity]
+        ip[_H_FORM] = _FORM[ad.form] if ad is not None else 0
+        ip[_H_COMP] = int(ad.compensate_fault) if ad is not None else 1
+        ip[_H_FILT] = int(ad is not None and ad.filter_tau > 0)
+        ip[_H_SQM] = int(self._square_m)
+        ip[_HEADER:_HEADER + N] = self._dims
+        ip[_HEADER + N:_HEADER + 2 * N + 1] = self._offsets
+        if val is not None:
+            is_y, idx = val.signal_index()
+            ip[_HEADER + 2 * N + 1:_HEADER + 2 * N + 1 + d] = is_y.astype(int)
+            ip[_HEADER + 2 * N + 1 + d:] = idx
+        if self.backend == "decoupled":
+            dyn = [np.array([np.diag(lm.A) for lm in model.models]),
+                   np.array([lm.B for lm in model.models]),
+                   np.array([np.diag(lm.C) for lm in model.models]),
+                   np.array([lm.D for lm in model.models]),
+                   np.array([np.diag(lm.E) for lm in model.models]),
+                   np.array([np.diag(k) for k in gains.K_P]),
+                   np.diag(gains.K_I), np.diag(model.M)]
+        else:
+            def pad(mats, rows, cols):
+                out = np.zeros((N, rows, cols))
+                for i, a in enumerate(mats):
+                    out[i, :a.shape[0], :a.shape[1]] = a
+                return out
+            dyn = [pad([lm.A for lm in model.models], nmax, nmax),
+                   pad([lm.B for lm in model.models], nmax, m),
+                   pad([lm.C for lm in model.models], p, nmax),
+                   pad([lm.D[:, None] for lm in model.models], nmax, 1)[:, :, 0],
+                   pad([lm.E for lm in model.models], nmax, l),
+                   pad(gains.K_P, nmax, p), gains.K_I, model.M]
+        sigma = ad.sigma if ad is not None else np.ones(p)
+        lam = 1.0 - math.exp(-self.model.sample_time / ad.filter_tau) if (ad is not None and ad.filter_tau > 0) else 1.0
+        floor = ad.denominator_floor if ad is not None else 0.0
+        if val is not None:
+            vparts = [val.centres, val.z_min, val.z_max]
+            galpha = val.alpha
+        else:
+            vparts = []
+            galpha = 0.0
+        fp = np.concatenate([np.ravel(a) for a in dyn] + [sigma] + [np.ravel(a) for a in vparts]
+                            + [np.array([floor, lam, galpha])])
+        return np.ascontiguousarray(fp, dtype=float), ip
+
+    def _slices(self):
+        p, l, N = self.model.n_outputs, self.model.n_faults, self.model.n_models
+        o1 = self._n
+        o2 = o1 + p
+        o3 = o2 + l
+        o4 = o3 + p
+        o5 = o4 + self._ls
+        return (slice(0, o1), slice(o1, o2), slice(o2, o3), slice(o3, o4), slice(o4, o5),
+                slice(o5, o5 + N))
+
+    # -- protocol -----------------------------------------------------------------------
+    @property
+    def n_models(self) -> int:
+        return self.model.n_models
+
+    @property
+    def structure(self) -> str:
+        """``"decoupled"`` when SPEC B.5's channel decoupling applies, else ``"general"``."""
+        return "decoupled" if is_decoupled(self.model, self.gains) else "general"
+
+    def reset(self, u0: np.ndarray | None = None, y0: np.ndarray | None = None) -> None:
+        """Restart; with ``u0`` (and ``y0``) warm-start x̂ and V̂ from the first sample
+        (SPEC B.6 safeguard 3).  Without arguments x̂ = 0, f̂ = 0, V̂ uniform."""
+        model = self.model
+        N, l = model.n_models, model.n_faults
+        xs = [np.zeros(n) for n in self._dims]
+        if u0 is not None:
+            u0 = self._vec(u0, model.n_inputs, "u0")
+            y0 = self._vec(y0, model.n_outputs, "y0") if y0 is not None else None
+            if self.warm_start in ("steady_state", "output"):
+                for i, lm in enumerate(model.models):
+                    try:
+                        xs[i] = lm.steady_state(u0)
+                    except np.linalg.LinAlgError:
+                        raise ValueError(f"warm start: local model {i} has an eigenvalue at 1 "
+                                         f"(no equilibrium); use warm_start='output' or 'zero'") from None
+                    if self.warm_start == "output" and y0 is not None:
+                        xs[i] = xs[i] + np.linalg.pinv(lm.C) @ (y0 - lm.C @ xs[i])
+        f = np.zeros(l)
+        v = np.full(N, 1.0 / N)
+        if self._v0 is not None:
+            v = self._v0.copy()
+        elif u0 is not None and y0 is not None:
+            if model.validity is not None:
+                v = model.validity.validities(u0[None, :], y0[None, :])[0]
+            elif self.adaptive is not None:
+                local = [lm.C @ x for lm, x in zip(model.models, xs)]
+                a0 = AdaptiveValidityOptions(self.adaptive.sigma, self.adaptive.form,
+                                             self.adaptive.denominator_floor, 0.0)
+                v, _ = adaptive_validities_reference(y0, local, a0, v, model.sample_time)
+        self._st[:] = 0.0
+        self._st[:self._n] = np.concatenate(xs) if xs else []
+        self._st[self._n:self._n + l] = f
+        self._st[self._n + l:self._n + l + N] = v
+
+    @staticmethod
+    def _vec(v, size: int, name: str) -> np.ndarray:
+        if type(v) is np.ndarray and v.dtype == np.float64 and v.ndim == 1 and v.shape[0] == size \
+                and v.flags.c_contiguous:
+            return v
+        arr = np.ascontiguousarray(np.asarray(v, dtype=float).reshape(-1))
+        if arr.shape[0] != size:
+            raise ValueError(f"`{name}`: {arr.shape[0]} values, expected {size}")
+        return arr
+
+    def step(self, u: np.ndarray, y: np.ndarray, validities: np.ndarray | None = None) -> ObserverStep:
+        """Process sample k: ``u`` (m,), ``y`` (p,) [, V(k) for validity='given'].  Returns the
+        estimates at k; the internal state advances to k+1."""
+        m = self.model
+        u = self._vec(u, m.n_inputs, "u")
+        y = self._vec(y, m.n_outputs, "y")
+        if self.validity == "given":
+            if validities is None:
+                raise ValueError("`validities`: required with validity='given'")
+            vg = self._vec(validities, m.n_models, "validities")
+        else:
+            vg = self._vg_dummy
+        if self.backend == "reference":
+            return self._reference(u, y, vg)
+        buf = np.empty(self._buflen)
+        self._kstep(self._fp, self._ip, self._st, u, y, vg, buf)
+        s = self._sl
+        return ObserverStep(buf[s[0]], buf[s[1]], buf[s[2]], buf[s[3]], buf[s[4]], buf[s[5]])
+
+    def _reference(self, u, y, vg) -> ObserverStep:
+        st = self._unpack_state()
+        out, new = reference_step(self.model, self.gains, st, u, y, self.validity, self.adaptive, vg)
+        self._pack_state(new)
+        return out
+
+    def _unpack_state(self) -> dict:
+        n, l, N = self._n, self.model.n_faults, self.model.n_models
+        st = self._st
+        return {"x": [st[self._offsets[i]:self._offsets[i + 1]].copy() for i in range(N)],
+                "f": st[n:n + l].copy(), "v_prev": st[n + l:n + l + N].copy(),
+                "n_held": int(st[n + l + N]), "k": int(st[n + l + N + 1])}
+
+    def _pack_state(self, s: Mapping[str, Any]) -> None:
+        n, l, N = self._n, self.model.n_faults, self.model.n_models
+        self._st[:n] = np.concatenate([np.asarray(x, dtype=float) for x in s["x"]])
+        self._st[n:n + l] = s["f"]
+        self._st[n + l:n + l + N] = s["v_prev"]
+        self._st[n + l + N] = s["n_held"]
+        self._st[n + l + N + 1] = s["k"]
+
+    def run_batch(self, U: np.ndarray, Y: np.ndarray, V: np.ndarray | None = None) -> ObserverBatch:
+        """Process a whole record: ``U`` (K, m), ``Y`` (K, p) [, ``V`` (K, N) for 'given'].
+        Same numbers as calling :meth:`step` K times (and the state ends at K)."""
+        model = self.model
+        U = np.ascontiguousarray(np.asarray(U, dtype=float))
+        Y = np.ascontiguousarray(np.asarray(Y, dtype=float))
+        if U.ndim == 1:
+            U = U.reshape(-1, 1) if model.n_inputs == 1 else U.reshape(1, -1)
+        if Y.ndim != 2 or Y.shape[1] != model.n_outputs:
+            raise ValueError(f"`Y`: shape {Y.shape}, expected (K, {model.n_outputs})")
+        K = Y.shape[0]
+        if U.shape != (K, model.n_inputs):
+            raise ValueError(f"`U`: shape {U.shape}, expected ({K}, {model.n_inputs})")
+        N = model.n_models
+        if self.validity == "given":
+            if V is None:
+                raise ValueError("`V`: required with validity='given'")
+            VG = np.ascontiguousarray(np.asarray(V, dtype=float))
+            if VG.shape != (K, N):
+                raise ValueError(f"`V`: shape {VG.shape}, expected ({K}, {N})")
+        else:
+            VG = self._vg_dummy.reshape(1, N) if self.backend != "reference" else None
+        if self.backend == "reference":
+            steps = [self._reference(U[k], Y[k], VG[k] if self.validity == "given" else None)
+                     for k in range(K)]
+            if not steps:
+                return self._empty_batch()
+            return ObserverBatch.from_steps(steps)
+        X = np.empty((K, self._n))
+        YH = np.empty((K, model.n_outputs))
+        FH = np.empty((K, model.n_faults))
+        R = np.empty((K, model.n_outputs))
+        S = np.empty((K, self._ls))
+        VV = np.empty((K, N))
+        self._kbatch(self._fp, self._ip, self._st, U, Y, VG, X, YH, FH, R, S, VV)
+        return ObserverBatch(X, YH, FH, R, S, VV)
+
+    def _empty_batch(self) -> ObserverBatch:
+        m = self.model
+        return ObserverBatch(np.zeros((0, self._n)), np.zeros((0, m.n_outputs)), np.zeros((0, m.n_faults)),
+                             np.zeros((0, m.n_outputs)), np.zeros((0, self._ls)), np.zeros((0, m.n_models)))
+
+    # -- state --------------------------------------------------------------------------
+    @property
+    def n_held(self) -> int:
+        """How many samples the adaptive-validity guard held V̂ (SPEC B.6 safeguard 2)."""
+        return int(self._st[self._n + self.model.n_faults + self.model.n_models])
+
+    def get_state(self) -> dict:
+        """Plain-data state: x̂(k), f̂(k), V̂(k−1), guard counter and sample count."""
+        s = self._unpack_state()
+        return {"kind": self.kind, "x_hat": np.concatenate(s["x"]).tolist(), "f_hat": s["f"].tolist(),
+                "validities": s["v_prev"].tolist(), "n_held": s["n_held"], "k": s["k"]}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore a state from :meth:`get_state` (checks every length)."""
+        n, l, N = self._n, self.model.n_faults, self.model.n_models
+        for key, size in (("x_hat", n), ("f_hat", l), ("validities", N)):
+            if key not in state:
+                raise ValueError(f"state: `{key}` is missing")
+            if len(state[key]) != size:
+                raise ValueError(f"state: `{key}` has {len(state[key])} values, expected {size}")
+        x = np.asarray(state["x_hat"], dtype=float)
+        self._st[:n] = x
+        self._st[n:n + l] = np.asarray(state["f_hat"], dtype=float)
+        self._st[n + l:n + l + N] = np.asarray(state["validities"], dtype=float)
+        self._st[n + l + N] = float(state.get("n_held", 0))
+        self._st[n + l + N + 1] = float(state.get("k", 0))
+
+    # -- construction from files ------------------------------------------------------------
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], base_dir: str | Path = ".") -> "PIMultiObserver":
+        """Build from ``{kind: pi_multiobserver, model: FILE, gains: FILE|{K_P, K_I}, validity,
+        adaptive: {sigma, form, denominator_floor, filter_tau, compensate_fault}, warm_start,
+        initial_validities, backend, fault_names}``; paths relative to ``base_dir``."""
+        base_dir = Path(base_dir)
+        cfg = dict(cfg)
+        known = {"kind", "model", "gains", "validity", "adaptive", "warm_start", "initial_validities",
+                 "backend", "fault_names"}
+        unknown = set(cfg) - known
+        if unknown:
+            raise ValueError(f"observer config: unknown keys {sorted(unknown)} (expected {sorted(known)})")
+        if cfg.get("kind", cls.kind) != cls.kind:
+            raise ValueError(f"observer config: `kind` = {cfg['kind']!r}, expected {cls.kind!r}")
+        for key in ("model", "gains"):
+            if key not in cfg:
+                raise ValueError(f"observer config: `{key}` is missing")
+        model = cfg["model"]
+        if isinstance(model, (str, Path)):
+            model = DecoupledMultiModel.load(_resolve(model, base_dir))
+        elif isinstance(model, Mapping):
+            model = DecoupledMultiModel.from_dict(model)
+        gains = cfg["gains"]
+        if isinstance(gains, (str, Path)):
+            gains = PIGains.load(_resolve(gains, base_dir))
+        elif isinstance(gains, Mapping):
+            gains = PIGains.from_dict({"format": GAINS_FORMAT, "format_version": GAINS_FORMAT_VERSION,
+                                       **gains})
+        return cls(model, gains, validity=cfg.get("validity"), adaptive=cfg.get("adaptive"),
+                   warm_start=cfg.get("warm_start", "steady_state"),
+                   initial_validities=cfg.get("initial_validities"),
+                   backend=cfg.get("backend", "auto"), fault_names=cfg.get("fault_names"))
+
+
+def _resolve(path: str | Path, base_dir: Path) -> Path:
+    p = Path(path)
+    if not p.is_absolute():
+        p = base_dir / p
+    if not p.is_file():
+        # shipped presets may be named without a directory
+        from fdi_monitor.resources import config_path
+
+        try:
+            return config_path(Path(path).name)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{p}: file not found (relative paths are relative to {base_dir})") from None
+    return p
+
+
+register(PIMultiObserver.kind, PIMultiObserver)

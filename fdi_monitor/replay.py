@@ -1,0 +1,238 @@
+"""Offline deterministic replay: a recorded bag → the observer core → an output bag.
+
+``fdi-monitor replay BAG --plant dfim [--config MONITOR] [--params-file FILE] --out OUT``
+
+The bag is read directly (:class:`fdi_monitor.bag.BagReader`, no middleware), its input
+messages are decoded, paired and checked exactly as the live observer node does
+(:class:`fdi_monitor.nodes.observer_node.ObserverApp`), and the accepted samples go through
+the monitor's *batch* path (``FaultMonitor.run_batch`` between re-initialisations,
+:meth:`fdi_monitor.nodes.observer_core.ObserverCore.process_batch`).  The output bag holds the
+same topics the live node publishes (output estimate, residual, fault estimate, evaluation,
+``/diagnostics``), each message logged at its header stamp, so the same input gives the same
+output bag, and a live run and its replay agree sample for sample (test_replay.py).
+
+Messages are processed in the bag's log-time order, which is the order the recorder
+received them; pairing by stamp makes the result independent of the interleaving of the
+measurement and input topics anyway.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from fdi_monitor.nodes import diagnostics as dg
+from fdi_monitor.nodes.observer_node import (ObserverApp, ObserverConfig, PARAMETERS,
+                                             preset_parameters)
+
+__all__ = ["ReplayResult", "replay_bag", "observer_params", "decode"]
+
+
+def decode(type_name: str, data: bytes) -> Any:
+    """CDR bytes → the DDS backend's message object (raises on malformed bytes)."""
+    from fdi_monitor.runtime.dds_msgs import get_message_class
+
+    return get_message_class(type_name).deserialize(bytes(data))
+
+
+def observer_params(preset: str, params_file: str | Path | None = None,
+                    node_name: str | None = None, overrides: dict | None = None) -> dict:
+    """Parameter set of an observer preset, updated from a ROS 2 parameters file (the entry
+    for ``node_name``, default ``<preset>_observer``, or ``/**``) and then ``overrides``."""
+    params = preset_parameters(preset)
+    if params_file is not None:
+        from fdi_monitor.runtime.rosargs import flatten_parameters, load_params_file, node_pattern_matches
+
+        fq = "/" + (node_name or f"{preset}_observer")
+        for key, values in load_params_file(params_file):
+            if node_pattern_matches(key, fq):
+                flat = flatten_parameters(values) if isinstance(values, dict) else {}
+                params.update({k: v for k, v in flat.items() if k in PARAMETERS})
+    params.update(overrides or {})
+    return params
+
+
+@dataclass
+class ReplayResult:
+    """What a replay computed (arrays over the *accepted* samples unless noted)."""
+
+    t_ns: np.ndarray                      # (K,) stamps of accepted samples
+    outputs: dict[str, np.ndarray]        # estimate / residual / fault / evaluation, (K, ≤3)
+    detected: np.ndarray                  # (K, l) bool
+    level: np.ndarray                     # (K, l) int
+    threshold: np.ndarray                 # (K, l) topic units
+    diagnostics: list[tuple[int, list[dg.StatusRecord]]]   # (stamp_ns, statuses) as published
+    counts: dict[str, int]                # InputGuard counters
+    channels: tuple[str, ...]
+    out_path: Path | None = None
+    topics: dict[str, str] = field(default_factory=dict)   # output key → topic
+
+
+def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str = "dfim",
+               params: dict | None = None, params_file: str | Path | None = None,
+               monitor_file: str | Path | None = None, monitor: Any = None,
+               node_name: str | None = None, compression: str = "zstd") -> ReplayResult:
+    """Replay ``bag`` through the observer core; write ``out`` (a bag directory) if given.
+
+    Parameters
+    ----------
+    bag : path
+        Recorded bag (directory or ``.mcap``) with the observer's input topics.
+    out : path, optional
+        Output bag directory (must not exist or be empty).
+    preset : {"dfim", "satellite"}
+        Observer preset (topic names, fields, units).
+    params, params_file : optional
+        Parameter overrides / a ROS 2 parameters file, as for the live node.
+    monitor_file : path, optional
+        Overrides the ``monitor_file`` parameter.
+    monitor : FaultMonitor, optional
+        An already built monitor (tests); overrides ``monitor_file``.
+    node_name : str, optional
+        Status names ``"<node_name>: <channel>"`` (default ``<preset>_observer``, as live).
+    """
+    from fdi_monitor.bag import BagReader
+
+    overrides = dict(params or {})
+    if monitor_file is not None:
+        overrides["monitor_file"] = str(monitor_file)
+    p = observer_params(preset, params_file, node_name, overrides)
+    cfg = ObserverConfig.from_params(p)
+    name = node_name or f"{preset}_observer"
+    app = ObserverApp(cfg, monitor=monitor, node_name=name)
+    reader = BagReader(bag)
+    streams = {cfg.measurement_topic: 0}
+    if not app.single:
+        streams[cfg.input_topic] = 1
+    missing = [t for t in streams if t not in reader.topics]
+    if missing:
+        raise ValueError(f"replay: bag {bag} has no topic {', '.join(missing)} "
+                         f"(topics: {sorted(reader.topics)})")
+    samples: list[tuple] = []
+    for m in reader.messages(topics=list(streams)):
+        stream = streams[m.topic]
+        expected = app.expected_types[stream]
+        from fdi_monitor.nodes.observer_node import _norm
+
+        if _norm(m.type) != _norm(expected):
+            samples += app.samples_from(stream, None, m.type)
+            continue
+        try:
+            msg = decode(m.type, m.data)
+        except Exception as exc:  # noqa: BLE001 - counted and reported, like live
+            samples.append((None, None, None, "malformed",
+                            f"undecodable {m.type} on {m.topic}: {exc}", ()))
+            continue
+        samples += app.samples_from(stream, msg, m.type)
+    reader.close()
+    n_u, n_y = len(app.u_map), len(app.y_map)
+    K = len(samples)
+    U = np.zeros((K, n_u))
+    Y = np.zeros((K, n_y))
+    t_list: list[int | None] = []
+    problems = []
+    for k, (t_ns, u, y, problem, detail, bad) in enumerate(samples):
+        t_list.append(t_ns)
+        if u is not None:
+            U[k] = u
+            Y[k] = y
+        problems.append((problem, detail, bad))
+    outcomes = app.core.process_batch(t_list, U, Y, problems)
+    return _collect(app, outcomes, out, compression, name)
+
+
+def _collect(app: ObserverApp, outcomes, out, compression: str, name: str) -> ReplayResult:
+    cfg = app.config
+    keys = ("estimate", "residual", "fault", "evaluation")
+    rows: dict[str, list] = {k: [] for k in keys}
+    t_acc, det, lev, thr = [], [], [], []
+    diags: list[tuple[int, list[dg.StatusRecord]]] = []
+    events: list[tuple[int, int, str, Any]] = []   # (stamp, order, kind, payload) for the bag
+    for i, oc in enumerate(outcomes):
+        vals = app.outputs_of(oc)
+        if vals is not None:
+            t_acc.append(oc.stamp_ns)
+            for k in keys:
+                rows[k].append(vals[k])
+            det.append(np.asarray(oc.step.detected, bool))
+            lev.append(np.asarray(oc.step.level, int))
+            thr.append(np.asarray(oc.step.threshold, float) * app.fault_to_topic)
+        if oc.statuses is not None:
+            diags.append((oc.stamp_ns, oc.statuses))
+    nl = len(app.channels)
+    res = ReplayResult(
+        t_ns=np.array(t_acc, dtype=np.int64),
+        outputs={k: (np.array(v) if v else np.zeros((0, 3))) for k, v in rows.items()},
+        detected=np.array(det) if det else np.zeros((0, nl), bool),
+        level=np.array(lev) if lev else np.zeros((0, nl), int),
+        threshold=np.array(thr) if thr else np.zeros((0, nl)),
+        diagnostics=diags, counts=dict(app.core.guard.counts), channels=app.channels,
+        topics={k: getattr(cfg, k + "_topic") for k in keys} | {"diagnostics": cfg.diagnostics_topic})
+    if out is not None:
+        res.out_path = write_output_bag(out, app, outcomes, compression)
+    return res
+
+
+def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: str = "zstd") -> Path:
+    """Write what the live node would have published, each message logged at its stamp."""
+    from fdi_monitor.bag import BagWriter
+    from fdi_monitor.bag.qos import qos_from_runtime
+    from fdi_monitor.nodes.observer_node import _vec3
+    from fdi_monitor.runtime import dds_msgs, qos as rqos
+
+    msgs = dds_msgs.packages()
+    cfg = app.config
+    offered = [qos_from_runtime(rqos.QoSProfile(depth=int(cfg.output_qos_depth) or 10))]
+    w = BagWriter(out, compression=compression,
+                  custom_data={"fdi_monitor.replay": "offline batch replay of the observer core"})
+    vec = msgs.geometry_msgs.Vector3Stamped
+    ch = {k: w.add_topic(getattr(cfg, k + "_topic"), vec, offered)
+          for k in ("estimate", "residual", "fault", "evaluation")}
+    ch_diag = w.add_topic(cfg.diagnostics_topic, msgs.diagnostic_msgs.DiagnosticArray, offered)
+    frame = cfg.plant
+    for oc in outcomes:
+        vals = app.outputs_of(oc)
+        if vals is not None:
+            for k, arr in vals.items():
+                w.write(ch[k], oc.stamp_ns, _vec3(msgs, oc.stamp_ns, arr, frame).serialize())
+        if oc.statuses is not None:
+            st = oc.stamp_ns
+            arr = dg.to_msg(oc.statuses, (st // 1_000_000_000, st % 1_000_000_000), msgs)
+            w.write(ch_diag, st, arr.serialize())
+    w.close()
+    return Path(out)
+
+
+def read_observer_outputs(bag: str | Path, preset: str = "dfim", params: dict | None = None
+                          ) -> dict[str, Any]:
+    """Observer outputs recorded in a bag (live or replay): per output key the stamps (ns)
+    and values (K, 3), and the ``/diagnostics`` statuses (stamp, records)."""
+    from fdi_monitor.bag import BagReader
+
+    p = preset_parameters(preset)
+    p.update(params or {})
+    topics = {p[k + "_topic"]: k for k in ("estimate", "residual", "fault", "evaluation")}
+    diag_topic = p["diagnostics_topic"]
+    data: dict[str, list] = {k: [] for k in topics.values()}
+    stamps: dict[str, list] = {k: [] for k in topics.values()}
+    diags = []
+    reader = BagReader(bag)
+    for m in reader.messages(topics=list(topics) + [diag_topic]):
+        msg = decode(m.type, m.data)
+        st = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if m.topic == diag_topic:
+            diags.append(dg.from_msg(msg))
+        else:
+            k = topics[m.topic]
+            stamps[k].append(st)
+            data[k].append((msg.vector.x, msg.vector.y, msg.vector.z))
+    reader.close()
+    out: dict[str, Any] = {k: (np.array(stamps[k], dtype=np.int64), np.array(data[k]).reshape(-1, 3))
+                           for k in data}
+    out["diagnostics"] = diags
+    return out
+
+
+__all__ += ["write_output_bag", "read_observer_outputs"]

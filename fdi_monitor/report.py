@@ -1,0 +1,388 @@
+"""Evaluation and report of a monitored run, from bags (``fdi-monitor evaluate|report``).
+
+:func:`evaluate_bag` reads the simulator's truth topics (true faults per channel) and the
+observer's outputs (fault estimate topic and ``/diagnostics``) — from one recorded bag, or
+the truth from the recorded bag and the outputs from a replay's output bag — and computes,
+per fault channel, with the evaluation layer's metrics (:mod:`fdi_monitor.metrics`):
+
+* ``detection_delay_s`` — mean over the channel's fault windows of the time from onset to
+  the first detection within ``[onset, end + grace_s]`` (``null`` if every window is missed);
+* ``false_alarms`` — alarm episodes of the channel outside its fault windows (+ grace);
+* ``missed_detections`` — fault windows with no detection;
+* ``isolation_accuracy`` — during the channel's fault windows, the fraction of samples with
+  an isolation decision whose isolated set equals the set of active faults;
+* ``estimate_nrmse`` — ``sqrt(Σ(f − f̂)²/Σ f²)`` of the fault estimate over the windows.
+
+Detection flags per sample come from ``/diagnostics``: the observer publishes a status at
+once whenever a channel's ``detected`` flag, ``isolated`` flag or level changes, so holding
+the last published value reproduces the per-sample flags exactly.  STALE statuses (live
+only, published on silence) are ignored.
+
+:func:`write_report` draws the figures (outputs vs estimates, fault estimates vs truth,
+evaluated residuals vs thresholds, flags timeline) and writes ``report.md``.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fdi_monitor.nodes.diagnostics import STALE
+from fdi_monitor.nodes.io_mapping import compile_path
+
+__all__ = ["evaluate_bag", "write_report", "load_run", "summary_table", "RunData"]
+
+
+def _presets(plant: str) -> tuple[dict, dict]:
+    from fdi_monitor.nodes import observer_node, simulator
+
+    return simulator.preset_parameters(plant), observer_node.preset_parameters(plant)
+
+
+class RunData:
+    """Arrays of one monitored run, aligned on the truth stamps.
+
+    Attributes: ``t`` (K,) s; ``channels``; ``fault_true``, ``fault_est``, ``evaluation``,
+    ``threshold`` (K, l) topic units (NaN where the observer gave no output); ``detected``,
+    ``isolated`` (K, l) bool; ``level`` (K, l) int (−1 before the first status);
+    ``y``, ``y_hat``, ``y_true`` (K, p); ``diag_counts`` the last status counters.
+    """
+
+
+def _read(reader, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    from fdi_monitor.replay import decode
+
+    getters = [compile_path(p) for p in paths]
+    ts, vals = [], []
+    for m in reader.messages(topics=[topic]):
+        msg = decode(m.type, m.data)
+        ts.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        vals.append([float(g(msg)) for g in getters])
+    return np.array(ts, dtype=np.int64), np.array(vals, dtype=float).reshape(len(ts), len(paths))
+
+
+def _align(t_ref: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Values of ``(t, v)`` at the stamps ``t_ref`` (exact match), NaN elsewhere."""
+    out = np.full((t_ref.size, v.shape[1] if v.ndim == 2 else 1), np.nan)
+    if t.size == 0:
+        return out
+    order = np.argsort(t, kind="stable")
+    t, v = t[order], v[order]
+    idx = np.searchsorted(t, t_ref)
+    idx_c = np.clip(idx, 0, t.size - 1)
+    hit = t[idx_c] == t_ref
+    out[hit] = v[idx_c[hit]]
+    return out
+
+
+def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | None = None,
+             observer_params: dict | None = None) -> RunData:
+    """Read truth, measurements and observer outputs of a run (see the module docstring)."""
+    from fdi_monitor.bag import BagReader
+    from fdi_monitor.replay import decode
+    from fdi_monitor.nodes import diagnostics as dg
+
+    sim, obs = _presets(plant)
+    obs.update(observer_params or {})
+    vec = ["vector.x", "vector.y", "vector.z"]
+    rec = BagReader(bag)
+    for topic in (sim["truth_fault_topic"],):
+        if topic not in rec.topics:
+            raise ValueError(f"evaluate: bag {bag} has no truth topic {topic} "
+                             f"(topics: {sorted(rec.topics)})")
+    t_ns, F = _read(rec, sim["truth_fault_topic"], vec)
+    _, Yt = (_read(rec, sim["truth_output_topic"], vec) if sim["truth_output_topic"] in rec.topics
+             else (t_ns, np.full((t_ns.size, 3), np.nan)))
+    ty, Y = (_read(rec, obs["measurement_topic"], list(obs["measurement_fields"]))
+             if obs["measurement_topic"] in rec.topics else (t_ns, np.full((t_ns.size, 3), np.nan)))
+    out = BagReader(outputs_bag) if outputs_bag is not None else rec
+    for key in ("fault_topic", "diagnostics_topic"):
+        if obs[key] not in out.topics:
+            raise ValueError(f"evaluate: bag {outputs_bag or bag} has no observer topic {obs[key]} "
+                             f"(topics: {sorted(out.topics)})")
+    tf, Fh = _read(out, obs["fault_topic"], vec)
+    te, Ev = _read(out, obs["evaluation_topic"], vec) if obs["evaluation_topic"] in out.topics \
+        else (tf, np.full_like(Fh, np.nan))
+    th, Yh = _read(out, obs["estimate_topic"], vec) if obs["estimate_topic"] in out.topics \
+        else (tf, np.full_like(Fh, np.nan))
+    diags = []
+    for m in out.messages(topics=[obs["diagnostics_topic"]]):
+        diags.append(dg.from_msg(decode(m.type, m.data)))
+    # keep only this observer's statuses, in stamp order; STALE ones describe silence, not data
+    n_ch = len(obs["fault_units"])
+    chan_names: list[str] = []
+    ds_t, ds_det, ds_iso, ds_lvl, ds_thr = [], [], [], [], []
+    last_counts: dict[str, str] = {}
+    for stamp, recs in diags:
+        recs = [r for r in recs if r.hardware_id == obs["plant"]]
+        if len(recs) != n_ch or any(r.level == STALE for r in recs):
+            continue
+        if not chan_names:
+            chan_names = [r.name.split(": ", 1)[-1] for r in recs]
+        ds_t.append(stamp)
+        ds_det.append([r.value("detected") == "true" for r in recs])
+        ds_iso.append([r.value("isolated") == "true" for r in recs])
+        ds_lvl.append([r.level for r in recs])
+        thr = []
+        for r in recs:
+            v = next((val for k, val in r.values if k.startswith("threshold")), None)
+            thr.append(float(v) if v is not None else np.nan)
+        ds_thr.append(thr)
+        last_counts = {k: v for k, v in recs[0].values
+                       if k in ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")}
+    rec.close()
+    if out is not rec:
+        out.close()
+    order = np.argsort(t_ns, kind="stable")
+    t_ns, F, Yt = t_ns[order], F[order], Yt[order]
+    run = RunData()
+    run.t_ns = t_ns
+    run.t = t_ns * 1e-9
+    run.channels = tuple(chan_names) if chan_names else tuple(
+        ("speed", "i_rd", "i_rq") if plant == "dfim" else ("x", "y", "z"))
+    l = len(run.channels)
+    run.fault_true = F[:, :l]
+    run.fault_est = _align(t_ns, tf, Fh)[:, :l]
+    run.evaluation = _align(t_ns, te, Ev)[:, :l]
+    run.y_hat = _align(t_ns, th, Yh)
+    run.y = _align(t_ns, ty, Y)
+    run.y_true = Yt
+    # step-hold of the status flags onto the truth stamps
+    ds_t = np.array(ds_t, dtype=np.int64)
+    o = np.argsort(ds_t, kind="stable")
+    idx = np.searchsorted(ds_t[o], t_ns, side="right") - 1
+    valid = idx >= 0
+    def hold(rows, dtype, fill):
+        arr = np.array(rows, dtype=dtype).reshape(-1, l)[o] if rows else np.zeros((0, l), dtype)
+        res = np.full((t_ns.size, l), fill, dtype=dtype)
+        res[valid] = arr[idx[valid]]
+        return res
+    run.detected = hold(ds_det, bool, False)
+    run.isolated = hold(ds_iso, bool, False)
+    run.level = hold(ds_lvl, int, -1)
+    run.threshold = hold(ds_thr, float, np.nan)
+    run.has_output = ~np.isnan(run.fault_est).any(axis=1)
+    run.diag_counts = last_counts
+    run.plant = plant
+    return run
+
+
+def _clean(v: Any) -> Any:
+    if isinstance(v, (float, np.floating)):
+        return None if not math.isfinite(float(v)) else float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    return v
+
+
+def evaluate_run(run: RunData, grace_s: float = 5.0, active_eps: float = 1e-12) -> dict:
+    """Per-channel metrics of :mod:`fdi_monitor.metrics` (see the module docstring)."""
+    from fdi_monitor import metrics
+
+    if not grace_s >= 0:
+        raise ValueError(f"`grace_s` = {grace_s!r}: must be ≥ 0")
+    t = run.t
+    A = np.abs(run.fault_true) > active_eps
+    D = run.detected
+    fa = metrics.false_alarms(t, D, A, grace=grace_s)
+    missed = metrics.missed_detections(t, D, A, grace=grace_s)
+    out: dict[str, dict] = {}
+    for j, ch in enumerate(run.channels):
+        wins = metrics.fault_windows(A[:, j], t)
+        delays = [metrics.detection_delay(t, D[:, j], a, b, grace_s) for a, b in wins]
+        detected_delays = [d for d in delays if not math.isnan(d)]
+        mask = A[:, j] & run.has_output
+        iso = metrics.isolation_accuracy(run.isolated, A, mask=mask) if mask.any() else {"exact": float("nan")}
+        if mask.any() and np.any(run.fault_true[mask, j] != 0):
+            nr = float(metrics.fault_estimate_nrmse(run.fault_true[:, j], np.nan_to_num(run.fault_est[:, j]),
+                                                    mask=mask)[0]) if hasattr(metrics, "fault_estimate_nrmse") \
+                else float("nan")
+        else:
+            nr = float("nan")
+        out[ch] = {
+            "detection_delay_s": float(np.mean(detected_delays)) if detected_delays else float("nan"),
+            "false_alarms": int(fa["episodes"][j]),
+            "missed_detections": int(missed[j]),
+            "isolation_accuracy": float(iso["exact"]),
+            "estimate_nrmse": nr,
+            "fault_windows": len(wins),
+            "detection_delays_s": delays,
+        }
+    return out
+
+
+def evaluate_bag(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | None = None,
+                 grace_s: float = 5.0, observer_params: dict | None = None) -> dict:
+    """``{"channels": {name: metrics}, "plant", "bag", "samples", "duration_s", ...}``."""
+    run = load_run(bag, plant, outputs_bag, observer_params)
+    return summary_of(run, bag, outputs_bag, grace_s)
+
+
+def summary_of(run: RunData, bag, outputs_bag, grace_s: float = 5.0) -> dict:
+    summary = {
+        "channels": evaluate_run(run, grace_s),
+        "plant": run.plant,
+        "bag": str(bag),
+        "outputs_bag": str(outputs_bag) if outputs_bag is not None else str(bag),
+        "samples": int(run.t.size),
+        "samples_with_output": int(run.has_output.sum()),
+        "duration_s": float(run.t[-1] - run.t[0]) if run.t.size > 1 else 0.0,
+        "grace_s": grace_s,
+        "observer_counters": run.diag_counts,
+    }
+    return _clean(summary)
+
+
+_METRIC_COLS = [("detection_delay_s", "detection delay (s)"), ("false_alarms", "false alarms"),
+                ("missed_detections", "missed"), ("isolation_accuracy", "isolation accuracy"),
+                ("estimate_nrmse", "estimate NRMSE")]
+
+
+def summary_table(summary: dict, markdown: bool = True) -> str:
+    """The per-channel metrics as a markdown (or plain) table."""
+    def fmt(v):
+        if v is None:
+            return "–"
+        if isinstance(v, float):
+            return f"{v:.3g}"
+        return str(v)
+    head = ["channel"] + [c[1] for c in _METRIC_COLS]
+    rows = [[ch] + [fmt(m.get(k)) for k, _ in _METRIC_COLS] for ch, m in summary["channels"].items()]
+    if markdown:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(x)) for x in col) for col in zip(head, *rows)]
+    return "\n".join("  ".join(str(x).ljust(w) for x, w in zip(r, widths)) for r in [head] + rows)
+
+
+def _units(plant: str) -> list[str]:
+    return ["rad/s", "A", "A"] if plant == "dfim" else ["N·m", "N·m", "N·m"]
+
+
+def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> list[Path]:
+    """PNG figures of a run (matplotlib, Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    K = run.t.size
+    step = decimate or max(1, K // 5000)
+    t = run.t[::step]
+    l = len(run.channels)
+    units = _units(run.plant)
+    y_units = ["rad/s", "A", "A"] if run.plant == "dfim" else ["rad/s"] * 3
+    files = []
+
+    fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
+    for j in range(min(l, run.y.shape[1])):
+        ax = axes[j, 0]
+        ax.plot(t, run.y[::step, j], lw=0.6, label="measured y")
+        ax.plot(t, run.y_hat[::step, j], lw=0.8, label="estimate ŷ")
+        if np.isfinite(run.y_true).any():
+            ax.plot(t, run.y_true[::step, j], lw=0.6, ls="--", label="fault-free y")
+        ax.set_ylabel(f"{run.channels[j]} [{y_units[j]}]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle("Outputs and output estimates")
+    fig.tight_layout()
+    files.append(out_dir / "outputs.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
+    for j in range(l):
+        ax = axes[j, 0]
+        ax.plot(t, run.fault_true[::step, j], lw=1.0, color="k", label="true fault")
+        ax.plot(t, run.fault_est[::step, j], lw=0.7, label="fault estimate")
+        ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle("Fault estimates vs true faults")
+    fig.tight_layout()
+    files.append(out_dir / "faults.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
+    for j in range(l):
+        ax = axes[j, 0]
+        ax.plot(t, run.evaluation[::step, j], lw=0.7, label="evaluated residual")
+        ax.plot(t, run.threshold[::step, j], lw=1.0, color="r", ls="--", label="± threshold")
+        ax.plot(t, -run.threshold[::step, j], lw=1.0, color="r", ls="--")
+        ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle("Residual evaluation vs thresholds")
+    fig.tight_layout()
+    files.append(out_dir / "residuals.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(9, 0.8 + 0.7 * l))
+    colors = {-1: "#dddddd", 0: "#4caf50", 1: "#ffc107", 2: "#e53935", 3: "#9e9e9e"}
+    for j in range(l):
+        lv = run.level[:, j]
+        active = np.abs(run.fault_true[:, j]) > 1e-12
+        change = np.flatnonzero(np.diff(np.concatenate([[-9], lv, [-9]])) != 0)
+        for a, b in zip(change[:-1], change[1:]):
+            ax.barh(j + 0.15, run.t[min(b, K - 1)] - run.t[a], left=run.t[a], height=0.45,
+                    color=colors.get(int(lv[a]), "k"))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], active.astype(int), [0]])) != 0)
+        for a, b in zip(edges[::2], edges[1::2]):
+            ax.barh(j - 0.25, run.t[min(b, K - 1)] - run.t[a], left=run.t[a], height=0.2, color="k")
+    ax.set_yticks(range(l))
+    ax.set_yticklabels(run.channels)
+    ax.set_xlabel("t [s]")
+    ax.set_title("Flags (green OK, amber WARN, red ERROR; black bar: true fault active)")
+    fig.tight_layout()
+    files.append(out_dir / "flags.png")
+    fig.savefig(files[-1], dpi=110)
+    plt.close(fig)
+    return files
+
+
+def write_report(bag: str | Path, out_dir: str | Path, plant: str = "dfim",
+                 outputs_bag: str | Path | None = None, summary: dict | None = None,
+                 grace_s: float = 5.0, extra: str = "") -> Path:
+    """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``."""
+    out_dir = Path(out_dir)
+    run = load_run(bag, plant, outputs_bag)
+    if summary is None:
+        summary = summary_of(run, bag, outputs_bag, grace_s)
+        (out_dir / "summary.json").parent.mkdir(parents=True, exist_ok=True)
+        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    figs = write_figures(run, out_dir)
+    lines = [f"# Fault monitoring report — {plant}", "",
+             f"- bag: `{bag}`", f"- observer outputs: `{outputs_bag or bag}`",
+             f"- samples: {summary['samples']} ({summary['duration_s']:.1f} s); "
+             f"with observer output: {summary['samples_with_output']}",
+             f"- grace after a fault ends (detections still counted, no false alarms): {summary['grace_s']} s",
+             ""]
+    if summary.get("observer_counters"):
+        c = summary["observer_counters"]
+        lines.append("- observer input counters: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+        lines.append("")
+    lines += ["## Metrics per channel", "", summary_table(summary), ""]
+    if extra:
+        lines += [extra, ""]
+    titles = {"outputs.png": "Outputs and output estimates", "faults.png": "Fault estimates vs true faults",
+              "residuals.png": "Residual evaluation vs thresholds", "flags.png": "Flags timeline"}
+    lines += ["## Figures", ""]
+    for f in figs:
+        lines += [f"### {titles.get(f.name, f.name)}", "", f"![{f.stem}]({f.name})", ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path

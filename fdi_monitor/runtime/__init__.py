@@ -1,0 +1,276 @@
+"""One node API, two backends: rclpy (ROS 2 Jazzy) or Cyclone DDS on ROS 2 wire conventions.
+
+Usage (identical under both backends; see docs/runtime.md)::
+
+    from fdi_monitor import runtime
+
+    runtime.init()                                   # parses --ros-args from sys.argv
+    msgs = runtime.messages()
+    node = runtime.create_node("talker")
+    rate = node.declare_parameter("rate", 10.0, description="Hz").value
+    pub = node.create_publisher(msgs.geometry_msgs.Vector3Stamped, "vec", runtime.qos.DEFAULT)
+    node.create_subscription(msgs.geometry_msgs.Vector3Stamped, "vec", print, runtime.qos.DEFAULT)
+    node.create_timer(1.0 / rate, lambda: pub.publish(msgs.geometry_msgs.Vector3Stamped()))
+    runtime.spin(node)                               # returns on Ctrl-C / SIGTERM
+    runtime.shutdown()
+
+Backend selection happens at :func:`init` (or the first call that needs a backend):
+``FDI_MONITOR_BACKEND=rclpy`` or ``=dds`` forces one; otherwise rclpy if it imports, else
+DDS.  Environment: ``ROS_DOMAIN_ID`` (0-232), ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+(``LOCALHOST`` default, ``SUBNET``, ``OFF``, ``SYSTEM_DEFAULT``), ``CYCLONEDDS_URI``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+from fdi_monitor.runtime import qos
+from fdi_monitor.runtime.qos import QoSProfile
+from fdi_monitor.runtime.rosargs import NameError_ as RosNameError
+from fdi_monitor.runtime.rosargs import ParameterError, RosArgsError
+
+__all__ = ["init", "ok", "backend", "create_node", "spin", "spin_once", "spin_all", "spin_until",
+           "shutdown", "request_shutdown", "messages", "message_class", "ros_type_of", "type_info",
+           "qos", "QoSProfile", "ParameterError", "RosArgsError", "RosNameError", "Time",
+           "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV"]
+
+BACKEND_ENV = "FDI_MONITOR_BACKEND"
+
+_backend = None          # the backend object, chosen once per process
+_context = None          # DDS backend: the Context of the current init
+
+
+def _choose_backend():
+    choice = os.environ.get(BACKEND_ENV, "").strip().lower()
+    if choice not in ("", "rclpy", "dds"):
+        raise ValueError(f"{BACKEND_ENV}={choice!r}: expected 'rclpy', 'dds' or unset")
+    if choice in ("", "rclpy"):
+        try:
+            from fdi_monitor.runtime import rclpy_backend
+        except ImportError as exc:
+            if choice == "rclpy":
+                raise ImportError(f"{BACKEND_ENV}=rclpy but rclpy cannot be imported: {exc}") from exc
+        else:
+            return rclpy_backend.Backend()
+    return _DdsBackend()
+
+
+def _get_backend():
+    global _backend
+    if _backend is None:
+        _backend = _choose_backend()
+    return _backend
+
+
+def backend() -> str:
+    """``"rclpy"`` or ``"dds"``."""
+    return _get_backend().name
+
+
+class _DdsBackend:
+    name = "dds"
+
+    def __init__(self):
+        self._executor = None
+
+    def init(self, args):
+        global _context
+        from fdi_monitor.runtime.dds_node import Context
+
+        if _context is not None and _context.ok():
+            raise RuntimeError("runtime.init() called twice without runtime.shutdown()")
+        _context = Context(args)
+        _context.install_signal_handlers()
+        self._executor = None
+
+    def ok(self):
+        return _context is not None and _context.ok() and not _context.shutdown_requested
+
+    def context(self):
+        if _context is None or not _context.ok():
+            raise RuntimeError("fdi_monitor.runtime is not initialised: call runtime.init() first")
+        return _context
+
+    def create_node(self, name, namespace="", **kwargs):
+        from fdi_monitor.runtime.dds_node import Node
+
+        unknown = set(kwargs) - {"allow_undeclared_parameters",
+                                 "automatically_declare_parameters_from_overrides"}
+        if unknown:
+            raise TypeError(f"create_node: unsupported keyword(s) {sorted(unknown)}")
+        return Node(name, namespace=namespace, context=self.context())
+
+    def executor(self):
+        from fdi_monitor.runtime.dds_node import Executor
+
+        if self._executor is None:
+            self._executor = Executor(self.context())
+        return self._executor
+
+    def _prepare(self, nodes):
+        ex = self.executor()
+        for node in nodes:
+            ex.add_node(node)
+        return ex
+
+    def spin(self, nodes):
+        self._prepare(nodes).spin()
+
+    def spin_once(self, nodes, timeout_sec):
+        self._prepare(nodes).spin_once(timeout_sec)
+
+    def spin_until(self, predicate, nodes, timeout_sec):
+        return self._prepare(nodes).spin_until(predicate, timeout_sec)
+
+    def request_shutdown(self):
+        if _context is not None:
+            _context.request_shutdown()
+
+    def shutdown(self):
+        global _context
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
+        if _context is not None:
+            _context.shutdown()
+        _context = None
+
+    def messages(self):
+        from fdi_monitor.runtime import dds_msgs
+
+        return dds_msgs.packages()
+
+    @staticmethod
+    def time_types():
+        from fdi_monitor.runtime.time import Duration, Time
+
+        return Time, Duration
+
+
+# ------------------------------------------------------------------ public API
+def init(args=None) -> None:
+    """Initialise the runtime; ``args`` is a full argv (default ``sys.argv``).
+
+    Parses ``--ros-args`` (``-p``, ``--params-file``, ``-r``, ``--log-level``) and installs
+    SIGINT/SIGTERM handlers that make :func:`spin` return.  Raises
+    :class:`RosArgsError` for malformed ROS arguments.
+    """
+    _get_backend().init(list(sys.argv if args is None else args))
+
+
+def ok() -> bool:
+    """True between :func:`init` and a shutdown request (signal or :func:`shutdown`)."""
+    return _backend is not None and _backend.ok()
+
+
+def create_node(name: str, namespace: str = "", **kwargs):
+    """A node: ``rclpy.node.Node`` (rclpy backend) or the DDS backend's Node."""
+    return _get_backend().create_node(name, namespace, **kwargs)
+
+
+def spin(node) -> None:
+    """Run ``node``'s callbacks until Ctrl-C, SIGTERM or :func:`request_shutdown`."""
+    _get_backend().spin([node])
+
+
+def spin_all(nodes) -> None:
+    """Spin several nodes in one process (one single-threaded executor, as a container)."""
+    _get_backend().spin(list(nodes))
+
+
+def spin_once(node, timeout_sec: float | None = None) -> None:
+    """Run the callbacks that are ready, waiting at most ``timeout_sec`` for one."""
+    _get_backend().spin_once([node], timeout_sec)
+
+
+def spin_until(predicate, nodes, timeout_sec: float | None = None) -> bool:
+    """Spin ``nodes`` (a node or a list) until ``predicate()`` is true or the timeout passes."""
+    if not isinstance(nodes, (list, tuple)):
+        nodes = [nodes]
+    return _get_backend().spin_until(predicate, list(nodes), timeout_sec)
+
+
+def request_shutdown() -> None:
+    """Make :func:`spin` return (safe from callbacks and signal handlers)."""
+    if _backend is not None:
+        _backend.request_shutdown()
+
+
+def shutdown() -> None:
+    """Destroy every node and release the middleware (idempotent)."""
+    if _backend is not None:
+        _backend.shutdown()
+
+
+def messages():
+    """Namespace of message classes: ``messages().geometry_msgs.Vector3Stamped`` etc.
+
+    ``messages().get("geometry_msgs/msg/Vector3Stamped")`` looks a class up by ROS type.
+    """
+    return _get_backend().messages()
+
+
+def message_class(ros_type: str):
+    """Message class of the active backend for a ROS type string."""
+    return messages().get(ros_type)
+
+
+def ros_type_of(msg_or_cls) -> str:
+    """``"pkg/msg/Name"`` of a message class or instance of either backend."""
+    cls = msg_or_cls if isinstance(msg_or_cls, type) else type(msg_or_cls)
+    name = getattr(cls, "__ros_type__", None)
+    if name:
+        return name
+    module = cls.__module__.split(".")  # rclpy: geometry_msgs.msg._vector3_stamped
+    if len(module) >= 2 and module[1] == "msg":
+        return f"{module[0]}/msg/{cls.__name__}"
+    raise TypeError(f"{cls!r} is not a ROS message class")
+
+
+def type_info(ros_type: str) -> dict:
+    """``{"ros2msg": definition text, "hash": "RIHS01_..."}`` for a supported ROS type."""
+    from fdi_monitor.runtime._typeinfo import TYPE_INFO
+
+    parts = ros_type.strip("/").split("/")
+    if len(parts) == 2:
+        parts.insert(1, "msg")
+    key = "/".join(parts)
+    try:
+        return dict(TYPE_INFO[key])
+    except KeyError:
+        raise KeyError(f"no type information for {ros_type!r}; known: {sorted(TYPE_INFO)}") from None
+
+
+def __getattr__(name):
+    # Time / Duration of the active backend (rclpy.time.Time or runtime.time.Time)
+    if name in ("Time", "Duration"):
+        time_cls, duration_cls = _get_backend().time_types()
+        return time_cls if name == "Time" else duration_cls
+    raise AttributeError(f"module 'fdi_monitor.runtime' has no attribute {name!r}")
+
+
+def time_from_msg(stamp) -> int:
+    """Nanoseconds of a ``builtin_interfaces/Time`` message (either backend)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def run_nodes(factories, args=None) -> int:
+    """Entry-point helper: init, build nodes, spin them together, shut down; exit code.
+
+    ``factories`` is a callable or a list of callables, each returning a node.  Errors in
+    ROS arguments or parameters are printed as one line on stderr and give exit code 2.
+    """
+    if callable(factories):
+        factories = [factories]
+    try:
+        init(args)
+        nodes = [factory() for factory in factories]
+        spin_all(nodes)
+    except (RosArgsError, ParameterError, RosNameError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        shutdown()
+        return 2
+    shutdown()
+    return 0
+
+

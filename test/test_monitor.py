@@ -1,0 +1,146 @@
+"""FaultMonitor with the real PI multiobserver on a small decoupled multi-model: step == batch
+exactly, detection and isolation of sensor faults, monitor-file loading and its errors."""
+import numpy as np
+import pytest
+import yaml
+
+from fdi_monitor import metrics
+from fdi_monitor.evaluation import (ActivityThreshold, DecisionLogic, FixedThreshold, LowPass,
+                                    ResidualEvaluator, SignatureIsolator)
+from fdi_monitor.monitor import FaultMonitor, MonitorFileError, load_monitor
+from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
+
+pi = pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+
+TS = 1e-3
+
+
+def _model():
+    m1 = LocalModel(np.diag([0.95, 0.9]), [[0.5], [0.2]], np.eye(2), [0.1, 0.0], [])
+    m2 = LocalModel(np.diag([0.96, 0.92]), [[0.4], [0.25]], np.eye(2), [0.3, -0.1], [])
+    val = GaussianValidity(centres=np.array([[0.25], [0.75]]), radius=0.6, z_min=np.array([0.0]),
+                           z_max=np.array([4.0]), signals=("u0",))
+    return DecoupledMultiModel([m1, m2], M=0.2 * np.eye(2), sample_time=TS, validity=val,
+                               output_names=("a", "b"), output_units=("rpm", "A"))
+
+
+def _gains():
+    return pi.PIGains.diagonal([[0.0, 0.0], [0.0, 0.0]], [0.1, 0.1], method="test")
+
+
+def _data(seed=0, K=8000, faults=True):
+    rng = np.random.default_rng(seed)
+    mm = _model()
+    u = np.repeat(rng.uniform(0.5, 3.5, size=K // 500), 500)[:, None]
+    V = mm.validity.validities(u, np.zeros((K, 2)))
+    f = np.zeros((K, 2))
+    if faults:
+        f[3000:5000, 0] = 5.0      # M f = 1.0 on output a
+        f[4000:6000, 1] = -5.0     # M f = -1.0 on output b (overlaps: simultaneous faults)
+    y, _ = mm.simulate(u, V, f=f)
+    return np.arange(K) * TS, u, y + 0.02 * rng.normal(size=y.shape), f
+
+
+def _monitor(adaptive=False):
+    obs = pi.PIMultiObserver(_model(), _gains(), validity="membership")
+    thr = (ActivityThreshold([0.2, 0.2], [0.05, 0.05], TS, inputs=[0], smooth_tau=0.0, decay_tau=0.05)
+           if adaptive else FixedThreshold([0.3, 0.3]))
+    ev = ResidualEvaluator(LowPass(2, TS, tau=0.01), thr, DecisionLogic(2, k=3, n=5, release=0.8),
+                           channels=("a", "b"))
+    return FaultMonitor(obs, ev, SignatureIsolator.diagonal(2, "strong", fault_names=("a", "b")))
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_step_equals_run_batch_exactly(adaptive):
+    t, u, y, _ = _data()
+    mon = _monitor(adaptive)
+    mon.reset(u[0], y[0])
+    b = mon.run_batch(t, u, y)
+    mon2 = _monitor(adaptive)
+    mon2.reset(u[0], y[0])
+    steps = []
+    for k in range(len(t)):
+        if k == 4321:
+            st = mon2.get_state()
+            mon2 = _monitor(adaptive)
+            mon2.set_state(st)
+        steps.append(mon2.step(t[k], u[k], y[k]))
+    for name in ("f_hat", "fault_signal", "evaluation", "threshold", "detected", "level"):
+        assert np.array_equal(np.array([getattr(s, name) for s in steps]), getattr(b, name)), name
+    assert [s.isolated for s in steps] == [np.flatnonzero(r).tolist() for r in b.isolated]
+    assert b[4500].isolated == steps[4500].isolated
+
+
+def test_detects_and_isolates_simultaneous_sensor_faults():
+    t, u, y, f = _data()
+    mon = _monitor()
+    mon.reset(u[0], y[0])
+    b = mon.run_batch(t, u, y)
+    active = f != 0
+    assert metrics.detection_delay(t, b.detected[:, 0], 3.0, 5.0) < 0.2
+    assert metrics.detection_delay(t, b.detected[:, 1], 4.0, 6.0) < 0.2
+    fa = metrics.false_alarms(t, b.detected, active, grace=0.3)
+    assert fa["episodes"].tolist() == [0, 0]
+    settled = np.ones(len(t), dtype=bool)
+    for e in (3000, 4000, 5000, 6000):
+        settled[e:e + 300] = False
+    acc = metrics.isolation_accuracy(b.isolated, active, settled)
+    assert acc["exact"] > 0.99
+    # both faults present at once → both isolated (strong isolation)
+    assert b[4800].isolated == [0, 1]
+    nr = metrics.fault_estimate_nrmse(f[3500:5000, 0], b.f_hat[3500:5000, 0])
+    assert nr[0] < 0.1
+
+
+def _write_files(tmp_path, evaluation=None):
+    _model().save(tmp_path / "model.yaml")
+    _gains().save(tmp_path / "gains.yaml")
+    cfg = {"format": "fdi_monitor/monitor", "format_version": 1, "channels": ["a", "b"],
+           "observer": {"kind": "pi_multiobserver", "model": "model.yaml", "gains": "gains.yaml",
+                        "validity": "membership"},
+           "evaluation": evaluation or {"signal": "lowpass", "tau": 0.01, "thresholds": [0.3, 0.3],
+                                        "persistence": {"k": 3, "n": 5}, "hysteresis": 0.8},
+           "isolation": {"signature": [[1, 0], [0, 1]], "mode": "strong"}}
+    (tmp_path / "sub").mkdir()
+    path = tmp_path / "sub" / "monitor.yaml"
+    cfg["observer"]["model"] = "../model.yaml"
+    cfg["observer"]["gains"] = "../gains.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path, cfg
+
+
+def test_load_monitor_file_matches_programmatic_monitor(tmp_path):
+    path, _ = _write_files(tmp_path)
+    mon = load_monitor(path)
+    t, u, y, _ = _data(1)
+    mon.reset(u[0], y[0])
+    b1 = mon.run_batch(t, u, y)
+    ref = _monitor()
+    ref.reset(u[0], y[0])
+    b2 = ref.run_batch(t, u, y)
+    assert np.array_equal(b1.detected, b2.detected) and np.array_equal(b1.evaluation, b2.evaluation)
+    assert mon.channels == ("a", "b")
+    # to_config round trip gives the same evaluation
+    cfg = yaml.safe_load(path.read_text())
+    cfg.update(mon.to_config())
+    path.write_text(yaml.safe_dump(cfg))
+    mon2 = load_monitor(path)
+    mon2.reset(u[0], y[0])
+    assert np.array_equal(mon2.run_batch(t, u, y).evaluation, b1.evaluation)
+
+
+def test_monitor_file_errors_name_the_key(tmp_path):
+    path, cfg = _write_files(tmp_path)
+    for mutate, match in [(lambda c: c.update(format="x"), "format"),
+                          (lambda c: c.update(channels=[]), "channels"),
+                          (lambda c: c["evaluation"].update(thresholds=[1.0]), "thresholds"),
+                          (lambda c: c["evaluation"].update(signal="median"), "evaluation.signal"),
+                          (lambda c: c["isolation"].update(mode="medium"), "isolation.mode"),
+                          (lambda c: c["evaluation"].update(source="nope"), "source")]:
+        bad = yaml.safe_load(yaml.safe_dump(cfg))
+        mutate(bad)
+        path.write_text(yaml.safe_dump(bad))
+        with pytest.raises((MonitorFileError, ValueError), match=match):
+            load_monitor(path)
+    with pytest.raises(MonitorFileError, match="cannot read"):
+        load_monitor(tmp_path / "missing.yaml")
