@@ -1,6 +1,7 @@
 # ROS 2 parameters file — DFIM drive (seed 000): simulator, observer, recorder.
 # Used by launch/dfim_monitor.launch.py (ros2 launch) and `fdi-monitor launch dfim` /
-# `fdi-monitor demo dfim` (DDS backend). Every parameter is documented in docs/nodes.md.
+# `fdi-monitor demo dfim` (DDS backend). Every parameter is documented in docs/nodes.md;
+# the values here are the presets' defaults (test_nodes_params.py checks that they agree).
 
 dfim_simulator:
   ros__parameters:
@@ -20,8 +21,10 @@ dfim_simulator:
     realtime_factor: 1.0
     # Wall time to wait before the first sample (discovery and matching).
     start_delay_s: 1.0
-    # Wait (up to wait_timeout_s) until this many subscriptions match the measurement topic.
+    # Wait (up to wait_timeout_s) until this many subscriptions match the measurement and the input topic.
     wait_for_subscribers: 0
+    # Wait (up to wait_timeout_s) until this many subscriptions match each truth topic (a recorder).
+    wait_for_truth_subscribers: 0
     # Longest wait for wait_for_subscribers, s.
     wait_timeout_s: 10.0
     # Wall time to keep the node alive after the last sample (reliable delivery).
@@ -36,8 +39,8 @@ dfim_simulator:
     truth_fault_topic: "/dfim/truth/fault"
     # header.frame_id of every message.
     frame_id: "dfim"
-    # History depth of the publishers (reliable keep-last).
-    qos_depth: 1000
+    # Publisher history: 0 = reliable keep-all (a slow subscriber slows the simulator down instead of losing samples), N = reliable keep-last N.
+    qos_depth: 0
 
 dfim_observer:
   ros__parameters:
@@ -89,9 +92,17 @@ dfim_observer:
     warn_hold_s: 1.0
     # Diagnostics publication period in stamp time (also published at once on any change).
     diagnostics_period_s: 0.1
-    # Unpaired messages kept while pairing measurement and input by stamp.
-    sync_queue: 200
+    # Most messages of one stream kept waiting for their partner (same stamp) on the other stream.
+    sync_queue: 10000
     # Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N.
     input_qos_depth: 0
-    # History depth of the output publishers (reliable keep-last).
-    output_qos_depth: 1000
+    # Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N.
+    output_qos_depth: 0
+
+# The recorder (docs/recorder.md); `fdi-monitor launch --record` and the launch file
+# add `output` and the list of `topics` of this plant.
+dfim_recorder:
+  ros__parameters:
+    compression: "zstd"
+    max_chunk_age: 1.0
+    discovery_period: 0.5

@@ -49,25 +49,31 @@ B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
 ONSET = 5.0
 SCENARIO = "monitoring"
 
+_FACTORS = [1.2, 1.3, 1.5]   # safety factors tried, smallest first (leave-one-out on calibration runs)
+
 # Evaluation templates (thresholds are calibrated).  "calibration" says how:
 #   kmax: factor × fault-free max (SPEC B.11);  activity: LP envelope base + gain·a(k), × factor.
 VARIANTS: dict[str, dict[str, Any]] = {
-    # SPEC B.11 baseline: 1 s low pass on M f̂, 1.5 × fault-free max.
+    # SPEC B.11 baseline exactly: 1 s low pass on M f̂, 1.5 × fault-free max.
     "b11_lowpass_1s": {"evaluation": {"signal": "lowpass", "tau": 1.0},
                        "calibration": {"method": "kmax", "factor": 1.5}},
-    # Faster filter with the same rule.
+    # Faster filter, fixed threshold; safety factor chosen by leave-one-record-out.
     "lowpass_0.2s": {"evaluation": {"signal": "lowpass", "tau": 0.2},
-                     "calibration": {"method": "kmax", "factor": 1.5}},
-    # Faster filter with an input-activity-adaptive threshold (SPEC B.12's idea).
+                     "calibration": {"method": "kmax", "factor": _FACTORS}},
+    # Faster filters with an input-activity-adaptive threshold (SPEC B.12's idea):
+    # τ(k) = base + gain · a(k), a = peak-held |d/dt of the smoothed f_r| decaying with decay_tau.
     "lowpass_0.2s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.2,
-                                             "adaptive": {"inputs": [0], "smooth_tau": 0.02, "decay_tau": 0.4}},
-                              "calibration": {"method": "activity", "factor": 1.5, "floor_quantile": 0.5}},
-    "lowpass_0.5s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.5,
-                                             "adaptive": {"inputs": [0], "smooth_tau": 0.02, "decay_tau": 0.8}},
-                              "calibration": {"method": "activity", "factor": 1.5, "floor_quantile": 0.5}},
+                                             "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.5}},
+                              "calibration": {"method": "activity", "factor": _FACTORS, "floor_quantile": 0.5}},
+    "lowpass_0.2s_activity_d0.2": {"evaluation": {"signal": "lowpass", "tau": 0.2,
+                                                  "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.2}},
+                                   "calibration": {"method": "activity", "factor": _FACTORS, "floor_quantile": 0.5}},
+    "lowpass_0.1s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.1,
+                                             "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.5}},
+                              "calibration": {"method": "activity", "factor": _FACTORS, "floor_quantile": 0.5}},
     # CUSUM on a lightly pre-filtered fault signal, normalised by its fault-free spread.
     "cusum": {"evaluation": {"signal": "cusum", "prefilter_tau": 0.05, "drift": 1.0},
-              "calibration": {"method": "kmax", "factor": 1.5, "normalise": True}},
+              "calibration": {"method": "kmax", "factor": _FACTORS, "normalise": True}},
 }
 
 
@@ -169,12 +175,31 @@ def _evaluator(ev_cfg: Mapping[str, Any], sample_time: float) -> ResidualEvaluat
     return ResidualEvaluator.from_config(ev_cfg, len(CHANNELS), sample_time, CHANNELS)
 
 
+def _fill_thresholds(ev: dict, cal: Mapping[str, Any], stats: list, acts: list, factor: float) -> dict:
+    ev = copy.deepcopy(ev)
+    method = cal.get("method", "kmax")
+    if method == "kmax":
+        ev["thresholds"] = calibrate_kmax(stats, factor).tolist()
+        ev.pop("adaptive", None)
+    elif method == "activity":
+        base, gain = calibrate_activity(stats, acts, factor=factor, floor_quantile=cal.get("floor_quantile"))
+        ev["thresholds"] = base.tolist()
+        ev["adaptive"] = dict(ev["adaptive"], gain=gain.tolist())
+    else:
+        raise ValueError(f"variant calibration `method` = {method!r}: expected 'kmax' or 'activity'")
+    return ev
+
+
 def calibrate_variant(variant: Mapping[str, Any], signals: Sequence[np.ndarray], inputs: Sequence[np.ndarray],
-                      sample_time: float, skip: float = 1.0) -> dict:
+                      sample_time: float, skip: float = 1.0, info: dict | None = None) -> dict:
     """Fill the thresholds of a variant from fault-free fault signals (K, 3) and inputs (K, 1).
 
-    The first ``skip`` seconds of each record (warm-start transient) are ignored, as they are
-    when counting false alarms.
+    ``calibration.factor`` is the safety factor on the calibrated envelope (SPEC B.11: 1.5);
+    a *list* of factors selects, by leave-one-record-out cross-validation on the calibration
+    records only, the smallest factor for which every left-out record stays alarm-free (the
+    held-out records are never used to choose).  The first ``skip`` seconds of each record
+    (warm-start transient) are ignored, as they are when counting false alarms.  ``info``
+    (optional dict) receives the chosen factor and the cross-validation counts.
     """
     ev = copy.deepcopy(dict(variant["evaluation"]))
     cal = dict(variant.get("calibration") or {"method": "kmax", "factor": 1.5})
@@ -193,18 +218,29 @@ def calibrate_variant(variant: Mapping[str, Any], signals: Sequence[np.ndarray],
         stats.append(e.signal.batch(x)[n0:])
         if isinstance(e.threshold, ActivityThreshold):
             acts.append(e.threshold.activity(u)[n0:])
-    method = cal.get("method", "kmax")
-    if method == "kmax":
-        ev["thresholds"] = calibrate_kmax(stats, float(cal.get("factor", 1.5))).tolist()
-        ev.pop("adaptive", None)
-    elif method == "activity":
-        base, gain = calibrate_activity(stats, acts, factor=float(cal.get("factor", 1.5)),
-                                        floor_quantile=cal.get("floor_quantile"))
-        ev["thresholds"] = base.tolist()
-        ev["adaptive"] = dict(ev["adaptive"], gain=gain.tolist())
-    else:
-        raise ValueError(f"variant calibration `method` = {method!r}: expected 'kmax' or 'activity'")
-    return ev
+    factors = cal.get("factor", 1.5)
+    factors = sorted(float(f) for f in factors) if isinstance(factors, (list, tuple)) else [float(factors)]
+    chosen, cv = factors[-1], {}
+    if len(factors) > 1:
+        if len(stats) < 2:
+            raise ValueError("cross-validated `calibration.factor` needs at least 2 calibration records")
+        for f in factors:
+            alarms = 0
+            for i in range(len(stats)):
+                rest = [s for k, s in enumerate(stats) if k != i]
+                rest_a = [a for k, a in enumerate(acts) if k != i]
+                ev_i = _fill_thresholds(ev, cal, rest, rest_a, f)
+                thr = np.asarray(ev_i["thresholds"])[None, :]
+                if "adaptive" in ev_i:
+                    thr = thr + np.asarray(ev_i["adaptive"]["gain"])[None, :] * acts[i][:, None]
+                alarms += int(np.any(stats[i] > thr, axis=0).sum())
+            cv[f] = alarms
+            if alarms == 0:
+                chosen = f
+                break
+    if info is not None:
+        info.update({"factor": chosen, "cross_validation_alarmed_channels": cv})
+    return _fill_thresholds(ev, cal, stats, acts, chosen)
 
 
 def _signed_prefilter(x: np.ndarray, ts: float, tau: float) -> np.ndarray:

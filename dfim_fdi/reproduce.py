@@ -116,18 +116,39 @@ def _model_path(model: str | Path | None = None) -> Path:
             "run `fdi-monitor identify` (issue 3) first") from None
 
 
-def _observer_candidates(model_path: Path) -> dict[str, dict]:
-    """Observers compared: SPEC B.11's simple design, the shipped designed gains (if any), and
-    adaptive validities (B.6) with the B.11 gains."""
-    from fdi_monitor.resources import config_path
+RICH_ORDER = 8   # SPEC B.12's peer uses a coupled ARX(8); the order test plateaus at 8–12 there
 
-    cands = {"b11_membership": md.default_observer_config(str(model_path))}
-    try:
-        gpath = config_path("dfim_gains.yaml")
-        cands["designed_membership"] = md.default_observer_config(str(model_path), gains=str(gpath))
-    except FileNotFoundError:
-        pass
-    return cands
+
+def rich_model(out: Path, quick: bool = False, log=print) -> Path:
+    """A richer identified multi-model: same data and clustering as the shipped model (seed 0,
+    120 s identification run, SPEC A.11.5), but ARX order :data:`RICH_ORDER` per output with
+    AIC-selected coupling to the other outputs (identification area's pipeline,
+    :func:`fdi_monitor.identification.pipeline.identify_multimodel`).  Cached in ``out``."""
+    from dfim_fdi.plant import DfimSimulator
+    from fdi_monitor.identification.pipeline import IdentificationOptions, identify_multimodel
+
+    order = 4 if quick else RICH_ORDER
+    path = out / f"dfim_multimodel_arx{order}_coupled.yaml"
+    if path.is_file():
+        return path.resolve()
+    t0 = time.time()
+    run = DfimSimulator(seed=0, scenario="identification").run(30.0 if quick else 120.0)
+    opts = IdentificationOptions(order_method="fixed", fixed_order=order, coupling="aic")
+    res = identify_multimodel(run.u.reshape(-1, 1), run.y, run.t[1] - run.t[0], opts,
+                              output_names=md.CHANNELS, output_units=md.UNITS, input_names=("f_r",),
+                              provenance={"made_by": "dfim_fdi.reproduce.rich_model", "seed": 0,
+                                          "duration": float(run.t[-1] + run.t[1])})
+    res.model.save(path, header=f"Richer DFIM multi-model (ARX({order}) per output, AIC coupling), "
+                                f"made by `fdi-monitor reproduce seed000`")
+    log(f"  identified the ARX({order}) coupled multi-model in {time.time() - t0:.1f} s → {path.name}")
+    return path.resolve()
+
+
+def _observer_candidates(models: Mapping[str, Path]) -> dict[str, dict]:
+    """Observers compared, per model: SPEC B.11's simple design (K_P = 0, K_I = 0.1, which the
+    H2 design of SPEC B.5 reproduces on these models: K_P ≈ 0, K_I = 0.099) with membership
+    validities; the adaptive-validity variants are added by :func:`dfim_study`."""
+    return {f"{name}_membership": md.default_observer_config(str(path)) for name, path in models.items()}
 
 
 # ------------------------------------------------------------------------------------------
@@ -266,7 +287,7 @@ def minimal_detectable(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any
 
 
 def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log=print,
-               model: str | Path | None = None) -> dict[str, Any]:
+               model: str | Path | None = None, rich: bool = True) -> dict[str, Any]:
     """Part 2 of the reproduction; returns the results and writes ``dfim_*.json``.
 
     ``model`` overrides the shipped ``config/dfim_multimodel.yaml``."""
@@ -282,16 +303,20 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
         r["name"] = j["name"]
     log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs)} runs in {time.time() - t0:.1f} s")
 
-    observers_cfg = _observer_candidates(model_path)
-    # adaptive validities (SPEC B.6) with the B.11 gains: σ from the fault-free residual spread
-    # of the membership observer (safeguard 1: large compared with the correct model's residual)
-    obs0 = md.build_observer(observers_cfg["b11_membership"], base_dir)
-    ff = [md.observe(obs0, r)["fault_signal"] for r in calib_runs]
-    spread = np.concatenate(ff).std(axis=0)
-    sigma = (10.0 * np.maximum(spread, 1e-3)).tolist()
-    observers_cfg["b11_adaptive"] = md.default_observer_config(
-        str(model_path), validity="adaptive", adaptive={"sigma": sigma, "form": "exponential",
-                                                        "filter_tau": 0.0})
+    models = {"b11": model_path}
+    if rich:
+        models["arx%d" % (4 if quick else RICH_ORDER)] = rich_model(out, quick, log)
+    observers_cfg = _observer_candidates(models)
+    # adaptive validities (SPEC B.6) with the same gains: σ = 10 × the fault-free spread of
+    # M f̂ of the membership observer (safeguard 1: large compared with the correct model's
+    # residual; SPEC D.1 used 30 × the fault amplitudes on the published models)
+    for name, path in models.items():
+        obs0 = md.build_observer(observers_cfg[f"{name}_membership"], path.parent)
+        ff = [md.observe(obs0, r)["fault_signal"] for r in calib_runs]
+        spread = np.concatenate(ff).std(axis=0)
+        sigma = (10.0 * np.maximum(spread, 1e-3)).tolist()
+        observers_cfg[f"{name}_adaptive"] = md.default_observer_config(
+            str(path), validity="adaptive", adaptive={"sigma": sigma, "form": "exponential", "filter_tau": 0.0})
     table: dict[str, Any] = {}
     best = (math.inf, None, None)
     calibrated: dict[tuple[str, str], dict] = {}
@@ -308,8 +333,9 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                     "fault_signal_mean": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).mean(0)}
         table[oname] = {"observer": ocfg, "fault_free": ff_stats, "variants": {}}
         for vname, var in md.VARIANTS.items():
+            cal_info: dict = {}
             ev_cfg = md.calibrate_variant(var, [o["fault_signal"] for o in o_cal], [r["u"] for r in calib_runs],
-                                          ts, skip=SKIP)
+                                          ts, skip=SKIP, info=cal_info)
             calibrated[(oname, vname)] = ev_cfg
             fa_total = 0
             fa_minutes = 0.0
@@ -324,7 +350,8 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                 per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, ts)})
             summ = _summarise(per_run)
             score = _score(summ, fa_total)
-            table[oname]["variants"][vname] = {"evaluation": ev_cfg, "heldout_false_alarm_episodes": fa_total,
+            table[oname]["variants"][vname] = {"evaluation": ev_cfg, "calibration": cal_info,
+                                              "heldout_false_alarm_episodes": fa_total,
                                               "heldout_minutes": fa_minutes, "scenarios": summ, "runs": per_run,
                                               "score": score}
             log(f"  {oname:22s} {vname:24s} FA={fa_total:3d} score={score:.3f} "
@@ -348,7 +375,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
         log(f"  minimal detectable ({label}: {oname}/{vname}): {_r(mdf[label]['amplitude'])} "
             f"[{time.time() - t1:.1f} s]")
     validity_cmp = {}
-    for oname in ("b11_membership", "b11_adaptive"):
+    for oname in table:
         v = table[oname]["variants"]
         validity_cmp[oname] = {vn: {"heldout_false_alarm_episodes": vv["heldout_false_alarm_episodes"],
                                     "thresholds": vv["evaluation"]["thresholds"],
@@ -382,7 +409,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                        "thresholds": vv["evaluation"]["thresholds"]}
     results["headline"] = head
     _write_json(out, "dfim_headline.json", {**head, "references": results["references"]})
-    _write_json(out, "dfim_variants.json", {o: {v: {k: vv[k] for k in ("heldout_false_alarm_episodes", "heldout_minutes",
+    _write_json(out, "dfim_variants.json", {o: {v: {k: vv[k] for k in ("heldout_false_alarm_episodes", "heldout_minutes", "calibration",
                                                                        "scenarios", "score", "evaluation")}
                                                for v, vv in t["variants"].items()} | {"fault_free": t["fault_free"]}
                                            for o, t in table.items()})
@@ -400,10 +427,13 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     return results
 
 
-def _expanded_observer(ocfg: Mapping[str, Any], base_dir: Path, relative_to: Path | None = None) -> dict:
+def _expanded_observer(ocfg: Mapping[str, Any], base_dir: Path, relative_to: Path | None = None,
+                       inline_model: bool = False) -> dict:
     """Observer section with K_P expanded (loadable by the observer's own from_config)."""
     obs = md.build_observer(ocfg, base_dir)
     cfg = dict(ocfg)
+    if inline_model:
+        cfg["model"] = obs.model.to_dict()
     if isinstance(cfg.get("gains"), Mapping):
         cfg["gains"] = {"method": cfg["gains"].get("method", ""),
                         "K_P": [k.tolist() for k in obs.gains.K_P], "K_I": obs.gains.K_I.tolist()}
@@ -426,8 +456,12 @@ def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, p
     base_dir = res["_runs"]["base_dir"]
     target = Path(monitor_out) if monitor_out is not None else base_dir / "dfim_monitor.yaml"
     ch = res["chosen"]
-    obs_cfg = _expanded_observer(ch["observer_config"], base_dir,
-                                 relative_to=base_dir if target.parent.resolve() == base_dir.resolve() else None)
+    same_dir = target.parent.resolve() == base_dir.resolve()
+    model_dir = Path(ch["observer_config"]["model"]).parent.resolve()
+    # a model outside the shipped config directory (the richer model made in DIR) is written
+    # inline, so the monitor file is self-contained
+    obs_cfg = _expanded_observer(ch["observer_config"], base_dir, relative_to=base_dir if same_dir else None,
+                                 inline_model=model_dir != target.parent.resolve())
     doc = md.monitor_document(obs_cfg, ch["evaluation"], {"made_by": "dfim_fdi.monitor_design",
                                                           "observer": ch["observer"], "variant": ch["variant"],
                                                           "quick": quick})
@@ -439,50 +473,74 @@ def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, p
 # part 1: the published plant (observer area's study)
 # ------------------------------------------------------------------------------------------
 def published_plant_part(out: Path, quick: bool = False, log=print) -> dict[str, Any]:
-    """SPEC D.1 on the published six-model plant, via
-    :func:`dfim_fdi.published_plant.published_plant_study`."""
+    """SPEC D.1 on the published six-model plant: the observer area's
+    :func:`dfim_fdi.published_plant.published_plant_study` (table → ``d1_published_plant.json``)
+    and figures of the fault estimates for step and sinusoid faults."""
+    import inspect
+
     try:
-        from dfim_fdi.published_plant import published_plant_study
+        from dfim_fdi import published_plant as pp
     except ImportError as exc:  # pragma: no cover - depends on the observer area
         return {"status": "unavailable", "reason": str(exc)}
+    kwargs = {}
+    params = inspect.signature(pp.published_plant_study).parameters
+    if quick and "duration" in params:
+        kwargs.update(duration=60.0, t_eval=30.0)
     try:
-        res = published_plant_study(quick=quick)
+        res = pp.published_plant_study(**kwargs)
     except NotImplementedError:
         return {"status": "unavailable", "reason": "dfim_fdi.published_plant.published_plant_study is not implemented yet"}
-    except TypeError:
-        res = published_plant_study()
-    traces = res.pop("traces", None) if isinstance(res, dict) else None
     _write_json(out, "d1_published_plant.json", res)
-    if traces is not None:
-        _plot_published(out, traces)
-    return {"status": "ok", **(res if isinstance(res, dict) else {"result": res})}
+    table = {}
+    for scen, rows in (res.get("classic") or {}).items():
+        table[scen] = {d: (e.get("relative_rmse") if isinstance(e, Mapping) else e) for d, e in rows.items()}
+    _write_json(out, "d1_relative_rmse.json", {"relative_rmse (RMSE/RMS f; speed, i_rd, i_rq)": table,
+                                               "setup": res.get("setup")})
+    figs = _plot_published(out, pp, res.get("designs") or {}, 60.0 if quick else 120.0)
+    return {"status": "ok", "relative_rmse": table, "figures": figs}
 
 
-def _plot_published(out: Path, traces: Mapping[str, Any]) -> None:
+def _plot_published(out: Path, pp, designs: Mapping[str, Any], duration: float) -> list[str]:
+    """Fault estimates on the published plant (validities known), step and sinusoid faults,
+    for the published gains (36) and the H2 design (Figures 9–11 of the paper in spirit)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    for key, tr in traces.items():
-        if not isinstance(tr, Mapping) or "t" not in tr:
-            continue
-        t = np.asarray(tr["t"])
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    from fdi_monitor.observers.pi_multiobserver import PIGains, PIMultiObserver
+
+    obs_model = pp.published_models(validity=False)
+    plant = pp.published_models(validity=True)
+    t, u = pp.d1_input(duration)
+    V = pp.plant_validities(plant, u)
+    chosen = {k: v for k, v in designs.items() if k in ("published", "h2_wv10")}
+    written = []
+    for kind in ("step", "sinusoid"):
+        f = pp.d1_faults(t, kind)
+        y = pp.simulate_plant(plant, u, V, f)
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
         for j, ax in enumerate(axes):
-            if "f" in tr:
-                ax.plot(t, np.asarray(tr["f"])[:, j], "k", lw=1.2, label="fault f")
-            for name, val in tr.items():
-                if name.startswith("f_hat"):
-                    ax.plot(t, np.asarray(val)[:, j], lw=0.9, label=name)
-            ax.set_ylabel(md.CHANNELS[j])
+            ax.plot(t, f[:, j], "k", lw=1.4, label="fault f")
+        for name, d in chosen.items():
+            g = PIGains.diagonal(d["K_P_diag"], d["K_I_diag"], method=name)
+            obs = PIMultiObserver(obs_model, g, validity="given")
+            obs.reset(u[0], y[0])
+            b = obs.run_batch(u, y, V)
+            for j, ax in enumerate(axes):
+                ax.plot(t, b.f_hat[:, j], lw=0.8, label=f"f̂ ({name})")
+        for j, ax in enumerate(axes):
+            ax.set_ylabel(f"{md.CHANNELS[j]} (f units)")
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7, ncol=3)
         axes[-1].set_xlabel("t (s)")
-        fig.suptitle(f"Published six-model plant: fault estimates ({key})")
+        fig.suptitle(f"Published six-model plant, {kind} sensor faults: fault estimates converge")
         fig.tight_layout()
-        fig.savefig(out / f"fig_d1_{key}.png", dpi=110)
+        name = f"fig_d1_{kind}.png"
+        fig.savefig(out / name, dpi=110)
         plt.close(fig)
+        written.append(name)
+    return written
 
 
 # ------------------------------------------------------------------------------------------

@@ -31,10 +31,51 @@ __all__ = ["ReplayResult", "replay_bag", "observer_params", "decode"]
 
 
 def decode(type_name: str, data: bytes) -> Any:
-    """CDR bytes → the DDS backend's message object (raises on malformed bytes)."""
+    """CDR bytes → a message object (raises on malformed bytes): the struct codecs of
+    :mod:`fdi_monitor.nodes.fastcdr` for their types, else the DDS backend's classes."""
+    from fdi_monitor.nodes import fastcdr
+    from fdi_monitor.nodes.observer_node import _norm
+
+    name = _norm(type_name)
+    if name in fastcdr.FAST_TYPES:
+        return fastcdr.decode(name, data)
     from fdi_monitor.runtime.dds_msgs import get_message_class
 
-    return get_message_class(type_name).deserialize(bytes(data))
+    return get_message_class(name).deserialize(bytes(data))
+
+
+_TOPIC_CACHE: dict[tuple, dict[str, tuple[str, list]]] = {}
+
+
+def read_topics(bag: str | Path) -> dict[str, tuple[str, list[bytes]]]:
+    """All messages of a bag grouped by topic: ``{topic: (type, [cdr bytes, ...])}`` in
+    recording order (per topic: the order the recorder received them).
+
+    Uses :func:`fdi_monitor.bag.scan_mcap` (one linear pass over the chunks, also for a
+    killed recording) — 4–5× faster than log-time-ordered iteration, which the replay does not
+    need since it pairs streams by stamp.  The last two bags read are cached (evaluate,
+    report and the live/replay comparison of the demo read the same bags).
+    """
+    from fdi_monitor.bag import scan_mcap
+    from fdi_monitor.bag.reader import bag_files
+
+    files, _ = bag_files(Path(bag))
+    key = tuple((str(f.resolve()), f.stat().st_mtime_ns, f.stat().st_size) for f in files)
+    hit = _TOPIC_CACHE.get(key)
+    if hit is not None:
+        return hit
+    out: dict[str, tuple[str, list]] = {}
+    for f in files:
+        scan = scan_mcap(f)
+        for r in scan.records:
+            entry = out.get(r.topic)
+            if entry is None:
+                entry = out[r.topic] = (r.type, [])
+            entry[1].append(r.data)
+    while len(_TOPIC_CACHE) >= 2:
+        _TOPIC_CACHE.pop(next(iter(_TOPIC_CACHE)))
+    _TOPIC_CACHE[key] = out
+    return out
 
 
 def observer_params(preset: str, params_file: str | Path | None = None,
@@ -93,8 +134,6 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str = 
     node_name : str, optional
         Status names ``"<node_name>: <channel>"`` (default ``<preset>_observer``, as live).
     """
-    from fdi_monitor.bag import BagReader
-
     overrides = dict(params or {})
     if monitor_file is not None:
         overrides["monitor_file"] = str(monitor_file)
@@ -102,31 +141,38 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str = 
     cfg = ObserverConfig.from_params(p)
     name = node_name or f"{preset}_observer"
     app = ObserverApp(cfg, monitor=monitor, node_name=name)
-    reader = BagReader(bag)
+    data = read_topics(bag)
     streams = {cfg.measurement_topic: 0}
     if not app.single:
         streams[cfg.input_topic] = 1
-    missing = [t for t in streams if t not in reader.topics]
+    missing = [t for t in streams if t not in data]
     if missing:
         raise ValueError(f"replay: bag {bag} has no topic {', '.join(missing)} "
-                         f"(topics: {sorted(reader.topics)})")
-    samples: list[tuple] = []
-    for m in reader.messages(topics=list(streams)):
-        stream = streams[m.topic]
-        expected = app.expected_types[stream]
-        from fdi_monitor.nodes.observer_node import _norm
+                         f"(topics: {sorted(data)})")
+    from fdi_monitor.nodes.observer_node import _norm
 
-        if _norm(m.type) != _norm(expected):
-            samples += app.samples_from(stream, None, m.type)
-            continue
-        try:
-            msg = decode(m.type, m.data)
-        except Exception as exc:  # noqa: BLE001 - counted and reported, like live
-            samples.append((None, None, None, "malformed",
-                            f"undecodable {m.type} on {m.topic}: {exc}", ()))
-            continue
-        samples += app.samples_from(stream, msg, m.type)
-    reader.close()
+    # Interleave the two streams by stamp order of arrival per stream: the pairing does not
+    # depend on the interleaving (PairSync), so stream 0 then stream 1 message by message.
+    queues = []
+    for topic, stream in streams.items():
+        type_name, items = data[topic]
+        queues.append((stream, _norm(type_name), items))
+    samples: list[tuple] = []
+    longest = max(len(q[2]) for q in queues)
+    for i in range(longest):
+        for stream, type_name, items in queues:
+            if i >= len(items):
+                continue
+            if type_name != _norm(app.expected_types[stream]):
+                samples += app.samples_from(stream, None, type_name)
+                continue
+            try:
+                msg = decode(type_name, items[i])
+            except Exception as exc:  # noqa: BLE001 - counted and reported, like live
+                samples.append((None, None, None, "malformed",
+                                f"undecodable {type_name} on {app._topic(stream)}: {exc}", ()))
+                continue
+            samples += app.samples_from(stream, msg, type_name)
     n_u, n_y = len(app.u_map), len(app.y_map)
     K = len(samples)
     U = np.zeros((K, n_u))
@@ -184,7 +230,8 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
 
     msgs = dds_msgs.packages()
     cfg = app.config
-    offered = [qos_from_runtime(rqos.QoSProfile(depth=int(cfg.output_qos_depth) or 10))]
+    offered = [qos_from_runtime(rqos.RELIABLE_KEEP_ALL if int(cfg.output_qos_depth) == 0
+                                else rqos.QoSProfile(depth=int(cfg.output_qos_depth)))]
     w = BagWriter(out, compression=compression,
                   custom_data={"fdi_monitor.replay": "offline batch replay of the observer core"})
     vec = msgs.geometry_msgs.Vector3Stamped
@@ -196,7 +243,7 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
         vals = app.outputs_of(oc)
         if vals is not None:
             for k, arr in vals.items():
-                w.write(ch[k], oc.stamp_ns, _vec3(msgs, oc.stamp_ns, arr, frame).serialize())
+                w.write(ch[k], oc.stamp_ns, _vec3(msgs, oc.stamp_ns, arr, frame))
         if oc.statuses is not None:
             st = oc.stamp_ns
             arr = dg.to_msg(oc.statuses, (st // 1_000_000_000, st % 1_000_000_000), msgs)
@@ -209,8 +256,6 @@ def read_observer_outputs(bag: str | Path, preset: str = "dfim", params: dict | 
                           ) -> dict[str, Any]:
     """Observer outputs recorded in a bag (live or replay): per output key the stamps (ns)
     and values (K, 3), and the ``/diagnostics`` statuses (stamp, records)."""
-    from fdi_monitor.bag import BagReader
-
     p = preset_parameters(preset)
     p.update(params or {})
     topics = {p[k + "_topic"]: k for k in ("estimate", "residual", "fault", "evaluation")}
@@ -218,17 +263,16 @@ def read_observer_outputs(bag: str | Path, preset: str = "dfim", params: dict | 
     data: dict[str, list] = {k: [] for k in topics.values()}
     stamps: dict[str, list] = {k: [] for k in topics.values()}
     diags = []
-    reader = BagReader(bag)
-    for m in reader.messages(topics=list(topics) + [diag_topic]):
-        msg = decode(m.type, m.data)
-        st = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if m.topic == diag_topic:
-            diags.append(dg.from_msg(msg))
-        else:
-            k = topics[m.topic]
-            stamps[k].append(st)
-            data[k].append((msg.vector.x, msg.vector.y, msg.vector.z))
-    reader.close()
+    bagdata = read_topics(bag)
+    for topic, (type_name, items) in bagdata.items():
+        if topic == diag_topic:
+            diags = [dg.from_msg(decode(type_name, d)) for d in items]
+        elif topic in topics:
+            k = topics[topic]
+            for d in items:
+                msg = decode(type_name, d)
+                stamps[k].append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+                data[k].append((msg.vector.x, msg.vector.y, msg.vector.z))
     out: dict[str, Any] = {k: (np.array(stamps[k], dtype=np.int64), np.array(data[k]).reshape(-1, 3))
                            for k in data}
     out["diagnostics"] = diags
@@ -236,3 +280,40 @@ def read_observer_outputs(bag: str | Path, preset: str = "dfim", params: dict | 
 
 
 __all__ += ["write_output_bag", "read_observer_outputs"]
+
+
+def compare_outputs(live_bag: str | Path, replay_out: str | Path, preset: str = "dfim") -> dict:
+    """Compare the observer outputs of a live recording with a replay's output bag.
+
+    Returns ``{"samples_live", "samples_replay", "samples_compared", "max_abs_diff" (per output
+    key), "diagnostics_live", "diagnostics_replay", "diagnostics_identical", "identical"}``;
+    STALE statuses (published live on silence only) are left out of the comparison.
+    """
+    a = read_observer_outputs(live_bag, preset)
+    b = read_observer_outputs(replay_out, preset)
+    out: dict[str, Any] = {"max_abs_diff": {}}
+    same_stamps = True
+    for key in ("estimate", "residual", "fault", "evaluation"):
+        ta, va = a[key]
+        tb, vb = b[key]
+        out["samples_live"], out["samples_replay"] = int(ta.size), int(tb.size)
+        if ta.size != tb.size or not np.array_equal(ta, tb):
+            same_stamps = False
+            common, ia, ib = np.intersect1d(ta, tb, return_indices=True)
+            va, vb = va[ia], vb[ib]
+        out["samples_compared"] = int(va.shape[0])
+        out["max_abs_diff"][key] = float(np.max(np.abs(va - vb))) if va.size else 0.0
+
+    def nonstale(diags):
+        return [(st, [(r.name, r.level, r.message, r.values) for r in recs]) for st, recs in diags
+                if not any(r.level == dg.STALE for r in recs)]
+    da, db = nonstale(a["diagnostics"]), nonstale(b["diagnostics"])
+    out["diagnostics_live"], out["diagnostics_replay"] = len(da), len(db)
+    out["diagnostics_identical"] = da == db
+    out["same_stamps"] = same_stamps
+    out["identical"] = bool(same_stamps and out["diagnostics_identical"]
+                            and all(v == 0.0 for v in out["max_abs_diff"].values()))
+    return out
+
+
+__all__ += ["compare_outputs"]

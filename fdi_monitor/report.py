@@ -52,13 +52,15 @@ class RunData:
     """
 
 
-def _read(reader, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+def _read(data: dict, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (ns) and the fields ``paths`` of every message of ``topic``."""
     from fdi_monitor.replay import decode
 
     getters = [compile_path(p) for p in paths]
     ts, vals = [], []
-    for m in reader.messages(topics=[topic]):
-        msg = decode(m.type, m.data)
+    type_name, items = data.get(topic, ("", []))
+    for raw in items:
+        msg = decode(type_name, raw)
         ts.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         vals.append([float(g(msg)) for g in getters])
     return np.array(ts, dtype=np.int64), np.array(vals, dtype=float).reshape(len(ts), len(paths))
@@ -81,36 +83,34 @@ def _align(t_ref: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
 def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | None = None,
              observer_params: dict | None = None) -> RunData:
     """Read truth, measurements and observer outputs of a run (see the module docstring)."""
-    from fdi_monitor.bag import BagReader
-    from fdi_monitor.replay import decode
     from fdi_monitor.nodes import diagnostics as dg
+    from fdi_monitor.replay import decode, read_topics
 
     sim, obs = _presets(plant)
     obs.update(observer_params or {})
     vec = ["vector.x", "vector.y", "vector.z"]
-    rec = BagReader(bag)
+    rec = read_topics(bag)
     for topic in (sim["truth_fault_topic"],):
-        if topic not in rec.topics:
+        if topic not in rec:
             raise ValueError(f"evaluate: bag {bag} has no truth topic {topic} "
-                             f"(topics: {sorted(rec.topics)})")
+                             f"(topics: {sorted(rec)})")
     t_ns, F = _read(rec, sim["truth_fault_topic"], vec)
-    _, Yt = (_read(rec, sim["truth_output_topic"], vec) if sim["truth_output_topic"] in rec.topics
+    _, Yt = (_read(rec, sim["truth_output_topic"], vec) if sim["truth_output_topic"] in rec
              else (t_ns, np.full((t_ns.size, 3), np.nan)))
     ty, Y = (_read(rec, obs["measurement_topic"], list(obs["measurement_fields"]))
-             if obs["measurement_topic"] in rec.topics else (t_ns, np.full((t_ns.size, 3), np.nan)))
-    out = BagReader(outputs_bag) if outputs_bag is not None else rec
+             if obs["measurement_topic"] in rec else (t_ns, np.full((t_ns.size, 3), np.nan)))
+    out = read_topics(outputs_bag) if outputs_bag is not None else rec
     for key in ("fault_topic", "diagnostics_topic"):
-        if obs[key] not in out.topics:
+        if obs[key] not in out:
             raise ValueError(f"evaluate: bag {outputs_bag or bag} has no observer topic {obs[key]} "
-                             f"(topics: {sorted(out.topics)})")
+                             f"(topics: {sorted(out)})")
     tf, Fh = _read(out, obs["fault_topic"], vec)
-    te, Ev = _read(out, obs["evaluation_topic"], vec) if obs["evaluation_topic"] in out.topics \
+    te, Ev = _read(out, obs["evaluation_topic"], vec) if obs["evaluation_topic"] in out \
         else (tf, np.full_like(Fh, np.nan))
-    th, Yh = _read(out, obs["estimate_topic"], vec) if obs["estimate_topic"] in out.topics \
+    th, Yh = _read(out, obs["estimate_topic"], vec) if obs["estimate_topic"] in out \
         else (tf, np.full_like(Fh, np.nan))
-    diags = []
-    for m in out.messages(topics=[obs["diagnostics_topic"]]):
-        diags.append(dg.from_msg(decode(m.type, m.data)))
+    dtype, ditems = out[obs["diagnostics_topic"]]
+    diags = [dg.from_msg(decode(dtype, d)) for d in ditems]
     # keep only this observer's statuses, in stamp order; STALE ones describe silence, not data
     n_ch = len(obs["fault_units"])
     chan_names: list[str] = []
@@ -133,9 +133,6 @@ def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | Non
         ds_thr.append(thr)
         last_counts = {k: v for k, v in recs[0].values
                        if k in ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")}
-    rec.close()
-    if out is not rec:
-        out.close()
     order = np.argsort(t_ns, kind="stable")
     t_ns, F, Yt = t_ns[order], F[order], Yt[order]
     run = RunData()

@@ -33,6 +33,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+try:  # compiled weights: the observer's streaming step calls them once per sample
+    from numba import njit
+except ImportError:  # pragma: no cover
+    def njit(*a, **k):
+        return a[0] if a and callable(a[0]) else (lambda f: f)
+
 __all__ = ["TSModelError", "BoxMemberships", "SingleRule", "TSDescriptorModel",
            "memberships_from_dict"]
 
@@ -70,6 +76,31 @@ def _matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> np.n
 # ----------------------------------------------------------------------------------------
 # memberships
 # ----------------------------------------------------------------------------------------
+@njit(cache=True)
+def _box_weights(Z, idx, lo, inv_width, plus, out):
+    """Product triangular weights; one code path for one row or many (bit-identical)."""
+    K = Z.shape[0]
+    d = idx.shape[0]
+    N = plus.shape[0]
+    mp = np.empty(d)
+    for k in range(K):
+        for j in range(d):
+            v = (Z[k, idx[j]] - lo[j]) * inv_width[j]
+            if v < 0.0:
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            mp[j] = v
+        for i in range(N):
+            w = 1.0
+            for j in range(d):
+                if plus[i, j]:
+                    w *= mp[j]
+                else:
+                    w *= 1.0 - mp[j]
+            out[k, i] = w
+
+
 @dataclass(frozen=True)
 class SingleRule:
     """One rule, weight 1 everywhere (a linear descriptor system)."""
@@ -127,7 +158,8 @@ class BoxMemberships:
         object.__setattr__(self, "_lo", lo)
         object.__setattr__(self, "_inv_width", 1.0 / (np.array(high) - lo))
         signs = np.array(list(itertools.product((-1, 1), repeat=len(low))), dtype=float)
-        object.__setattr__(self, "_plus", signs > 0)
+        object.__setattr__(self, "_plus", np.ascontiguousarray(signs > 0))
+        object.__setattr__(self, "_idx", np.array(idx, dtype=np.int64))
 
     @property
     def n_axes(self) -> int:
@@ -154,18 +186,16 @@ class BoxMemberships:
     def weights(self, z: np.ndarray) -> np.ndarray:
         """Rule weights ``(K, n_rules)`` for outputs ``z`` of shape ``(K, p)`` or ``(p,)``.
 
-        Elementwise numpy only, so one sample and a batch give bit-identical weights (the
-        observer's step and batch paths rely on it).
+        One compiled kernel for one row or many, so a streaming step and a batch give
+        bit-identical weights (the observer's step and batch paths rely on it).
         """
         z = np.asarray(z, dtype=float)
         if z.ndim == 1:
             z = z[None, :]
-        s = z[:, list(self.indices)]
-        mu_plus = np.clip((s - self._lo) * self._inv_width, 0.0, 1.0)        # (K, d)
-        mu_minus = 1.0 - mu_plus
-        w = np.ones((z.shape[0], self.n_rules))
-        for j in range(self.n_axes):
-            w *= np.where(self._plus[:, j][None, :], mu_plus[:, j:j + 1], mu_minus[:, j:j + 1])
+        if z.ndim != 2 or (z.shape[0] and z.shape[1] <= max(self.indices)):
+            raise ValueError(f"memberships: `z` shape {z.shape}: needs columns {list(self.indices)}")
+        w = np.empty((z.shape[0], self.n_rules))
+        _box_weights(np.ascontiguousarray(z), self._idx, self._lo, self._inv_width, self._plus, w)
         return w
 
     def inside(self, z: np.ndarray) -> np.ndarray:

@@ -7,7 +7,8 @@
 * ``T_d = bias + cos·cos(ω_o t) + sin·sin(ω_o t)`` (orbital disturbance, SPEC C.9);
 * ``f_a`` actuator fault (N·m) from a :class:`fdi_monitor.faults.FaultScenario` over channels
   ``x, y, z`` (eq. (31) preset: :func:`satellite_fdi.faults.eq31_scenario`), evaluated at
-  the RK4 stage times (the fault is a continuous-time signal);
+  the RK4 stage times (the fault is a continuous-time signal; the first and last stage are
+  taken just inside the step so that jumps on step boundaries are integrated exactly);
 * classical RK4 with step ``dt``; ``sample_time`` is an integer multiple of ``dt``.
 
 Sample ``k`` (time ``t_k = k·T_s``) reports the gyro reading ``y_k = ω(t_k) + v_k``, the torque
@@ -179,7 +180,11 @@ class SatellitePlant:
         if self.faults is None or not self.faults.profiles:
             return np.zeros((K * sub, 3, 3))
         t = n * dt
-        stages = np.stack([t, t + 0.5 * dt, t + dt], axis=1)           # (K·sub, 3)
+        # first/last stage just inside the step (right limit at t, left limit at t + dt): a
+        # fault jump on a step boundary (eq. (31) jumps at 40/60/80 s) is then integrated
+        # exactly instead of smearing a first-order error over the step
+        eps = 1e-9 * dt
+        stages = np.stack([t + eps, t + 0.5 * dt, t + dt - eps], axis=1)   # (K·sub, 3)
         F = self.faults.evaluate(stages.reshape(-1))                    # (K·sub·3, 3)
         return np.ascontiguousarray(F.reshape(K * sub, 3, 3))
 
@@ -196,7 +201,7 @@ class SatellitePlant:
                       self._dist[1], self._dist[2], float(p.orbital_rate), float(p.dt), p.substeps,
                       np.ascontiguousarray(noise), Fst, Y, U, OM, DIST)
         t = (self._k + np.arange(K)) * p.substeps * float(p.dt)
-        fault = Fst[::p.substeps, 0, :].copy()
+        fault = self.faults.evaluate(t) if self.faults is not None else np.zeros((K, 3))
         self._k += K
         return SatelliteRecord(t, U, Y, OM, fault, DIST)
 

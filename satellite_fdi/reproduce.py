@@ -200,7 +200,10 @@ def detection_study(model, gains, fault_free_s: float, faulty_s: float, noise: f
         det[ch] = {"onset_s": onset, "first_detection_s": first,
                    "delay_s": None if first is None else first - onset,
                    "false_alarm_samples_before_onset": int(before.sum()),
-                   "detected_fraction_after_onset": float(bf.detected[rec.t >= onset, j].mean())}
+                   # fraction of the samples where the true fault exceeds the threshold
+                   # (f_y returns to 0 after 80 s, so "after onset" would be misleading)
+                   "detected_fraction_while_fault_above_threshold":
+                       float(bf.detected[np.abs(rec.fault[:, j]) > thr[j], j].mean())}
     # isolation: fraction of samples (t ≥ 10 s) whose isolated set equals the set of channels
     # whose true fault magnitude exceeds the threshold
     active = np.abs(rec.fault) > thr[None, :]
@@ -249,6 +252,9 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             ax.plot(t[sl], f[sl, j], "k", lw=1.5, label="actual fault")
             for nm in names:
                 ax.plot(t[sl], est[nm][sl, j], lw=1, label=LABELS[nm])
+            lo, hi = float(f[:, j].min()), float(f[:, j].max())
+            pad = 0.25 * max(hi - lo, 0.1)
+            ax.set_ylim(lo - pad, hi + pad)       # the x̂(0) = 0 transient would dwarf the faults
             ax.set_xlabel("time (s)")
             ax.set_ylabel(f"f_a{ch} (N·m)")
             ax.set_title(f"Fig. {n}: actuator fault estimation, {ch}-axis, {group}")

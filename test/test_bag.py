@@ -349,3 +349,25 @@ def test_sigkill_writer_leaves_readable_prefix(tmp_path):
     with RosbagsReader(tmp_path / "recovered") as rb:
         assert rb.message_count == len(values)
     assert os.path.exists(tmp_path / "recovered" / "metadata.yaml")
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_fast_path_writes_the_same_bytes_as_mcap_add_message(tmp_path, compression):
+    files = []
+    for fast in (True, False):
+        rng = np.random.default_rng(7)
+        path = tmp_path / f"fast_{fast}" / "same_name.mcap"   # the name is in the metadata
+        w = BagWriter(path, compression=compression, chunk_size=2048, max_chunk_age_s=None,
+                      fast_path=fast)
+        assert (w._fast is not None) == fast
+        a = w.add_topic("/a", "geometry_msgs/msg/Vector3Stamped")
+        b = w.add_topic("/b", "std_msgs/msg/String")
+        for i in range(1500):
+            # out-of-order log times inside a chunk exercise the min/max bookkeeping
+            t = 10**18 + i * 1000 + (500 if i % 7 == 3 else 0)
+            w.write(a, t, _vector_stamped(i, rng), publish_time_ns=t - 5, sequence=i)
+            if i % 10 == 0:
+                w.write(b, t - 300, serialize(T["std_msgs/msg/String"](f"{i}")))
+        w.close()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]

@@ -112,8 +112,9 @@ def _general_model(seed=3):
                            z_min=np.array([-2.0, -5.0]), z_max=np.array([2.0, 5.0]), signals=("u0", "y1"))
     M = rng.standard_normal((p, l))
     model = DecoupledMultiModel(models=models, M=M, sample_time=0.01, validity=val)
-    gains = PIGains(K_P=[0.05 * rng.standard_normal((lm.n, p)) for lm in models],
-                    K_I=0.05 * rng.standard_normal((l, p)))
+    # K_P small, K_I = 0.1 M⁺: a stable (not optimised) observer
+    gains = PIGains(K_P=[0.01 * rng.standard_normal((lm.n, p)) for lm in models],
+                    K_I=0.1 * np.linalg.pinv(M))
     K = 800
     U = rng.standard_normal((K, m))
     V = val.validities(U, rng.standard_normal((K, p)))
@@ -226,7 +227,7 @@ def test_denominator_guard_holds_previous_validities():
     V = np.tile([0.5, 0.5, 0.0], (len(t), 1))
     y = simulate_plant(model, u, V, np.zeros((len(t), 3)))
     v0 = np.array([0.3, 0.3, 0.4])
-    gains = PIGains.diagonal(np.zeros((3, 3)), [0.1] * 3)
+    gains = PIGains.diagonal(np.zeros((3, 3)), [0.0] * 3)    # f̂ stays 0: x̂ follows the plant
     for backend in ("decoupled", "general", "reference"):
         obs = PIMultiObserver(model, gains, validity="adaptive", adaptive=dict(sigma=SIGMA_OK),
                               initial_validities=v0, backend=backend)

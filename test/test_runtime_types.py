@@ -16,9 +16,10 @@ STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
 
 
 def test_precomputed_type_info_equals_rosbags():
-    assert _make_typeinfo.compute() == {k: v for k, v in _make_typeinfo.compute().items()}
     from fdi_monitor.runtime._typeinfo import TYPE_INFO
 
+    assert TYPE_INFO == _make_typeinfo.compute()        # the committed file is up to date
+    assert set(TYPE_INFO) == set(dds_msgs.MESSAGE_TYPES)
     for ros_type, info in TYPE_INFO.items():
         assert info["hash"] == STORE.hash_rihs01(ros_type), ros_type
         assert info["ros2msg"] == STORE.generate_msgdef(ros_type, ros_version=2)[0], ros_type
@@ -84,3 +85,23 @@ def test_numpy_and_tuple_values_are_serialised_like_lists():
     assert _serialize(a) == _serialize(b)
     imu = dds_msgs.Imu(orientation_covariance=tuple(float(i) for i in range(9)))
     assert _serialize(imu) == _serialize(dds_msgs.Imu(orientation_covariance=[float(i) for i in range(9)]))
+
+
+# Type hashes as ROS 2 Jazzy itself publishes them (e.g. in rmw_zenoh key expressions
+# ``0/chatter/std_msgs::msg::dds_::String_/RIHS01_df66...`` and the type_description
+# files under /opt/ros/jazzy/share), copied here as an anchor that does not come from rosbags.
+JAZZY_PUBLISHED_HASHES = {
+    "std_msgs/msg/String": "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
+    "std_msgs/msg/Header": "RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01",
+    "builtin_interfaces/msg/Time": "RIHS01_b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197",
+    "builtin_interfaces/msg/Duration": "RIHS01_e8d009f659816f758b75334ee1a9ca5b5c0b859843261f14c7f937349599d93b",
+    "geometry_msgs/msg/Vector3": "RIHS01_cc12fe83e4c02719f1ce8070bfd14aecd40f75a96696a67a2a1f37f7dbb0765d",
+    "geometry_msgs/msg/Vector3Stamped": "RIHS01_d4829622288cbb443886e7ea94ea5671a3b1be6bab4ad04224432a65f7d7887a",
+    "sensor_msgs/msg/Imu": "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b",
+    "diagnostic_msgs/msg/DiagnosticArray": "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
+}
+
+
+@pytest.mark.parametrize("ros_type", sorted(JAZZY_PUBLISHED_HASHES))
+def test_type_hash_equals_published_jazzy_value(ros_type):
+    assert dds_msgs.MESSAGE_TYPES[ros_type].__type_hash__ == JAZZY_PUBLISHED_HASHES[ros_type]

@@ -108,13 +108,12 @@ CASES = _cases()
 
 @pytest.fixture(scope="module")
 def dds_node():
-    import os
-
-    os.environ["FDI_MONITOR_BACKEND"] = "dds"
+    previous = runtime.select_backend("dds")
     runtime.init(["test_runtime_wire"])
     node = runtime.create_node("wire_probe")
     yield node
     runtime.shutdown()
+    runtime.select_backend(previous)
 
 
 def _roundtrip(node, cls, topic, payloads, raw_in):

@@ -114,24 +114,32 @@ class SnapshotBuffer:
 
     # -- data ------------------------------------------------------------------------
     def add(self, topic: str, log_time_ns: int, data: bytes,
-            publish_time_ns: int | None = None) -> list[Snapshot]:
-        """Buffer one message; returns the snapshots completed by its arrival."""
+            publish_time_ns: int | None = None) -> "list[Snapshot] | tuple":
+        """Buffer one message; returns the snapshots completed by its arrival (a list, or
+        an empty tuple in the common case)."""
         msg = BufferedMessage(log_time_ns, topic, data,
                               log_time_ns if publish_time_ns is None else publish_time_ns)
-        done = self.poll(log_time_ns)
         snap = self._open
-        if snap is not None and snap.window_start_ns <= log_time_ns <= snap.window_end_ns:
-            snap.messages.append(msg)
+        if snap is not None:
+            if log_time_ns > snap.window_end_ns:      # the window is over: hand it back
+                self._open = None
+                self._done.append(snap)
+            elif log_time_ns >= snap.window_start_ns:
+                snap.messages.append(msg)
         ring = self._ring
         ring.append(msg)
         self._ring_bytes += len(data)
         horizon = log_time_ns - self._pre
-        while ring and ring[0].log_time < horizon:
+        while ring[0].log_time < horizon:
             self._ring_bytes -= len(ring.popleft().data)
-        while self._ring_bytes > self.config.max_buffer_bytes and len(ring) > 1:
-            self._ring_bytes -= len(ring.popleft().data)
-            self.stats["evicted_by_size"] += 1
-        return done
+        if self._ring_bytes > self.config.max_buffer_bytes:
+            while self._ring_bytes > self.config.max_buffer_bytes and len(ring) > 1:
+                self._ring_bytes -= len(ring.popleft().data)
+                self.stats["evicted_by_size"] += 1
+        if self._done:
+            done, self._done = self._done, []
+            return done
+        return ()
 
     def poll(self, now_ns: int) -> list[Snapshot]:
         """Snapshots whose window ended before ``now_ns`` (call from a timer too)."""

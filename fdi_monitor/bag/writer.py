@@ -29,11 +29,15 @@ low message rates.
 from __future__ import annotations
 
 import os
+import struct
 import time
+from itertools import chain
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 import yaml
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, IndexType, Writer as McapWriter
 
 from .metadata import BAG_VERSION, FileEntry, TopicEntry, build_metadata, dump_metadata
@@ -87,6 +91,88 @@ class _UnbufferedSink:
             self._fd = -1
 
 
+_MSG_RECORD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
+_INDEX_HEAD = struct.Struct("<HI")
+
+
+class _PackedMessageIndex(MessageIndex):
+    """``MessageIndex`` whose ``write`` packs all entries in one ``struct.pack`` call (the
+    record bytes are the same as ``MessageIndex.write``'s)."""
+
+    def write(self, stream) -> None:
+        recs = self.records
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write(_INDEX_HEAD.pack(self.channel_id, len(recs) * 16))
+        if recs:
+            stream.write(struct.pack(f"<{2 * len(recs)}Q", *chain.from_iterable(recs)))
+        stream.finish_record()
+
+
+class _FastPath:
+    """Append message records straight into the ``mcap`` writer's open chunk.
+
+    ``mcap.Writer.add_message`` builds a ``Message`` dataclass and packs each field with a
+    separate call; at 1 kHz x several topics in Python that is most of the recorder's CPU.
+    This does the same bookkeeping (chunk time range, message index, statistics) and writes
+    the same bytes with one ``struct.pack``; chunk finalisation, indexes, summary and footer
+    stay the ``mcap`` writer's own.  It relies on that writer's private attributes, so it is
+    only used when they are all present (checked here); otherwise ``add_message`` is used.
+    ``test_bag.py`` checks that both paths produce byte-identical files.
+    """
+
+    __slots__ = ("builder", "stats", "finalize", "chunk_size")
+
+    def __init__(self, writer: McapWriter, chunk_size: int):
+        self.builder = writer._Writer__chunk_builder
+        self.stats = writer._Writer__statistics
+        self.finalize = writer._Writer__finalize_chunk
+        self.chunk_size = chunk_size
+        # Touch everything used per message so that a changed mcap fails here, not later.
+        _ = (self.builder.record_writer._buffer, self.builder.message_indices,
+             self.builder.num_messages, self.builder.message_start_time,
+             self.builder.message_end_time, self.stats.channel_message_counts,
+             self.stats.message_count, self.stats.message_start_time,
+             self.stats.message_end_time)
+
+    @classmethod
+    def attach(cls, writer: McapWriter, chunk_size: int) -> "_FastPath | None":
+        try:
+            return cls(writer, chunk_size)
+        except AttributeError:
+            return None
+
+    def add(self, cid: int, t: int, data, pub: int, seq: int) -> None:
+        b = self.builder
+        buf = b.record_writer._buffer
+        offset = buf.tell()
+        if b.num_messages == 0:
+            b.message_start_time = t
+            b.message_end_time = max(b.message_end_time, t)
+        else:
+            if t < b.message_start_time:
+                b.message_start_time = t
+            if t > b.message_end_time:
+                b.message_end_time = t
+        idx = b.message_indices.get(cid)
+        if idx is None:
+            idx = b.message_indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
+        idx.records.append((t, offset))
+        b.num_messages += 1
+        buf.write(_MSG_RECORD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, pub))
+        buf.write(data)
+        st = self.stats
+        if st.message_count == 0:
+            st.message_start_time = t
+        elif t < st.message_start_time:
+            st.message_start_time = t
+        if t > st.message_end_time:
+            st.message_end_time = t
+        st.channel_message_counts[cid] += 1
+        st.message_count += 1
+        if buf.tell() > self.chunk_size:
+            self.finalize()
+
+
 class BagWriter:
     """Write a rosbag2-compatible MCAP bag.
 
@@ -110,6 +196,9 @@ class BagWriter:
         ``custom_data`` of ``metadata.yaml``.
     library : str
         Free-form writer identification in the MCAP header.
+    fast_path : bool
+        Append messages with :class:`_FastPath` (same bytes, a few times faster) when the
+        installed ``mcap`` writer allows it.
 
     Examples
     --------
@@ -122,7 +211,7 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike, *, compression: str = "zstd",
                  chunk_size: int = 1 << 20, max_chunk_age_s: float | None = 1.0,
                  ros_distro: str = "jazzy", custom_data: dict[str, str] | None = None,
-                 library: str = "fdi_monitor"):
+                 library: str = "fdi_monitor", fast_path: bool = True):
         if compression not in COMPRESSIONS:
             raise ValueError(f"BagWriter `compression` = {compression!r}: expected one of "
                              f"{sorted(COMPRESSIONS)}")
@@ -158,6 +247,7 @@ class BagWriter:
                                 use_summary_offsets=True, enable_crcs=True)
         from mcap.writer import LIBRARY_IDENTIFIER
         self._mcap.start(profile="ros2", library=f"{library}; {LIBRARY_IDENTIFIER}")
+        self._fast = _FastPath.attach(self._mcap, chunk_size) if fast_path else None
         self._schemas: dict[str, int] = {}
         self._schema_objs: dict[str, MessageSchema] = {}
         self._channels: dict[str, int] = {}          # topic -> channel id
@@ -255,8 +345,11 @@ class BagWriter:
             raise BagWriterError(f"BagWriter.write `channel_id` = {channel_id!r}: not a "
                                  f"registered channel (1..{len(counts) - 1})")
         t = log_time_ns
-        self._mcap.add_message(channel_id, t, data,
-                               t if publish_time_ns is None else publish_time_ns, sequence)
+        pub = t if publish_time_ns is None else publish_time_ns
+        if self._fast is not None:
+            self._fast.add(channel_id, t, data, pub, sequence)
+        else:
+            self._mcap.add_message(channel_id, t, data, pub, sequence)
         counts[channel_id] += 1
         if t < self._tmin:
             self._tmin = t

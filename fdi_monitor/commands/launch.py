@@ -172,7 +172,8 @@ class Stack:
         self.nodes.append(NodeProcess("observer", node_command(f"{p}_observer", self.params_file,
                                                                self.obs_params), self._log("observer")))
         if self.with_simulator:
-            sp = {"wait_for_subscribers": 2 if self.record is not None else 1}
+            sp = {"wait_for_subscribers": 2 if self.record is not None else 1,
+                  "wait_for_truth_subscribers": 1 if self.record is not None else 0}
             sp.update(self.sim_params)
             self.nodes.append(NodeProcess("simulator", node_command(f"{p}_simulator", self.params_file, sp),
                                           self._log("simulator")))
@@ -223,6 +224,7 @@ def register(subparsers) -> None:
     p.add_argument("--no-simulator", action="store_true",
                    help="observer (and recorder) only, e.g. to feed it with `bag_player`")
     p.add_argument("--log-dir", default=None, help="write each node's output to DIR/<node>.log")
+    p.add_argument("--monitor", default=None, help="monitor file for the observer (default: parameters file)")
     p.set_defaults(func=run)
 
 
@@ -230,7 +232,9 @@ def run(args) -> int:
     sim = {"duration_s": float(args.duration)}
     if args.realtime_factor is not None:
         sim["realtime_factor"] = float(args.realtime_factor)
+    obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
     stack = Stack(args.plant, Path(args.params_file) if args.params_file else None, sim_params=sim,
+                  obs_params=obs,
                   record=Path(args.record) if args.record else None,
                   log_dir=Path(args.log_dir) if args.log_dir else None,
                   with_simulator=not args.no_simulator)

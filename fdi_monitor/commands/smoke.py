@@ -24,6 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID for both processes (default: $ROS_DOMAIN_ID, else a "
                         "random id in 100-200 so that concurrent runs do not mix)")
+    p.add_argument("--topic", default="smoke/vector", help="topic name (default smoke/vector)")
     p.add_argument("--quiet", action="store_true", help="print only the summary line")
     p.set_defaults(func=run)
 
@@ -43,10 +44,11 @@ def run(args) -> int:
     elif not env.get("ROS_DOMAIN_ID"):
         env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(100, 200))
     env["PYTHONUNBUFFERED"] = "1"
-    common = ["-p", f"count:={args.count}"]
+    common = ["-p", f"count:={args.count}", "-p", f"topic:={args.topic}"]
     module = [sys.executable, "-m", "fdi_monitor.nodes.smoke"]
     listener = subprocess.Popen(
         module + ["listener", "--ros-args", "-p", f"expected:={args.count}",
+                  "-p", f"topic:={args.topic}",
                   "-p", f"timeout:={float(args.timeout)}"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     talker = subprocess.Popen(

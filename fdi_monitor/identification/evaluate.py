@@ -102,6 +102,11 @@ def _free_run(A, B, D, sel, u, y_meas, x0, centres, alpha, zmin, zmax, is_y, idx
                 s += B[a, q] * u[k, q]
             xn[a] = s
         x[:] = xn
+        if not np.isfinite(x).all() or np.abs(x).max() > 1e15:
+            # diverging model (unstable free run): mark the rest as undefined
+            yhat[k + 1:, :] = np.nan
+            Vout[k + 1:, :] = np.nan
+            break
     return yhat, Vout
 
 
@@ -133,7 +138,8 @@ def nrmse_report(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray, skip:
     """NRMSE per output (SPEC A.8) over samples ``k >= skip``: ``one_step`` and
     ``free_run`` (validities from own output) plus ``free_run_measured_validity``.
 
-    Returns ``{"one_step": {name: v}, "free_run": {...}, ..., "predictions": {...}}``.
+    Returns ``{"one_step": {name: v}, "free_run": {...}, ..., "predictions": {...}}``; a
+    diverging free run gives ``inf``.
     """
     names = model.output_names
     y = np.asarray(y, dtype=float)
@@ -144,7 +150,9 @@ def nrmse_report(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray, skip:
     for src in free_run_sources:
         yf, V = free_run(model, u, y, src)
         key = "free_run" if src == "own" else f"free_run_{src}_validity"
-        out[key] = dict(zip(names, map(float, nrmse(y[skip:], yf[skip:]))))
+        with np.errstate(all="ignore"):
+            vals = nrmse(y[skip:], yf[skip:])
+        out[key] = {n: (float(v) if np.isfinite(v) else float("inf")) for n, v in zip(names, vals)}
         out["predictions"][key] = yf
         out["predictions"][key + "_V"] = V
     return out

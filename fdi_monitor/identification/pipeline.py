@@ -48,6 +48,9 @@ class IdentificationOptions:
         than ``coupling_margin``).
     weighting : RLS weights ``"membership"`` (μ_i, A.6), ``"validity"`` (normalised V_i) or
         ``"hard"`` (1 on the cluster's own samples).
+    weight_radius : the membership weights of the estimation use the radius
+        ``weight_radius · r_a`` (1 = the validity radius; larger values let every local model
+        see more of the transients between operating points).
     lam : RLS forgetting factor; 1 → batch weighted least squares (A.11.5).  P0, w_min: RLS
         initial covariance scale (10⁴) and weight threshold (10⁻³).
     rho_max : local models with spectral radius ≥ rho_max are rejected (0.999).
@@ -69,6 +72,7 @@ class IdentificationOptions:
     coupling: str = "none"
     coupling_margin: float = 10.0
     weighting: str = "membership"
+    weight_radius: float = 1.0
     lam: float = 1.0
     P0: float = 1e4
     w_min: float = 1e-3
@@ -145,9 +149,10 @@ def tune_radius(z: np.ndarray, target: int, options: IdentificationOptions,
     return best
 
 
-def _weights(mu: np.ndarray, labels: np.ndarray, i: int, how: str) -> np.ndarray:
+def _weights(mu: np.ndarray, labels: np.ndarray, i: int, how: str, radius_factor: float = 1.0) -> np.ndarray:
     if how == "membership":
-        return mu[:, i]
+        # μ^(1/f²) = exp(−α d² / f²): the membership for the radius f·r_a
+        return mu[:, i] ** (1.0 / radius_factor ** 2)
     if how == "validity":
         return mu[:, i] / np.maximum(mu.sum(axis=1), 1e-300)
     return (labels == i).astype(float)
@@ -203,6 +208,54 @@ def _block_radius(lm: LocalModel, structures: list[OutputStructure]) -> list[flo
             for j in range(len(structures))]
 
 
+def _fit_local(u, y, w, orders: list[int], opts: IdentificationOptions, first: int, n_faults: int):
+    """Fit one local model with the requested per-output orders, then enforce strict stability
+    (A.11.5: reject |a| ≥ rho_max): while the realised model has spectral radius ≥ rho_max,
+    first drop the cross-output terms of the offending equations, then lower their orders.
+    Returns ``(LocalModel, structures, mse per output, notes)``; the caller rejects the model if
+    it is still not stable at first order without coupling."""
+    p = y.shape[1]
+    orders = list(orders)
+    allow_coupling = [opts.coupling == "aic"] * p
+    notes: list[dict] = []
+    while True:
+        s_list, th_list, mse_list = [], [], []
+        for j in range(p):
+            coupled: tuple[int, ...] = ()
+            if allow_coupling[j]:
+                coupled, _trail = _choose_coupling(u, y, j, orders[j], w, opts, first)
+            s = OutputStructure(orders[j], coupled)
+            theta, mse = _fit(u, y, j, s, w, opts, first)
+            s_list.append(s)
+            th_list.append(theta)
+            mse_list.append(mse)
+        lm = realise(s_list, th_list, u.shape[1], n_faults)
+        rho = lm.spectral_radius()
+        if rho < opts.rho_max:
+            return lm, s_list, mse_list, notes
+        # which equations carry the unstable mode: the eigenvector's weight per output block
+        vals, vecs = np.linalg.eig(lm.A)
+        v = np.abs(vecs[:, int(np.argmax(np.abs(vals)))])
+        off = np.concatenate([[0], np.cumsum([s.order for s in s_list])]).astype(int)
+        share = [float(v[off[j]:off[j + 1]].sum()) for j in range(p)]
+        j = int(np.argmax(share))
+        if any(s.coupled for s in s_list):
+            k = max((jj for jj in range(p) if s_list[jj].coupled), key=lambda jj: share[jj])
+            allow_coupling[k] = False
+            notes.append({"output": k, "spectral_radius": rho, "action": "cross-output terms removed"})
+        elif orders[j] > 1:
+            notes.append({"output": j, "order": orders[j], "spectral_radius": rho,
+                          "action": f"order lowered to {orders[j] - 1}"})
+            orders[j] -= 1
+        elif any(o > 1 for o in orders):
+            j = max(range(p), key=lambda jj: orders[jj])
+            notes.append({"output": j, "order": orders[j], "spectral_radius": rho,
+                          "action": f"order lowered to {orders[j] - 1}"})
+            orders[j] -= 1
+        else:
+            return lm, s_list, mse_list, notes
+
+
 def _orders_for_cluster(u, y, rows, w, opts: IdentificationOptions) -> tuple[list[int], list[dict]]:
     p = y.shape[1]
     if opts.order_method == "fixed":
@@ -245,33 +298,14 @@ def _identify(u, y, mu, labels, opts: IdentificationOptions, progress: Callable[
         per_cluster_orders = [list(common) for _ in range(N)]
     models, structures, mses, reject_notes, bad = [], [], [], [], []
     for i in range(N):
-        w = _weights(mu, labels, i, opts.weighting)
-        s_list, th_list, mse_list = [], [], []
-        for j in range(p):
-            order = per_cluster_orders[i][j]
-            coupled: tuple[int, ...] = ()
-            while True:
-                if opts.coupling == "aic":
-                    coupled, _trail = _choose_coupling(u, y, j, order, w, opts, first)
-                s = OutputStructure(order, coupled)
-                theta, mse = _fit(u, y, j, s, w, opts, first)
-                lm_j = realise([OutputStructure(order)], [np.concatenate([theta[:order], theta[order * (1 + len(coupled)):]])],
-                               u.shape[1], n_faults) if coupled else realise([s], [theta], u.shape[1], n_faults)
-                rho = lm_j.spectral_radius()
-                if rho < opts.rho_max or order == 1:
-                    break
-                reject_notes.append({"cluster": i, "output": j, "order": order, "spectral_radius": rho,
-                                     "action": f"order lowered to {order - 1}"})
-                order -= 1
-            s_list.append(s)
-            th_list.append(theta)
-            mse_list.append(mse)
-        lm = realise(s_list, th_list, u.shape[1], n_faults)
-        rho_blocks = _block_radius(lm, s_list)
+        w = _weights(mu, labels, i, opts.weighting, opts.weight_radius)
+        lm, s_list, mse_list, notes = _fit_local(u, y, w, per_cluster_orders[i], opts, first, n_faults)
+        for note in notes:
+            reject_notes.append({"cluster": i, **note})
         if lm.spectral_radius() >= opts.rho_max:
             bad.append(i)
             reject_notes.append({"cluster": i, "spectral_radius": lm.spectral_radius(),
-                                 "block_radius": rho_blocks, "action": "cluster dropped"})
+                                 "block_radius": _block_radius(lm, s_list), "action": "cluster dropped"})
         models.append(lm)
         structures.append(s_list)
         mses.append(mse_list)
@@ -358,13 +392,8 @@ def identify_global(u: np.ndarray, y: np.ndarray, sample_time: float, structures
     p = y.shape[1]
     first = max(opts.skip, opts.m_max + 1)
     w = np.ones(y.shape[0])
-    s_list, th_list, mse_list = [], [], []
-    for j, s in enumerate(structures):
-        theta, mse = _fit(u, y, j, s, w, replace(opts, lam=1.0) if opts.lam >= 1 else opts, first)
-        s_list.append(s)
-        th_list.append(theta)
-        mse_list.append(mse)
-    lm = realise(s_list, th_list, u.shape[1], p)
+    gopts = replace(opts, coupling="aic" if any(s.coupled for s in structures) else "none")
+    lm, s_list, mse_list, notes = _fit_local(u, y, w, [s.order for s in structures], gopts, first, p)
     z = np.hstack([u, y])
     lo, hi = z.min(axis=0), z.max(axis=0)
     hi = np.where(hi > lo, hi, lo + 1)
@@ -373,8 +402,8 @@ def identify_global(u: np.ndarray, y: np.ndarray, sample_time: float, structures
                                 signals=signals)
     prov = dict(kw.pop("provenance", None) or {})
     prov["identification"] = {"method": "global model (N = 1, unit weights)",
-                              "structures": [[s.to_dict() for s in s_list]]}
+                              "structures": [[s.to_dict() for s in s_list]], "rejected": notes}
     model = DecoupledMultiModel(models=[lm], M=opts.fault_gain * np.eye(p), sample_time=float(sample_time),
                                 validity=validity, provenance=prov, **kw)
     return IdentificationResult(model=model, clustering=None, structures=[s_list], order_tests=[],
-                                rejected=[], fit_mse=[mse_list])
+                                rejected=notes, fit_mse=[mse_list])

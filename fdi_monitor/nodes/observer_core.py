@@ -225,7 +225,7 @@ class ObserverCore:
         self.warn_hold_ns = int(round(warn_hold_s * 1e9))
         self.period_ns = int(round(diagnostics_period_s * 1e9))
         # bookkeeping state (identical in live and batch use)
-        self._warn: list[tuple[int, str] | None] = [None] * nc   # (until_ns, reason)
+        self._warn: list[tuple[int, str, str] | None] = [None] * nc   # (until_ns, kind, detail)
         self._last_step: Any | None = None
         self._last_pub_ns: int | None = None
         self._last_signature: tuple | None = None
@@ -308,25 +308,42 @@ class ObserverCore:
             self._last_stamp = max(verdict.t_ns, self._last_stamp or verdict.t_ns)
         new_reason = False
         if verdict.kind is not None and stamp is not None:
-            reason = f"{verdict.kind}: {verdict.detail}" if verdict.detail else verdict.kind
             targets = verdict.channels or range(len(self.channels))
             for c in targets:
-                self._warn[c] = (stamp + self.warn_hold_ns, reason)
-            new_reason = True
+                w = self._warn[c]
+                # publish at once when a channel *starts* warning or the kind of problem
+                # changes; repeats of the same problem only refresh the hold time
+                if w is None or stamp > w[0] or w[1] != verdict.kind:
+                    new_reason = True
+                self._warn[c] = (stamp + self.warn_hold_ns, verdict.kind, verdict.detail)
         if step is not None:
             self._last_step = step
         if stamp is None:
             return Outcome(verdict, step, None, None)
-        statuses = self._compose(stamp, counters)
-        sig = tuple((s.level, s.message, s.value("detected"), s.value("isolated")) for s in statuses)
+        # what the status texts and flags depend on; the full records (string formatting)
+        # are composed only when they are due
+        sig = self._signature(stamp)
         due = (self._last_pub_ns is None or new_reason or sig != self._last_signature
                or stamp - self._last_pub_ns >= self.period_ns)
         if not due:
             return Outcome(verdict, step, None, stamp)
+        statuses = self._compose(stamp, counters)
         self._last_pub_ns = stamp
         self._last_signature = sig
         self.last_statuses = statuses
         return Outcome(verdict, step, statuses, stamp)
+
+    def _signature(self, stamp: int) -> tuple:
+        warn = []
+        for j, w in enumerate(self._warn):
+            if w is not None and stamp > w[0]:
+                self._warn[j] = w = None   # the hold time of this problem is over
+            warn.append(None if w is None else w[1])
+        s = self._last_step
+        if s is None:
+            return (None, tuple(warn))
+        return (tuple(np.asarray(s.level).tolist()), tuple(np.asarray(s.detected).tolist()),
+                tuple(_isolated_names(s, self.channels)), tuple(warn))
 
     def _compose(self, stamp: int, counters: list[tuple[str, str]] | None = None) -> list[StatusRecord]:
         s = self._last_step
@@ -362,7 +379,10 @@ class ObserverCore:
             w = self._warn[j]
             if w is not None and stamp <= w[0]:
                 level = max(level, WARN)
-                msg = w[1] if msg == "OK" or s is None else f"{msg}; {w[1]}"
+                # constant text per kind (see _book); the detail of the last one is a value
+                why = f"input problem: {w[1]}"
+                msg = why if (msg == "OK" or s is None) else f"{msg}; {why}"
+                values = values + [("last_input_problem", f"{w[1]}: {w[2]}" if w[2] else w[1])]
             elif w is not None:
                 self._warn[j] = None
             out.append(StatusRecord(name, self.hardware_id, level, msg, values + counters))

@@ -23,6 +23,7 @@ nothing but the silence (STALE) check.
 """
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fdi_monitor.nodes import diagnostics as dg
+from fdi_monitor.nodes.fastcdr import FAST_TYPES, CdrDecodeError, decode as fast_decode, encode_vector3_stamped
 from fdi_monitor.nodes.io_mapping import StreamMapping, sec_to_stamp, stamp_ns, unit_factor
 from fdi_monitor.nodes.observer_core import ObserverCore, Outcome
 
@@ -66,9 +68,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_gap_samples": (50, "A gap of more missing samples re-initialises observer and evaluation from the next valid sample."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
-    "sync_queue": (200, "Unpaired messages kept while pairing measurement and input by stamp."),
+    "sync_queue": (10000, "Most messages of one stream kept waiting for their partner (same stamp) on the other stream."),
     "input_qos_depth": (0, "Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N."),
-    "output_qos_depth": (1000, "History depth of the output publishers (reliable keep-last)."),
+    "output_qos_depth": (0, "Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N."),
 }
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -156,31 +158,47 @@ class ObserverConfig:
 
 
 class PairSync:
-    """Pair two streams by exact stamp (measurement, input), in arrival order.
+    """Pair two streams (measurement, input) by exact header stamp.
 
-    A message waits for its partner for at most ``queue`` other unpaired messages of its
-    stream; an evicted message is reported (``unpaired``), never silently dropped.
+    Each stream arrives in stamp order (one reliable publisher), but the two streams may be
+    delivered in long runs of one and then the other (an executor draining a backlog), so
+    a message waits for its partner however many messages of its own stream come in
+    between.  It is given up — reported as ``unpaired``, never silently dropped — when the
+    *other* stream has already delivered a later stamp (its partner can no longer come), or
+    when more than ``queue`` messages are waiting (a silent partner stream).
     """
 
     def __init__(self, queue: int):
         self.queue = max(1, int(queue))
         self._pending: list[dict[int, Any]] = [{}, {}]
+        self._latest: list[int | None] = [None, None]
 
     def add(self, stream: int, t_ns: int, item: Any) -> tuple[Any, Any] | None | list:
         other = 1 - stream
-        if t_ns in self._pending[other]:
-            mate = self._pending[other].pop(t_ns)
-            return (item, mate) if stream == 0 else (mate, item)
-        mine = self._pending[stream]
+        mine, theirs = self._pending[stream], self._pending[other]
+        evicted: list[int] = []
+        # the other stream's messages older than this stamp lost their partner for good
+        if theirs and t_ns > min(theirs):
+            for old in [k for k in theirs if k < t_ns]:
+                theirs.pop(old)
+                evicted.append(old)
+        if self._latest[stream] is None or t_ns > self._latest[stream]:
+            self._latest[stream] = t_ns
+        if t_ns in theirs:
+            mate = theirs.pop(t_ns)
+            pair = (item, mate) if stream == 0 else (mate, item)
+            return [("pair", pair)] + [("unpaired", e) for e in evicted]
         if t_ns in mine:  # duplicate stamp on one stream: keep the first, report the second
-            return ["duplicate"]
-        mine[t_ns] = item
-        evicted = []
+            return [("duplicate", t_ns)] + [("unpaired", e) for e in evicted]
+        if self._latest[other] is not None and t_ns < self._latest[other]:
+            evicted.append(t_ns)  # the partner stream is past this stamp already
+        else:
+            mine[t_ns] = item
         while len(mine) > self.queue:
             old = next(iter(mine))
             mine.pop(old)
             evicted.append(old)
-        return evicted or None
+        return [("unpaired", e) for e in evicted]
 
 
 class ObserverApp:
@@ -243,18 +261,19 @@ class ObserverApp:
             y, u = self.y_map.extract(msg), self.u_map.extract(msg)
             return [self._combine(t_ns, y, u)]
         ex = (self.y_map if stream == 0 else self.u_map).extract(msg)
-        res = self.sync.add(stream, t_ns, ex)
-        if res is None:
-            return []
-        if isinstance(res, list):
-            if res == ["duplicate"]:
-                return [(t_ns, None, None, "duplicate",
-                         f"duplicate stamp {t_ns * 1e-9:.6f} s on {self._topic(stream)}", ())]
-            return [(None, None, None, "unpaired",
-                     f"message stamped {old * 1e-9:.6f} s on {self._topic(stream)} never got its "
-                     f"partner on {self._topic(1 - stream)}", ()) for old in res]
-        y, u = res
-        return [self._combine(t_ns, y, u)]
+        out = []
+        for kind, payload in self.sync.add(stream, t_ns, ex):
+            if kind == "pair":
+                y, u = payload
+                out.append(self._combine(t_ns, y, u))
+            elif kind == "duplicate":
+                out.append((t_ns, None, None, "duplicate",
+                            f"duplicate stamp {t_ns * 1e-9:.6f} s on {self._topic(stream)}", ()))
+            else:
+                out.append((None, None, None, "unpaired",
+                            f"message stamped {payload * 1e-9:.6f} s has no partner message "
+                            f"with the same stamp", ()))
+        return out
 
     def _topic(self, stream: int) -> str:
         return self.config.measurement_topic if stream == 0 else self.config.input_topic
@@ -285,6 +304,7 @@ class ObserverApp:
                 "evaluation": np.asarray(s.evaluation, float) * self.fault_to_topic}
 
 
+@functools.lru_cache(maxsize=64)
 def _norm(type_name: str) -> str:
     parts = str(type_name).strip("/").split("/")
     if len(parts) == 2:
@@ -292,13 +312,10 @@ def _norm(type_name: str) -> str:
     return "/".join(parts)
 
 
-def _vec3(msgs: Any, t_ns: int, values: np.ndarray, frame: str) -> Any:
-    m = msgs.geometry_msgs.Vector3Stamped()
-    m.header.stamp.sec, m.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-    m.header.frame_id = frame
+def _vec3(msgs: Any, t_ns: int, values: np.ndarray, frame: str) -> bytes:
+    """CDR bytes of a ``Vector3Stamped`` (publishers take bytes; bags store them)."""
     v = [float(x) for x in values] + [0.0] * (3 - len(values))
-    m.vector.x, m.vector.y, m.vector.z = v[0], v[1], v[2]
-    return m
+    return encode_vector3_stamped(t_ns // 1_000_000_000, t_ns % 1_000_000_000, frame, v[0], v[1], v[2])
 
 
 class ObserverNode:
@@ -317,10 +334,11 @@ class ObserverNode:
             params[key] = node.declare_parameter(key, defaults[key], description=desc).value
         self.config = ObserverConfig.from_params(params)
         self.app = ObserverApp(self.config, monitor=monitor, node_name=name)
+        self._warm_up()
         cfg = self.config
         qos = runtime.qos
         in_qos = qos.RELIABLE_KEEP_ALL if int(cfg.input_qos_depth) == 0 else int(cfg.input_qos_depth)
-        out_qos = int(cfg.output_qos_depth) or qos.DEFAULT
+        out_qos = qos.RELIABLE_KEEP_ALL if int(cfg.output_qos_depth) == 0 else int(cfg.output_qos_depth)
         self.pub = {k: node.create_publisher(self.msgs.geometry_msgs.Vector3Stamped,
                                              getattr(cfg, k + "_topic"), out_qos)
                     for k in ("estimate", "residual", "fault", "evaluation")}
@@ -329,15 +347,48 @@ class ObserverNode:
         types = [runtime.message_class(cfg.measurement_type), runtime.message_class(cfg.input_type)]
         self.stale = dg.StaleTracker(float(cfg.stale_timeout_s))
         self._stale_published = False
-        node.create_subscription(types[0], cfg.measurement_topic,
-                                 lambda m: self._on_msg(0, m), in_qos)
-        if not self.app.single:
-            node.create_subscription(types[1], cfg.input_topic, lambda m: self._on_msg(1, m), in_qos)
+        topics = [cfg.measurement_topic] + ([] if self.app.single else [cfg.input_topic])
+        for stream, topic in enumerate(topics):
+            type_name = _norm(self.app.expected_types[stream])
+            if type_name in FAST_TYPES:
+                # raw CDR + struct decoding: 5× cheaper than the generic deserialiser, and
+                # malformed bytes become a counted input problem instead of a lost sample
+                node.create_subscription(types[stream], topic,
+                                         lambda data, s=stream, tn=type_name: self._on_raw(s, data, tn),
+                                         in_qos, raw=True)
+            else:
+                node.create_subscription(types[stream], topic, lambda m, s=stream: self._on_msg(s, m), in_qos)
         node.create_timer(float(cfg.stale_check_period_s), self._check_stale)
         self.log = node.get_logger()
         self._logged: dict[str, int] = {}
         self.log.info(f"{name}: monitor {cfg.monitor_file}, channels {list(self.app.channels)}, "
                       f"inputs {cfg.measurement_topic} + {cfg.input_topic}")
+
+    def _warm_up(self) -> None:
+        # Compile the monitor's kernels (numba) before the first message arrives, so that the
+        # first samples are not queued behind a one-second compilation.  The state is reset
+        # again at the first valid sample (InputGuard verdict ``reset``).
+        mon = self.app.monitor
+        u0 = np.zeros(len(self.app.u_map))
+        y0 = np.zeros(len(self.app.y_map))
+        try:
+            mon.reset(u0, y0)
+            mon.step(0.0, u0, y0)
+        except Exception as exc:  # noqa: BLE001 - a warm-up failure must not hide the real one
+            self.node.get_logger().warn(f"monitor warm-up failed: {exc}")
+
+    def _on_raw(self, stream: int, data: bytes, type_name: str) -> None:
+        try:
+            msg = fast_decode(type_name, data)
+        except CdrDecodeError as exc:
+            self.stale.note(None)
+            for outcome in [self.app.core.offer(None, None, None, "malformed", str(exc))]:
+                self._emit(outcome)
+            return
+        self.stale.note(stamp_ns(msg.header.stamp))
+        self._stale_published = False
+        for outcome in self.app.handle(stream, msg, type_name):
+            self._emit(outcome)
 
     def _on_msg(self, stream: int, msg: Any) -> None:
         try:

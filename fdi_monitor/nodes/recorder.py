@@ -42,7 +42,6 @@ from typing import Any, Callable, Sequence
 
 from fdi_monitor.bag import (BagWriter, QosProfile, SnapshotBuffer, SnapshotConfig,
                              schema_from_class, write_snapshot)
-from fdi_monitor.bag.qos import qos_from_runtime
 from fdi_monitor.bag.schema import MessageSchema
 
 __all__ = ["TopicSelector", "RecorderCore", "RecorderNode", "main", "recorder_main",

@@ -31,6 +31,7 @@ from typing import Any, Sequence
 import numpy as np
 import yaml
 
+from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
 from fdi_monitor.nodes.io_mapping import RPM_PER_RAD_S
 
 __all__ = ["PARAMETERS", "PRESETS", "DfimPlant", "SatellitePlant", "make_plant", "SimulatorNode",
@@ -46,7 +47,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "duration_s": (0.0, "Simulated time to publish, s (0: until stopped)."),
     "realtime_factor": (1.0, "Simulated seconds per wall-clock second (> 0)."),
     "start_delay_s": (1.0, "Wall time to wait before the first sample (discovery and matching)."),
-    "wait_for_subscribers": (0, "Wait (up to wait_timeout_s) until this many subscriptions match the measurement topic."),
+    "wait_for_subscribers": (0, "Wait (up to wait_timeout_s) until this many subscriptions match the measurement and the input topic."),
+    "wait_for_truth_subscribers": (0, "Wait (up to wait_timeout_s) until this many subscriptions match each truth topic (a recorder)."),
     "wait_timeout_s": (10.0, "Longest wait for wait_for_subscribers, s."),
     "linger_s": (0.5, "Wall time to keep the node alive after the last sample (reliable delivery)."),
     "measurement_topic": ("/dfim/measurement", "Measured outputs y (SI units)."),
@@ -54,7 +56,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "truth_output_topic": ("/dfim/truth/output", "Fault- and noise-free outputs (SI)."),
     "truth_fault_topic": ("/dfim/truth/fault", "True faults per channel (SI)."),
     "frame_id": ("dfim", "header.frame_id of every message."),
-    "qos_depth": (1000, "History depth of the publishers (reliable keep-last)."),
+    "qos_depth": (0, "Publisher history: 0 = reliable keep-all (a slow subscriber slows the simulator down instead of losing samples), N = reliable keep-last N."),
 }
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -71,7 +73,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "truth_fault_topic": "/satellite/truth/fault",
         "frame_id": "satellite",
         "faults": "seed001",
-        "realtime_factor": 1.0,
+        "seed": 1,
     },
 }
 
@@ -203,7 +205,7 @@ class SimulatorNode:
         self.p = p
         self.plant = make_plant(p)
         self.ts_ns = int(round(self.plant.sample_time * 1e9))
-        depth = int(p["qos_depth"])
+        depth = runtime.qos.RELIABLE_KEEP_ALL if int(p["qos_depth"]) == 0 else int(p["qos_depth"])
         g = msgs.geometry_msgs
         if p["plant"] == "dfim":
             self.meas_cls, self.in_cls = g.Vector3Stamped, g.Vector3Stamped
@@ -217,11 +219,10 @@ class SimulatorNode:
         self.published = 0
 
     # message builders -------------------------------------------------------------
-    def _vec(self, t_ns: int, v) -> Any:
-        m = self.msgs.geometry_msgs.Vector3Stamped()
-        _stamp(m, t_ns, self.p["frame_id"])
-        m.vector.x, m.vector.y, m.vector.z = float(v[0]), float(v[1]), float(v[2])
-        return m
+    def _vec(self, t_ns: int, v) -> bytes:
+        # CDR bytes directly (fastcdr, byte-identical to the generic serialiser, 15× faster)
+        return encode_vector3_stamped(t_ns // 1_000_000_000, t_ns % 1_000_000_000, self.p["frame_id"],
+                                      float(v[0]), float(v[1]), float(v[2]))
 
     def _measurement(self, t_ns: int, y) -> Any:
         if self.p["plant"] == "dfim":
@@ -253,28 +254,35 @@ class SimulatorNode:
             self.pub_fault.publish(self._vec(t_ns, block["faults"][i]))
         self.published += block["t"].shape[0]
 
-    def _wait_for_subscribers(self) -> None:
-        want = int(self.p["wait_for_subscribers"])
-        if want <= 0:
+    def _wait_for_subscribers(self, should_stop) -> None:
+        want = {self.pub_meas: int(self.p["wait_for_subscribers"]),
+                self.pub_in: int(self.p["wait_for_subscribers"]),
+                self.pub_true: int(self.p["wait_for_truth_subscribers"]),
+                self.pub_fault: int(self.p["wait_for_truth_subscribers"])}
+        if not any(n > 0 for n in want.values()):
             return
-        deadline = time.monotonic() + float(self.p["wait_timeout_s"])
-        count = getattr(self.pub_meas, "get_subscription_count", None)
-        if count is None:
+        if not all(hasattr(pub, "get_subscription_count") for pub in want):
             self.log.warn("wait_for_subscribers: backend cannot count subscriptions; not waiting")
             return
-        while count() < want and time.monotonic() < deadline:
+        deadline = time.monotonic() + float(self.p["wait_timeout_s"])
+
+        def missing():
+            return [pub.topic for pub, n in want.items() if pub.get_subscription_count() < n]
+        while missing() and time.monotonic() < deadline and not should_stop():
             time.sleep(0.02)
-        if count() < want:
-            self.log.warn(f"only {count()} of {want} subscribers matched after "
+        if missing():
+            self.log.warn(f"topics {missing()} still lack subscribers after "
                           f"{self.p['wait_timeout_s']} s; starting anyway")
 
     def run(self, should_stop=lambda: False) -> int:
         """Publish until ``duration_s`` of simulated time (or ``should_stop()``)."""
         p = self.p
+        self._wait_for_subscribers(should_stop)
+        # matching is per topic; the delay lets the remaining endpoints (the observer's
+        # outputs towards a recorder) match too before the first sample
         end = time.monotonic() + float(p["start_delay_s"])
         while time.monotonic() < end and not should_stop():
             time.sleep(0.02)
-        self._wait_for_subscribers()
         rtf = float(p["realtime_factor"])
         total = int(round(float(p["duration_s"]) / self.plant.sample_time)) if p["duration_s"] else None
         self.log.info(f"{p['plant']} simulator: {1.0 / self.plant.sample_time:g} Hz, "

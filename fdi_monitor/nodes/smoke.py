@@ -15,6 +15,8 @@ rate : float, default 50.0 — messages per second
 qos : str, default ``"reliable_keep_all"`` — QoS profile name (runtime.qos.PROFILES)
 wait_for_subscribers : int, default 1 — start only when this many readers matched
 start_timeout : float, default 20.0 — seconds to wait for them (then exit 1)
+exit_when_done : bool, default true — end the process after the last message (set false
+    when the talker shares a process with other nodes)
 
 Listener parameters
 -------------------
@@ -54,6 +56,8 @@ class Talker:
                                                description="start when this many readers matched").value
         self.start_timeout = node.declare_parameter("start_timeout", 20.0,
                                                     description="seconds to wait for readers").value
+        self.exit_when_done = node.declare_parameter(
+            "exit_when_done", True, description="end the process after the last message").value
         if self.count < 0:
             raise runtime.ParameterError(f"parameter 'count' = {self.count}: must be >= 0")
         if not rate > 0:
@@ -90,17 +94,15 @@ class Talker:
         if self.count and self.sent >= self.count:
             self.timer.cancel()
             # Reliable delivery before exiting: wait until readers acknowledged everything.
-            wait = getattr(self.pub, "wait_for_acknowledgments", None) or \
-                getattr(self.pub, "wait_for_all_acked", None)
-            if wait is not None:
-                try:
-                    wait(5.0)
-                except TypeError:  # rclpy takes a Duration
-                    from rclpy.duration import Duration
+            if runtime.backend() == "rclpy":
+                from rclpy.duration import Duration
 
-                    wait(Duration(seconds=5))
+                self.pub.wait_for_all_acked(Duration(seconds=5))
+            else:
+                self.pub.wait_for_acknowledgments(5.0)
             self.node.get_logger().info(f"sent {self.sent} messages")
-            runtime.request_shutdown()
+            if self.exit_when_done:
+                runtime.request_shutdown()
 
 
 class Listener:

@@ -652,7 +652,10 @@ class DescriptorObserver:
         and advances the internal state ``ξ`` to the next sample."""
         from fdi_monitor.observers import ObserverStep
 
-        U, Y = self._check_uy(np.reshape(u, (1, -1)), np.reshape(y, (1, -1)))
+        U = np.asarray(u, dtype=float).reshape(1, -1)
+        Y = np.asarray(y, dtype=float).reshape(1, -1)
+        if U.shape[1] != self.model.n_inputs or Y.shape[1] != self.model.n_outputs:
+            U, Y = self._check_uy(U, Y)      # raises the explanatory error
         X, Yh, R, F, W = self._advance(U, Y)
         return ObserverStep(X[0], Yh[0], F[0], R[0], F[0].copy(), W[0])
 

@@ -43,11 +43,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import numba
 import numpy as np
 import yaml
 
 from fdi_monitor.multimodel import DecoupledMultiModel
+from fdi_monitor.observers import _pi_kernels as _k
 from fdi_monitor.observers import ObserverBatch, ObserverStep, register
 
 __all__ = ["PIGains", "AdaptiveValidityOptions", "PIMultiObserver", "reference_step",
@@ -340,376 +340,6 @@ def is_decoupled(model: DecoupledMultiModel, gains: PIGains | None = None) -> bo
 
 
 # ----------------------------------------------------------------------------------------
-# numba kernels
-# ----------------------------------------------------------------------------------------
-# Integer header (``ip``) layout, shared by both kernels.
-_H_N, _H_P, _H_M, _H_L, _H_NMAX, _H_NTOT, _H_D, _H_MODE, _H_FORM, _H_COMP, _H_FILT, _H_SQM = range(12)
-_HEADER = 16
-_MODE = {"given": 0, "membership": 1, "adaptive": 2}
-_FORM = {"exponential": 0, "simple": 1, "reinforced": 2}
-
-
-@numba.njit(cache=True)
-def _validity_common(fp, o, ip, N, p, d):
-    """Views of the validity parameters stored after the dynamics in ``fp``."""
-    sigma = fp[o:o + p]
-    o += p
-    cent = fp[o:o + N * d].reshape((N, d))
-    o += N * d
-    zmin = fp[o:o + d]
-    o += d
-    zmax = fp[o:o + d]
-    o += d
-    floor = fp[o]
-    lam = fp[o + 1]
-    galpha = fp[o + 2]
-    return sigma, cent, zmin, zmax, floor, lam, galpha
-
-
-@numba.njit(cache=True)
-def _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, V):
-    """Normalised Chiu memberships (same arithmetic as GaussianValidity.validities)."""
-    base = _HEADER + 2 * N + 1
-    best = -np.inf
-    for i in range(N):
-        s = 0.0
-        for j in range(d):
-            is_y = ip[base + j]
-            idx = ip[base + d + j]
-            raw = y[idx] if is_y == 1 else u[idx]
-            z = (raw - zmin[j]) / (zmax[j] - zmin[j])
-            diff = z - cent[i, j]
-            s += diff * diff
-        V[i] = -galpha * s
-        if V[i] > best:
-            best = V[i]
-    tot = 0.0
-    for i in range(N):
-        V[i] = math.exp(V[i] - best)
-        tot += V[i]
-    for i in range(N):
-        V[i] = V[i] / tot
-
-
-@numba.njit(cache=True)
-def _adaptive(y, yl, sigma, form, floor, has_filt, lam, vprev, N, p, V):
-    """SPEC B.6 adaptive validities into V; returns 1 when the guard held v_prev."""
-    if N == 1:
-        V[0] = 1.0
-        return 0
-    rho2 = np.empty(N)
-    for i in range(N):
-        s = 0.0
-        for j in range(p):
-            t = (y[j] - yl[i, j]) / sigma[j]
-            s += t * t
-        rho2[i] = s
-    num = np.empty(N)
-    den = 0.0
-    if form == 0:
-        q = np.empty(N)
-        for i in range(N):
-            q[i] = -math.expm1(-rho2[i])
-        for i in range(N):
-            pr = 1.0
-            for j in range(N):
-                if j != i:
-                    pr *= q[j]
-            num[i] = pr
-            den += pr
-    elif form == 1:
-        for i in range(N):
-            den += math.sqrt(rho2[i])
-        for i in range(N):
-            num[i] = (den - math.sqrt(rho2[i])) / (N - 1)
-    else:
-        s = 0.0
-        for i in range(N):
-            s += math.sqrt(rho2[i])
-        if s < floor:
-            for i in range(N):
-                V[i] = vprev[i]
-            return 1
-        vs = np.empty(N)
-        for i in range(N):
-            vs[i] = (1.0 - math.sqrt(rho2[i]) / s) / (N - 1)
-        for i in range(N):
-            pr = vs[i]
-            for j in range(N):
-                if j != i:
-                    pr *= 1.0 - vs[j]
-            num[i] = pr
-            den += pr
-    if not den >= floor or den == 0.0:
-        for i in range(N):
-            V[i] = vprev[i]
-        return 1
-    for i in range(N):
-        raw = num[i] / den
-        V[i] = vprev[i] + lam * (raw - vprev[i]) if has_filt else raw
-    return 0
-
-
-@numba.njit(cache=True)
-def _unpack_general(fp, ip):
-    N = ip[_H_N]
-    p = ip[_H_P]
-    m = ip[_H_M]
-    l = ip[_H_L]
-    nm = ip[_H_NMAX]
-    o = 0
-    A = fp[o:o + N * nm * nm].reshape((N, nm, nm))
-    o += N * nm * nm
-    B = fp[o:o + N * nm * m].reshape((N, nm, m))
-    o += N * nm * m
-    C = fp[o:o + N * p * nm].reshape((N, p, nm))
-    o += N * p * nm
-    D = fp[o:o + N * nm].reshape((N, nm))
-    o += N * nm
-    E = fp[o:o + N * nm * l].reshape((N, nm, l))
-    o += N * nm * l
-    KP = fp[o:o + N * nm * p].reshape((N, nm, p))
-    o += N * nm * p
-    KI = fp[o:o + l * p].reshape((l, p))
-    o += l * p
-    Mm = fp[o:o + p * l].reshape((p, l))
-    o += p * l
-    return A, B, C, D, E, KP, KI, Mm, o
-
-
-@numba.njit(cache=True)
-def _sample_general(fp, ip, st, u, y, vg, xo, yo, fo, ro, so, vo):
-    """One sample of eq. (32), general local models.  Writes the outputs and updates ``st``."""
-    N = ip[_H_N]
-    p = ip[_H_P]
-    m = ip[_H_M]
-    l = ip[_H_L]
-    ntot = ip[_H_NTOT]
-    d = ip[_H_D]
-    mode = ip[_H_MODE]
-    A, B, C, D, E, KP, KI, Mm, o = _unpack_general(fp, ip)
-    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_common(fp, o, ip, N, p, d)
-    dims = ip[_HEADER:_HEADER + N]
-    offs = ip[_HEADER + N:_HEADER + 2 * N + 1]
-    x = st[0:ntot]
-    f = st[ntot:ntot + l]
-    vprev = st[ntot + l:ntot + l + N]
-    # C_i x̂_i and M f̂
-    yl = np.empty((N, p))
-    for i in range(N):
-        oi = offs[i]
-        for j in range(p):
-            s = 0.0
-            for a in range(dims[i]):
-                s += C[i, j, a] * x[oi + a]
-            yl[i, j] = s
-    mf = np.empty(p)
-    for j in range(p):
-        s = 0.0
-        for a in range(l):
-            s += Mm[j, a] * f[a]
-        mf[j] = s
-    # validities
-    if mode == 0:
-        for i in range(N):
-            vo[i] = vg[i]
-    elif mode == 1:
-        _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, vo)
-    else:
-        if ip[_H_COMP] == 1:
-            ylc = np.empty((N, p))
-            for i in range(N):
-                for j in range(p):
-                    ylc[i, j] = yl[i, j] + mf[j]
-        else:
-            ylc = yl
-        st[ntot + l + N] += _adaptive(y, ylc, sigma, ip[_H_FORM], floor, ip[_H_FILT] == 1, lam,
-                                      vprev, N, p, vo)
-    # outputs at sample k
-    innov = np.empty(p)
-    for j in range(p):
-        yh = 0.0
-        rs = 0.0
-        for i in range(N):
-            yh += vo[i] * (yl[i, j] + mf[j])
-            rs += vo[i] * yl[i, j]
-        yo[j] = yh
-        innov[j] = y[j] - yh
-        ro[j] = y[j] - rs
-    if ip[_H_SQM] == 1:
-        for j in range(p):
-            so[j] = mf[j]
-    else:
-        for a in range(l):
-            so[a] = f[a]
-    for a in range(ntot):
-        xo[a] = x[a]
-    for a in range(l):
-        fo[a] = f[a]
-    # update x̂ and f̂ (in place: compute new local state block by block)
-    xn = np.empty(ip[_H_NMAX])
-    for i in range(N):
-        oi = offs[i]
-        for a in range(dims[i]):
-            s = D[i, a]
-            for b in range(dims[i]):
-                s += A[i, a, b] * x[oi + b]
-            for b in range(m):
-                s += B[i, a, b] * u[b]
-            for b in range(l):
-                s += E[i, a, b] * f[b]
-            for j in range(p):
-                s += KP[i, a, j] * innov[j]
-            xn[a] = s
-        for a in range(dims[i]):
-            x[oi + a] = xn[a]
-    for a in range(l):
-        s = f[a]
-        for j in range(p):
-            s += KI[a, j] * innov[j]
-        f[a] = s
-    for i in range(N):
-        vprev[i] = vo[i]
-    st[ntot + l + N + 1] += 1.0
-
-
-@numba.njit(cache=True)
-def _unpack_diag(fp, ip):
-    N = ip[_H_N]
-    p = ip[_H_P]
-    m = ip[_H_M]
-    o = 0
-    a = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    b = fp[o:o + N * p * m].reshape((N, p, m))
-    o += N * p * m
-    c = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    dd = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    e = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    kp = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    ki = fp[o:o + p]
-    o += p
-    mm = fp[o:o + p]
-    o += p
-    return a, b, c, dd, e, kp, ki, mm, o
-
-
-@numba.njit(cache=True)
-def _sample_diag(fp, ip, st, u, y, vg, xo, yo, fo, ro, so, vo):
-    """One sample of eq. (32) for channel-decoupled models (SPEC B.5, eq. 33): every
-    matrix is diagonal, so each output channel is a scalar recursion per local model."""
-    N = ip[_H_N]
-    p = ip[_H_P]
-    m = ip[_H_M]
-    d = ip[_H_D]
-    mode = ip[_H_MODE]
-    ntot = N * p
-    a, b, c, dd, e, kp, ki, mm, o = _unpack_diag(fp, ip)
-    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_common(fp, o, ip, N, p, d)
-    x = st[0:ntot]
-    f = st[ntot:ntot + p]
-    vprev = st[ntot + p:ntot + p + N]
-    yl = np.empty((N, p))
-    for i in range(N):
-        for j in range(p):
-            yl[i, j] = c[i, j] * x[i * p + j]
-    mf = np.empty(p)
-    for j in range(p):
-        mf[j] = mm[j] * f[j]
-    if mode == 0:
-        for i in range(N):
-            vo[i] = vg[i]
-    elif mode == 1:
-        _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, vo)
-    else:
-        if ip[_H_COMP] == 1:
-            ylc = np.empty((N, p))
-            for i in range(N):
-                for j in range(p):
-                    ylc[i, j] = yl[i, j] + mf[j]
-        else:
-            ylc = yl
-        st[ntot + p + N] += _adaptive(y, ylc, sigma, ip[_H_FORM], floor, ip[_H_FILT] == 1, lam,
-                                      vprev, N, p, vo)
-    innov = np.empty(p)
-    for j in range(p):
-        yh = 0.0
-        rs = 0.0
-        for i in range(N):
-            yh += vo[i] * (yl[i, j] + mf[j])
-            rs += vo[i] * yl[i, j]
-        yo[j] = yh
-        innov[j] = y[j] - yh
-        ro[j] = y[j] - rs
-        so[j] = mf[j]
-        fo[j] = f[j]
-    for q in range(ntot):
-        xo[q] = x[q]
-    for i in range(N):
-        for j in range(p):
-            q = i * p + j
-            s = dd[i, j] + a[i, j] * x[q]
-            for r in range(m):
-                s += b[i, j, r] * u[r]
-            s += e[i, j] * f[j] + kp[i, j] * innov[j]
-            x[q] = s
-    for j in range(p):
-        f[j] = f[j] + ki[j] * innov[j]
-    for i in range(N):
-        vprev[i] = vo[i]
-    st[ntot + p + N + 1] += 1.0
-
-
-@numba.njit(cache=True)
-def _buf_offsets(ip):
-    ntot = ip[_H_NTOT]
-    p = ip[_H_P]
-    l = ip[_H_L]
-    ls = p if ip[_H_SQM] == 1 else l
-    o1 = ntot
-    o2 = o1 + p
-    o3 = o2 + l
-    o4 = o3 + p
-    o5 = o4 + ls
-    return o1, o2, o3, o4, o5, o5 + ip[_H_N]
-
-
-# Streaming and batch kernels call the same per-sample routine, so `step` in a loop and
-# `run_batch` perform identical arithmetic.  (Written out per structure rather than built by
-# a factory so that numba can cache them on disk.)
-@numba.njit(cache=True)
-def _step_general(fp, ip, st, u, y, vg, buf):
-    o1, o2, o3, o4, o5, o6 = _buf_offsets(ip)
-    _sample_general(fp, ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3], buf[o3:o4],
-                    buf[o4:o5], buf[o5:o6])
-
-
-@numba.njit(cache=True)
-def _batch_general(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV):
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
-        _sample_general(fp, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k])
-
-
-@numba.njit(cache=True)
-def _step_diag(fp, ip, st, u, y, vg, buf):
-    o1, o2, o3, o4, o5, o6 = _buf_offsets(ip)
-    _sample_diag(fp, ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3], buf[o3:o4],
-                 buf[o4:o5], buf[o5:o6])
-
-
-@numba.njit(cache=True)
-def _batch_diag(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV):
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
-        _sample_diag(fp, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k])
-
-
-# ----------------------------------------------------------------------------------------
 # The observer
 # ----------------------------------------------------------------------------------------
 class PIMultiObserver:
@@ -810,11 +440,14 @@ class PIMultiObserver:
             self._v0 = None
         self._fp, self._ip = self._pack()
         if backend == "decoupled":
-            self._kstep, self._kbatch = _step_diag, _batch_diag
+            self._kstep, self._kbatch = _k.step_diag, _k.batch_diag
         else:
-            self._kstep, self._kbatch = _step_general, _batch_general
-        self._buflen = self._n + 2 * p + l + self._ls + N
+            self._kstep, self._kbatch = _k.step_general, _k.batch_general
+        self._nwork = _k.work_size(N, p, max(self._dims))
+        self._buflen = _k.out_size(self._n, p, l, self._ls, N) + self._nwork   # outputs + work
         self._sl = self._slices()
+        self._given = validity == "given"
+        self._ref = backend == "reference"
         self._vg_dummy = np.full(N, 1.0 / N)
         self._st = np.zeros(self._n + l + N + 2)
         self.reset()
@@ -827,19 +460,20 @@ class PIMultiObserver:
         d = len(val.signals) if val is not None else 0
         ad = self.adaptive
         nmax = max(self._dims)
-        ip = np.zeros(_HEADER + 2 * N + 1 + 2 * d, dtype=np.int64)
-        ip[[_H_N, _H_P, _H_M, _H_L, _H_NMAX, _H_NTOT, _H_D]] = [N, p, m, l, nmax, self._n, d]
-        ip[_H_MODE] = _MODE[self.validity]
-        ip[_H_FORM] = _FORM[ad.form] if ad is not None else 0
-        ip[_H_COMP] = int(ad.compensate_fault) if ad is not None else 1
-        ip[_H_FILT] = int(ad is not None and ad.filter_tau > 0)
-        ip[_H_SQM] = int(self._square_m)
-        ip[_HEADER:_HEADER + N] = self._dims
-        ip[_HEADER + N:_HEADER + 2 * N + 1] = self._offsets
+        H = _k.HEADER
+        ip = np.zeros(H + 2 * N + 1 + 2 * d, dtype=np.int64)
+        ip[[_k.H_N, _k.H_P, _k.H_M, _k.H_L, _k.H_NMAX, _k.H_NTOT, _k.H_D]] = [N, p, m, l, nmax, self._n, d]
+        ip[_k.H_MODE] = _k.MODE[self.validity]
+        ip[_k.H_FORM] = _k.FORM[ad.form] if ad is not None else 0
+        ip[_k.H_COMP] = int(ad.compensate_fault) if ad is not None else 1
+        ip[_k.H_FILT] = int(ad is not None and ad.filter_tau > 0)
+        ip[_k.H_SQM] = int(self._square_m)
+        ip[H:H + N] = self._dims
+        ip[H + N:H + 2 * N + 1] = self._offsets
         if val is not None:
             is_y, idx = val.signal_index()
-            ip[_HEADER + 2 * N + 1:_HEADER + 2 * N + 1 + d] = is_y.astype(int)
-            ip[_HEADER + 2 * N + 1 + d:] = idx
+            ip[H + 2 * N + 1:H + 2 * N + 1 + d] = is_y.astype(int)
+            ip[H + 2 * N + 1 + d:] = idx
         if self.backend == "decoupled":
             dyn = [np.array([np.diag(lm.A) for lm in model.models]),
                    np.array([lm.B for lm in model.models]),
@@ -941,21 +575,34 @@ class PIMultiObserver:
     def step(self, u: np.ndarray, y: np.ndarray, validities: np.ndarray | None = None) -> ObserverStep:
         """Process sample k: ``u`` (m,), ``y`` (p,) [, V(k) for validity='given'].  Returns the
         estimates at k; the internal state advances to k+1."""
-        m = self.model
-        u = self._vec(u, m.n_inputs, "u")
-        y = self._vec(y, m.n_outputs, "y")
-        if self.validity == "given":
+        if self._given:
             if validities is None:
                 raise ValueError("`validities`: required with validity='given'")
-            vg = self._vec(validities, m.n_models, "validities")
+            vg = validities
         else:
             vg = self._vg_dummy
-        if self.backend == "reference":
-            return self._reference(u, y, vg)
+        if self._ref:
+            m = self.model
+            return self._reference(self._vec(u, m.n_inputs, "u"), self._vec(y, m.n_outputs, "y"),
+                                   self._vec(vg, m.n_models, "validities"))
         buf = np.empty(self._buflen)
-        self._kstep(self._fp, self._ip, self._st, u, y, vg, buf)
+        try:
+            # fast path: the compiled signature accepts C-contiguous float64 vectors only
+            rc = self._kstep(self._fp, self._ip, self._st, u, y, vg, buf)
+        except TypeError:
+            m = self.model
+            rc = self._kstep(self._fp, self._ip, self._st, self._vec(u, m.n_inputs, "u"),
+                             self._vec(y, m.n_outputs, "y"), self._vec(vg, m.n_models, "validities"), buf)
+        if rc:
+            self._size_error(rc, u, y, vg)
         s = self._sl
         return ObserverStep(buf[s[0]], buf[s[1]], buf[s[2]], buf[s[3]], buf[s[4]], buf[s[5]])
+
+    def _size_error(self, rc: int, u, y, vg):
+        m = self.model
+        name, size, arr = {1: ("u", m.n_inputs, u), 2: ("y", m.n_outputs, y),
+                           3: ("validities", m.n_models, vg)}[rc]
+        raise ValueError(f"`{name}`: {np.size(arr)} values, expected {size}")
 
     def _reference(self, u, y, vg) -> ObserverStep:
         st = self._unpack_state()
@@ -1012,7 +659,7 @@ class PIMultiObserver:
         R = np.empty((K, model.n_outputs))
         S = np.empty((K, self._ls))
         VV = np.empty((K, N))
-        self._kbatch(self._fp, self._ip, self._st, U, Y, VG, X, YH, FH, R, S, VV)
+        self._kbatch(self._fp, self._ip, self._st, U, Y, VG, X, YH, FH, R, S, VV, np.zeros(self._nwork))
         return ObserverBatch(X, YH, FH, R, S, VV)
 
     def _empty_batch(self) -> ObserverBatch:

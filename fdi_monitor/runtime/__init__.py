@@ -29,7 +29,7 @@ from fdi_monitor.runtime.qos import QoSProfile
 from fdi_monitor.runtime.rosargs import NameError_ as RosNameError
 from fdi_monitor.runtime.rosargs import ParameterError, RosArgsError
 
-__all__ = ["init", "ok", "backend", "create_node", "spin", "spin_once", "spin_all", "spin_until",
+__all__ = ["init", "ok", "backend", "select_backend", "create_node", "spin", "spin_once", "spin_all", "spin_until",
            "shutdown", "request_shutdown", "messages", "message_class", "ros_type_of", "type_info",
            "qos", "QoSProfile", "ParameterError", "RosArgsError", "RosNameError", "Time",
            "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV"]
@@ -65,6 +65,29 @@ def _get_backend():
 def backend() -> str:
     """``"rclpy"`` or ``"dds"``."""
     return _get_backend().name
+
+
+def select_backend(name: str | None) -> str | None:
+    """Choose the backend explicitly (``"rclpy"``, ``"dds"``; None: automatic again).
+
+    Only allowed while the runtime is not initialised.  Returns the previously selected
+    backend name (None if none was chosen yet) so that callers (tests) can restore it.
+    """
+    global _backend
+    if ok():
+        raise RuntimeError("select_backend: call runtime.shutdown() first")
+    previous = None if _backend is None else _backend.name
+    if name is None:
+        _backend = None
+    elif name == "dds":
+        _backend = _DdsBackend()
+    elif name == "rclpy":
+        from fdi_monitor.runtime import rclpy_backend
+
+        _backend = rclpy_backend.Backend()
+    else:
+        raise ValueError(f"select_backend: name={name!r}, expected 'rclpy', 'dds' or None")
+    return previous
 
 
 class _DdsBackend:

@@ -38,7 +38,8 @@ class RuntimeShutdown(RuntimeError):
 def discovery_config_xml(range_: str | None = None) -> str:
     """Cyclone DDS configuration for ``ROS_AUTOMATIC_DISCOVERY_RANGE``.
 
-    ``LOCALHOST`` (also the fallback for unknown values, as rcl does): multicast off,
+    ``LOCALHOST`` (also for an unset variable, stricter than Jazzy's SUBNET default, and for
+    unknown values, as rcl does): multicast off,
     participant index ``auto`` with ``MaxAutoParticipantIndex`` 32 and a unicast peer on
     127.0.0.1 (rmw_cyclonedds ``check_create_domain``), and, stricter than Jazzy, the
     loopback interface only so no packet leaves the host.  ``SUBNET`` / ``SYSTEM_DEFAULT``:
@@ -48,7 +49,9 @@ def discovery_config_xml(range_: str | None = None) -> str:
     value = (range_ if range_ is not None else os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")
              ).strip().upper()
     if value == "":
-        value = "LOCALHOST"  # Jazzy's default range is LOCALHOST
+        # Jazzy's rcl defaults to SUBNET when the variable is unset; this package defaults to
+        # LOCALHOST on purpose so that nothing leaves the host unless asked for (SUBNET).
+        value = "LOCALHOST"
     if value in ("SUBNET", "SYSTEM_DEFAULT"):
         return ""
     if value == "OFF":
@@ -192,6 +195,10 @@ class Context:
         self._graph_writer = None
         self._builtin_readers = None
         self._prev_handlers: dict = {}
+        self._shutdown_requested = False
+        self._builtin_conds = None
+        self._graph_reader = None
+        self._graph_topic = None
         self.signal_received = None
 
     # -- lifecycle
@@ -283,13 +290,44 @@ class Context:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
 
         pubs, subs = self.builtin_readers()
-        readers = {"pub": (pubs,), "sub": (subs,), "both": (pubs, subs)}[kind]
+        with self._lock:
+            if self._builtin_conds is None:
+                # one condition per reader, kept: callers (the recorder) poll this often
+                mask = SampleState.Any | ViewState.Any | InstanceState.Alive
+                self._builtin_conds = (ReadCondition(pubs, mask), ReadCondition(subs, mask))
+            pub_cond, sub_cond = self._builtin_conds
+        pairs = {"pub": ((pubs, pub_cond),), "sub": ((subs, sub_cond),),
+                 "both": ((pubs, pub_cond), (subs, sub_cond))}[kind]
         out = []
-        for reader in readers:
-            cond = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Alive)
+        for reader, cond in pairs:
             for ep in reader.read(N=100000, condition=cond):
                 out.append((ep.topic_name, ep.type_name, ep.qos, ep.key))
         return out
+
+    def graph_entities(self) -> list:
+        """ParticipantEntitiesInfo samples of alive participants on ``ros_discovery_info``
+        (this process included), as rmw_dds_common's graph cache consumes them."""
+        from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState
+        from cyclonedds.sub import DataReader
+
+        with self._lock:
+            if self._graph_reader is None:
+                self._graph_reader = DataReader(self.participant, self._graph_topic, Qos(
+                    Policy.History.KeepLast(1),
+                    Policy.Reliability.Reliable(max_blocking_time=2**63 - 1),
+                    Policy.Durability.TransientLocal,
+                    Policy.DataRepresentation(use_cdrv0_representation=True)))
+                self._graph_cond = ReadCondition(
+                    self._graph_reader, SampleState.Any | ViewState.Any | InstanceState.Alive)
+            return [s for s in self._graph_reader.read(N=100000, condition=self._graph_cond)]
+
+    def node_names_and_namespaces(self) -> list:
+        """``[(name, namespace)]`` of every node announced on ``ros_discovery_info``."""
+        out = set()
+        for info in self.graph_entities():
+            for node in info.node_entities_info_seq:
+                out.add((node.node_name, node.node_namespace))
+        return sorted(out)
 
     # -- nodes
     def add_node(self, node):
@@ -345,7 +383,7 @@ class Context:
 
     @property
     def shutdown_requested(self) -> bool:
-        return getattr(self, "_shutdown_requested", False) or self._shutdown
+        return self._shutdown_requested or self._shutdown
 
     def shutdown(self):
         """Destroy every node and the participant (idempotent)."""
@@ -356,12 +394,18 @@ class Context:
                 node.destroy_node()
             self._shutdown = True
             self.wake_all()
-            for entity in (self._builtin_readers or ()):
+            for entity in (self._builtin_conds or ()) + (self._builtin_readers or ()):
                 entity.__del__()
+            self._builtin_conds = None
+            if self._graph_reader is not None:
+                self._graph_cond.__del__()
+                self._graph_reader.__del__()
+                self._graph_reader = None
             if self._graph_writer is not None:
                 self._graph_writer.__del__()
-            for topic in self._topics.values():
-                topic.__del__()
+            for topic in list(self._topics.values()) + [self._graph_topic]:
+                if topic is not None:
+                    topic.__del__()
             self._topics.clear()
             if self._participant is not None:
                 self._participant.__del__()
@@ -816,6 +860,13 @@ class Node:
         ``pkg::msg::dds_::Name_`` → ``pkg/msg/Name``; non-ROS DDS topics are left out.
         """
         return _names_and_types(self._context.endpoints("both"), no_demangle)
+
+    def get_node_names_and_namespaces(self) -> list:
+        """``[(name, namespace)]`` from ``ros_discovery_info`` (what ``ros2 node list`` reads)."""
+        return self._context.node_names_and_namespaces()
+
+    def get_node_names(self) -> list:
+        return [name for name, _ns in self.get_node_names_and_namespaces()]
 
     def get_publisher_names_and_types(self) -> list:
         return _names_and_types(self._context.endpoints("pub"), False)

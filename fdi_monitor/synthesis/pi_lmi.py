@@ -267,7 +267,9 @@ def _solve(problem, solvers: Sequence[str]) -> tuple[str, str]:
             last = (name, f"solver error: {exc}".splitlines()[0][:200])
             continue
         last = (name, str(problem.status))
-        if problem.status in ("optimal", "optimal_inaccurate"):
+        # a clean verdict (solved, or proven infeasible) ends the search; the fallback
+        # solver is for solver failures and inaccurate infeasibility claims only
+        if problem.status in ("optimal", "optimal_inaccurate", "infeasible", "unbounded"):
             break
     return last
 
@@ -598,6 +600,9 @@ def check_gains(model: DecoupledMultiModel, gains: PIGains, alpha: float | None 
                 alphas.append(-1.0)
                 continue
             a, res = _bisect(prob, limit, rtol, solvers)
+        elif alpha >= limit:
+            # necessary: ρ(A_cl,i)² < 1 − 2α at every vertex; no solve needed
+            a, res = alpha, (False, K, None, "none", f"α ≥ spectral-radius limit {limit:.6g}", [])
         else:
             a, res = alpha, prob.solve(alpha, solvers)
         results.append(res)

@@ -1,0 +1,146 @@
+"""``fdi-monitor demo dfim|satellite --out DIR [--duration S]``: the whole job, one command.
+
+1. starts the recorder, the observer and the simulator as three OS processes talking over
+   DDS on loopback (``fdi-monitor launch`` machinery, shipped ``config/<plant>_nodes.yaml``);
+2. runs a sensor-fault (DFIM) or actuator-fault (satellite) scenario for ``--duration``
+   simulated seconds, then stops every node cleanly (SIGINT; the recorder closes its bag);
+3. replays the recorded bag offline through the observer core (batch path) and checks that
+   the replay reproduces the live outputs and flags sample for sample;
+4. evaluates the run (detection delay, false alarms, missed detections, isolation accuracy,
+   fault-estimate NRMSE per channel) and writes the report.
+
+Leaves in DIR: ``recorded_bag/`` (rosbag2 MCAP directory), ``replay_bag/`` (the replay's
+output bag), ``summary.json``, ``report.md``, ``*.png`` and ``logs/<node>.log``.
+
+DFIM faults (plant units, SPEC B.11 magnitudes well above the τe = 1 s thresholds): a
+speed-sensor bias of 10 rpm, then an i_rd bias of 3 A, then an i_rq bias of 1 A, each over
+a sixth of the run, one after the other (so isolation is unambiguous).  Satellite: the
+eq. (31) actuator faults of seed 001 over 120 s; a shorter ``--duration`` uses bias, ramp
+and sinusoid faults of the same size at the same fractions of the run.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+DEFAULTS = {"dfim": {"duration": 60.0, "realtime_factor": 1.0},
+            "satellite": {"duration": 120.0, "realtime_factor": 2.0}}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("demo", help="simulate, monitor, record, replay, evaluate, report",
+                              description=__doc__)
+    p.add_argument("plant", choices=["dfim", "satellite"])
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--duration", type=float, default=None,
+                   help="simulated seconds (default 60 for dfim, 120 for satellite)")
+    p.add_argument("--realtime-factor", type=float, default=None,
+                   help="simulated seconds per wall second (default 1 dfim, 2 satellite)")
+    p.add_argument("--seed", type=int, default=None, help="plant seed (default: parameters file)")
+    p.add_argument("--monitor", default=None,
+                   help="monitor file for the observer (default: the parameters file's, i.e. the "
+                        "shipped config/<plant>_monitor.yaml)")
+    p.add_argument("--grace", type=float, default=5.0,
+                   help="seconds after a fault ends still counted as its detection window (default 5)")
+    p.set_defaults(func=run)
+
+
+def fault_spec(plant: str, duration: float) -> str:
+    """The demo's fault scenario as the simulator's ``faults`` parameter (YAML text)."""
+    D = float(duration)
+    if plant == "dfim":
+        w = [(D * a, D * b) for a, b in ((0.25, 0.4167), (0.5, 0.6667), (0.75, 0.9167))]
+        return ("{" + f"speed: {{type: step, amplitude: 10.0, start: {w[0][0]:.6g}, end: {w[0][1]:.6g}}}, "
+                f"i_rd: {{type: step, amplitude: 3.0, start: {w[1][0]:.6g}, end: {w[1][1]:.6g}}}, "
+                f"i_rq: {{type: step, amplitude: 1.0, start: {w[2][0]:.6g}, end: {w[2][1]:.6g}}}" + "}")
+    if abs(D - 120.0) < 1e-9:
+        return "seed001"
+    return ("{" + f"x: {{type: step, amplitude: 0.6, start: {0.5 * D:.6g}}}, "
+            f"y: {{type: ramp, slope: {0.6 / (0.4 * D):.6g}, start: {0.25 * D:.6g}, end: {0.6667 * D:.6g}}}, "
+            f"z: {{type: sinusoid, amplitude: 0.2, angular_frequency: 0.523, start: {0.3333 * D:.6g}}}" + "}")
+
+
+def run(args) -> int:
+    from fdi_monitor.commands.launch import Stack
+    from fdi_monitor.replay import compare_outputs, replay_bag
+    from fdi_monitor.report import summary_of, load_run, summary_table, write_figures
+
+    plant = args.plant
+    duration = float(args.duration if args.duration is not None else DEFAULTS[plant]["duration"])
+    rtf = float(args.realtime_factor if args.realtime_factor is not None
+                else DEFAULTS[plant]["realtime_factor"])
+    if not duration > 0:
+        print("error: --duration must be > 0", file=sys.stderr)
+        return 2
+    if not rtf > 0:
+        print("error: --realtime-factor must be > 0", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bag, rbag = out / "recorded_bag", out / "replay_bag"
+    for d in (bag, rbag):  # our own outputs of an earlier run: start afresh
+        if d.exists():
+            shutil.rmtree(d)
+    t_start = time.monotonic()
+    sim = {"duration_s": duration, "realtime_factor": rtf, "faults": fault_spec(plant, duration)}
+    if args.seed is not None:
+        sim["seed"] = int(args.seed)
+    obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
+    stack = Stack(plant, sim_params=sim, obs_params=obs, record=bag, log_dir=out / "logs")
+    print(f"[demo] {plant}: {duration:g} s simulated at ×{rtf:g} real time; recorder, observer and "
+          f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
+    stack.start()
+    try:
+        code = stack.wait_simulator(timeout=duration / rtf + 90.0)
+    except RuntimeError as exc:
+        stack.stop(settle_s=0.0)
+        print(f"[demo] error: {exc}", file=sys.stderr)
+        return 1
+    codes = stack.stop()
+    t_live = time.monotonic() - t_start
+    bad = {k: v for k, v in codes.items() if v not in (0,)}
+    if code is None or bad:
+        print(f"[demo] error: node exit codes {codes} (logs in {out / 'logs'})", file=sys.stderr)
+        return 1
+    print(f"[demo] live run done in {t_live:.1f} s; nodes exited cleanly", flush=True)
+
+    t0 = time.monotonic()
+    res = replay_bag(bag, rbag, preset=plant, params=obs)
+    cmp = compare_outputs(bag, rbag, plant)
+    t_replay = time.monotonic() - t0
+    print(f"[demo] replay: {res.t_ns.size} samples in {t_replay:.1f} s; live == replay: "
+          f"{'yes' if cmp['identical'] else 'NO'} (max |diff| "
+          f"{max(cmp['max_abs_diff'].values()):.3g}, diagnostics identical: {cmp['diagnostics_identical']})",
+          flush=True)
+
+    run_data = load_run(bag, plant, rbag)
+    summary = summary_of(run_data, bag, rbag, args.grace)
+    summary["live_vs_replay"] = cmp
+    summary["demo"] = {"duration_s": duration, "realtime_factor": rtf, "wall_live_s": round(t_live, 2),
+                       "wall_replay_s": round(t_replay, 2), "node_exit_codes": codes,
+                       "faults": sim["faults"]}
+    from fdi_monitor.bag import BagReader
+
+    counts = {name: t.message_count for name, t in BagReader(bag).topics.items()}
+    summary["recorded_message_counts"] = counts
+    write_figures(run_data, out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    from fdi_monitor.report import write_report
+
+    extra = ("## Live vs replay\n\n"
+             f"- samples live {cmp['samples_live']}, replay {cmp['samples_replay']}, compared "
+             f"{cmp['samples_compared']}\n- max |live − replay| per output: "
+             + ", ".join(f"{k} {v:.3g}" for k, v in cmp["max_abs_diff"].items())
+             + f"\n- diagnostics identical: {cmp['diagnostics_identical']} "
+               f"({cmp['diagnostics_live']} arrays)\n- recorded messages: "
+             + ", ".join(f"`{k}` {v}" for k, v in sorted(counts.items())))
+    write_report(bag, out, plant, rbag, summary=summary, grace_s=args.grace, extra=extra)
+    print()
+    print(summary_table(summary, markdown=False))
+    print()
+    print(f"[demo] total {time.monotonic() - t_start:.1f} s; wrote {out}/summary.json, report.md, "
+          f"*.png, recorded_bag/, replay_bag/")
+    return 0 if cmp["identical"] else 1

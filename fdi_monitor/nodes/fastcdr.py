@@ -1,0 +1,100 @@
+"""Fast CDR (XCDR1, little endian) codecs for the few fixed-layout messages of the nodes.
+
+The nodes and the replay move ~10⁴–10⁵ small messages per second of data; the generic
+Cyclone DDS Python (de)serialiser costs ~12–15 µs per ``Vector3Stamped``.  These messages
+are a ``std_msgs/Header`` followed by float64 only, so ``struct`` does the job in ~1 µs:
+
+* ``geometry_msgs/msg/Vector3Stamped`` — header, vector (3 doubles);
+* ``geometry_msgs/msg/WrenchStamped`` — header, wrench.force, wrench.torque (6 doubles);
+* ``sensor_msgs/msg/Imu`` — header, orientation (4), orientation_covariance (9),
+  angular_velocity (3), angular_velocity_covariance (9), linear_acceleration (3),
+  linear_acceleration_covariance (9).
+
+Layout (classic CDR as ROS 2 puts on the wire and rosbag2 stores): a 4-byte encapsulation
+header ``00 01 00 00`` (CDR_LE), then the payload with alignment relative to its start:
+``int32 sec``, ``uint32 nanosec``, ``uint32 len`` + frame_id bytes + NUL, padding to 8,
+doubles.  Byte equality with the Cyclone serialiser is checked in test_nodes_core.py.
+"""
+from __future__ import annotations
+
+import struct
+from types import SimpleNamespace
+
+__all__ = ["FAST_TYPES", "encode_vector3_stamped", "decode", "CdrDecodeError"]
+
+_HDR = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iII")
+_D3 = struct.Struct("<3d")
+
+# number of float64 after the header, per type
+_NDOUBLES = {"geometry_msgs/msg/Vector3Stamped": 3, "geometry_msgs/msg/WrenchStamped": 6,
+             "sensor_msgs/msg/Imu": 37}
+_DOUBLES = {k: struct.Struct(f"<{n}d") for k, n in _NDOUBLES.items()}
+FAST_TYPES = frozenset(_NDOUBLES)
+
+
+class CdrDecodeError(ValueError):
+    """Bytes that are not a valid CDR message of the expected type."""
+
+
+def _frame_bytes(frame: str) -> bytes:
+    b = frame.encode("utf-8") + b"\x00"
+    return _U32.pack(len(b)) + b
+
+
+def encode_vector3_stamped(sec: int, nanosec: int, frame: str, x: float, y: float, z: float,
+                           _cache: dict = {}) -> bytes:  # noqa: B006 - deliberate memo of frames
+    """CDR bytes of a ``geometry_msgs/msg/Vector3Stamped`` (with encapsulation header)."""
+    fb = _cache.get(frame)
+    if fb is None:
+        raw = _frame_bytes(frame)
+        pos = 8 + len(raw)              # payload offset after sec, nanosec, frame_id
+        pad = (-pos) % 8
+        fb = _cache[frame] = raw + b"\x00" * pad
+    return _HDR + struct.pack("<iI", sec, nanosec) + fb + _D3.pack(x, y, z)
+
+
+def _vec(a, b, c):
+    return SimpleNamespace(x=a, y=b, z=c)
+
+
+def decode(type_name: str, data: bytes | memoryview):
+    """Decode one of :data:`FAST_TYPES` into a namespace with the message's field names.
+
+    Raises :class:`CdrDecodeError` on truncated or malformed bytes.
+    """
+    st = _DOUBLES.get(type_name)
+    if st is None:
+        raise KeyError(f"fastcdr: no fast codec for {type_name!r}; known {sorted(FAST_TYPES)}")
+    buf = memoryview(data)
+    n = len(buf)
+    if n < 16 or bytes(buf[:2]) != b"\x00\x01":
+        raise CdrDecodeError(f"{type_name}: {n} bytes without a CDR_LE encapsulation header")
+    try:
+        sec, nanosec, slen = _STAMP.unpack_from(buf, 4)
+        start = 16
+        end = start + slen
+        if slen < 1 or end > n:
+            raise CdrDecodeError(f"{type_name}: frame_id length {slen} exceeds the message ({n} bytes)")
+        frame = bytes(buf[start:end - 1]).decode("utf-8")
+        pos = end + ((-(end - 4)) % 8)
+        if pos + st.size > n:
+            raise CdrDecodeError(f"{type_name}: {n} bytes, expected at least {pos + st.size}")
+        d = st.unpack_from(buf, pos)
+    except struct.error as exc:
+        raise CdrDecodeError(f"{type_name}: {exc}") from None
+    except UnicodeDecodeError:
+        raise CdrDecodeError(f"{type_name}: frame_id is not UTF-8") from None
+    header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id=frame)
+    if type_name == "geometry_msgs/msg/Vector3Stamped":
+        return SimpleNamespace(header=header, vector=_vec(*d))
+    if type_name == "geometry_msgs/msg/WrenchStamped":
+        return SimpleNamespace(header=header, wrench=SimpleNamespace(force=_vec(*d[0:3]),
+                                                                     torque=_vec(*d[3:6])))
+    return SimpleNamespace(header=header,
+                           orientation=SimpleNamespace(x=d[0], y=d[1], z=d[2], w=d[3]),
+                           orientation_covariance=list(d[4:13]), angular_velocity=_vec(*d[13:16]),
+                           angular_velocity_covariance=list(d[16:25]),
+                           linear_acceleration=_vec(*d[25:28]),
+                           linear_acceleration_covariance=list(d[28:37]))

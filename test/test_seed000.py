@@ -1,0 +1,78 @@
+"""Seed-000 reproduction end to end on short runs (``--quick``): the command writes every table
+as valid JSON and every figure as PNG, and the monitor file it writes loads and reproduces
+the study's detections on a fresh simulated record."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+pytest.importorskip("dfim_fdi.plant")
+
+from fdi_monitor import cli  # noqa: E402
+from fdi_monitor.resources import config_path  # noqa: E402
+
+
+def _have_model() -> bool:
+    try:
+        config_path("dfim_multimodel.yaml")
+        return True
+    except FileNotFoundError:
+        return False
+
+
+@pytest.fixture(scope="module")
+def quick_dir(tmp_path_factory):
+    if not _have_model():
+        pytest.skip("config/dfim_multimodel.yaml (issue 3) not shipped yet")
+    out = tmp_path_factory.mktemp("seed000")
+    rc = cli.main(["reproduce", "seed000", "--out", str(out), "--quick", "--processes", "2"])
+    assert rc == 0
+    return out
+
+
+def test_tables_and_figures_are_written(quick_dir):
+    for name in ("summary.json", "dfim_headline.json", "dfim_variants.json", "dfim_runs.json",
+                 "dfim_minimal_detectable.json", "dfim_validities.json"):
+        data = json.loads((quick_dir / name).read_text())
+        assert data, name
+    head = json.loads((quick_dir / "dfim_headline.json").read_text())
+    for label in ("b11_baseline", "chosen"):
+        h = head[label]
+        assert len(h["delay_max_s"]) == 3 and len(h["thresholds"]) == 3
+        assert all(t > 0 for t in h["thresholds"])
+        assert h["heldout_false_alarm_episodes"] >= 0
+    # the i_rq sinusoid of B.10 (10 A) is detected even on short runs
+    assert head["b11_baseline"]["delay_max_s"][2] is not None
+    pngs = sorted(quick_dir.glob("*.png"))
+    assert len(pngs) >= 5
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_written_monitor_file_reproduces_the_study(quick_dir):
+    from dfim_fdi import monitor_design as md
+    from fdi_monitor.monitor import load_monitor
+
+    mon = load_monitor(quick_dir / "dfim_monitor.yaml")
+    assert mon.channels == md.CHANNELS
+    run = md.simulate({"seed": 777, "duration": 10.0, "faults": md.sinusoid_faults(on=(False, False, True))})
+    mon.reset(run["u"][0], run["y"][0])
+    b = mon.run_batch(run["t"], run["u"], run["y"])
+    # the same evaluation through the study's own path gives identical detections
+    import yaml
+
+    doc = yaml.safe_load((quick_dir / "dfim_monitor.yaml").read_text())
+    ev_cfg = {k: v for k, v in doc["evaluation"].items() if k != "source"}
+    ref = md.evaluate(ev_cfg, b.fault_signal, run["u"], mon.sample_time)
+    assert np.array_equal(ref["detected"], b.detected)
+    assert np.array_equal(ref["isolated"], b.isolated)
+    # and the i_rq fault is flagged and isolated on its own channel only
+    assert b.detected[:, 2].any() and not b.isolated[run["t"] < 5.0].any()
+
+
+def test_reproduce_command_errors_cleanly(tmp_path, capsys):
+    rc = cli.main(["reproduce", "seed000", "--out", str(tmp_path), "--model", str(tmp_path / "nope.yaml")])
+    assert rc == 2
+    assert "nope.yaml" in capsys.readouterr().err
