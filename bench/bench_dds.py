@@ -151,7 +151,8 @@ def main(argv=None) -> int:
     nburst = 1000 if args.quick else 5000
     rates = [1000, 1600, 2500, 4000, 6300, 10000, 16000] if not args.quick else [1000, 4000, 16000]
     print(f"# bench_dds: Cyclone DDS backend, two processes on loopback, "
-          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}")
+          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}, "
+          f"load average {os.getloadavg()[0]:.2f} (figures depend on CPU contention)")
     from fdi_monitor.runtime import dds_msgs
 
     codec_msgs = dds_msgs.packages()

@@ -86,6 +86,8 @@ dfim_observer:
     stale_timeout_s: 1.0
     # How often the silence is checked (node clock).
     stale_check_period_s: 0.2
+    # Exit after this much input silence following the last message (0: never); for batch-like runs (demo).
+    idle_exit_s: 0.0
     # A gap of more missing samples re-initialises observer and evaluation from the next valid sample.
     max_gap_samples: 50
     # How long (stamp time) a channel stays at least WARN after an input problem.

@@ -14,7 +14,7 @@ satellite_simulator:
     # Fault scenario: YAML mapping channel → fdi_monitor.faults spec, in plant units.
     faults: "seed001"
     # Sensor noise σ per output in plant units; [-1.0] keeps the plant default.
-    noise_std: [-1.0]
+    noise_std: [0.0001]
     # Simulated time to publish, s (0: until stopped).
     duration_s: 0.0
     # Simulated seconds per wall-clock second (> 0).
@@ -86,6 +86,8 @@ satellite_observer:
     stale_timeout_s: 1.0
     # How often the silence is checked (node clock).
     stale_check_period_s: 0.2
+    # Exit after this much input silence following the last message (0: never); for batch-like runs (demo).
+    idle_exit_s: 0.0
     # A gap of more missing samples re-initialises observer and evaluation from the next valid sample.
     max_gap_samples: 50
     # How long (stamp time) a channel stays at least WARN after an input problem.

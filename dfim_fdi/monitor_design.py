@@ -36,7 +36,7 @@ from fdi_monitor.evaluation import (ActivityThreshold, ResidualEvaluator, calibr
 __all__ = ["CHANNELS", "CALIB_SEEDS", "HELDOUT_SEEDS", "FAULT_SEEDS", "B10_AMPLITUDES", "B10_FREQUENCIES",
            "ONSET", "VARIANTS", "sinusoid_faults", "experimental_faults", "simulate", "simulate_many",
            "observe", "calibrate_variant", "evaluate", "monitor_document", "write_monitor",
-           "default_observer_config", "main"]
+           "default_observer_config", "export_monitor", "main"]
 
 CHANNELS = ("speed", "i_rd", "i_rq")
 UNITS = ("rpm", "A", "A")
@@ -283,16 +283,48 @@ def write_monitor(path: str | Path, doc: Mapping[str, Any], header: str = "") ->
     return path
 
 
+def export_monitor(source: str | Path, target: str | Path) -> Path:
+    """Copy the monitor chosen by a reproduction (``DIR/dfim_monitor.yaml``) to ``target``:
+    a model that lives next to ``target`` is referenced by its file name, any other model is
+    written inline so that the monitor file is self-contained."""
+    from fdi_monitor.multimodel import DecoupledMultiModel
+
+    source, target = Path(source), Path(target)
+    doc = yaml.safe_load(source.read_text())
+    obs = doc.get("observer") or {}
+    model = obs.get("model")
+    if isinstance(model, str):
+        mpath = Path(model) if Path(model).is_absolute() else source.parent / model
+        if mpath.resolve().parent == target.resolve().parent:
+            obs["model"] = mpath.name
+        else:
+            obs["model"] = DecoupledMultiModel.load(mpath).to_dict()
+    doc["observer"] = obs
+    doc.setdefault("provenance", {})["exported_from"] = str(source)
+    return write_monitor(target, doc, header="DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce "
+                                             "seed000`; regenerate with `python -m dfim_fdi.monitor_design`")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Design the default monitor (the full study in :mod:`dfim_fdi.reproduce` decides the
-    variant; this entry point runs it and writes the chosen monitor file)."""
-    parser = argparse.ArgumentParser(prog="python -m dfim_fdi.monitor_design", description=__doc__.split("\n")[0])
+    """Run the DFIM study and write the chosen monitor file (``--from DIR`` reuses the
+    monitor chosen by an earlier ``fdi-monitor reproduce seed000 --out DIR``)."""
+    parser = argparse.ArgumentParser(prog="python -m dfim_fdi.monitor_design",
+                                     description="Calibrate the DFIM fault monitor and write its monitor file.")
     parser.add_argument("--out", default=None, help="monitor file to write (default: config/dfim_monitor.yaml)")
+    parser.add_argument("--from", dest="source", default=None, metavar="DIR",
+                        help="reuse DIR/dfim_monitor.yaml from `fdi-monitor reproduce seed000 --out DIR`")
     parser.add_argument("--quick", action="store_true", help="short runs (for tests)")
     args = parser.parse_args(argv)
+    from fdi_monitor.resources import config_path
+
+    target = Path(args.out) if args.out else config_path("dfim_multimodel.yaml").parent / "dfim_monitor.yaml"
+    if args.source:
+        path = export_monitor(Path(args.source) / "dfim_monitor.yaml", target)
+        print(f"wrote {path}")
+        return 0
     from dfim_fdi import reproduce
 
-    res = reproduce.design_monitor(quick=args.quick, monitor_out=args.out)
+    res = reproduce.design_monitor(quick=args.quick, monitor_out=target)
     print(f"wrote {res['monitor_file']} (variant {res['variant']})")
     return 0
 

@@ -6,7 +6,8 @@ descriptor PMID (q = 1, 2) vs corrected PD, and fault detection (SPEC C, D.2).
 * ``seed001_summary.json`` — every table below plus the claims checked;
 * ``seed001_rmse.json`` — fault RMSE per axis (N·m) for PMID q = 1, q = 2 and PD, over
   ``t ≥ 10 s`` and the same excluding 3 s after each jump (40/60/80 s), noise-free and with
-  gyro noise σ = 10⁻⁴ rad/s (SPEC D.2 table);
+  gyro noise σ = 10⁻⁴ rad/s (SPEC D.2 table), plus (full runs) the design variants ρ_d = 0,
+  r = 5 and z = fault error;
 * ``seed001_design.json`` — LMI certificates (γ, recomputed vertex-LMI eigenvalues, poles,
   gain norms, synthesis time);
 * ``seed001_model.json`` — T-S exactness inside the box, max |ω|, rank conditions, the
@@ -337,6 +338,21 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
                                      for name, e in est.items()}}
         if case == "nominal":
             est_nominal, rec_nominal = est, rec
+    # design variants of SPEC D.2 (noise-free run): pure PMI (ρ_d = 0), smaller disk, z = fault
+    # error only.  Full runs only (each needs three more LMI solves).
+    if not quick:
+        variants = {"rho_d_0": {"rho_d": 0.0}, "radius_5": {"radius": 5.0},
+                    "performance_fault": {"performance": "fault"}}
+        rmse["variants"] = {}
+        for vname, kw in variants.items():
+            vd = design_all(model, **kw)
+            est = {name: run_observer(model, g, rec_nominal, params.sample_time).f_hat
+                   for name, (g, _) in vd.items()}
+            rmse["variants"][vname] = {
+                "design": kw, "gamma": {name: c.gamma for name, (_, c) in vd.items()},
+                "rmse": {name: fault_rmse(rec_nominal.t, e, rec_nominal.fault) for name, e in est.items()},
+                "rmse_excluding_jumps": {name: fault_rmse(rec_nominal.t, e, rec_nominal.fault, jumps=jumps)
+                                         for name, e in est.items()}}
     model_info["max_abs_omega_closed_loop"] = rmse["cases"]["nominal"]["max_abs_omega"]
     model_info["inside_box"] = bool(rmse["cases"]["nominal"]["max_abs_omega"] <= 0.2)
 

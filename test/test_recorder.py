@@ -122,6 +122,13 @@ def test_every_message_sent_is_in_the_bag_and_sigint_finalises(tmp_path):
     with RosbagsReader(bag) as r:
         counts = {c.topic: c.msgcount for c in r.connections}
         types = {c.topic: c.msgtype for c in r.connections}
+        via_rosbags = [(c.topic, c.msgtype, t, bytes(d)) for c, t, d in r.messages()]
+    from mcap.reader import make_reader
+
+    with open(bag / "bag_0.mcap", "rb") as f:
+        via_mcap = [(ch.topic, s.name, m.log_time, bytes(m.data))
+                    for s, ch, m in make_reader(f, validate_crcs=True).iter_messages()]
+    assert via_mcap == via_rosbags == [tuple(m) for m in BagReader(bag).messages()]
     assert counts == {"/cnt/a": 6000, "/cnt/b": 2500}, log
     assert types == {"/cnt/a": "geometry_msgs/msg/Vector3Stamped",
                      "/cnt/b": "std_msgs/msg/String"}

@@ -89,7 +89,8 @@ def run(args) -> int:
     if args.seed is not None:
         sim["seed"] = int(args.seed)
     obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
-    stack = Stack(plant, sim_params=sim, obs_params=obs, record=bag, log_dir=out / "logs")
+    live_obs = dict(obs, idle_exit_s=2.0)   # the observer exits once it has drained its input
+    stack = Stack(plant, sim_params=sim, obs_params=live_obs, record=bag, log_dir=out / "logs")
     print(f"[demo] {plant}: {duration:g} s simulated at ×{rtf:g} real time; recorder, observer and "
           f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
     stack.start()
@@ -99,7 +100,7 @@ def run(args) -> int:
         stack.stop(settle_s=0.0)
         print(f"[demo] error: {exc}", file=sys.stderr)
         return 1
-    codes = stack.stop()
+    codes = stack.stop(drain_timeout_s=60.0)
     t_live = time.monotonic() - t_start
     bad = {k: v for k, v in codes.items() if v not in (0,)}
     if code is None or bad:

@@ -196,14 +196,23 @@ class Stack:
             time.sleep(0.1)
         return sim.proc.returncode
 
-    def stop(self, settle_s: float = 1.0) -> dict[str, int | None]:
-        """Stop in reverse dependency order: simulator, observer, then recorder."""
+    def stop(self, settle_s: float = 1.0, drain_timeout_s: float = 0.0) -> dict[str, int | None]:
+        """Stop in dependency order: simulator, observer, then recorder.
+
+        With ``drain_timeout_s`` > 0 the observer is first given that long to exit by itself
+        (``idle_exit_s``: it has processed every queued input and its outputs are
+        acknowledged) before it is sent SIGINT."""
         codes = {}
         order = [n for n in self.nodes if n.name == "simulator"] + \
                 [n for n in self.nodes if n.name == "observer"] + \
                 [n for n in self.nodes if n.name == "recorder"]
         for n in order:
-            if n.name != "simulator":
+            if n.name == "observer" and drain_timeout_s > 0 and n.proc is not None:
+                try:
+                    n.proc.wait(timeout=drain_timeout_s)
+                except subprocess.TimeoutExpired:
+                    pass
+            elif n.name != "simulator":
                 time.sleep(settle_s)  # let reliable queues drain into the next stage
             codes[n.name] = n.stop()
         return codes

@@ -65,6 +65,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "diagnostics_topic": ("/diagnostics", "diagnostic_msgs/DiagnosticArray output."),
     "stale_timeout_s": (1.0, "Input silence (node clock) after which every channel is STALE."),
     "stale_check_period_s": (0.2, "How often the silence is checked (node clock)."),
+    "idle_exit_s": (0.0, "Exit after this much input silence following the last message (0: never); for batch-like runs (demo)."),
     "max_gap_samples": (50, "A gap of more missing samples re-initialises observer and evaluation from the next valid sample."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
@@ -139,6 +140,8 @@ class ObserverConfig:
         for key in ("warn_hold_s", "diagnostics_period_s"):
             if not float(full[key]) >= 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be ≥ 0")
+        if not float(full["idle_exit_s"]) >= 0:
+            raise ValueError(f"parameter `idle_exit_s` = {full['idle_exit_s']!r}: must be ≥ 0")
         for key in ("max_gap_samples", "sync_queue", "input_qos_depth", "output_qos_depth"):
             if int(full[key]) != full[key] or int(full[key]) < 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be an integer ≥ 0")
@@ -425,7 +428,21 @@ class ObserverNode:
         if n <= 5 or n % 1000 == 0:
             self.log.warn(f"input problem #{n} ({kind}): {detail}")
 
+    def flush(self, timeout_s: float = 10.0) -> None:
+        """Wait until reliable subscribers acknowledged every output (before exiting)."""
+        for pub in list(self.pub.values()) + [self.diag_pub]:
+            wait = getattr(pub, "wait_for_acknowledgments", None)
+            if wait is not None:
+                wait(timeout_s)
+
     def _check_stale(self) -> None:
+        idle = float(self.config.idle_exit_s)
+        if idle > 0 and self.stale.ever_received and self.stale.silent_for() > idle:
+            self.log.info(f"no input for {self.stale.silent_for():.1f} s (idle_exit_s {idle:g}): "
+                          f"exiting after {self.app.core.guard.counts['received']} samples")
+            self.flush()
+            self.runtime.request_shutdown()
+            return
         if not self.stale.is_stale():
             return
         base = self.app.core.last_statuses or self.app.core._compose(self.stale.stale_stamp_ns())
@@ -454,8 +471,12 @@ def main(argv: Sequence[str] | None = None, preset: str = "dfim") -> int:
     try:
         node = ObserverNode(preset)
         runtime.spin(node.node)
+        node.flush(5.0)
     except KeyboardInterrupt:
         pass
+    except (runtime.RosArgsError, runtime.ParameterError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     finally:
         runtime.shutdown()
     return 0

@@ -471,7 +471,7 @@ def _spin_until_stopped(runtime: Any, node: Any, rec: RecorderNode, stop: thread
 
 
 def _drain(runtime: Any, node: Any, rec: RecorderNode, quiet_s: float = 0.2,
-           limit_s: float = 5.0) -> None:
+           limit_s: float = 3.0) -> None:
     """Deliver what the middleware already holds: spin until no message arrived for
     ``quiet_s`` (bounded by ``limit_s``)."""
     end = time.monotonic() + limit_s

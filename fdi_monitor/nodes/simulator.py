@@ -74,6 +74,8 @@ PRESETS: dict[str, dict[str, Any]] = {
         "frame_id": "satellite",
         "faults": "seed001",
         "seed": 1,
+        # the satellite monitor's thresholds were calibrated with this gyro noise (docs/seed001.md)
+        "noise_std": [1e-4],
     },
 }
 
@@ -301,6 +303,11 @@ class SimulatorNode:
                     time.sleep(delay)
                 self.publish_block(k + i, {key: v[i:i + 1] for key, v in block.items()})
             k += n
+        # reliable keep-all: make sure every subscriber has every sample before exiting
+        for pub in (self.pub_meas, self.pub_in, self.pub_true, self.pub_fault):
+            wait = getattr(pub, "wait_for_acknowledgments", None)
+            if wait is not None:
+                wait(float(p["wait_timeout_s"]))
         time.sleep(float(p["linger_s"]))
         self.log.info(f"published {self.published} samples")
         return 0
@@ -316,5 +323,8 @@ def main(argv: Sequence[str] | None = None, preset: str = "dfim") -> int:
         return node.run(should_stop=lambda: not runtime.ok())
     except KeyboardInterrupt:
         return 0
+    except (runtime.RosArgsError, runtime.ParameterError, ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     finally:
         runtime.shutdown()

@@ -7,10 +7,12 @@ Two per-sample routines implement eq. (32) with the validity sources of SPEC B.6
 * ``_core_general`` — heterogeneous, coupled local models stored as zero-padded blocks.
 
 The streaming kernels (``step_*``) and the batch kernels (``batch_*``) call the *same* routine,
-so a step loop and a batch give the same arithmetic.  Nothing is allocated per sample: the
-temporaries live in a work array (the tail of the streaming output buffer, or one array per
-batch).  Parameters are packed by the observer into one float array ``fp`` and one integer
-array ``ip`` (layout below) so that a streaming call has few arguments to unbox.
+so a step loop and a batch give the same arithmetic.  Nothing is allocated and no array view is
+created per sample (views cost reference-count updates): inputs are read as ``U[k, j]``, the
+outputs of sample k are written to one row ``OUT[k] = [x̂ | ŷ | f̂ | R | fault signal | V]``, and
+temporaries live in a work array at fixed offsets.  Parameters are packed by the observer into
+one float array ``fp`` and one integer array ``ip`` (layout below) so that a streaming call has
+few arguments to unbox.
 
 ``ip`` header: N, p, m, l, n_max, n_total, d (validity signals), mode (0 given, 1 membership,
 2 adaptive), form (0 exponential, 1 simple, 2 reinforced), compensate, filter, square M; then
@@ -46,14 +48,44 @@ def work_size(N: int, p: int, nmax: int) -> int:
 
 
 def out_size(ntot: int, p: int, l: int, ls: int, N: int) -> int:
+    """Width of one output row [x̂ | ŷ | f̂ | R | fault signal | V]."""
     return ntot + 2 * p + l + ls + N
+
+
+# ----------------------------------------------------------------------------------------
+# work array offsets: yl (N·p) | ylc (N·p) | mf (p) | innov (p) | rho2 (N) | num (N) | q (N) | xn
+# ----------------------------------------------------------------------------------------
+@numba.njit(cache=True, inline="always")
+def _wo(N, p):
+    o_ylc = N * p
+    o_mf = 2 * N * p
+    o_in = o_mf + p
+    o_rho = o_in + p
+    o_num = o_rho + N
+    o_q = o_num + N
+    o_xn = o_q + N
+    return o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn
+
+
+@numba.njit(cache=True, inline="always")
+def _out_offsets(ip):
+    ntot = ip[H_NTOT]
+    p = ip[H_P]
+    l = ip[H_L]
+    ls = p if ip[H_SQM] == 1 else l
+    o_y = ntot
+    o_f = o_y + p
+    o_r = o_f + l
+    o_s = o_r + p
+    o_v = o_s + ls
+    return o_y, o_f, o_r, o_s, o_v
 
 
 # ----------------------------------------------------------------------------------------
 # validity pieces
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, V):
+@numba.njit(cache=True, inline="always")
+def _gaussian(U, Y, k, ip, cent, zmin, zmax, galpha, N, d, OUT, kk, o_v):
     """Normalised Chiu memberships (same arithmetic as GaussianValidity.validities)."""
     base = HEADER + 2 * N + 1
     best = -np.inf
@@ -61,77 +93,78 @@ def _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, V):
         s = 0.0
         for j in range(d):
             idx = ip[base + d + j]
-            raw = y[idx] if ip[base + j] == 1 else u[idx]
+            raw = Y[k, idx] if ip[base + j] == 1 else U[k, idx]
             z = (raw - zmin[j]) / (zmax[j] - zmin[j])
             diff = z - cent[i, j]
             s += diff * diff
-        V[i] = -galpha * s
-        if V[i] > best:
-            best = V[i]
+        v = -galpha * s
+        OUT[kk, o_v + i] = v
+        if v > best:
+            best = v
     tot = 0.0
     for i in range(N):
-        V[i] = math.exp(V[i] - best)
-        tot += V[i]
+        v = math.exp(OUT[kk, o_v + i] - best)
+        OUT[kk, o_v + i] = v
+        tot += v
     for i in range(N):
-        V[i] = V[i] / tot
+        OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
 
 
-@numba.njit(cache=True)
-def _adaptive(y, yl, sigma, form, floor, has_filt, lam, vprev, N, p, V, ws, o):
-    """SPEC B.6 adaptive validities into ``V`` from local outputs ``yl`` (flat N·p); returns 1
-    when the denominator guard held ``vprev``.  ``ws[o:o+3N]`` is scratch."""
+@numba.njit(cache=True, inline="always")
+def _adaptive(Y, k, ws, o_loc, sigma, form, floor, has_filt, lam, st, o_prev, N, p, OUT, kk, o_v):
+    """SPEC B.6 adaptive validities into OUT[kk, o_v:] from local outputs ws[o_loc + i·p + j];
+    returns 1 when the denominator guard held V̂(k−1) = st[o_prev:]."""
     if N == 1:
-        V[0] = 1.0
+        OUT[kk, o_v] = 1.0
         return 0
-    rho2 = ws[o:o + N]
-    num = ws[o + N:o + 2 * N]
-    q = ws[o + 2 * N:o + 3 * N]
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     for i in range(N):
         s = 0.0
         for j in range(p):
-            t = (y[j] - yl[i * p + j]) / sigma[j]
+            t = (Y[k, j] - ws[o_loc + i * p + j]) / sigma[j]
             s += t * t
-        rho2[i] = s
+        ws[o_rho + i] = s
     den = 0.0
     if form == 0:
         for i in range(N):
-            q[i] = -math.expm1(-rho2[i])
+            ws[o_q + i] = -math.expm1(-ws[o_rho + i])
         for i in range(N):
             pr = 1.0
             for j in range(N):
                 if j != i:
-                    pr *= q[j]
-            num[i] = pr
+                    pr *= ws[o_q + j]
+            ws[o_num + i] = pr
             den += pr
     elif form == 1:
         for i in range(N):
-            den += math.sqrt(rho2[i])
+            den += math.sqrt(ws[o_rho + i])
         for i in range(N):
-            num[i] = (den - math.sqrt(rho2[i])) / (N - 1)
+            ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
     else:
         s = 0.0
         for i in range(N):
-            s += math.sqrt(rho2[i])
+            s += math.sqrt(ws[o_rho + i])
         if s < floor:
             for i in range(N):
-                V[i] = vprev[i]
+                OUT[kk, o_v + i] = st[o_prev + i]
             return 1
         for i in range(N):
-            q[i] = (1.0 - math.sqrt(rho2[i]) / s) / (N - 1)
+            ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / s) / (N - 1)
         for i in range(N):
-            pr = q[i]
+            pr = ws[o_q + i]
             for j in range(N):
                 if j != i:
-                    pr *= 1.0 - q[j]
-            num[i] = pr
+                    pr *= 1.0 - ws[o_q + j]
+            ws[o_num + i] = pr
             den += pr
     if not den >= floor or den == 0.0:
         for i in range(N):
-            V[i] = vprev[i]
+            OUT[kk, o_v + i] = st[o_prev + i]
         return 1
     for i in range(N):
-        raw = num[i] / den
-        V[i] = vprev[i] + lam * (raw - vprev[i]) if has_filt else raw
+        raw = ws[o_num + i] / den
+        vp = st[o_prev + i]
+        OUT[kk, o_v + i] = vp + lam * (raw - vp) if has_filt else raw
     return 0
 
 
@@ -148,26 +181,27 @@ def _validity_params(fp, o, N, p, d):
     return sigma, cent, zmin, zmax, fp[o], fp[o + 1], fp[o + 2]
 
 
-@numba.njit(cache=True)
-def _validities(ip, u, y, vg, yl, mf, sigma, cent, zmin, zmax, floor, lam, galpha, st, vo, ws, N, p, d, ntot, l):
-    """V(k) into ``vo`` from the configured source; counts guard holds in the state."""
+@numba.njit(cache=True, inline="always")
+def _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
+                N, p, d, ntot, l):
+    """V(k) into OUT[kk, o_v:] from the configured source; counts guard holds in the state.
+    Expects C_i x̂_i in ws[0:N·p] and M f̂ in ws[o_mf:]."""
     mode = ip[H_MODE]
     if mode == 0:
         for i in range(N):
-            vo[i] = vg[i]
+            OUT[kk, o_v + i] = VG[kv, i]
     elif mode == 1:
-        _gaussian(u, y, ip, cent, zmin, zmax, galpha, N, d, vo)
+        _gaussian(U, Y, k, ip, cent, zmin, zmax, galpha, N, d, OUT, kk, o_v)
     else:
-        vprev = st[ntot + l:ntot + l + N]
+        o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+        o_loc = 0
         if ip[H_COMP] == 1:
-            ylc = ws[N * p:2 * N * p]
             for i in range(N):
                 for j in range(p):
-                    ylc[i * p + j] = yl[i * p + j] + mf[j]
-        else:
-            ylc = yl
-        st[ntot + l + N] += _adaptive(y, ylc, sigma, ip[H_FORM], floor, ip[H_FILT] == 1, lam,
-                                      vprev, N, p, vo, ws, 2 * N * p + 2 * p)
+                    ws[o_ylc + i * p + j] = ws[i * p + j] + ws[o_mf + j]
+            o_loc = o_ylc
+        st[ntot + l + N] += _adaptive(Y, k, ws, o_loc, sigma, ip[H_FORM], floor, ip[H_FILT] == 1, lam,
+                                      st, ntot + l, N, p, OUT, kk, o_v)
 
 
 # ----------------------------------------------------------------------------------------
@@ -200,49 +234,52 @@ def params_diag(fp, ip):
     return a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha
 
 
-@numba.njit(cache=True)
-def _core_diag(P, ip, st, u, y, vg, xo, yo, fo, ro, so, vo, ws):
-    """One sample of eq. (32) for channel-decoupled models."""
+@numba.njit(cache=True, inline="always")
+def _core_diag(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
+    """One sample of eq. (32) for channel-decoupled models: inputs U[k], Y[k], VG[kv];
+    outputs into OUT[kk]."""
     a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha = P
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
     d = ip[H_D]
     ntot = N * p
-    yl = ws[0:N * p]
-    mf = ws[2 * N * p:2 * N * p + p]
-    innov = ws[2 * N * p + p:2 * N * p + 2 * p]
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
     for i in range(N):
         for j in range(p):
-            yl[i * p + j] = c[i, j] * st[i * p + j]
+            ws[i * p + j] = c[i, j] * st[i * p + j]
     for j in range(p):
-        mf[j] = mm[j] * st[ntot + j]
-    _validities(ip, u, y, vg, yl, mf, sigma, cent, zmin, zmax, floor, lam, galpha, st, vo, ws, N, p, d, ntot, p)
+        ws[o_mf + j] = mm[j] * st[ntot + j]
+    _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
+                N, p, d, ntot, p)
     for j in range(p):
         yh = 0.0
         rs = 0.0
+        mfj = ws[o_mf + j]
         for i in range(N):
-            yh += vo[i] * (yl[i * p + j] + mf[j])
-            rs += vo[i] * yl[i * p + j]
-        yo[j] = yh
-        innov[j] = y[j] - yh
-        ro[j] = y[j] - rs
-        so[j] = mf[j]
-        fo[j] = st[ntot + j]
+            v = OUT[kk, o_v + i]
+            yh += v * (ws[i * p + j] + mfj)
+            rs += v * ws[i * p + j]
+        OUT[kk, o_y + j] = yh
+        ws[o_in + j] = Y[k, j] - yh
+        OUT[kk, o_r + j] = Y[k, j] - rs
+        OUT[kk, o_s + j] = mfj
+        OUT[kk, o_f + j] = st[ntot + j]
     for q in range(ntot):
-        xo[q] = st[q]
+        OUT[kk, q] = st[q]
     for i in range(N):
         for j in range(p):
             q = i * p + j
             s = dd[i, j] + a[i, j] * st[q]
             for r in range(m):
-                s += b[i, j, r] * u[r]
-            s += e[i, j] * st[ntot + j] + kp[i, j] * innov[j]
+                s += b[i, j, r] * U[k, r]
+            s += e[i, j] * st[ntot + j] + kp[i, j] * ws[o_in + j]
             st[q] = s
     for j in range(p):
-        st[ntot + j] = st[ntot + j] + ki[j] * innov[j]
+        st[ntot + j] = st[ntot + j] + ki[j] * ws[o_in + j]
     for i in range(N):
-        st[ntot + p + i] = vo[i]
+        st[ntot + p + i] = OUT[kk, o_v + i]
     st[ntot + p + N + 1] += 1.0
 
 
@@ -278,9 +315,9 @@ def params_general(fp, ip):
     return A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha
 
 
-@numba.njit(cache=True)
-def _core_general(P, ip, st, u, y, vg, xo, yo, fo, ro, so, vo, ws):
-    """One sample of eq. (32) for general local models."""
+@numba.njit(cache=True, inline="always")
+def _core_general(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
+    """One sample of eq. (32) for general local models (blocks zero-padded to n_max)."""
     A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha = P
     N = ip[H_N]
     p = ip[H_P]
@@ -288,89 +325,82 @@ def _core_general(P, ip, st, u, y, vg, xo, yo, fo, ro, so, vo, ws):
     l = ip[H_L]
     ntot = ip[H_NTOT]
     d = ip[H_D]
-    dims = ip[HEADER:HEADER + N]
-    offs = ip[HEADER + N:HEADER + 2 * N + 1]
-    yl = ws[0:N * p]
-    mf = ws[2 * N * p:2 * N * p + p]
-    innov = ws[2 * N * p + p:2 * N * p + 2 * p]
-    xn = ws[2 * N * p + 2 * p + 3 * N:]
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
     for i in range(N):
-        oi = offs[i]
+        oi = ip[HEADER + N + i]
+        ni = ip[HEADER + i]
         for j in range(p):
             s = 0.0
-            for r in range(dims[i]):
+            for r in range(ni):
                 s += C[i, j, r] * st[oi + r]
-            yl[i * p + j] = s
+            ws[i * p + j] = s
     for j in range(p):
         s = 0.0
         for r in range(l):
             s += Mm[j, r] * st[ntot + r]
-        mf[j] = s
-    _validities(ip, u, y, vg, yl, mf, sigma, cent, zmin, zmax, floor, lam, galpha, st, vo, ws, N, p, d, ntot, l)
+        ws[o_mf + j] = s
+    _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
+                N, p, d, ntot, l)
     for j in range(p):
         yh = 0.0
         rs = 0.0
+        mfj = ws[o_mf + j]
         for i in range(N):
-            yh += vo[i] * (yl[i * p + j] + mf[j])
-            rs += vo[i] * yl[i * p + j]
-        yo[j] = yh
-        innov[j] = y[j] - yh
-        ro[j] = y[j] - rs
+            v = OUT[kk, o_v + i]
+            yh += v * (ws[i * p + j] + mfj)
+            rs += v * ws[i * p + j]
+        OUT[kk, o_y + j] = yh
+        ws[o_in + j] = Y[k, j] - yh
+        OUT[kk, o_r + j] = Y[k, j] - rs
     if ip[H_SQM] == 1:
         for j in range(p):
-            so[j] = mf[j]
+            OUT[kk, o_s + j] = ws[o_mf + j]
     else:
         for r in range(l):
-            so[r] = st[ntot + r]
+            OUT[kk, o_s + r] = st[ntot + r]
     for r in range(ntot):
-        xo[r] = st[r]
+        OUT[kk, r] = st[r]
     for r in range(l):
-        fo[r] = st[ntot + r]
+        OUT[kk, o_f + r] = st[ntot + r]
     for i in range(N):
-        oi = offs[i]
-        for r in range(dims[i]):
+        oi = ip[HEADER + N + i]
+        ni = ip[HEADER + i]
+        for r in range(ni):
             s = D[i, r]
-            for q in range(dims[i]):
+            for q in range(ni):
                 s += A[i, r, q] * st[oi + q]
             for q in range(m):
-                s += B[i, r, q] * u[q]
+                s += B[i, r, q] * U[k, q]
             for q in range(l):
                 s += E[i, r, q] * st[ntot + q]
             for j in range(p):
-                s += KP[i, r, j] * innov[j]
-            xn[r] = s
-        for r in range(dims[i]):
-            st[oi + r] = xn[r]
+                s += KP[i, r, j] * ws[o_in + j]
+            ws[o_xn + r] = s
+        for r in range(ni):
+            st[oi + r] = ws[o_xn + r]
     for r in range(l):
         s = st[ntot + r]
         for j in range(p):
-            s += KI[r, j] * innov[j]
+            s += KI[r, j] * ws[o_in + j]
         st[ntot + r] = s
     for i in range(N):
-        st[ntot + l + i] = vo[i]
+        st[ntot + l + i] = OUT[kk, o_v + i]
     st[ntot + l + N + 1] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
 # streaming and batch entry points
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def _offsets(ip):
-    ntot = ip[H_NTOT]
-    p = ip[H_P]
-    l = ip[H_L]
-    ls = p if ip[H_SQM] == 1 else l
-    o1 = ntot
-    o2 = o1 + p
-    o3 = o2 + l
-    o4 = o3 + p
-    o5 = o4 + ls
-    return o1, o2, o3, o4, o5, o5 + ip[H_N]
+# step(fp, ip, st, u, y, vg, buf) -> 0 or a size error code (1 u, 2 y, 3 validities);
+# buf = [output row | work].  batch(fp, ip, st, U, Y, VG, OUT, ws) -> 0; VG has K rows or 1.
+_STEP_SIG = int64(_f1, _i1, _f1, _f1, _f1, _f1, _f1)
+_BATCH_SIG = int64(_f1, _i1, _f1, _f2, _f2, _f2, _f2, _f1)
 
 
-@numba.njit(cache=True)
-def _check(ip, u, y, vg, nbuf):
-    """Sizes are checked here (numba does not bounds-check): 0 ok, 1 u, 2 y, 3 validities, 4 buffer."""
+@numba.njit(cache=True, inline="always")
+def _check(ip, u, y, vg):
+    """Sizes are checked here (numba does not bounds-check)."""
     if u.shape[0] != ip[H_M]:
         return 1
     if y.shape[0] != ip[H_P]:
@@ -380,45 +410,49 @@ def _check(ip, u, y, vg, nbuf):
     return 0
 
 
-_STEP_SIG = int64(_f1, _i1, _f1, _f1, _f1, _f1, _f1)
-_BATCH_SIG = int64(_f1, _i1, _f1, _f2, _f2, _f2, _f2, _f2, _f2, _f2, _f2, _f2, _f1)
+@numba.njit(cache=True)
+def out_width(ip):
+    o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
+    return o_v + ip[H_N]
 
 
 @numba.njit(_STEP_SIG, cache=True)
 def step_diag(fp, ip, st, u, y, vg, buf):
-    rc = _check(ip, u, y, vg, buf.shape[0])
+    rc = _check(ip, u, y, vg)
     if rc != 0:
         return rc
-    o1, o2, o3, o4, o5, o6 = _offsets(ip)
-    _core_diag(params_diag(fp, ip), ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3], buf[o3:o4],
-               buf[o4:o5], buf[o5:o6], buf[o6:])
+    w = out_width(ip)
+    _core_diag(params_diag(fp, ip), ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
+               vg.reshape((1, vg.shape[0])), 0, 0, buf[:w].reshape((1, w)), 0, buf[w:])
     return 0
 
 
 @numba.njit(_STEP_SIG, cache=True)
 def step_general(fp, ip, st, u, y, vg, buf):
-    rc = _check(ip, u, y, vg, buf.shape[0])
+    rc = _check(ip, u, y, vg)
     if rc != 0:
         return rc
-    o1, o2, o3, o4, o5, o6 = _offsets(ip)
-    _core_general(params_general(fp, ip), ip, st, u, y, vg, buf[0:o1], buf[o1:o2], buf[o2:o3],
-                  buf[o3:o4], buf[o4:o5], buf[o5:o6], buf[o6:])
+    w = out_width(ip)
+    _core_general(params_general(fp, ip), ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
+                  vg.reshape((1, vg.shape[0])), 0, 0, buf[:w].reshape((1, w)), 0, buf[w:])
     return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
-def batch_diag(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV, ws):
+def batch_diag(fp, ip, st, U, Y, VG, OUT, ws):
     P = params_diag(fp, ip)
     nv = VG.shape[0]
     for k in range(U.shape[0]):
-        _core_diag(P, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k], ws)
+        _core_diag(P, ip, st, U, Y, VG, k, k if nv > 1 else 0, OUT, k, ws)
     return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
-def batch_general(fp, ip, st, U, Y, VG, X, YH, FH, R, S, VV, ws):
+def batch_general(fp, ip, st, U, Y, VG, OUT, ws):
     P = params_general(fp, ip)
     nv = VG.shape[0]
     for k in range(U.shape[0]):
-        _core_general(P, ip, st, U[k], Y[k], VG[k % nv], X[k], YH[k], FH[k], R[k], S[k], VV[k], ws)
+        _core_general(P, ip, st, U, Y, VG, k, k if nv > 1 else 0, OUT, k, ws)
     return 0
+
+

@@ -444,7 +444,8 @@ class PIMultiObserver:
         else:
             self._kstep, self._kbatch = _k.step_general, _k.batch_general
         self._nwork = _k.work_size(N, p, max(self._dims))
-        self._buflen = _k.out_size(self._n, p, l, self._ls, N) + self._nwork   # outputs + work
+        self._width = _k.out_size(self._n, p, l, self._ls, N)
+        self._buflen = self._width + self._nwork          # streaming buffer: output row + work
         self._sl = self._slices()
         self._given = validity == "given"
         self._ref = backend == "reference"
@@ -653,14 +654,12 @@ class PIMultiObserver:
             if not steps:
                 return self._empty_batch()
             return ObserverBatch.from_steps(steps)
-        X = np.empty((K, self._n))
-        YH = np.empty((K, model.n_outputs))
-        FH = np.empty((K, model.n_faults))
-        R = np.empty((K, model.n_outputs))
-        S = np.empty((K, self._ls))
-        VV = np.empty((K, N))
-        self._kbatch(self._fp, self._ip, self._st, U, Y, VG, X, YH, FH, R, S, VV, np.zeros(self._nwork))
-        return ObserverBatch(X, YH, FH, R, S, VV)
+        # one interleaved row per sample (sequential writes); the fields are column views
+        OUT = np.empty((K, self._width))
+        self._kbatch(self._fp, self._ip, self._st, U, Y, VG, OUT, np.zeros(self._nwork))
+        sl = self._sl
+        return ObserverBatch(OUT[:, sl[0]], OUT[:, sl[1]], OUT[:, sl[2]], OUT[:, sl[3]], OUT[:, sl[4]],
+                             OUT[:, sl[5]])
 
     def _empty_batch(self) -> ObserverBatch:
         m = self.model

@@ -305,7 +305,8 @@ class RosArgs:
             for target, pname, value in self.cli_params:
                 if (target is not None) != specific:
                     continue
-                if target is None or target in (original_name, fq_name, fq_name.lstrip("/")):
+                names = (original_name, fq_name, fq_name.lstrip("/"), fq_name.rsplit("/", 1)[-1])
+                if target is None or target in names:
                     result[pname] = (value, f"-p {'' if target is None else target + ':'}{pname}",
                                      specific)
         return result
