@@ -27,7 +27,7 @@ from fdi_monitor.multimodel import DecoupledMultiModel
 
 from .plant import CHANNELS, UNITS, DfimRun, DfimSimulator
 
-__all__ = ["DfimIdentificationConfig", "DfimIdentificationOutput", "identify_dfim", "TABLE2",
+__all__ = ["DFIM_DEFAULTS", "DfimIdentificationConfig", "DfimIdentificationOutput", "identify_dfim", "TABLE2",
            "SPEC_A115", "make_plots"]
 
 # Table 2 of seed 000 (NRMSE of the modelling errors), speed, i_rd, i_rq.
@@ -43,6 +43,12 @@ SPEC_A115 = {
 }
 
 
+# Pipeline settings used for the DFIM (docs/dfim_identification.md explains the choice):
+# r_a = 0.15 (N = 6, A.11.5), order test RDI/AIC per cluster and output, cross-output terms
+# by AIC forward selection, estimation weights = memberships for radius 2 r_a, batch WLS.
+DFIM_DEFAULTS = dict(radius=0.15, coupling="aic", weight_radius=2.0, lam=1.0, rho_max=0.999)
+
+
 @dataclass
 class DfimIdentificationConfig:
     """Data settings of the DFIM identification (defaults B.11 / A.11.5).
@@ -54,7 +60,8 @@ class DfimIdentificationConfig:
     eval_skip : samples excluded at the start of the validation NRMSE (1000 = 1 s).
     global_orders : structure of the global model: ``"multimodel_max"`` (per output, the
         largest order used by the multi-model) or a list of orders.
-    options : :class:`~fdi_monitor.identification.IdentificationOptions`.
+    options : :class:`~fdi_monitor.identification.IdentificationOptions` (default
+        :data:`DFIM_DEFAULTS`).
     """
 
     duration: float = 120.0
@@ -65,7 +72,7 @@ class DfimIdentificationConfig:
     noise_std: tuple | None = None
     eval_skip: int = 1000
     global_orders: object = "multimodel_max"
-    options: IdentificationOptions = field(default_factory=IdentificationOptions)
+    options: IdentificationOptions = field(default_factory=lambda: IdentificationOptions(**DFIM_DEFAULTS))
 
     def __post_init__(self):
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -161,8 +168,10 @@ def identify_dfim(cfg: DfimIdentificationConfig | None = None,
                   "centre_signals": ["f_r (Hz)", "speed (rpm)", "i_rd (A)", "i_rq (A)"],
                   "rejected": res.rejected,
                   "local_steady_gain": _local_gains(res.model)},
-        "global_model": {"structures": [s.to_dict() for s in g_struct],
-                         "spectral_radius": float(glob.model.models[0].spectral_radius())},
+        "global_model": {"requested_structures": [s.to_dict() for s in g_struct],
+                         "structures": [s.to_dict() for s in glob.structures[0]],
+                         "spectral_radius": float(glob.model.models[0].spectral_radius()),
+                         "rejected": glob.rejected},
         "order_tests": res.order_tests,
         "data": {"duration": cfg.duration, "sample_time": ident.meta["params"]["sample_time"],
                  "seed": cfg.seed, "validation_seed": cfg.validation_seed,

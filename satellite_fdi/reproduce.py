@@ -350,6 +350,8 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
                    for name, (g, _) in vd.items()}
             rmse["variants"][vname] = {
                 "design": kw, "gamma": {name: c.gamma for name, (_, c) in vd.items()},
+                "status": {name: c.status for name, (_, c) in vd.items()},
+                "certificate_margin": {name: c.margin for name, (_, c) in vd.items()},
                 "rmse": {name: fault_rmse(rec_nominal.t, e, rec_nominal.fault) for name, e in est.items()},
                 "rmse_excluding_jumps": {name: fault_rmse(rec_nominal.t, e, rec_nominal.fault, jumps=jumps)
                                          for name, e in est.items()}}

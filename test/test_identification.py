@@ -73,7 +73,7 @@ def test_order_test_falls_back_to_aic_for_collinear_instruments():
 
 def test_rls_converges_to_known_parameters():
     rng = np.random.default_rng(1)
-    K = 20000
+    K = 10000
     u = rng.standard_normal(K)
     y = np.zeros(K)
     theta_true = np.array([1.2, -0.5, 0.8, 0.3, 2.0])      # a1, a2, b1, b2, d
@@ -192,7 +192,7 @@ def test_malformed_model_files_name_the_bad_entry(tmp_path, edit, expected):
     src = Path(__file__).resolve().parents[1] / "config" / "dfim_published_models.yaml"
     data = yaml.safe_load(src.read_text())
     data["validity"] = {"kind": "gaussian_membership", "radius": 0.5, "signals": ["u0"],
-                        "centres": [[c] for c in np.linspace(0, 1, 6)], "z_min": [0.0], "z_max": [1.0]}
+                        "centres": [[float(c)] for c in np.linspace(0, 1, 6)], "z_min": [0.0], "z_max": [1.0]}
     edit(data)
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump(data))

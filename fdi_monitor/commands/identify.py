@@ -32,10 +32,12 @@ def register(subparsers) -> None:
     d.add_argument("--kappa", type=float, default=10.0, help="RDI jump factor (10)")
     d.add_argument("--order-policy", choices=("per_cluster", "common"), default="per_cluster",
                    help="keep per-cluster orders or use the largest per output everywhere")
-    d.add_argument("--coupling", choices=("none", "aic"), default="none",
-                   help="cross-output terms: none (decoupled) or AIC forward selection")
+    d.add_argument("--coupling", choices=("none", "aic"), default="aic",
+                   help="cross-output terms: aic (forward selection, default) or none (decoupled, as the paper)")
     d.add_argument("--weighting", choices=("membership", "validity", "hard"), default="membership",
                    help="RLS weights (membership mu_i as SPEC A.6)")
+    d.add_argument("--weight-radius", type=float, default=2.0,
+                   help="estimation weights are memberships for radius WEIGHT_RADIUS * r_a (2)")
     d.add_argument("--lam", type=float, default=1.0, help="RLS forgetting factor (1 = batch WLS)")
     d.add_argument("--rho-max", type=float, default=0.999, help="reject local models with rho >= this")
     d.set_defaults(func=_run_dfim, _parser=d)
@@ -55,7 +57,8 @@ def _command_line(a) -> str:
     if a.fixed_order:
         parts += ["--fixed-order", *map(str, a.fixed_order)]
     parts += ["--m-max", str(a.m_max), "--kappa", f"{a.kappa:g}", "--order-policy", a.order_policy,
-              "--coupling", a.coupling, "--weighting", a.weighting, "--lam", f"{a.lam:g}",
+              "--coupling", a.coupling, "--weighting", a.weighting, "--weight-radius", f"{a.weight_radius:g}",
+              "--lam", f"{a.lam:g}",
               "--rho-max", f"{a.rho_max:g}"]
     return shlex.join(parts)
 
@@ -75,7 +78,8 @@ def _run_dfim(a) -> int:
         opts = IdentificationOptions(radius=a.radius, target_clusters=a.target_clusters,
                                      order_method=a.order_method, fixed_order=fixed, m_max=a.m_max,
                                      kappa=a.kappa, order_policy=a.order_policy, coupling=a.coupling,
-                                     weighting=a.weighting, lam=a.lam, rho_max=a.rho_max)
+                                     weighting=a.weighting, weight_radius=a.weight_radius, lam=a.lam,
+                                     rho_max=a.rho_max)
         cfg = DfimIdentificationConfig(duration=a.duration, seed=a.seed, validation_seed=a.validation_seed,
                                        options=opts)
     except ValueError as exc:

@@ -179,6 +179,8 @@ class PairSync:
     def add(self, stream: int, t_ns: int, item: Any) -> tuple[Any, Any] | None | list:
         other = 1 - stream
         mine, theirs = self._pending[stream], self._pending[other]
+        if self._latest[stream] is not None and t_ns < self._latest[stream]:
+            return [("out_of_order", t_ns)]   # the guard names it (stamps go backwards)
         evicted: list[int] = []
         # the other stream's messages older than this stamp lost their partner for good
         if theirs and t_ns > min(theirs):
@@ -269,9 +271,11 @@ class ObserverApp:
             if kind == "pair":
                 y, u = payload
                 out.append(self._combine(t_ns, y, u))
-            elif kind == "duplicate":
-                out.append((t_ns, None, None, "duplicate",
-                            f"duplicate stamp {t_ns * 1e-9:.6f} s on {self._topic(stream)}", ()))
+            elif kind in ("duplicate", "out_of_order"):
+                # the InputGuard classifies it from the stamp (duplicate / out_of_order)
+                out.append((t_ns, None, None, kind,
+                            f"stamp {t_ns * 1e-9:.6f} s on {self._topic(stream)} "
+                            f"{'repeated' if kind == 'duplicate' else 'older than the previous one'}", ()))
             else:
                 out.append((None, None, None, "unpaired",
                             f"message stamped {payload * 1e-9:.6f} s has no partner message "
@@ -362,6 +366,9 @@ class ObserverNode:
             else:
                 node.create_subscription(types[stream], topic, lambda m, s=stream: self._on_msg(s, m), in_qos)
         node.create_timer(float(cfg.stale_check_period_s), self._check_stale)
+        self._wrong_types: set[tuple[str, str]] = set()
+        self._topics = topics
+        node.create_timer(1.0, self._check_graph)
         self.log = node.get_logger()
         self._logged: dict[str, int] = {}
         self.log.info(f"{name}: monitor {cfg.monitor_file}, channels {list(self.app.channels)}, "
@@ -427,6 +434,23 @@ class ObserverNode:
         self._logged[kind] = n
         if n <= 5 or n % 1000 == 0:
             self.log.warn(f"input problem #{n} ({kind}): {detail}")
+
+    def _check_graph(self) -> None:
+        """A publisher of another type on an input topic can never be matched (DDS types
+        differ), so its messages cannot even arrive: detect it in the graph and report it
+        once per (topic, type) as a ``wrong_type`` input problem."""
+        try:
+            graph = dict(self.node.get_topic_names_and_types())
+        except Exception:  # noqa: BLE001 - graph introspection is best effort
+            return
+        for stream, topic in enumerate(self._topics):
+            want = _norm(self.app.expected_types[stream])
+            for t in graph.get(topic, []):
+                if _norm(t) != want and (topic, t) not in self._wrong_types:
+                    self._wrong_types.add((topic, t))
+                    self._emit(self.app.core.offer(
+                        None, None, None, "wrong_type",
+                        f"a publisher of {t} on {topic} (expected {want}): its messages cannot be received"))
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until reliable subscribers acknowledged every output (before exiting)."""

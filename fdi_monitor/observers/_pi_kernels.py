@@ -234,11 +234,13 @@ def params_diag(fp, ip):
     return a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha
 
 
-@numba.njit(cache=True, inline="always")
-def _core_diag(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
-    """One sample of eq. (32) for channel-decoupled models: inputs U[k], Y[k], VG[kv];
-    outputs into OUT[kk]."""
-    a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha = P
+@numba.njit(cache=True)
+def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
+    """Samples k = 0..K−1 of eq. (32) for channel-decoupled models; VG has K rows or one;
+    outputs into OUT[k]."""
+    # unpacked here, once: the per-sample body must not create array references (each costs
+    # atomic reference-count updates)
+    a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha = params_diag(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -246,41 +248,45 @@ def _core_diag(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
     ntot = N * p
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
-    for i in range(N):
-        for j in range(p):
-            ws[i * p + j] = c[i, j] * st[i * p + j]
-    for j in range(p):
-        ws[o_mf + j] = mm[j] * st[ntot + j]
-    _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
-                N, p, d, ntot, p)
-    for j in range(p):
-        yh = 0.0
-        rs = 0.0
-        mfj = ws[o_mf + j]
+    nv = VG.shape[0]
+    for k in range(U.shape[0]):
+        kv = k if nv > 1 else 0
+        kk = k
         for i in range(N):
-            v = OUT[kk, o_v + i]
-            yh += v * (ws[i * p + j] + mfj)
-            rs += v * ws[i * p + j]
-        OUT[kk, o_y + j] = yh
-        ws[o_in + j] = Y[k, j] - yh
-        OUT[kk, o_r + j] = Y[k, j] - rs
-        OUT[kk, o_s + j] = mfj
-        OUT[kk, o_f + j] = st[ntot + j]
-    for q in range(ntot):
-        OUT[kk, q] = st[q]
-    for i in range(N):
+            for j in range(p):
+                ws[i * p + j] = c[i, j] * st[i * p + j]
         for j in range(p):
-            q = i * p + j
-            s = dd[i, j] + a[i, j] * st[q]
-            for r in range(m):
-                s += b[i, j, r] * U[k, r]
-            s += e[i, j] * st[ntot + j] + kp[i, j] * ws[o_in + j]
-            st[q] = s
-    for j in range(p):
-        st[ntot + j] = st[ntot + j] + ki[j] * ws[o_in + j]
-    for i in range(N):
-        st[ntot + p + i] = OUT[kk, o_v + i]
-    st[ntot + p + N + 1] += 1.0
+            ws[o_mf + j] = mm[j] * st[ntot + j]
+        _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
+                    N, p, d, ntot, p)
+        for j in range(p):
+            yh = 0.0
+            rs = 0.0
+            mfj = ws[o_mf + j]
+            for i in range(N):
+                v = OUT[kk, o_v + i]
+                yh += v * (ws[i * p + j] + mfj)
+                rs += v * ws[i * p + j]
+            OUT[kk, o_y + j] = yh
+            ws[o_in + j] = Y[k, j] - yh
+            OUT[kk, o_r + j] = Y[k, j] - rs
+            OUT[kk, o_s + j] = mfj
+            OUT[kk, o_f + j] = st[ntot + j]
+        for q in range(ntot):
+            OUT[kk, q] = st[q]
+        for i in range(N):
+            for j in range(p):
+                q = i * p + j
+                s = dd[i, j] + a[i, j] * st[q]
+                for r in range(m):
+                    s += b[i, j, r] * U[k, r]
+                s += e[i, j] * st[ntot + j] + kp[i, j] * ws[o_in + j]
+                st[q] = s
+        for j in range(p):
+            st[ntot + j] = st[ntot + j] + ki[j] * ws[o_in + j]
+        for i in range(N):
+            st[ntot + p + i] = OUT[kk, o_v + i]
+        st[ntot + p + N + 1] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
@@ -315,10 +321,11 @@ def params_general(fp, ip):
     return A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha
 
 
-@numba.njit(cache=True, inline="always")
-def _core_general(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
-    """One sample of eq. (32) for general local models (blocks zero-padded to n_max)."""
-    A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha = P
+@numba.njit(cache=True)
+def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
+    """Samples k = 0..K−1 of eq. (32) for general local models (blocks zero-padded to n_max)."""
+    # unpacked here, once: the per-sample body must not create array references
+    A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha = params_general(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -327,66 +334,70 @@ def _core_general(P, ip, st, U, Y, VG, k, kv, OUT, kk, ws):
     d = ip[H_D]
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
-    for i in range(N):
-        oi = ip[HEADER + N + i]
-        ni = ip[HEADER + i]
+    nv = VG.shape[0]
+    for k in range(U.shape[0]):
+        kv = k if nv > 1 else 0
+        kk = k
+        for i in range(N):
+            oi = ip[HEADER + N + i]
+            ni = ip[HEADER + i]
+            for j in range(p):
+                s = 0.0
+                for r in range(ni):
+                    s += C[i, j, r] * st[oi + r]
+                ws[i * p + j] = s
         for j in range(p):
             s = 0.0
-            for r in range(ni):
-                s += C[i, j, r] * st[oi + r]
-            ws[i * p + j] = s
-    for j in range(p):
-        s = 0.0
-        for r in range(l):
-            s += Mm[j, r] * st[ntot + r]
-        ws[o_mf + j] = s
-    _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
-                N, p, d, ntot, l)
-    for j in range(p):
-        yh = 0.0
-        rs = 0.0
-        mfj = ws[o_mf + j]
-        for i in range(N):
-            v = OUT[kk, o_v + i]
-            yh += v * (ws[i * p + j] + mfj)
-            rs += v * ws[i * p + j]
-        OUT[kk, o_y + j] = yh
-        ws[o_in + j] = Y[k, j] - yh
-        OUT[kk, o_r + j] = Y[k, j] - rs
-    if ip[H_SQM] == 1:
+            for r in range(l):
+                s += Mm[j, r] * st[ntot + r]
+            ws[o_mf + j] = s
+        _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
+                    N, p, d, ntot, l)
         for j in range(p):
-            OUT[kk, o_s + j] = ws[o_mf + j]
-    else:
-        for r in range(l):
-            OUT[kk, o_s + r] = st[ntot + r]
-    for r in range(ntot):
-        OUT[kk, r] = st[r]
-    for r in range(l):
-        OUT[kk, o_f + r] = st[ntot + r]
-    for i in range(N):
-        oi = ip[HEADER + N + i]
-        ni = ip[HEADER + i]
-        for r in range(ni):
-            s = D[i, r]
-            for q in range(ni):
-                s += A[i, r, q] * st[oi + q]
-            for q in range(m):
-                s += B[i, r, q] * U[k, q]
-            for q in range(l):
-                s += E[i, r, q] * st[ntot + q]
+            yh = 0.0
+            rs = 0.0
+            mfj = ws[o_mf + j]
+            for i in range(N):
+                v = OUT[kk, o_v + i]
+                yh += v * (ws[i * p + j] + mfj)
+                rs += v * ws[i * p + j]
+            OUT[kk, o_y + j] = yh
+            ws[o_in + j] = Y[k, j] - yh
+            OUT[kk, o_r + j] = Y[k, j] - rs
+        if ip[H_SQM] == 1:
             for j in range(p):
-                s += KP[i, r, j] * ws[o_in + j]
-            ws[o_xn + r] = s
-        for r in range(ni):
-            st[oi + r] = ws[o_xn + r]
-    for r in range(l):
-        s = st[ntot + r]
-        for j in range(p):
-            s += KI[r, j] * ws[o_in + j]
-        st[ntot + r] = s
-    for i in range(N):
-        st[ntot + l + i] = OUT[kk, o_v + i]
-    st[ntot + l + N + 1] += 1.0
+                OUT[kk, o_s + j] = ws[o_mf + j]
+        else:
+            for r in range(l):
+                OUT[kk, o_s + r] = st[ntot + r]
+        for r in range(ntot):
+            OUT[kk, r] = st[r]
+        for r in range(l):
+            OUT[kk, o_f + r] = st[ntot + r]
+        for i in range(N):
+            oi = ip[HEADER + N + i]
+            ni = ip[HEADER + i]
+            for r in range(ni):
+                s = D[i, r]
+                for q in range(ni):
+                    s += A[i, r, q] * st[oi + q]
+                for q in range(m):
+                    s += B[i, r, q] * U[k, q]
+                for q in range(l):
+                    s += E[i, r, q] * st[ntot + q]
+                for j in range(p):
+                    s += KP[i, r, j] * ws[o_in + j]
+                ws[o_xn + r] = s
+            for r in range(ni):
+                st[oi + r] = ws[o_xn + r]
+        for r in range(l):
+            s = st[ntot + r]
+            for j in range(p):
+                s += KI[r, j] * ws[o_in + j]
+            st[ntot + r] = s
+        for i in range(N):
+            st[ntot + l + i] = OUT[kk, o_v + i]
+        st[ntot + l + N + 1] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
@@ -422,8 +433,8 @@ def step_diag(fp, ip, st, u, y, vg, buf):
     if rc != 0:
         return rc
     w = out_width(ip)
-    _core_diag(params_diag(fp, ip), ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
-               vg.reshape((1, vg.shape[0])), 0, 0, buf[:w].reshape((1, w)), 0, buf[w:])
+    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
+              vg.reshape((1, vg.shape[0])), buf[:w].reshape((1, w)), buf[w:])
     return 0
 
 
@@ -433,26 +444,20 @@ def step_general(fp, ip, st, u, y, vg, buf):
     if rc != 0:
         return rc
     w = out_width(ip)
-    _core_general(params_general(fp, ip), ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
-                  vg.reshape((1, vg.shape[0])), 0, 0, buf[:w].reshape((1, w)), 0, buf[w:])
+    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
+                 vg.reshape((1, vg.shape[0])), buf[:w].reshape((1, w)), buf[w:])
     return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
 def batch_diag(fp, ip, st, U, Y, VG, OUT, ws):
-    P = params_diag(fp, ip)
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
-        _core_diag(P, ip, st, U, Y, VG, k, k if nv > 1 else 0, OUT, k, ws)
+    _run_diag(fp, ip, st, U, Y, VG, OUT, ws)
     return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
 def batch_general(fp, ip, st, U, Y, VG, OUT, ws):
-    P = params_general(fp, ip)
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
-        _core_general(P, ip, st, U, Y, VG, k, k if nv > 1 else 0, OUT, k, ws)
+    _run_general(fp, ip, st, U, Y, VG, OUT, ws)
     return 0
 
 

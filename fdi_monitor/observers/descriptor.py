@@ -181,10 +181,7 @@ def augment_pd_literal(model: TSDescriptorModel) -> AugmentedDescriptor:
     """The paper's literal PD structure (26)-(28): ``x_a = F f``, ``Ē = diag(E, 0)``,
     ``Ā_i = [A_i I; 0 −I]``, ``C̄ = [C 0]``.  Only for :func:`literal_pd_check`."""
     n, k, p, m = model.n, model.n_faults, model.n_outputs, model.n_inputs
-    if k != n:
-        # x_a = F f lives in R^n in the paper (F square); keep that shape
-        pass
-    nb = 2 * n
+    nb = 2 * n          # x_a = F f lives in R^n, as in the paper
     E = np.zeros((nb, nb))
     E[:n, :n] = model.E
     As = []
@@ -540,7 +537,8 @@ class DescriptorObserver:
     model : TSDescriptorModel
         The plant model (rule weights come from its memberships, scheduled on ``y``).
     gains : DescriptorGains
-        ``S``, ``L̄_d``, ``L_p^i`` (from :func:`fdi_monitor.synthesis.descriptor_lmi.design`).
+        ``S``, ``L̄_d``, ``L_p^i`` (from
+        :func:`fdi_monitor.synthesis.descriptor_lmi.design_descriptor_observer`).
     sample_time : float
         Gyro sample time ``T_s`` in s (> 0).
     substeps : int
