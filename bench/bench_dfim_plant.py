@@ -38,7 +38,7 @@ def main() -> None:
 
     K = int(round(args.numpy_duration / sim.sample_time))
     short = run.slice(0.0, args.numpy_duration)
-    x0, i0 = run.state[0], run.integrator[0] - sim.sample_time * (run.omega_ref[0] - run.y[0, 0]) * 2 * np.pi / 60
+    x0, i0 = np.array(run.meta["initial_state"]["x"]), run.meta["initial_state"]["integrator"]
     t0 = time.perf_counter()
     y_np, u_np, _, _ = simulate_block_numpy(x0, i0, sim.params, short.omega_ref, short.load_torque,
                                             short.noise + short.faults)

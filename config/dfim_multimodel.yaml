@@ -1,7 +1,7 @@
 # Decoupled multi-model of the DFIM V/Hz drive, identified from simulated data
 # (SPEC A.3-A.8, A.11.5; dfim_fdi.identify). Reproduce with:
-#   fdi-monitor identify dfim --out config/dfim_multimodel.yaml --report docs/dfim_identification/report.json --duration 120 --seed 0 --validation-seed 1 --radius 0.15 --order-method rdi --m-max 4 --kappa 10 --order-policy per_cluster --coupling none --weighting membership --lam 1 --rho-max 0.999
-# Validation NRMSE (held-out seed 1): one-step speed 0.01374, i_rd 0.1298, i_rq 0.02452; free run speed 0.1572, i_rd 1.006, i_rq 0.08813
+#   fdi-monitor identify dfim --out config/dfim_multimodel.yaml --report docs/dfim_identification/report.json --plots docs/dfim_identification --duration 120 --seed 0 --validation-seed 1 --radius 0.15 --order-method rdi --m-max 4 --kappa 10 --order-policy per_cluster --coupling aic --weighting membership --weight-radius 2 --lam 1 --rho-max 0.999
+# Validation NRMSE (held-out seed 1): one-step speed 0.006621, i_rd 0.02746, i_rq 0.01764; free run speed 0.06242, i_rd 0.6621, i_rq 0.06035
 # Output units: rpm, A, A; input f_r in Hz; sample time 1 ms; M = 0.2 I.
 format: fdi_monitor/decoupled_multimodel
 format_version: 1
@@ -15,103 +15,103 @@ M:
 - [0.0, 0.0, 0.2]
 models:
 - A:
-  - [0.9585911217654192, 0.0, 0.0]
-  - [0.0, 0.9570735637939524, 0.0]
-  - [0.0, 0.0, 0.7714437234666942]
+  - [0.9791658505415739, -0.2684969091071026, -0.13710092909926158]
+  - [0.039081938071587365, 0.9359858065232116, 0.2221682987939213]
+  - [0.00429480982903825, 0.053181841120540155, 0.7341480160731645]
   B:
-  - [-1.1688713114479143]
-  - [0.030811545171496604]
-  - [0.015073457204299078]
+  - [-0.6120180555010887]
+  - [1.157632252907331]
+  - [0.14401798379677158]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [58.62269741335699, -1.503695520827565, -3.7995692943243764]
+  D: [28.649739822336578, -54.960856248471046, -10.717752053367]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
 - A:
-  - [0.9610912236855127, 0.0, 0.0]
-  - [0.0, 0.9598485599761526, 0.0]
-  - [0.0, 0.0, 0.78446787842923]
+  - [0.9796567535174108, -0.26440735380412017, -0.14836403484406296]
+  - [0.038476011419118265, 0.937598037039937, 0.2115626443998397]
+  - [0.0025747419033208515, 0.06546280102972779, 0.708911515134697]
   B:
-  - [-1.0878533118131897]
-  - [0.038250847000043116]
-  - [0.01870022072203305]
+  - [-0.585074770206788]
+  - [1.1391601316024338]
+  - [0.09526545721227526]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [54.70577048870806, -1.7760370428267591, -3.784519203710788]
+  D: [27.20809924077571, -54.179172022012835, -8.60542906735277]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
 - A:
-  - [0.9492919023426716, 0.0, 0.0]
-  - [0.0, 0.9595041576226458, 0.0]
-  - [0.0, 0.0, 0.7781478158957604]
+  - [0.9785387354348443, -0.3003485631595947, 0.0]
+  - [0.04060233348920673, 0.9301920253567392, 0.24434175157898144]
+  - [0.010283222842211046, 0.03178122565604718, 0.7861654052496692]
   B:
-  - [-1.412473741578176]
-  - [0.02852916017793404]
-  - [0.0057323162624723124]
+  - [-0.6486417942506377]
+  - [1.201898782865349]
+  - [0.317839203766607]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [70.72831253104576, -1.4440240356763787, -3.254930566759226]
+  D: [32.25904614371572, -56.8824462552111, -18.72978878490419]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
 - A:
-  - [0.9525736773905032, 0.0, 0.0]
-  - [0.0, 0.9479569184582445, 0.0]
-  - [0.0, 0.0, 0.7939747810392187]
+  - [0.9781754563282273, -0.301290558247705, 0.0]
+  - [0.03954250454472207, 0.929519210638115, 0.2293409887335015]
+  - [0.008756784725682754, 0.038167351853726855, 0.7927509180698928]
   B:
-  - [-1.3265608775232596]
-  - [0.03252906519853634]
-  - [0.020296210948418787]
+  - [-0.6333857690783407]
+  - [1.1686113445740947]
+  - [0.2746331021835322]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [66.86805986451293, -1.4417978577592019, -3.7086446051564153]
+  D: [31.650377256729957, -55.42431210367374, -16.47773837322724]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
 - A:
-  - [0.9609534297080373, 0.0, 0.0]
-  - [0.0, 0.961205917131011, 0.0]
-  - [0.0, 0.0, 0.7739035189196721]
+  - [0.9788766565213473, -0.2595736264597521, -0.17458192429418629]
+  - [0.03855022205625695, 0.9388619662497004, 0.21047725581596075]
+  - [0.0024335234333069367, 0.06611681990308116, 0.6995447802144276]
   B:
-  - [-1.1091135912236185]
-  - [0.033226707574996836]
-  - [0.01932282052977963]
+  - [-0.6075211111491735]
+  - [1.1419629398858877]
+  - [0.09077896092188942]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [55.6529685663582, -1.5783033044802068, -3.9585154161648415]
+  D: [27.971558348015705, -54.33197668462713, -8.508558207808104]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
 - A:
-  - [0.9660290304051008, 0.0, 0.0]
-  - [0.0, 0.9596577133215576, 0.0]
-  - [0.0, 0.0, 0.8021818386567958]
+  - [0.9803725312882238, -0.276351114378355, -0.10341120067561832]
+  - [0.03880477954102802, 0.9341913100478411, 0.2200214787930392]
+  - [0.0042822574311386094, 0.054143580539714437, 0.7489693354619776]
   B:
-  - [-0.9569384395425984]
-  - [0.03434527616694152]
-  - [0.014662470182003829]
+  - [-0.5775019867725294]
+  - [1.1474943255559762]
+  - [0.14491809914292392]
   C:
   - [1.0, 0.0, 0.0]
   - [0.0, 1.0, 0.0]
   - [0.0, 0.0, 1.0]
-  D: [48.136242134899234, -1.5536979647937366, -3.350832648768298]
+  D: [27.386911907540785, -54.488699092997415, -10.556520731840104]
   E:
   - [0.0, 0.0, 0.0]
   - [0.0, 0.0, 0.0]
@@ -145,6 +145,9 @@ provenance:
       faults: {}
       block_size: 1000
       warm_start: true
+      initial_state:
+        x: [0.001134331373538447, -0.9899399278297982, 0.001065835781458066, -1.006862704943663, 10.443000562091623, -0.016177798977918552]
+        integrator: 2.1649789645827867e-05
       duration: 120.0
     validation:
       simulator: dfim_fdi.plant.DfimSimulator
@@ -160,71 +163,74 @@ provenance:
       faults: {}
       block_size: 1000
       warm_start: true
+      initial_state:
+        x: [0.0011376790556915086, -0.989940164509789, 0.0010776341168252743, -1.006746129122653, 9.42971506186004, -0.016021233219936606]
+        integrator: -4.154739067763203e-06
       duration: 120.0
   config: {duration: 120.0, seed: 0, validation_seed: 1, scenario: identification, validation_scenario: validation, noise_std: null,
     eval_skip: 1000, global_orders: multimodel_max}
   identification:
     method: fdi_monitor.identification.identify_multimodel (SPEC A.3-A.8, A.11.5)
     options: {radius: 0.15, target_clusters: null, squash: 1.5, accept: 0.5, reject: 0.15, max_points: 5000, order_method: rdi,
-      fixed_order: null, m_max: 4, kappa: 10.0, order_policy: per_cluster, coupling: none, coupling_margin: 10.0, weighting: membership,
-      lam: 1.0, P0: 10000.0, w_min: 0.001, rho_max: 0.999, skip: 1000, fault_gain: 0.2}
+      fixed_order: null, m_max: 4, kappa: 10.0, order_policy: per_cluster, coupling: aic, coupling_margin: 10.0, weighting: membership,
+      weight_radius: 2.0, lam: 1.0, P0: 10000.0, w_min: 0.001, rho_max: 0.999, skip: 1000, fault_gain: 0.2}
     radius_used: 0.15
     n_samples: 120000
     clusters_found: 6
     structures:
     - - order: 1
-        coupled: []
+        coupled: [1, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     - - order: 1
-        coupled: []
+        coupled: [1, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     - - order: 1
-        coupled: []
+        coupled: [1]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     - - order: 1
-        coupled: []
+        coupled: [1]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     - - order: 1
-        coupled: []
+        coupled: [1, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     - - order: 1
-        coupled: []
+        coupled: [1, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 2]
         affine: true
       - order: 1
-        coupled: []
+        coupled: [0, 1]
         affine: true
     order_tests:
     - - order: 1
@@ -318,6 +324,6 @@ provenance:
         aic: [null, -43058.80728192722, -44938.1957385407, -48280.81979372859, -49684.2777769224]
         reason: ''
     rejected: []
-  command: fdi-monitor identify dfim --out config/dfim_multimodel.yaml --report docs/dfim_identification/report.json --duration
-    120 --seed 0 --validation-seed 1 --radius 0.15 --order-method rdi --m-max 4 --kappa 10 --order-policy per_cluster --coupling
-    none --weighting membership --lam 1 --rho-max 0.999
+  command: fdi-monitor identify dfim --out config/dfim_multimodel.yaml --report docs/dfim_identification/report.json --plots
+    docs/dfim_identification --duration 120 --seed 0 --validation-seed 1 --radius 0.15 --order-method rdi --m-max 4 --kappa
+    10 --order-policy per_cluster --coupling aic --weighting membership --weight-radius 2 --lam 1 --rho-max 0.999

@@ -5,7 +5,9 @@ Protocol (SPEC B.11, kept so the numbers compare with B.11/B.12):
 
 * excitation class ``monitoring``: APRBS Ω_ref ∈ U[0, 200] rpm, holds U[0.1, 0.5] s, PRBS9
   load 0/2 N·m, sensor noise σ = (0.5 rpm, 0.05 A, 0.1 A);
-* thresholds from 3 × 120 s fault-free runs (seeds :data:`CALIB_SEEDS`);
+* thresholds from 6 × 120 s fault-free runs (seeds :data:`CALIB_SEEDS`; B.11 used 3 × 120 s —
+  with activity-adaptive envelopes and cross-validated safety factors 3 records proved too
+  few: the extreme fault-free transients of a 10-minute held-out set were not covered);
 * false alarms counted on 5 other fault-free 120 s runs (10 simulated minutes, seeds
   :data:`HELDOUT_SEEDS`);
 * faults on further realisations (seeds :data:`FAULT_SEEDS`).
@@ -40,7 +42,7 @@ __all__ = ["CHANNELS", "CALIB_SEEDS", "HELDOUT_SEEDS", "FAULT_SEEDS", "B10_AMPLI
 
 CHANNELS = ("speed", "i_rd", "i_rq")
 UNITS = ("rpm", "A", "A")
-CALIB_SEEDS = (100, 101, 102)
+CALIB_SEEDS = (100, 101, 102, 103, 104, 105)
 HELDOUT_SEEDS = (200, 201, 202, 203, 204)
 FAULT_SEEDS = (300, 301, 302)
 RUN_DURATION = 120.0
@@ -49,7 +51,7 @@ B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
 ONSET = 5.0
 SCENARIO = "monitoring"
 
-_FACTORS = [1.2, 1.3, 1.5]   # safety factors tried, smallest first (leave-one-out on calibration runs)
+_FACTORS = [1.2, 1.3, 1.5, 2.0]   # safety factors tried per channel, smallest first (leave-one-out)
 
 # Evaluation templates (thresholds are calibrated).  "calibration" says how:
 #   kmax: factor × fault-free max (SPEC B.11);  activity: LP envelope base + gain·a(k), × factor.
@@ -71,6 +73,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "lowpass_0.1s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.1,
                                              "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.5}},
                               "calibration": {"method": "activity", "factor": _FACTORS, "floor_quantile": 0.5}},
+    # Same, with each channel's envelope decay chosen on the fault-free records (tightest
+    # mean threshold over the grid).
+    "lowpass_0.2s_activity_auto": {"evaluation": {"signal": "lowpass", "tau": 0.2,
+                                                  "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.5}},
+                                   "calibration": {"method": "activity", "factor": _FACTORS, "floor_quantile": 0.5,
+                                                   "decay_grid": [0.1, 0.2, 0.35, 0.5, 0.8]}},
     # CUSUM on a lightly pre-filtered fault signal, normalised by its fault-free spread.
     "cusum": {"evaluation": {"signal": "cusum", "prefilter_tau": 0.05, "drift": 1.0},
               "calibration": {"method": "kmax", "factor": _FACTORS, "normalise": True}},
@@ -209,38 +217,64 @@ def calibrate_variant(variant: Mapping[str, Any], signals: Sequence[np.ndarray],
         filt = np.concatenate([_signed_prefilter(x, sample_time, ev.get("prefilter_tau", 0.0))[n0:] for x in signals])
         ev["bias"] = filt.mean(axis=0).tolist()
         ev["scale"] = np.maximum(filt.std(axis=0), 1e-9).tolist()
-    stats, acts = [], []
-    ev_tmp = dict(ev, thresholds=[1.0, 1.0, 1.0])
-    if "adaptive" in ev_tmp:
-        ev_tmp["adaptive"] = dict(ev_tmp["adaptive"], gain=[0.0, 0.0, 0.0])
-    for x, u in zip(signals, inputs):
-        e = _evaluator(ev_tmp, sample_time)
-        stats.append(e.signal.batch(x)[n0:])
-        if isinstance(e.threshold, ActivityThreshold):
-            acts.append(e.threshold.activity(u)[n0:])
+    if cal.get("decay_grid") and "adaptive" in ev:
+        # per channel, the envelope decay giving the lowest mean calibrated threshold
+        # (tightest envelope) on the fault-free records
+        grid = [float(d) for d in cal["decay_grid"]]
+        objective = np.full((len(grid), 3), np.inf)
+        for gi, d in enumerate(grid):
+            stats_d, acts_d = _stats_and_activity(dict(ev, adaptive=dict(ev["adaptive"], decay_tau=d)),
+                                                  signals, inputs, sample_time, n0)
+            base, gain = calibrate_activity(stats_d, acts_d, factor=1.0, floor_quantile=cal.get("floor_quantile"))
+            a_mean = np.concatenate(acts_d).mean(axis=0)
+            objective[gi] = base + gain * a_mean
+        best = [grid[int(i)] for i in np.argmin(objective, axis=0)]
+        ev["adaptive"] = dict(ev["adaptive"], decay_tau=best)
+        if info is not None:
+            info["decay_tau"] = best
+            info["decay_objective"] = {str(d): objective[gi].tolist() for gi, d in enumerate(grid)}
+    stats, acts = _stats_and_activity(ev, signals, inputs, sample_time, n0)
     factors = cal.get("factor", 1.5)
     factors = sorted(float(f) for f in factors) if isinstance(factors, (list, tuple)) else [float(factors)]
-    chosen, cv = factors[-1], {}
+    chosen = np.full(3, factors[-1])
+    cv: dict[float, list[int]] = {}
     if len(factors) > 1:
         if len(stats) < 2:
             raise ValueError("cross-validated `calibration.factor` needs at least 2 calibration records")
+        undecided = np.ones(3, dtype=bool)
         for f in factors:
-            alarms = 0
+            alarms = np.zeros(3, dtype=int)
             for i in range(len(stats)):
                 rest = [s for k, s in enumerate(stats) if k != i]
                 rest_a = [a for k, a in enumerate(acts) if k != i]
                 ev_i = _fill_thresholds(ev, cal, rest, rest_a, f)
                 thr = np.asarray(ev_i["thresholds"])[None, :]
                 if "adaptive" in ev_i:
-                    thr = thr + np.asarray(ev_i["adaptive"]["gain"])[None, :] * acts[i][:, None]
-                alarms += int(np.any(stats[i] > thr, axis=0).sum())
-            cv[f] = alarms
-            if alarms == 0:
-                chosen = f
+                    thr = thr + np.asarray(ev_i["adaptive"]["gain"])[None, :] * acts[i]
+                alarms += np.any(stats[i] > thr, axis=0)
+            cv[f] = alarms.tolist()
+            ok = undecided & (alarms == 0)
+            chosen[ok] = f
+            undecided &= ~ok
+            if not undecided.any():
                 break
     if info is not None:
-        info.update({"factor": chosen, "cross_validation_alarmed_channels": cv})
+        info.update({"factor": chosen.tolist(), "cross_validation_alarmed_records": cv})
     return _fill_thresholds(ev, cal, stats, acts, chosen)
+
+
+def _stats_and_activity(ev: Mapping[str, Any], signals, inputs, sample_time: float, n0: int):
+    """Fault-free statistics and (if adaptive) activity envelopes, after ``n0`` samples."""
+    ev_tmp = dict(ev, thresholds=[1.0, 1.0, 1.0])
+    if "adaptive" in ev_tmp:
+        ev_tmp["adaptive"] = dict(ev_tmp["adaptive"], gain=[0.0, 0.0, 0.0])
+    stats, acts = [], []
+    for x, u in zip(signals, inputs):
+        e = _evaluator(ev_tmp, sample_time)
+        stats.append(e.signal.batch(x)[n0:])
+        if isinstance(e.threshold, ActivityThreshold):
+            acts.append(e.threshold.activity(u)[n0:])
+    return stats, acts
 
 
 def _signed_prefilter(x: np.ndarray, ts: float, tau: float) -> np.ndarray:

@@ -183,32 +183,47 @@ class DfimParameters:
 # compiled model
 # ------------------------------------------------------------------------------------------
 @njit(cache=True)
-def _currents(x, p):
+def _constants(p):
+    """Kernel constants from the packed parameters: R_s, R_r, N_p, ω_s, V_sd, V_sq, f_t, 1/J_t,
+    and the inverse-inductance coefficients ``i_s = a_s φ_s − b_s φ_r``, ``i_r = a_r φ_r − b_r φ_s``."""
     Ls, Lr, M = p[2], p[3], p[4]
     sig = 1.0 - M * M / (Ls * Lr)
-    isd = (x[0] - (M / Lr) * x[2]) / (sig * Ls)
-    isq = (x[1] - (M / Lr) * x[3]) / (sig * Ls)
-    ird = (x[2] - (M / Ls) * x[0]) / (sig * Lr)
-    irq = (x[3] - (M / Ls) * x[1]) / (sig * Lr)
-    return isd, isq, ird, irq
+    c = np.empty(12)
+    c[0], c[1], c[2], c[3] = p[0], p[1], p[7], p[8]
+    c[4], c[5], c[6], c[7] = p[9], p[10], p[6], 1.0 / p[5]
+    c[8] = 1.0 / (sig * Ls)
+    c[9] = M / (sig * Ls * Lr)
+    c[10] = 1.0 / (sig * Lr)
+    c[11] = M / (sig * Lr * Ls)
+    return c
+
+
+@njit(cache=True, inline="always")
+def _rhs(x0, x1, x2, x3, x4, x5, w_fr, vr, tl, c):
+    """Right-hand side of SPEC A.1 on scalars (the RK4 loop keeps the state in registers);
+    ``w_fr = 2π f_r``.  Returns the six derivatives and T_em."""
+    isd = c[8] * x0 - c[9] * x2
+    isq = c[8] * x1 - c[9] * x3
+    ird = c[10] * x2 - c[11] * x0
+    irq = c[10] * x3 - c[11] * x1
+    wr = c[3] - c[2] * x4
+    tem = c[2] * (x0 * isq - x1 * isd)
+    return (c[4] - c[0] * isd + c[3] * x1,
+            c[5] - c[0] * isq - c[3] * x0,
+            vr * math.cos(x5) - c[1] * ird + wr * x3,
+            vr * math.sin(x5) - c[1] * irq - wr * x2,
+            (tem - c[6] * x4 - tl) * c[7],
+            w_fr - wr,
+            tem)
 
 
 @njit(cache=True)
 def derivatives(x, fr, vr, tl, p, dx):
     """``dx/dt`` of the machine (SPEC A.1) for rotor frequency ``fr`` (Hz), rotor voltage
     amplitude ``vr`` (V) and load ``tl`` (N·m); writes into ``dx`` and returns T_em."""
-    Rs, Rr, Np, ws = p[0], p[1], p[7], p[8]
-    isd, isq, ird, irq = _currents(x, p)
-    wr = ws - Np * x[4]
-    vrd = vr * math.cos(x[5])
-    vrq = vr * math.sin(x[5])
-    dx[0] = p[9] - Rs * isd + ws * x[1]
-    dx[1] = p[10] - Rs * isq - ws * x[0]
-    dx[2] = vrd - Rr * ird + wr * x[3]
-    dx[3] = vrq - Rr * irq - wr * x[2]
-    tem = Np * (x[0] * isq - x[1] * isd)
-    dx[4] = (tem - p[6] * x[4] - tl) / p[5]
-    dx[5] = 2.0 * math.pi * fr - wr
+    c = _constants(p)
+    d0, d1, d2, d3, d4, d5, tem = _rhs(x[0], x[1], x[2], x[3], x[4], x[5], 2.0 * math.pi * fr, vr, tl, c)
+    dx[0], dx[1], dx[2], dx[3], dx[4], dx[5] = d0, d1, d2, d3, d4, d5
     return tem
 
 
@@ -220,24 +235,25 @@ def _simulate_block(x, ctrl, p, wref_rpm, tl, offset, y_true, y_meas, u, aux, st
     K = wref_rpm.shape[0]
     nsub = int(p[20])
     h = p[19] / nsub
+    hh = 0.5 * h
+    h6 = h / 6.0
     Np, Kp, Ki, Kad, fs, frmax, Ts = p[7], p[14], p[15], p[16], p[17], p[18], p[19]
     Kvf, V0, Vrmax = p[11], p[12], p[13]
-    k1 = np.empty(6)
-    k2 = np.empty(6)
-    k3 = np.empty(6)
-    k4 = np.empty(6)
-    xt = np.empty(6)
-    dummy = np.empty(6)
+    c = _constants(p)
     rad_per_rpm = 2.0 * math.pi / 60.0
+    x0, x1, x2, x3, x4, x5 = x[0], x[1], x[2], x[3], x[4], x[5]
     for k in range(K):
-        isd, isq, ird, irq = _currents(x, p)
-        y_true[k, 0] = x[4] / rad_per_rpm
+        isd = c[8] * x0 - c[9] * x2
+        isq = c[8] * x1 - c[9] * x3
+        ird = c[10] * x2 - c[11] * x0
+        irq = c[10] * x3 - c[11] * x1
+        y_true[k, 0] = x4 / rad_per_rpm
         y_true[k, 1] = ird
         y_true[k, 2] = irq
         for j in range(3):
             y_meas[k, j] = y_true[k, j] + offset[k, j]
-        for j in range(6):
-            states[k, j] = x[j]
+        states[k, 0], states[k, 1], states[k, 2] = x0, x1, x2
+        states[k, 3], states[k, 4], states[k, 5] = x3, x4, x5
         # --- discrete speed controller with active damping (SPEC A.11.2) ---
         wref = wref_rpm[k] * rad_per_rpm
         e = wref - y_meas[k, 0] * rad_per_rpm
@@ -250,26 +266,30 @@ def _simulate_block(x, ctrl, p, wref_rpm, tl, offset, y_true, y_meas, u, aux, st
             fr = min(max(fr, -frmax), frmax)
         ctrl[0] = integ
         vr = min(max(Kvf * abs(fr) + V0, 0.0), Vrmax)
+        w_fr = 2.0 * math.pi * fr
+        tlk = tl[k]
         u[k] = fr
-        aux[k, 0] = derivatives(x, fr, vr, tl[k], p, dummy)   # T_em at t_k
+        aux[k, 0] = Np * (x0 * isq - x1 * isd)   # T_em at t_k
         aux[k, 1] = vr
         aux[k, 2] = isd
         aux[k, 3] = isq
         aux[k, 4] = integ
-        # --- RK4, f_r and T_r held over the sample ---
+        # --- RK4, f_r and T_r held over the sample (state kept in scalars) ---
         for _ in range(nsub):
-            derivatives(x, fr, vr, tl[k], p, k1)
-            for j in range(6):
-                xt[j] = x[j] + 0.5 * h * k1[j]
-            derivatives(xt, fr, vr, tl[k], p, k2)
-            for j in range(6):
-                xt[j] = x[j] + 0.5 * h * k2[j]
-            derivatives(xt, fr, vr, tl[k], p, k3)
-            for j in range(6):
-                xt[j] = x[j] + h * k3[j]
-            derivatives(xt, fr, vr, tl[k], p, k4)
-            for j in range(6):
-                x[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            a0, a1, a2, a3, a4, a5, _t = _rhs(x0, x1, x2, x3, x4, x5, w_fr, vr, tlk, c)
+            b0, b1, b2, b3, b4, b5, _t = _rhs(x0 + hh * a0, x1 + hh * a1, x2 + hh * a2, x3 + hh * a3,
+                                              x4 + hh * a4, x5 + hh * a5, w_fr, vr, tlk, c)
+            d0, d1, d2, d3, d4, d5, _t = _rhs(x0 + hh * b0, x1 + hh * b1, x2 + hh * b2, x3 + hh * b3,
+                                              x4 + hh * b4, x5 + hh * b5, w_fr, vr, tlk, c)
+            g0, g1, g2, g3, g4, g5, _t = _rhs(x0 + h * d0, x1 + h * d1, x2 + h * d2, x3 + h * d3,
+                                              x4 + h * d4, x5 + h * d5, w_fr, vr, tlk, c)
+            x0 += h6 * (a0 + 2.0 * b0 + 2.0 * d0 + g0)
+            x1 += h6 * (a1 + 2.0 * b1 + 2.0 * d1 + g1)
+            x2 += h6 * (a2 + 2.0 * b2 + 2.0 * d2 + g2)
+            x3 += h6 * (a3 + 2.0 * b3 + 2.0 * d3 + g3)
+            x4 += h6 * (a4 + 2.0 * b4 + 2.0 * d4 + g4)
+            x5 += h6 * (a5 + 2.0 * b5 + 2.0 * d5 + g5)
+    x[0], x[1], x[2], x[3], x[4], x[5] = x0, x1, x2, x3, x4, x5
 
 
 # ------------------------------------------------------------------------------------------
@@ -633,6 +653,7 @@ class DfimSimulator:
         self._buf: dict[str, np.ndarray] | None = None
         self._pos = 0
         self._started = False
+        self._x0: tuple[np.ndarray, float] | None = None
 
     def _fill(self) -> None:
         B = self.block_size
@@ -652,6 +673,7 @@ class DfimSimulator:
                 self._x[:] = x
                 self._ctrl[0] = integ
             self._started = True
+            self._x0 = (self._x.copy(), float(self._ctrl[0]))
         y_true = np.empty((B, 3))
         y_meas = np.empty((B, 3))
         u = np.empty(B)
@@ -715,4 +737,6 @@ class DfimSimulator:
         return {"simulator": "dfim_fdi.plant.DfimSimulator", "seed": self.seed,
                 "params": self.params.to_dict(), "scenario": self.scenario.to_dict(),
                 "faults": self.faults.to_spec(), "block_size": self.block_size,
-                "warm_start": self.initial_state is None}
+                "warm_start": self.initial_state is None,
+                "initial_state": None if self._x0 is None else
+                {"x": self._x0[0].tolist(), "integrator": self._x0[1]}}

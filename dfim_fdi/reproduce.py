@@ -177,22 +177,26 @@ def _windows(run: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def _fault_metrics(ev: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], obs: Mapping[str, np.ndarray],
-                   ts: float) -> dict[str, Any]:
+                   ts: float, filter_tau: float = 0.2) -> dict[str, Any]:
     t = run["t"]
     active = _windows(run)
     valid = t >= SKIP
-    delays, nrmse = [], []
+    delays, nrmse, nrmse_f = [], [], []
+    # the fault estimate as the monitor reports it: M f̂ through the evaluation's signed low pass
+    filt = md._signed_prefilter(obs["fault_signal"], ts, filter_tau)
     for j in range(3):
         win = metrics.fault_windows(active[:, j], t)
         if not win:
             delays.append(None)
             nrmse.append(None)
+            nrmse_f.append(None)
             continue
         onset, end = win[0][0], win[-1][1]
         delays.append(metrics.detection_delay(t, ev["detected"][:, j], onset, end))
         m = active[:, j] & (t >= onset + 1.0)
         nrmse.append(float(metrics.fault_estimate_nrmse(run["faults"][m, j], obs["fault_signal"][m, j])[0])
                      if m.any() else None)
+        nrmse_f.append(float(metrics.fault_estimate_nrmse(run["faults"][m, j], filt[m, j])[0]) if m.any() else None)
     # false alarms: detections on a channel whose fault is not active (incl. cross flags),
     # with a 2 s grace after a fault ends (the filters' memory)
     fa = metrics.false_alarms(t[valid], ev["detected"][valid], active[valid], grace=2.0)
@@ -200,7 +204,8 @@ def _fault_metrics(ev: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], 
     any_active = active.any(axis=1)
     iso = metrics.isolation_accuracy(ev["isolated"], active, mask=any_active & valid)
     wrong_any = bool((ev["isolated"] & ~active)[valid & any_active].any())
-    return {"delay_s": delays, "fault_nrmse": nrmse, "false_alarm_episodes": fa["episodes"].tolist(),
+    return {"delay_s": delays, "fault_nrmse": nrmse, "fault_nrmse_filtered": nrmse_f,
+            "filter_tau": filter_tau, "false_alarm_episodes": fa["episodes"].tolist(),
             "isolation": iso, "wrong_isolation_anywhere": wrong_any}
 
 
@@ -213,6 +218,7 @@ def _summarise(per_run: list[dict]) -> dict[str, Any]:
     for name, rs in by.items():
         d = np.array([[np.nan if v is None else v for v in r["delay_s"]] for r in rs], dtype=float)
         n = np.array([[np.nan if v is None else v for v in r["fault_nrmse"]] for r in rs], dtype=float)
+        nf = np.array([[np.nan if v is None else v for v in r["fault_nrmse_filtered"]] for r in rs], dtype=float)
         with np.errstate(all="ignore"):
             import warnings
 
@@ -223,6 +229,7 @@ def _summarise(per_run: list[dict]) -> dict[str, Any]:
                     "delay_max_s": np.nanmax(d, axis=0).tolist() if d.size else None,
                     "missed": int(np.sum(np.isnan(d) & ~np.isnan(n))) if d.size else 0,
                     "fault_nrmse_mean": np.nanmean(n, axis=0).tolist() if n.size else None,
+                    "fault_nrmse_filtered_mean": np.nanmean(nf, axis=0).tolist() if nf.size else None,
                     "false_alarm_episodes": int(sum(sum(r["false_alarm_episodes"]) for r in rs)),
                     "isolation_exact_mean": float(np.nanmean([r["isolation"]["exact"] if r["isolation"]["exact"]
                                                               is not None else np.nan for r in rs])),
@@ -347,7 +354,8 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
             per_run = []
             for r, o in zip(fault_runs, o_fault):
                 ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], ts)
-                per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, ts)})
+                tau_f = float(np.max(ev_cfg["tau"])) if ev_cfg.get("signal") == "lowpass" else 0.2
+                per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, ts, min(tau_f, 0.2))})
             summ = _summarise(per_run)
             score = _score(summ, fa_total)
             table[oname]["variants"][vname] = {"evaluation": ev_cfg, "calibration": cal_info,
@@ -402,6 +410,9 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                        "delay_all_three_max_s": sc["b10_all"]["delay_max_s"],
                        "fault_nrmse_single": [sc[f"b10_{c}"]["fault_nrmse_mean"][j] for j, c in enumerate(md.CHANNELS)],
                        "fault_nrmse_all_three": sc["b10_all"]["fault_nrmse_mean"],
+                       "fault_nrmse_filtered_single": [sc[f"b10_{c}"]["fault_nrmse_filtered_mean"][j]
+                                                       for j, c in enumerate(md.CHANNELS)],
+                       "fault_nrmse_filtered_all_three": sc["b10_all"]["fault_nrmse_filtered_mean"],
                        "cross_flag_episodes": {k: s["false_alarm_episodes"] for k, s in sc.items()},
                        "wrong_isolation_runs": {k: s["wrong_isolation_runs"] for k, s in sc.items()},
                        "experimental": sc["experimental"],
@@ -648,6 +659,7 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
 def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
          model: str | Path | None = None) -> int:
     """Regenerate every seed-000 table (JSON) and figure (PNG) in ``out_dir``."""
+    model_path = _model_path(model)   # fail before any work if the model is missing
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
@@ -656,7 +668,7 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
     p1 = published_plant_part(out, quick)
     print(f"  {p1.get('status')}" + (f": {p1.get('reason')}" if p1.get("status") != "ok" else ""))
     print("part 2: nonlinear DFIM simulator, identified multi-model (SPEC B.10-B.12)")
-    res = dfim_study(out, quick=quick, processes=processes, model=model)
+    res = dfim_study(out, quick=quick, processes=processes, model=model_path)
     print("part 3: figures")
     figs = _figures(out, res)
     summary = {"elapsed_s": time.time() - t0, "quick": quick, "published_plant": p1.get("status"),
@@ -668,6 +680,6 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
         print(f"  {label:13s} {x['observer']}/{x['variant']}: FA {x['heldout_false_alarm_episodes']} in "
               f"{x['heldout_minutes']:.0f} min; delays {_r(x['delay_max_s'], 2)} s; "
               f"min detectable {_r(x['minimal_detectable'])}; "
-              f"NRMSE {_r(x['fault_nrmse_single'])}")
+              f"NRMSE {_r(x['fault_nrmse_single'])} (filtered {_r(x['fault_nrmse_filtered_single'])})")
     print(f"done in {time.time() - t0:.1f} s")
     return 0

@@ -171,7 +171,7 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str = 
             except Exception as exc:  # noqa: BLE001 - counted and reported, like live
                 samples.append((None, None, None, "malformed",
                                 f"undecodable {type_name} on {app._topic(stream)}: {exc}", ()))
-                continue
+                continue   # same text as ObserverApp.malformed (the live path)
             samples += app.samples_from(stream, msg, type_name)
     n_u, n_y = len(app.u_map), len(app.y_map)
     K = len(samples)

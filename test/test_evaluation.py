@@ -144,7 +144,7 @@ def test_activity_threshold_envelope_is_tight_and_above_fault_free_statistic():
     S = np.abs(X)
     base, gain = calibrate_activity([S], [a], factor=1.0, floor_quantile=0.5)
     assert gain[0] > 0
-    envelope = base + gain * a[:, None]
+    envelope = base + gain * a
     assert np.all(S <= envelope + 1e-9)
     # much lower than a fixed k×max threshold in steady state
     assert base[0] < 0.2 * calibrate_kmax(S, 1.0)[0]

@@ -16,6 +16,16 @@ runtime = pytest.importorskip("fdi_monitor.runtime")
 
 TS_NS = 2_000_000  # satellite: 500 Hz
 
+WRONG_TYPE_PUBLISHER = """
+import time
+from fdi_monitor import runtime
+runtime.init([])
+node = runtime.create_node("wrong_type_publisher")
+pub = node.create_publisher(runtime.messages().geometry_msgs.Vector3Stamped, "/satellite/imu", 10)
+runtime.spin_until(lambda: False, [node], timeout_sec=20)
+runtime.shutdown()
+"""
+
 
 @pytest.fixture(scope="module")
 def observer_process():
@@ -98,6 +108,16 @@ def test_bad_input_and_stale_over_dds(observer_process):
             lambda: any(st > 1100 * TS_NS and all(r.level == dg.STALE for r in rs) for st, rs in diags),
             [node], timeout_sec=30)
         assert time.monotonic() - t_end >= 0.6 - 0.05  # STALE only after the timeout
+        # a publisher of the wrong type on the input topic (another process: DDS allows one
+        # type per topic and participant) is seen in the graph and reported
+        wrong = subprocess.Popen([sys.executable, "-c", WRONG_TYPE_PUBLISHER])
+        try:
+            assert runtime.spin_until(
+                lambda: any("input problem: wrong_type" in r.message for _, rs in diags for r in rs),
+                [node], timeout_sec=30)
+        finally:
+            wrong.terminate()
+            wrong.wait(timeout=20)
     finally:
         runtime.shutdown()
     assert observer_process.poll() is None, "observer crashed:\n" + observer_process.stdout.read()
@@ -105,8 +125,6 @@ def test_bad_input_and_stale_over_dds(observer_process):
     # no estimate for any rejected sample, one per accepted one, in order
     stamps = [f.header.stamp.sec * 1_000_000_000 + f.header.stamp.nanosec for f in faults]
     normal = [(st, rs) for st, rs in diags if not any(r.level == dg.STALE for r in rs)]
-    print("DEBUG", len(stamps), sorted(set(k * TS_NS for k in sent) - set(stamps))[:5],
-          [(r.name, r.level, r.message, r.values) for r in normal[-1][1]][:1])
     assert stamps == [k * TS_NS for k in sent]
     normal = [(st, rs) for st, rs in diags if not any(r.level == dg.STALE for r in rs)]
     msgs_by_kind = {}
@@ -120,10 +138,11 @@ def test_bad_input_and_stale_over_dds(observer_process):
     assert msgs_by_kind["non_finite"] == {"y"}
     for kind in ("duplicate", "out_of_order", "malformed", "reinitialised"):
         assert msgs_by_kind[kind] == {"x", "y", "z"}, kind
-    last = normal[-1][1][0]
+    # the STALE statuses carry the final counters
+    last = [rs for st, rs in diags if rs and all(r.level == dg.STALE for r in rs)][-1][0]
     assert int(last.value("accepted")) == len(sent)
-    # NaN pair, duplicate pair, two out-of-order messages, malformed bytes
-    assert int(last.value("rejected")) == 5
+    # NaN pair, two duplicate and two out-of-order messages (one per topic), malformed bytes
+    assert int(last.value("rejected")) == 6
     assert int(last.value("reinitialised")) == 1
     assert int(last.value("missing_samples")) >= 600
     stale = [rs for st, rs in diags if rs and all(r.level == dg.STALE for r in rs)][-1]

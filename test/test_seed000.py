@@ -68,8 +68,10 @@ def test_written_monitor_file_reproduces_the_study(quick_dir):
     ref = md.evaluate(ev_cfg, b.fault_signal, run["u"], mon.sample_time)
     assert np.array_equal(ref["detected"], b.detected)
     assert np.array_equal(ref["isolated"], b.isolated)
-    # and the i_rq fault is flagged and isolated on its own channel only
-    assert b.detected[:, 2].any() and not b.isolated[run["t"] < 5.0].any()
+    # the i_rq fault is flagged after its onset, and with the diagonal signature (Table 3) a
+    # channel is isolated exactly when it is detected
+    assert b.detected[run["t"] >= 5.0, 2].any()
+    assert np.array_equal(b.isolated, b.detected)
 
 
 def test_reproduce_command_errors_cleanly(tmp_path, capsys):

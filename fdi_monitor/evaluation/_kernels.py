@@ -103,14 +103,16 @@ def cusum(X, bias, scale, drift, gp, gm):
 
 @njit(cache=True)
 def activity(U, idx, a_smooth, lam, inv_ts, us, up, act, started):
-    """Input-activity envelope ``a(k) = max(λ a(k−1), ‖Δu_s(k)‖_∞ / T_s)`` where ``u_s`` is
-    the first-order smoothed input (``a_smooth = exp(−T_s/τ_s)``) and ``λ = exp(−T_s/τ_d)``.
+    """Input-activity envelopes ``a_j(k) = max(λ_j a_j(k−1), ‖Δu_s(k)‖_∞ / T_s)`` where ``u_s``
+    is the first-order smoothed input (``a_smooth = exp(−T_s/τ_s)``) and ``λ_j = exp(−T_s/τ_d,j)``
+    (one decay per output channel; ``act`` and the result have one column per channel).
 
     ``started[0]`` is 0 until the first sample initialises the smoother (no spurious jump).
     """
     K = U.shape[0]
     m = idx.shape[0]
-    A = np.empty(K)
+    p = lam.shape[0]
+    A = np.empty((K, p))
     for k in range(K):
         d = 0.0
         if started[0] == 0:
@@ -125,9 +127,10 @@ def activity(U, idx, a_smooth, lam, inv_ts, us, up, act, started):
                 up[q] = us[q]
                 if dq > d:
                     d = dq
-        v = lam * act[0]
-        act[0] = v if v > d else d
-        A[k] = act[0]
+        for j in range(p):
+            v = lam[j] * act[j]
+            act[j] = v if v > d else d
+            A[k, j] = act[j]
     return A
 
 

@@ -3,9 +3,9 @@
 Thresholds (streaming ``step(u) -> τ (p,)`` and ``batch(U) -> τ (K, p)``, same kernel):
 
 * :class:`FixedThreshold`: constant per channel.
-* :class:`ActivityThreshold`: ``τ_j(k) = base_j + gain_j · a(k)``, where ``a(k)`` is an
+* :class:`ActivityThreshold`: ``τ_j(k) = base_j + gain_j · a_j(k)``, where ``a_j(k)`` is an
   envelope of recent input activity (:func:`_kernels.activity`): the smoothed input's
-  rate of change, peak-held with exponential decay ``τ_d``.  Reference steps and load
+  rate of change, peak-held with exponential decay ``τ_d,j`` (per channel).  Reference steps and load
   changes drive model-mismatch transients into the residuals (SPEC B.11: raw residuals
   spike at every reference step); this threshold rises with them and falls back to the
   noise floor in steady state (SPEC B.12's "threshold that rises with recent input activity").
@@ -77,8 +77,9 @@ class ActivityThreshold:
     smooth_tau : float
         Time constant (s) of the first-order smoother applied to ``u`` before differencing
         (suppresses sensor-noise-driven input jitter); 0 disables it.
-    decay_tau : float
-        Decay time constant (s) of the peak-held envelope; match it to the residual filter.
+    decay_tau : float or sequence of float (p,)
+        Decay time constant(s) (s) of the peak-held envelope, one per channel or common;
+        match it to how long each channel's residual transients last.
     """
 
     kind = "activity"
@@ -93,15 +94,12 @@ class ActivityThreshold:
         self.inputs = np.array(inputs, dtype=np.int64).reshape(-1)
         if self.inputs.size == 0 or np.any(self.inputs < 0):
             raise ValueError(f"`adaptive.inputs` = {self.inputs.tolist()}: expected non-negative input indices")
-        for name, v in (("smooth_tau", smooth_tau), ("decay_tau", decay_tau)):
-            if not (isinstance(v, (int, float)) and v >= 0 and math.isfinite(v)):
-                raise ValueError(f"`adaptive.{name}` = {v!r}: expected a non-negative number of seconds")
-        if decay_tau <= 0:
-            raise ValueError(f"`adaptive.decay_tau` = {decay_tau!r}: must be > 0")
+        if not (isinstance(smooth_tau, (int, float)) and smooth_tau >= 0 and math.isfinite(smooth_tau)):
+            raise ValueError(f"`adaptive.smooth_tau` = {smooth_tau!r}: expected a non-negative number of seconds")
+        self.decay_tau = _per_channel(decay_tau, p, "adaptive.decay_tau", positive=True)
         self.smooth_tau = float(smooth_tau)
-        self.decay_tau = float(decay_tau)
         self._a_s = math.exp(-self.sample_time / self.smooth_tau) if self.smooth_tau > 0 else 0.0
-        self._lam = math.exp(-self.sample_time / self.decay_tau)
+        self._lam = np.exp(-self.sample_time / self.decay_tau)
         self.n_channels = p
         self.reset()
 
@@ -109,7 +107,7 @@ class ActivityThreshold:
         m = self.inputs.size
         self._us = np.zeros(m)
         self._up = np.zeros(m)
-        self._act = np.zeros(1)
+        self._act = np.zeros(self.n_channels)
         self._started = np.zeros(1, dtype=np.int64)
 
     def get_state(self) -> dict:
@@ -123,7 +121,7 @@ class ActivityThreshold:
         self._started = np.array(state["started"], dtype=np.int64)
 
     def activity(self, U: np.ndarray) -> np.ndarray:
-        """Envelope ``a(k)`` for a block of inputs (K, m); advances the state."""
+        """Envelopes ``a_j(k)`` (K, p) for a block of inputs (K, m); advances the state."""
         U = np.ascontiguousarray(U, dtype=float)
         if U.ndim != 2 or U.shape[1] <= int(self.inputs.max()):
             raise ValueError(f"activity input `u`: shape {U.shape}, needs column {int(self.inputs.max())}")
@@ -131,8 +129,7 @@ class ActivityThreshold:
                              self._us, self._up, self._act, self._started)
 
     def batch(self, U: np.ndarray) -> np.ndarray:
-        a = self.activity(U)
-        return self.base[None, :] + self.gain[None, :] * a[:, None]
+        return self.base[None, :] + self.gain[None, :] * self.activity(U)
 
     def step(self, u: np.ndarray) -> np.ndarray:
         return self.batch(np.asarray(u, dtype=float).reshape(1, -1))[0]
@@ -140,7 +137,9 @@ class ActivityThreshold:
     def to_config(self) -> dict:
         return {"thresholds": self.base.tolist(),
                 "adaptive": {"gain": self.gain.tolist(), "inputs": self.inputs.tolist(),
-                             "smooth_tau": self.smooth_tau, "decay_tau": self.decay_tau}}
+                             "smooth_tau": self.smooth_tau,
+                             "decay_tau": (float(self.decay_tau[0]) if np.all(self.decay_tau == self.decay_tau[0])
+                                           else self.decay_tau.tolist())}}
 
 
 # -- calibration ----------------------------------------------------------------------------
@@ -157,11 +156,18 @@ def _stack(stats: np.ndarray | Sequence[np.ndarray]) -> np.ndarray:
     return S
 
 
-def calibrate_kmax(stats, factor: float = 1.5) -> np.ndarray:
-    """``factor × max_k s_j(k)`` per channel over all fault-free records (SPEC B.11)."""
-    if not factor > 0:
-        raise ValueError(f"`factor` = {factor!r}: must be > 0")
+def _factor(factor, p: int) -> np.ndarray:
+    f = np.asarray(factor, dtype=float).reshape(-1)
+    if f.size not in (1, p) or not np.all(np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError(f"`factor` = {factor!r}: expected a positive number or one per channel ({p})")
+    return np.broadcast_to(f, (p,)).copy()
+
+
+def calibrate_kmax(stats, factor=1.5) -> np.ndarray:
+    """``factor × max_k s_j(k)`` per channel over all fault-free records (SPEC B.11);
+    ``factor`` is a number or one per channel."""
     S = _stack(stats)
+    factor = _factor(factor, S.shape[1])
     return factor * np.maximum(S.max(axis=0), np.finfo(float).tiny)
 
 
@@ -179,7 +185,7 @@ def calibrate_quantile(stats, rate: float, factor: float = 1.0) -> np.ndarray:
     return factor * np.maximum(q, np.finfo(float).tiny)
 
 
-def calibrate_activity(stats, activity, factor: float = 1.5, floor_quantile: float | None = None,
+def calibrate_activity(stats, activity, factor=1.5, floor_quantile: float | None = None,
                        max_points: int = 20000) -> tuple[np.ndarray, np.ndarray]:
     """Fit ``base + gain·a`` above the fault-free statistic, then scale by ``factor``.
 
@@ -193,8 +199,9 @@ def calibrate_activity(stats, activity, factor: float = 1.5, floor_quantile: flo
     ----------
     stats : (K, p) array or list of them
         Fault-free statistics.
-    activity : (K,) array or list of them (same lengths)
-        Activity envelope from :meth:`ActivityThreshold.activity` on the same records.
+    activity : (K,) or (K, p) array, or a list of them (same lengths)
+        Activity envelopes from :meth:`ActivityThreshold.activity` on the same records
+        (one column shared by all channels, or one per channel).
 
     Returns
     -------
@@ -203,21 +210,23 @@ def calibrate_activity(stats, activity, factor: float = 1.5, floor_quantile: flo
     from scipy.optimize import linprog
 
     S = _stack(stats)
-    A = np.concatenate([np.asarray(a, dtype=float).reshape(-1) for a in activity]) \
-        if not isinstance(activity, np.ndarray) else np.asarray(activity, dtype=float).reshape(-1)
+    parts = [activity] if isinstance(activity, np.ndarray) else list(activity)
+    A = np.concatenate([np.asarray(a, dtype=float).reshape(len(a), -1) for a in parts], axis=0)
     if A.shape[0] != S.shape[0]:
         raise ValueError(f"`activity`: {A.shape[0]} samples for {S.shape[0]} statistic samples")
-    if not factor > 0:
-        raise ValueError(f"`factor` = {factor!r}: must be > 0")
+    if A.shape[1] not in (1, S.shape[1]):
+        raise ValueError(f"`activity`: {A.shape[1]} columns, expected 1 or {S.shape[1]}")
     p = S.shape[1]
+    factor = _factor(factor, p)
     base = np.zeros(p)
     gain = np.zeros(p)
-    a_mean = float(A.mean())
     for j in range(p):
         s = S[:, j]
+        A_j = A[:, j if A.shape[1] > 1 else 0]
+        a_mean = float(A_j.mean())
         # Only points on the upper envelope can bind: keep, per activity bin, the largest s.
-        order = np.argsort(A)
-        a_sorted, s_sorted = A[order], s[order]
+        order = np.argsort(A_j)
+        a_sorted, s_sorted = A_j[order], s[order]
         nb = min(max_points, a_sorted.size)
         edges = np.linspace(0, a_sorted.size, nb + 1).astype(int)
         idx = [lo + int(np.argmax(s_sorted[lo:hi])) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
@@ -248,4 +257,4 @@ def threshold_from_config(cfg: Mapping[str, Any], n_channels: int, sample_time: 
                          "`inputs`, `smooth_tau`, `decay_tau`)")
     return ActivityThreshold(values, ad["gain"], sample_time, inputs=ad.get("inputs", (0,)),
                              smooth_tau=float(ad.get("smooth_tau", 0.01)),
-                             decay_tau=float(ad.get("decay_tau", 1.0)))
+                             decay_tau=ad.get("decay_tau", 1.0))

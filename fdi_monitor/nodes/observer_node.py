@@ -179,22 +179,25 @@ class PairSync:
     def add(self, stream: int, t_ns: int, item: Any) -> tuple[Any, Any] | None | list:
         other = 1 - stream
         mine, theirs = self._pending[stream], self._pending[other]
-        if self._latest[stream] is not None and t_ns < self._latest[stream]:
-            return [("out_of_order", t_ns)]   # the guard names it (stamps go backwards)
+        latest = self._latest[stream]
+        if latest is not None and t_ns <= latest:
+            # judged on this stream's own sequence only, so the verdict does not depend on how
+            # the two streams happen to interleave (live and replay agree)
+            return [("duplicate" if t_ns == latest else "out_of_order", t_ns)]
         evicted: list[int] = []
         # the other stream's messages older than this stamp lost their partner for good
-        if theirs and t_ns > min(theirs):
-            for old in [k for k in theirs if k < t_ns]:
-                theirs.pop(old)
-                evicted.append(old)
-        if self._latest[stream] is None or t_ns > self._latest[stream]:
-            self._latest[stream] = t_ns
+        # (pending dicts are in stamp order: each stream is checked to be increasing above)
+        while theirs:
+            old = next(iter(theirs))
+            if old >= t_ns:
+                break
+            theirs.pop(old)
+            evicted.append(old)
+        self._latest[stream] = t_ns
         if t_ns in theirs:
             mate = theirs.pop(t_ns)
             pair = (item, mate) if stream == 0 else (mate, item)
             return [("pair", pair)] + [("unpaired", e) for e in evicted]
-        if t_ns in mine:  # duplicate stamp on one stream: keep the first, report the second
-            return [("duplicate", t_ns)] + [("unpaired", e) for e in evicted]
         if self._latest[other] is not None and t_ns < self._latest[other]:
             evicted.append(t_ns)  # the partner stream is past this stamp already
         else:
@@ -272,8 +275,8 @@ class ObserverApp:
                 y, u = payload
                 out.append(self._combine(t_ns, y, u))
             elif kind in ("duplicate", "out_of_order"):
-                # the InputGuard classifies it from the stamp (duplicate / out_of_order)
-                out.append((t_ns, None, None, kind,
+                # no stamp for the guard: a stream's own repeat must not move the pair clock
+                out.append((None, None, None, kind,
                             f"stamp {t_ns * 1e-9:.6f} s on {self._topic(stream)} "
                             f"{'repeated' if kind == 'duplicate' else 'older than the previous one'}", ()))
             else:
@@ -281,6 +284,11 @@ class ObserverApp:
                             f"message stamped {payload * 1e-9:.6f} s has no partner message "
                             f"with the same stamp", ()))
         return out
+
+    def malformed(self, stream: int, type_name: str, exc: Exception) -> Outcome:
+        """An undecodable message (same text live and in replay)."""
+        return self.core.offer(None, None, None, "malformed",
+                               f"undecodable {type_name} on {self._topic(stream)}: {exc}")
 
     def _topic(self, stream: int) -> str:
         return self.config.measurement_topic if stream == 0 else self.config.input_topic
@@ -392,8 +400,7 @@ class ObserverNode:
             msg = fast_decode(type_name, data)
         except CdrDecodeError as exc:
             self.stale.note(None)
-            for outcome in [self.app.core.offer(None, None, None, "malformed", str(exc))]:
-                self._emit(outcome)
+            self._emit(self.app.malformed(stream, type_name, exc))
             return
         self.stale.note(stamp_ns(msg.header.stamp))
         self._stale_published = False
@@ -469,7 +476,10 @@ class ObserverNode:
             return
         if not self.stale.is_stale():
             return
-        base = self.app.core.last_statuses or self.app.core._compose(self.stale.stale_stamp_ns())
+        # fresh records (current counters, last estimate) rather than the last published ones
+        core = self.app.core
+        base = core._compose(core._last_stamp if core._last_stamp is not None
+                             else self.stale.stale_stamp_ns())
         recs = dg.stale_records(base, self.stale.silent_for(), self.stale.timeout_s,
                                 self.stale.ever_received)
         if not self._stale_published:

@@ -82,92 +82,8 @@ def _out_offsets(ip):
 
 
 # ----------------------------------------------------------------------------------------
-# validity pieces
+# validity parameters
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True, inline="always")
-def _gaussian(U, Y, k, ip, cent, zmin, zmax, galpha, N, d, OUT, kk, o_v):
-    """Normalised Chiu memberships (same arithmetic as GaussianValidity.validities)."""
-    base = HEADER + 2 * N + 1
-    best = -np.inf
-    for i in range(N):
-        s = 0.0
-        for j in range(d):
-            idx = ip[base + d + j]
-            raw = Y[k, idx] if ip[base + j] == 1 else U[k, idx]
-            z = (raw - zmin[j]) / (zmax[j] - zmin[j])
-            diff = z - cent[i, j]
-            s += diff * diff
-        v = -galpha * s
-        OUT[kk, o_v + i] = v
-        if v > best:
-            best = v
-    tot = 0.0
-    for i in range(N):
-        v = math.exp(OUT[kk, o_v + i] - best)
-        OUT[kk, o_v + i] = v
-        tot += v
-    for i in range(N):
-        OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
-
-
-@numba.njit(cache=True, inline="always")
-def _adaptive(Y, k, ws, o_loc, sigma, form, floor, has_filt, lam, st, o_prev, N, p, OUT, kk, o_v):
-    """SPEC B.6 adaptive validities into OUT[kk, o_v:] from local outputs ws[o_loc + i·p + j];
-    returns 1 when the denominator guard held V̂(k−1) = st[o_prev:]."""
-    if N == 1:
-        OUT[kk, o_v] = 1.0
-        return 0
-    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
-    for i in range(N):
-        s = 0.0
-        for j in range(p):
-            t = (Y[k, j] - ws[o_loc + i * p + j]) / sigma[j]
-            s += t * t
-        ws[o_rho + i] = s
-    den = 0.0
-    if form == 0:
-        for i in range(N):
-            ws[o_q + i] = -math.expm1(-ws[o_rho + i])
-        for i in range(N):
-            pr = 1.0
-            for j in range(N):
-                if j != i:
-                    pr *= ws[o_q + j]
-            ws[o_num + i] = pr
-            den += pr
-    elif form == 1:
-        for i in range(N):
-            den += math.sqrt(ws[o_rho + i])
-        for i in range(N):
-            ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
-    else:
-        s = 0.0
-        for i in range(N):
-            s += math.sqrt(ws[o_rho + i])
-        if s < floor:
-            for i in range(N):
-                OUT[kk, o_v + i] = st[o_prev + i]
-            return 1
-        for i in range(N):
-            ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / s) / (N - 1)
-        for i in range(N):
-            pr = ws[o_q + i]
-            for j in range(N):
-                if j != i:
-                    pr *= 1.0 - ws[o_q + j]
-            ws[o_num + i] = pr
-            den += pr
-    if not den >= floor or den == 0.0:
-        for i in range(N):
-            OUT[kk, o_v + i] = st[o_prev + i]
-        return 1
-    for i in range(N):
-        raw = ws[o_num + i] / den
-        vp = st[o_prev + i]
-        OUT[kk, o_v + i] = vp + lam * (raw - vp) if has_filt else raw
-    return 0
-
-
 @numba.njit(cache=True)
 def _validity_params(fp, o, N, p, d):
     sigma = fp[o:o + p]
@@ -179,29 +95,6 @@ def _validity_params(fp, o, N, p, d):
     zmax = fp[o:o + d]
     o += d
     return sigma, cent, zmin, zmax, fp[o], fp[o + 1], fp[o + 2]
-
-
-@numba.njit(cache=True, inline="always")
-def _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
-                N, p, d, ntot, l):
-    """V(k) into OUT[kk, o_v:] from the configured source; counts guard holds in the state.
-    Expects C_i x̂_i in ws[0:N·p] and M f̂ in ws[o_mf:]."""
-    mode = ip[H_MODE]
-    if mode == 0:
-        for i in range(N):
-            OUT[kk, o_v + i] = VG[kv, i]
-    elif mode == 1:
-        _gaussian(U, Y, k, ip, cent, zmin, zmax, galpha, N, d, OUT, kk, o_v)
-    else:
-        o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
-        o_loc = 0
-        if ip[H_COMP] == 1:
-            for i in range(N):
-                for j in range(p):
-                    ws[o_ylc + i * p + j] = ws[i * p + j] + ws[o_mf + j]
-            o_loc = o_ylc
-        st[ntot + l + N] += _adaptive(Y, k, ws, o_loc, sigma, ip[H_FORM], floor, ip[H_FILT] == 1, lam,
-                                      st, ntot + l, N, p, OUT, kk, o_v)
 
 
 # ----------------------------------------------------------------------------------------
@@ -248,6 +141,12 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
     ntot = N * p
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
+    mode = ip[H_MODE]
+    form = ip[H_FORM]
+    comp = ip[H_COMP] == 1
+    filt = ip[H_FILT] == 1
+    gbase = HEADER + 2 * N + 1
+    o_prev = ntot + p
     nv = VG.shape[0]
     for k in range(U.shape[0]):
         kv = k if nv > 1 else 0
@@ -257,8 +156,87 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
                 ws[i * p + j] = c[i, j] * st[i * p + j]
         for j in range(p):
             ws[o_mf + j] = mm[j] * st[ntot + j]
-        _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
-                    N, p, d, ntot, p)
+        # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
+        # arrays cost reference-count updates per sample) ----
+        if mode == 0:
+            for i in range(N):
+                OUT[kk, o_v + i] = VG[kv, i]
+        elif mode == 1:
+            # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
+            best = -np.inf
+            for i in range(N):
+                sg = 0.0
+                for j in range(d):
+                    idx = ip[gbase + d + j]
+                    raw = Y[k, idx] if ip[gbase + j] == 1 else U[k, idx]
+                    z = (raw - zmin[j]) / (zmax[j] - zmin[j])
+                    diff = z - cent[i, j]
+                    sg += diff * diff
+                v = -galpha * sg
+                OUT[kk, o_v + i] = v
+                if v > best:
+                    best = v
+            tot = 0.0
+            for i in range(N):
+                v = math.exp(OUT[kk, o_v + i] - best)
+                OUT[kk, o_v + i] = v
+                tot += v
+            for i in range(N):
+                OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
+        elif N == 1:
+            OUT[kk, o_v] = 1.0
+        else:
+            # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
+            for i in range(N):
+                sr = 0.0
+                for j in range(p):
+                    yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
+                    t = (Y[k, j] - yl_ij) / sigma[j]
+                    sr += t * t
+                ws[o_rho + i] = sr
+            den = 0.0
+            held = False
+            if form == 0:        # eq. (31) reconstructed
+                for i in range(N):
+                    ws[o_q + i] = -math.expm1(-ws[o_rho + i])
+                for i in range(N):
+                    pr = 1.0
+                    for j in range(N):
+                        if j != i:
+                            pr *= ws[o_q + j]
+                    ws[o_num + i] = pr
+                    den += pr
+            elif form == 1:      # eq. (30) normalised
+                for i in range(N):
+                    den += math.sqrt(ws[o_rho + i])
+                for i in range(N):
+                    ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
+            else:                # reinforced (Ksouri-Lahmari)
+                sr = 0.0
+                for i in range(N):
+                    sr += math.sqrt(ws[o_rho + i])
+                if sr < floor:
+                    held = True
+                else:
+                    for i in range(N):
+                        ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / sr) / (N - 1)
+                    for i in range(N):
+                        pr = ws[o_q + i]
+                        for j in range(N):
+                            if j != i:
+                                pr *= 1.0 - ws[o_q + j]
+                        ws[o_num + i] = pr
+                        den += pr
+            if held or not den >= floor or den == 0.0:
+                # safeguard 2: hold the previous V̂ and count it
+                for i in range(N):
+                    OUT[kk, o_v + i] = st[o_prev + i]
+                st[o_prev + N] += 1.0
+            else:
+                for i in range(N):
+                    raw = ws[o_num + i] / den
+                    vp = st[o_prev + i]
+                    OUT[kk, o_v + i] = vp + lam * (raw - vp) if filt else raw
         for j in range(p):
             yh = 0.0
             rs = 0.0
@@ -334,6 +312,12 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     d = ip[H_D]
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
+    mode = ip[H_MODE]
+    form = ip[H_FORM]
+    comp = ip[H_COMP] == 1
+    filt = ip[H_FILT] == 1
+    gbase = HEADER + 2 * N + 1
+    o_prev = ntot + l
     nv = VG.shape[0]
     for k in range(U.shape[0]):
         kv = k if nv > 1 else 0
@@ -351,8 +335,87 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             for r in range(l):
                 s += Mm[j, r] * st[ntot + r]
             ws[o_mf + j] = s
-        _validities(ip, U, Y, VG, k, kv, ws, sigma, cent, zmin, zmax, floor, lam, galpha, st, OUT, kk, o_v,
-                    N, p, d, ntot, l)
+        # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
+        # arrays cost reference-count updates per sample) ----
+        if mode == 0:
+            for i in range(N):
+                OUT[kk, o_v + i] = VG[kv, i]
+        elif mode == 1:
+            # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
+            best = -np.inf
+            for i in range(N):
+                sg = 0.0
+                for j in range(d):
+                    idx = ip[gbase + d + j]
+                    raw = Y[k, idx] if ip[gbase + j] == 1 else U[k, idx]
+                    z = (raw - zmin[j]) / (zmax[j] - zmin[j])
+                    diff = z - cent[i, j]
+                    sg += diff * diff
+                v = -galpha * sg
+                OUT[kk, o_v + i] = v
+                if v > best:
+                    best = v
+            tot = 0.0
+            for i in range(N):
+                v = math.exp(OUT[kk, o_v + i] - best)
+                OUT[kk, o_v + i] = v
+                tot += v
+            for i in range(N):
+                OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
+        elif N == 1:
+            OUT[kk, o_v] = 1.0
+        else:
+            # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
+            for i in range(N):
+                sr = 0.0
+                for j in range(p):
+                    yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
+                    t = (Y[k, j] - yl_ij) / sigma[j]
+                    sr += t * t
+                ws[o_rho + i] = sr
+            den = 0.0
+            held = False
+            if form == 0:        # eq. (31) reconstructed
+                for i in range(N):
+                    ws[o_q + i] = -math.expm1(-ws[o_rho + i])
+                for i in range(N):
+                    pr = 1.0
+                    for j in range(N):
+                        if j != i:
+                            pr *= ws[o_q + j]
+                    ws[o_num + i] = pr
+                    den += pr
+            elif form == 1:      # eq. (30) normalised
+                for i in range(N):
+                    den += math.sqrt(ws[o_rho + i])
+                for i in range(N):
+                    ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
+            else:                # reinforced (Ksouri-Lahmari)
+                sr = 0.0
+                for i in range(N):
+                    sr += math.sqrt(ws[o_rho + i])
+                if sr < floor:
+                    held = True
+                else:
+                    for i in range(N):
+                        ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / sr) / (N - 1)
+                    for i in range(N):
+                        pr = ws[o_q + i]
+                        for j in range(N):
+                            if j != i:
+                                pr *= 1.0 - ws[o_q + j]
+                        ws[o_num + i] = pr
+                        den += pr
+            if held or not den >= floor or den == 0.0:
+                # safeguard 2: hold the previous V̂ and count it
+                for i in range(N):
+                    OUT[kk, o_v + i] = st[o_prev + i]
+                st[o_prev + N] += 1.0
+            else:
+                for i in range(N):
+                    raw = ws[o_num + i] / den
+                    vp = st[o_prev + i]
+                    OUT[kk, o_v + i] = vp + lam * (raw - vp) if filt else raw
         for j in range(p):
             yh = 0.0
             rs = 0.0

@@ -1,0 +1,219 @@
+"""Observer node benchmark, across processes over DDS on loopback (2-core machine).
+
+Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 3000]``
+
+1. **Latency, sensor → /diagnostics at 1 kHz.**  This process publishes the observer's two
+   input messages (input, then measurement) every millisecond; the observer node (its own
+   process, ``diagnostics_period_s = 0`` so every sample yields a DiagnosticArray) answers
+   on ``/diagnostics`` stamped with the sample's stamp.  Latency = receive time of that
+   DiagnosticArray − send time of the measurement.  In the same run, at the same rate, a
+   *raw DDS hop* goes through a relay process that republishes the bytes it receives
+   (``/bench/ping`` → ``/bench/pong``): the same two process crossings with no work.
+   Printed: p50/p99 of both and the ratios (targets: p50 ratio ≤ 2, observer p99 ≤ 2 ms).
+2. **Loss-free input rate.**  A fresh observer (default diagnostics period) is fed
+   ``--burst`` samples back to back with reliable keep-all QoS (flow control: a slow
+   reader slows the writer down, nothing is dropped); rate = input messages (2 per sample)
+   per second from the first send to the last fault-estimate output received, and the
+   outputs are counted (must equal the samples: loss-free).  Target ≥ 20 000 msg/s.
+
+Nothing is asserted; the figures go to docs/nodes.md with this command.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+RELAY = """
+from fdi_monitor import runtime
+runtime.init([])
+node = runtime.create_node("bench_relay")
+V = runtime.messages().geometry_msgs.Vector3Stamped
+pub = node.create_publisher(V, "/bench/pong", runtime.qos.RELIABLE_KEEP_ALL)
+node.create_subscription(V, "/bench/ping", lambda data: pub.publish(data), runtime.qos.RELIABLE_KEEP_ALL, raw=True)
+runtime.spin(node)
+runtime.shutdown()
+"""
+
+
+def _observer(plant: str, extra: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", f"{plant}_observer",
+                             "--ros-args", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+
+
+def _stop(p: subprocess.Popen) -> None:
+    p.send_signal(2)
+    try:
+        p.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+
+
+class Feeder:
+    """Builds the observer's input messages as CDR bytes for a plant preset."""
+
+    def __init__(self, plant: str, msgs):
+        from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
+
+        self.plant = plant
+        self.msgs = msgs
+        self.enc = encode_vector3_stamped
+        if plant == "satellite":
+            self.imu = msgs.sensor_msgs.Imu()
+            self.wr = msgs.geometry_msgs.WrenchStamped()
+        self.ts_ns = 1_000_000 if plant == "dfim" else 2_000_000
+
+    def pair(self, k: int) -> tuple[bytes, bytes]:
+        t = k * self.ts_ns
+        sec, ns = divmod(t, 1_000_000_000)
+        if self.plant == "dfim":
+            w = 10.0 + 0.1 * np.sin(k * 1e-3)
+            return (self.enc(sec, ns, "dfim", 45.0, 0.0, 0.0),
+                    self.enc(sec, ns, "dfim", w, 1.0, -12.0))
+        self.wr.header.stamp.sec, self.wr.header.stamp.nanosec = sec, ns
+        self.imu.header.stamp.sec, self.imu.header.stamp.nanosec = sec, ns
+        self.imu.angular_velocity.x = 0.01 * np.sin(k * 1e-3)
+        return self.wr.serialize(), self.imu.serialize()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--plant", choices=["dfim", "satellite"], default=None,
+                    help="observer preset (default: dfim if its monitor file exists, else satellite)")
+    ap.add_argument("--samples", type=int, default=3000, help="1 kHz samples for the latency phase")
+    ap.add_argument("--burst", type=int, default=20000, help="samples for the rate phase")
+    args = ap.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+    from fdi_monitor import runtime
+    from fdi_monitor.bag.cdr import header_stamp_ns
+    from fdi_monitor.nodes.observer_node import preset_parameters
+    from fdi_monitor.resources import share_dir
+
+    plant = args.plant or ("dfim" if (share_dir() / "config" / "dfim_monitor.yaml").is_file() else "satellite")
+    p = preset_parameters(plant)
+    print(f"plant preset: {plant} (topics {p['input_topic']} + {p['measurement_topic']}); "
+          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}", flush=True)
+
+    relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    obs = _observer(plant, ["-p", "diagnostics_period_s:=0.0", "-p", "stale_timeout_s:=30.0"])
+    runtime.init([])
+    msgs = runtime.messages()
+    node = runtime.create_node("bench_nodes")
+    q = runtime.qos.RELIABLE_KEEP_ALL
+    feeder = Feeder(plant, msgs)
+    V = msgs.geometry_msgs.Vector3Stamped
+    cls = {"geometry_msgs/msg/Vector3Stamped": V, "sensor_msgs/msg/Imu": msgs.sensor_msgs.Imu,
+           "geometry_msgs/msg/WrenchStamped": msgs.geometry_msgs.WrenchStamped}
+    pub_u = node.create_publisher(cls[p["input_type"]], p["input_topic"], q)
+    pub_y = node.create_publisher(cls[p["measurement_type"]], p["measurement_topic"], q)
+    pub_ping = node.create_publisher(V, "/bench/ping", q)
+    sent_y: dict[int, int] = {}
+    sent_ping: dict[int, int] = {}
+    lat_obs: list[float] = []
+    lat_raw: list[float] = []
+
+    def on_diag(data):
+        t = time.monotonic_ns()
+        st = header_stamp_ns(data)
+        t0 = sent_y.pop(st, None)
+        if t0 is not None:
+            lat_obs.append((t - t0) * 1e-6)
+
+    def on_pong(data):
+        t = time.monotonic_ns()
+        st = header_stamp_ns(data)
+        t0 = sent_ping.pop(st, None)
+        if t0 is not None:
+            lat_raw.append((t - t0) * 1e-6)
+
+    node.create_subscription(msgs.diagnostic_msgs.DiagnosticArray, "/diagnostics", on_diag, q, raw=True)
+    node.create_subscription(V, "/bench/pong", on_pong, q, raw=True)
+    ok = runtime.spin_until(lambda: pub_y.get_subscription_count() > 0 and pub_u.get_subscription_count() > 0
+                            and pub_ping.get_subscription_count() > 0, [node], timeout_sec=60)
+    if not ok:
+        print("error: observer or relay did not match within 60 s", file=sys.stderr)
+        return 1
+    runtime.spin_until(lambda: False, [node], timeout_sec=3.0)   # observer warm-up and matching
+
+    # ---- phase 1: latency at 1 kHz -------------------------------------------------------
+    period = 1_000_000  # ns
+    warm = 200
+    n = args.samples + warm
+    t_next = time.monotonic_ns()
+    for k in range(n):
+        while True:
+            now = time.monotonic_ns()
+            if now >= t_next:
+                break
+            runtime.spin_once(node, timeout_sec=(t_next - now) * 1e-9)
+        u, y = feeder.pair(k)
+        st = k * feeder.ts_ns
+        pub_u.publish(u)
+        sent_y[st] = time.monotonic_ns()
+        pub_y.publish(y)
+        sent_ping[st] = time.monotonic_ns()
+        pub_ping.publish(feeder.enc(st // 1_000_000_000, st % 1_000_000_000, "", 0.0, 0.0, 0.0))
+        t_next += period
+        if k == warm - 1:
+            runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
+            lat_obs.clear()
+            lat_raw.clear()
+    runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
+    _stop(obs)
+    lo, lr = np.array(lat_obs), np.array(lat_raw)
+    print(f"\nlatency at 1 kHz over {lo.size} samples (observer) / {lr.size} (raw hop):")
+    print(f"  sensor -> /diagnostics   p50 {np.percentile(lo, 50):.3f} ms  p99 {np.percentile(lo, 99):.3f} ms"
+          f"  max {lo.max():.3f} ms")
+    print(f"  raw DDS hop (relay)      p50 {np.percentile(lr, 50):.3f} ms  p99 {np.percentile(lr, 99):.3f} ms"
+          f"  max {lr.max():.3f} ms")
+    print(f"  ratio observer/raw       p50 {np.percentile(lo, 50) / np.percentile(lr, 50):.2f}x  "
+          f"p99 {np.percentile(lo, 99) / np.percentile(lr, 99):.2f}x   (targets: p50 <= 2x, p99 <= 2 ms)",
+          flush=True)
+
+    # ---- phase 2: loss-free input rate ------------------------------------------------------
+    obs = _observer(plant, ["-p", "stale_timeout_s:=30.0"])
+    outs = [0]
+    last_out = [0]
+
+    def on_fault(data):
+        outs[0] += 1
+        last_out[0] = time.monotonic_ns()
+
+    node.create_subscription(V, p["fault_topic"], on_fault, q, raw=True)
+    pub_y2, pub_u2 = pub_y, pub_u
+    runtime.spin_until(lambda: pub_y2.get_subscription_count() > 0 and pub_u2.get_subscription_count() > 0,
+                       [node], timeout_sec=60)
+    runtime.spin_until(lambda: False, [node], timeout_sec=3.0)
+    N = args.burst
+    pairs = [feeder.pair(10_000 + k) for k in range(N)]
+    t_start = [0]
+
+    def blast():
+        t_start[0] = time.monotonic_ns()
+        for u, y in pairs:
+            pub_u2.publish(u)
+            pub_y2.publish(y)
+
+    th = threading.Thread(target=blast)
+    th.start()
+    runtime.spin_until(lambda: outs[0] >= N, [node], timeout_sec=120.0)
+    th.join()
+    _stop(obs)
+    _stop(relay)
+    runtime.shutdown()
+    dt = (last_out[0] - t_start[0]) * 1e-9
+    print(f"\nloss-free input rate: {N} samples ({2 * N} input messages) -> {outs[0]} outputs in {dt:.2f} s")
+    print(f"  {2 * N / dt:,.0f} input msg/s = {N / dt:,.0f} samples/s   (target >= 20,000 msg/s); "
+          f"lost: {N - outs[0]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
