@@ -24,7 +24,6 @@ import argparse
 import os
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -41,12 +40,20 @@ runtime.shutdown()
 """
 
 
+_CHILDREN: list[subprocess.Popen] = []
+
+
 def _observer(plant: str, extra: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", f"{plant}_observer",
-                             "--ros-args", *extra], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    log = open(f"/tmp/bench_nodes_observer_{os.getpid()}_{len(_CHILDREN)}.log", "w")
+    p = subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", f"{plant}_observer",
+                          "--ros-args", *extra], stdout=log, stderr=subprocess.STDOUT)
+    _CHILDREN.append(p)
+    return p
 
 
 def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is not None:
+        return
     p.send_signal(2)
     try:
         p.wait(timeout=20)
@@ -102,6 +109,7 @@ def main() -> int:
           f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}", flush=True)
 
     relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    _CHILDREN.append(relay)
     obs = _observer(plant, ["-p", "diagnostics_period_s:=0.0", "-p", "stale_timeout_s:=30.0"])
     runtime.init([])
     msgs = runtime.messages()
@@ -119,8 +127,11 @@ def main() -> int:
     lat_obs: list[float] = []
     lat_raw: list[float] = []
 
+    last_diag = [None]
+
     def on_diag(data):
         t = time.monotonic_ns()
+        last_diag[0] = data
         st = header_stamp_ns(data)
         t0 = sent_y.pop(st, None)
         if t0 is not None:
@@ -178,7 +189,7 @@ def main() -> int:
           flush=True)
 
     # ---- phase 2: loss-free input rate ------------------------------------------------------
-    obs = _observer(plant, ["-p", "stale_timeout_s:=30.0"])
+    obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"])
     outs = [0]
     last_out = [0]
 
@@ -193,27 +204,38 @@ def main() -> int:
     runtime.spin_until(lambda: False, [node], timeout_sec=3.0)
     N = args.burst
     pairs = [feeder.pair(10_000 + k) for k in range(N)]
-    t_start = [0]
-
-    def blast():
-        t_start[0] = time.monotonic_ns()
-        for u, y in pairs:
+    t_start = [time.monotonic_ns()]
+    # one thread: send in chunks and read the outputs in between (a sender blocked in a
+    # flow-controlled write while holding the GIL could not read, and the observer, blocked
+    # on its own outputs to us, would stop reading its input: a deadlock of two processes)
+    for i in range(0, N, 100):
+        for u, y in pairs[i:i + 100]:
             pub_u2.publish(u)
             pub_y2.publish(y)
-
-    th = threading.Thread(target=blast)
-    th.start()
+        runtime.spin_once(node, timeout_sec=0.0)
     runtime.spin_until(lambda: outs[0] >= N, [node], timeout_sec=120.0)
-    th.join()
+    t_wait = time.monotonic_ns()
     _stop(obs)
     _stop(relay)
     runtime.shutdown()
     dt = (last_out[0] - t_start[0]) * 1e-9
-    print(f"\nloss-free input rate: {N} samples ({2 * N} input messages) -> {outs[0]} outputs in {dt:.2f} s")
+    if outs[0] < N and last_diag[0] is not None:
+        from fdi_monitor.nodes import diagnostics as dg
+        from fdi_monitor.replay import decode
+
+        st, recs = dg.from_msg(decode("diagnostic_msgs/msg/DiagnosticArray", last_diag[0]))
+        print("last observer status:", recs[0].message, dict(recs[0].values))
+    print(f"\nloss-free input rate: {N} samples ({2 * N} input messages) -> {outs[0]} outputs in {dt:.2f} s"
+          f" (waited {(t_wait - t_start[0]) * 1e-9:.1f} s)")
     print(f"  {2 * N / dt:,.0f} input msg/s = {N / dt:,.0f} samples/s   (target >= 20,000 msg/s); "
           f"lost: {N - outs[0]}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        code = main()
+    finally:
+        for child in _CHILDREN:  # never leave a node behind, whatever happened
+            _stop(child)
+    sys.exit(code)

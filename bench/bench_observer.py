@@ -86,7 +86,7 @@ def main(argv=None) -> int:
         ref.set_state(st0)
         ref_out = ref.run_batch(u[:nref], y[:nref])
         results[(validity, "reference")] = {"step_us_cpu": ref_us, "step_us_wall": w / nref * 1e6}
-        rows.append((validity, "reference", ref_us, w / nref * 1e6, 1 / ref_us, None, 1.0, 1.0, 0.0))
+        rows.append((validity, "reference", ref_us, ref_us, 1 / ref_us, None, 1.0, 1.0, 0.0))
         for backend in ("decoupled", "general"):
             obs = make(backend, validity)
             st = obs.get_state()
@@ -103,6 +103,15 @@ def main(argv=None) -> int:
 
             ws, cs = _timed(run_stream, args.repeat)
 
+            def run_stream_read():
+                obs.set_state(st)
+                step = obs.step
+                for k in range(nst):
+                    r = step(uu[k], yy[k])
+                    (r.x_hat, r.y_hat, r.f_hat, r.residual, r.fault_signal, r.validities)
+
+            wr, cr = _timed(run_stream_read, args.repeat)
+
             def run_batch():
                 obs.set_state(st)
                 obs.run_batch(u, y)
@@ -111,21 +120,22 @@ def main(argv=None) -> int:
             step_us = cs / nst * 1e6
             batch_msps = K / cb / 1e6
             results[(validity, backend)] = {"step_us_cpu": step_us, "step_us_wall": ws / nst * 1e6,
+                                            "step_read_all_us_cpu": cr / nst * 1e6,
                                             "batch_Msps_cpu": batch_msps, "batch_Msps_wall": K / wb / 1e6,
                                             "step_speedup_vs_reference": ref_us / step_us,
                                             "batch_speedup_vs_reference": batch_msps * ref_us,
                                             "max_abs_diff_vs_reference": err}
-            rows.append((validity, backend, step_us, ws / nst * 1e6, batch_msps, K / wb / 1e6,
+            rows.append((validity, backend, step_us, cr / nst * 1e6, batch_msps, K / wb / 1e6,
                          ref_us / step_us, batch_msps * ref_us, err))
 
     print(f"# PI multiobserver speed: N = 6 local models, p = 3 outputs, K = {K} samples "
           f"(load average {os.getloadavg()[0]:.1f}, {platform.processor() or platform.machine()})")
-    print("| validity | implementation | step µs/sample (cpu) | step µs (wall) | batch M samples/s (cpu) "
+    print("| validity | implementation | step µs/sample (cpu) | step + read all fields µs (cpu) | batch M samples/s (cpu) "
           "| batch M/s (wall) | step ×ref | batch ×ref | max |Δ| vs reference |")
     print("|---|---|---|---|---|---|---|---|---|")
     for v, b, s, sw, bm, bw, rs, rb, e in rows:
         if b == "reference":
-            print(f"| {v} | reference (eq. 32, numpy) | {s:.1f} | {sw:.1f} | {bm:.4f} | – | 1 | 1 | – |")
+            print(f"| {v} | reference (eq. 32, numpy) | {s:.1f} | {s:.1f} | {bm:.4f} | – | 1 | 1 | – |")
         else:
             print(f"| {v} | {b} | {s:.2f} | {sw:.2f} | {bm:.2f} | {bw:.2f} | {rs:.0f} | {rb:.0f} | {e:.1e} |")
     if args.json:

@@ -216,16 +216,16 @@ def make_plots(out: DfimIdentificationOutput, directory: str | Path, window: tup
     for j, c in enumerate(CHANNELS):
         fname, label = names[c]
         fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=False)
-        ax[0].plot(t, val.y[:, j], lw=0.6, label="real (measured)")
-        ax[0].plot(t, pred["free_run"][:, j], lw=0.6, label="multi-model, free run")
+        ax[0].plot(t, pred["free_run"][:, j], lw=0.6, color="C1", label="multi-model, free run")
+        ax[0].plot(t, val.y[:, j], lw=0.4, color="k", label="real (measured)")
         ax[0].set_ylabel(label)
         ax[0].legend(loc="upper right", fontsize=8)
         ax[0].set_title(f"{c}: validation data (seed {out.report['data']['validation_seed']}), "
                         f"NRMSE free run {out.report['nrmse']['free_run']['multimodel'][c]:.3g}, "
                         f"one-step {out.report['nrmse']['one_step']['multimodel'][c]:.3g}")
-        ax[1].plot(t[w], val.y[w, j], lw=0.8, label="real")
-        ax[1].plot(t[w], pred["one_step"][w, j], lw=0.8, ls="--", label="multi-model one-step")
-        ax[1].plot(t[w], pred["free_run"][w, j], lw=0.8, label="multi-model free run")
+        ax[1].plot(t[w], pred["free_run"][w, j], lw=0.9, color="C1", label="multi-model free run")
+        ax[1].plot(t[w], pred["one_step"][w, j], lw=0.8, ls="--", color="C2", label="multi-model one-step")
+        ax[1].plot(t[w], val.y[w, j], lw=0.6, color="k", label="real")
         ax[1].set_ylabel(label)
         ax[1].legend(loc="upper right", fontsize=8)
         ax[2].plot(t, val.y[:, j] - pred["free_run"][:, j], lw=0.5, label="error, free run")

@@ -16,7 +16,7 @@ from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalM
 
 __all__ = ["PUBLISHED_A", "PUBLISHED_B", "PUBLISHED_D", "PUBLISHED_KP", "PUBLISHED_KI",
            "published_models", "published_gains", "d1_input", "d1_faults", "simulate_plant",
-           "plant_validities", "deadbeat_gains", "study_designs", "published_plant_study", "format_study"]
+           "plant_validities", "deadbeat_gains", "study_designs", "published_plant_study", "format_study", "lmi_study"]
 
 # SPEC A.9 (rows: models 1..6; columns: Ω, i_rd, i_rq)
 PUBLISHED_A = np.array([[0.982, 0.970, 0.941],
@@ -304,3 +304,57 @@ def format_study(study: dict) -> str:
             cells = [", ".join(f"{v:.3g}" for v in r[c]["relative_rmse"]) if c in r else "–" for c in cols]
             lines.append(f"| {r['sigma']} | {r['faults']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def lmi_study(rtol: float = 1e-4) -> dict[str, Any]:
+    """SPEC D.1 LMI figures on the published models: necessary bound, per-channel bisection of
+    the largest α of LMI (17), the H2 design (w_v = 10), the feasibility design at α = 5·10⁻⁴
+    and the check of the published gains (36).  Plain data."""
+    from fdi_monitor.synthesis.pi_lmi import (check_gains, design_decay, design_h2, max_decay_rate,
+                                              necessary_alpha_bound)
+
+    model = published_models(validity=False)
+    bound, rho, j = necessary_alpha_bound(model)
+    ch_bounds = [(1 - max(lm.A[c, c] for lm in model.models) ** 2) / 2 for c in range(3)]
+    h2, h2c = design_h2(model, w_v=10.0)
+    dec, decc = design_decay(model, alpha=5e-4)
+    chk = check_gains(model, published_gains())
+    diag = lambda g: {"K_P_diag": [np.diag(k).tolist() for k in g.K_P], "K_I_diag": np.diag(g.K_I).tolist()}
+    return {
+        "necessary_alpha_bound": bound, "max_spectral_radius": rho, "argmax_model": j,
+        "channel_bounds": dict(zip(CHANNELS, ch_bounds)),
+        "channel_max_alpha": dict(zip(CHANNELS, max_decay_rate(model, rtol=rtol))),
+        "h2_wv10": {**diag(h2), "feasible": h2c.feasible, "status": h2c.status, "h2_bound": h2c.gamma,
+                    "certified_alpha": h2c.alpha, "max_vertex_eig": max(h2c.vertex_max_eig)},
+        "decay_alpha_5e-4": {**diag(dec), "feasible": decc.feasible, "status": decc.status,
+                             "max_vertex_eig": max(decc.vertex_max_eig)},
+        "published_check": {"feasible": chk.feasible, "alpha": chk.alpha,
+                            "channel_alpha": dict(zip(CHANNELS, chk.extra["channel_alpha"])),
+                            "spectral_radius_alpha_limit": dict(zip(CHANNELS, chk.extra["spectral_radius_alpha_limit"])),
+                            "slowest_vertex_eigenvalue": dict(zip(CHANNELS, chk.extra["slowest_vertex_eigenvalue"]))},
+    }
+
+
+def main(argv=None) -> int:
+    """``python -m dfim_fdi.published_plant [--json OUT.json] [--duration S]``: print the D.1 tables."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(description="SPEC D.1 study on the published six-model DFIM plant")
+    ap.add_argument("--json", default=None, help="write the full study as JSON here")
+    ap.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")
+    ap.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    args = ap.parse_args(argv)
+    lmi = lmi_study()
+    print(json.dumps(lmi, indent=1))
+    study = published_plant_study(duration=args.duration, seed=args.seed)
+    study["lmi"] = lmi
+    print(format_study(study))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(study, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -38,6 +38,7 @@ B11_MIN_DETECTABLE = (1.4, 0.70, 0.23)  # rpm, A, A
 B12_DELAY = (0.12, 0.87, 0.28)
 B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
 SKIP = 1.0                               # s ignored at the start of every record (warm start)
+BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # SPEC B.11's design
 
 
 def _json_default(o):
@@ -310,7 +311,13 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
         r["name"] = j["name"]
     log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs)} runs in {time.time() - t0:.1f} s")
 
-    models = {"b11": model_path}
+    # B.11's baseline model is the decoupled first-order WLS multi-model (A.11.5); the
+    # identification area ships it as dfim_multimodel_decoupled.yaml next to the default model
+    models = {}
+    dec = model_path.parent / "dfim_multimodel_decoupled.yaml"
+    models["decoupled1"] = dec if (model is None and dec.is_file()) else model_path
+    if models["decoupled1"] != model_path:
+        models["shipped"] = model_path
     if rich:
         models["arx%d" % (4 if quick else RICH_ORDER)] = rich_model(out, quick, log)
     observers_cfg = _observer_candidates(models)
@@ -368,12 +375,12 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
             if score < best[0]:
                 best = (score, oname, vname)
     if best[1] is None:  # nothing passed: fall back to the baseline, reported as such
-        best = (math.inf, "b11_membership", "b11_lowpass_1s")
+        best = (math.inf, *BASELINE)
     _, bo, bv = best
     log(f"  chosen: observer {bo}, evaluation {bv}")
     mdf = {}
-    for label, (oname, vname) in {"b11_baseline": ("b11_membership", "b11_lowpass_1s"), "chosen": (bo, bv)}.items():
-        if label == "chosen" and (oname, vname) == ("b11_membership", "b11_lowpass_1s"):
+    for label, (oname, vname) in {"b11_baseline": BASELINE, "chosen": (bo, bv)}.items():
+        if label == "chosen" and (oname, vname) == BASELINE:
             mdf[label] = mdf["b11_baseline"]
             continue
         t1 = time.time()
@@ -400,7 +407,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                               "target_delay_s": TARGET_DELAY}}
     # compact headline table
     head = {}
-    for label, (oname, vname) in {"b11_baseline": ("b11_membership", "b11_lowpass_1s"), "chosen": (bo, bv)}.items():
+    for label, (oname, vname) in {"b11_baseline": BASELINE, "chosen": (bo, bv)}.items():
         vv = table[oname]["variants"][vname]
         sc = vv["scenarios"]
         head[label] = {"observer": oname, "variant": vname,
@@ -640,7 +647,8 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
         written.append(name)
     # validities: membership vs adaptive on the all-faults run
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
-    for ax, oname in zip(axes, ("b11_membership", "b11_adaptive")):
+    oname_m = bo if bo.endswith("_membership") else bo.replace("_adaptive", "_membership")
+    for ax, oname in zip(axes, (oname_m, oname_m.replace("_membership", "_adaptive"))):
         v = runs["observed"][oname]["fault"][i_all]["validities"]
         if v.size:
             ax.plot(fault_runs[i_all]["t"], v, lw=0.6)
@@ -668,7 +676,7 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
     p1 = published_plant_part(out, quick)
     print(f"  {p1.get('status')}" + (f": {p1.get('reason')}" if p1.get("status") != "ok" else ""))
     print("part 2: nonlinear DFIM simulator, identified multi-model (SPEC B.10-B.12)")
-    res = dfim_study(out, quick=quick, processes=processes, model=model_path)
+    res = dfim_study(out, quick=quick, processes=processes, model=model)
     print("part 3: figures")
     figs = _figures(out, res)
     summary = {"elapsed_s": time.time() - t0, "quick": quick, "published_plant": p1.get("status"),

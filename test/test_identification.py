@@ -49,9 +49,10 @@ def _arx_data(order, K=5000, noise=0.2, seed=0, offset=0.3):
 
 @pytest.mark.parametrize("order", [1, 2, 3])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_order_test_recovers_true_order_under_noise(order, seed):
+@pytest.mark.parametrize("form", ["raw", "canonical"])
+def test_order_test_recovers_true_order_under_noise(order, seed, form):
     u, y, _, _ = _arx_data(order, noise=0.2, seed=seed)
-    est = estimate_order(u, y, m_max=4)
+    est = estimate_order(u, y, m_max=4, form=form)
     assert est.method == "rdi"
     assert est.order == order
     # the determinant ratio jumps at the true order

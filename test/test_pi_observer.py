@@ -309,3 +309,27 @@ def test_arguments_are_checked(plant):
         given.step([30.0], [1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="x_hat"):
         obs.set_state({"x_hat": [0.0], "f_hat": [0.0] * 3, "validities": [1 / 6] * 6})
+
+
+def test_identified_coupled_model_general_path_matches_reference():
+    """The identified DFIM multi-model (coupled 3×3 local A_i, config/dfim_multimodel.yaml)
+    runs on the general kernel; membership and adaptive validities equal the oracle."""
+    from fdi_monitor.resources import config_path
+
+    try:
+        model = DecoupledMultiModel.load(config_path("dfim_multimodel.yaml"))
+    except FileNotFoundError:
+        pytest.skip("config/dfim_multimodel.yaml not shipped yet")
+    gains = PIGains(K_P=[np.zeros((lm.n, 3)) for lm in model.models], K_I=0.1 * np.eye(3))
+    rng = np.random.default_rng(0)
+    K = 1000
+    # a slow random walk of f_r around 46.7 Hz (≈ 100 rpm); the plant blends uniformly
+    U = np.clip(46.7 + np.cumsum(0.01 * rng.standard_normal((K, 1)), axis=0), 43.0, 50.0)
+    V = np.full((K, model.n_models), 1.0 / model.n_models)
+    Y = model.simulate(U, V)[0] + rng.standard_normal((K, 3)) * [0.5, 0.05, 0.1]
+    for validity, ad in (("membership", None), ("adaptive", {"sigma": [30.0, 5.0, 3.0]})):
+        obs = PIMultiObserver(model, gains, validity=validity, adaptive=ad)
+        assert obs.backend == "general"
+        obs.reset(U[0], Y[0])
+        ref, _ = _reference_loop(obs, U, Y)
+        _assert_batches_close(obs.run_batch(U, Y), ref)

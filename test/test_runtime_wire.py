@@ -165,3 +165,34 @@ def test_rosbags_bytes_deserialise_to_same_values(dds_node, ros_type, values):
     payloads = [bytes(STORE.serialize_cdr(_to_rosbags(m, ros_type), ros_type)) for m in values]
     received = _roundtrip(dds_node, cls, topic, payloads, raw_in=False)
     assert received == values
+
+
+def test_raw_publish_keeps_encapsulation_options_and_zero_pads(dds_node):
+    """``publish(bytes)`` is rmw_cyclonedds' ``serdata_rmw_from_serialized_message``: the
+    bytes go out unchanged, zero-padded to a multiple of 4, the options field untouched
+    (docs/runtime.md "Encapsulation options").  A payload with the XTypes padding count
+    set, as Cyclone's own C writer produces, passes through byte for byte and decodes."""
+    String = dds_msgs.get_message_class("std_msgs/msg/String")
+    bare = bytes(STORE.serialize_cdr(STORE.types["std_msgs/msg/String"](data="ab"),
+                                     "std_msgs/msg/String"))
+    assert bare[:4] == b"\x00\x01\x00\x00" and len(bare) % 4 == 3   # 4 + 4 + "ab\0"
+    cyclone_c = bare[:3] + b"\x01" + bare[4:] + b"\0"                # pad count 1 in options
+    got = _roundtrip(dds_node, String, "wire/raw_options", [bare, cyclone_c], raw_in=True)
+    assert got == [bare + b"\0", cyclone_c]
+    decoded = _roundtrip(dds_node, String, "wire/raw_options_dec", [bare, cyclone_c],
+                         raw_in=False)
+    assert [m.data for m in decoded] == ["ab", "ab"]
+
+
+def test_published_messages_have_options_zero(dds_node):
+    """Messages are written as rmw_cyclonedds writes them: options ``00 00`` even when
+    padding was added (rmw's ``put_rtps_header`` + ``serdata_rmw::resize``)."""
+    String = dds_msgs.get_message_class("std_msgs/msg/String")
+    msgs = [String(data="x" * k) for k in range(4)]
+    got = _roundtrip(dds_node, String, "wire/options_zero", msgs, raw_in=True)
+    assert {len(b) % 4 for b in got} == {0}
+    assert {b[:4] for b in got} == {b"\x00\x01\x00\x00"}
+    # header 4 + length 4 + k chars + NUL, then zero padding: every pad length 0..3 occurs
+    pads = [len(b) - (8 + k + 1) for k, b in enumerate(got)]
+    assert sorted(pads) == [0, 1, 2, 3]
+    assert all(b[len(b) - p:] == b"\0" * p for b, p in zip(got, pads))

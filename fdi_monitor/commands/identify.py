@@ -30,6 +30,8 @@ def register(subparsers) -> None:
                    help="orders with --order-method fixed: one, or one per output")
     d.add_argument("--m-max", type=int, default=4, help="largest order tested (4)")
     d.add_argument("--kappa", type=float, default=10.0, help="RDI jump factor (10)")
+    d.add_argument("--rdi-form", choices=("raw", "canonical"), default="raw",
+                   help="determinant ratio as SPEC A.5 (raw) or scale-free (canonical correlations)")
     d.add_argument("--order-policy", choices=("per_cluster", "common"), default="per_cluster",
                    help="keep per-cluster orders or use the largest per output everywhere")
     d.add_argument("--coupling", choices=("none", "aic"), default="aic",
@@ -56,11 +58,17 @@ def _command_line(a) -> str:
     parts += ["--order-method", a.order_method]
     if a.fixed_order:
         parts += ["--fixed-order", *map(str, a.fixed_order)]
-    parts += ["--m-max", str(a.m_max), "--kappa", f"{a.kappa:g}", "--order-policy", a.order_policy,
+    parts += ["--m-max", str(a.m_max), "--kappa", f"{a.kappa:g}", "--rdi-form", a.rdi_form,
+              "--order-policy", a.order_policy,
               "--coupling", a.coupling, "--weighting", a.weighting, "--weight-radius", f"{a.weight_radius:g}",
               "--lam", f"{a.lam:g}",
               "--rho-max", f"{a.rho_max:g}"]
     return shlex.join(parts)
+
+
+def _fmt(v) -> str:
+    """NRMSE for printing; ``None`` marks a diverged free run."""
+    return "diverged" if v is None else f"{v:.4g}"
 
 
 def _run_dfim(a) -> int:
@@ -77,7 +85,8 @@ def _run_dfim(a) -> int:
     try:
         opts = IdentificationOptions(radius=a.radius, target_clusters=a.target_clusters,
                                      order_method=a.order_method, fixed_order=fixed, m_max=a.m_max,
-                                     kappa=a.kappa, order_policy=a.order_policy, coupling=a.coupling,
+                                     kappa=a.kappa, rdi_form=a.rdi_form, order_policy=a.order_policy,
+                                     coupling=a.coupling,
                                      weighting=a.weighting, weight_radius=a.weight_radius, lam=a.lam,
                                      rho_max=a.rho_max)
         cfg = DfimIdentificationConfig(duration=a.duration, seed=a.seed, validation_seed=a.validation_seed,
@@ -86,9 +95,14 @@ def _run_dfim(a) -> int:
         print(f"fdi-monitor identify dfim: {exc}", file=sys.stderr)
         return 2
     command = _command_line(a)
-    bar = tqdm(total=None, desc="identify dfim", unit=" step", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=8, desc="identify dfim", unit=" step", file=sys.stderr, dynamic_ncols=True)
 
     def progress(msg: str) -> None:
+        if msg.startswith("clustering:") and "N = " in msg:
+            # stages: 2 simulations, clustering, N order tests, N local fits, global, evaluation, plots
+            n = int(msg.rsplit("N = ", 1)[1].split()[0])
+            bar.total = 5 + 2 * n + (1 if a.plots else 0)
+            bar.refresh()
         bar.set_postfix_str(msg[:70])
         bar.update(1)
 
@@ -100,12 +114,17 @@ def _run_dfim(a) -> int:
         paths = make_plots(out, a.plots)
         out.report["plots"] = [str(p) for p in paths]
     bar.close()
-    header = (f"Decoupled multi-model of the DFIM V/Hz drive, identified from simulated data\n"
+    header = (f"Decoupled multi-model (local models with their own states, Orjuela et al.) of the DFIM\n"
+              f"V/Hz drive, identified from simulated data "
               f"(SPEC A.3-A.8, A.11.5; dfim_fdi.identify). Reproduce with:\n  {command}\n"
               f"Validation NRMSE (held-out seed {a.validation_seed}): one-step "
-              + ", ".join(f"{k} {v:.4g}" for k, v in out.report["nrmse"]["one_step"]["multimodel"].items())
+              + ", ".join(f"{k} {_fmt(v)}" for k, v in out.report["nrmse"]["one_step"]["multimodel"].items())
               + "; free run "
-              + ", ".join(f"{k} {v:.4g}" for k, v in out.report["nrmse"]["free_run"]["multimodel"].items())
+              + ", ".join(f"{k} {_fmt(v)}" for k, v in out.report["nrmse"]["free_run"]["multimodel"].items())
+              + f"\nLocal structures, per model for (speed, i_rd, i_rq): order+coupled outputs "
+              + "(outputs 0 speed, 1 i_rd, 2 i_rq; 1+12 = first order with lags of outputs 1 and 2):\n  "
+              + "; ".join(",".join(f"{s['order']}{'+' + ''.join(map(str, s['coupled'])) if s['coupled'] else ''}"
+                                   for s in row) for row in out.report["model"]["structures"])
               + f"\nOutput units: rpm, A, A; input f_r in Hz; sample time 1 ms; M = 0.2 I.")
     out.model.provenance["command"] = command
     out.model.save(a.out, header=header)
@@ -114,6 +133,6 @@ def _run_dfim(a) -> int:
     print(f"model: {a.out} ({out.model.n_models} local models, state dims {out.model.state_dims})")
     for kind in ("one_step", "free_run"):
         for which in ("multimodel", "global"):
-            print(f"  NRMSE {kind:8s} {which:10s} " + "  ".join(f"{k}={v:.4f}" for k, v in n[kind][which].items()))
+            print(f"  NRMSE {kind:8s} {which:10s} " + "  ".join(f"{k}={_fmt(v)}" for k, v in n[kind][which].items()))
     print(f"report: {a.report}" + (f"; plots: {a.plots}" if paths else ""))
     return 0

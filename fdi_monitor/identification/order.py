@@ -60,10 +60,19 @@ def _lagmat(x: np.ndarray, rows: np.ndarray, lags: range) -> np.ndarray:
 
 
 def determinant_ratios(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None,
-                       m_max: int = 4) -> tuple[np.ndarray, float]:
+                       m_max: int = 4, form: str = "raw") -> tuple[np.ndarray, float]:
     """``RDI(m)`` for m = 0..m_max (RDI(0) = 1), and the per-dimension log-determinant of the
     instrument covariance ``(1/K) Σ ζ ζᵀ`` for the largest instrument set (excitation
-    diagnostic: 0 for white input, very negative for slowly varying, collinear inputs)."""
+    diagnostic: 0 for white input, very negative for slowly varying, collinear inputs).
+
+    ``form="raw"`` is the ratio of SPEC A.5.  ``form="canonical"`` replaces ``|det Q_m|`` by
+    ``|det Q_m| / sqrt(det R_ζζ det R_φφ)`` on mean-removed columns (the product of the
+    canonical correlations between instruments and regressors, in [0, 1]): the ratio then no
+    longer grows merely because consecutive lags are collinear (fast sampling of slow
+    dynamics), only because an extra lag is linearly dependent.
+    """
+    if form not in ("raw", "canonical"):
+        raise ValueError(f"`form` = {form!r}: expected 'raw' or 'canonical'")
     u = np.asarray(u, dtype=float).reshape(-1)
     y = np.asarray(y, dtype=float).reshape(-1)
     r = _rows(len(y), rows, 2 * (m_max + 1))
@@ -76,11 +85,20 @@ def determinant_ratios(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = N
     ones = np.ones((r.size, 1))
     zeta = None
     for m in range(1, m_max + 2):
-        phi = np.hstack([_lagmat(yn, r, range(1, m + 1)), _lagmat(un, r, range(1, m + 1)), ones])
-        zeta = np.hstack([_lagmat(un, r, range(1, 2 * m + 1)), ones])
-        Q = zeta.T @ phi / r.size
-        sign, ld = np.linalg.slogdet(Q)
-        logdet[m] = ld if sign != 0 else -np.inf
+        phi = np.hstack([_lagmat(yn, r, range(1, m + 1)), _lagmat(un, r, range(1, m + 1))])
+        zeta = _lagmat(un, r, range(1, 2 * m + 1))
+        if form == "raw":
+            phi = np.hstack([phi, ones])
+            zeta = np.hstack([zeta, ones])
+            sign, ld = np.linalg.slogdet(zeta.T @ phi / r.size)
+            logdet[m] = ld if sign != 0 else -np.inf
+        else:
+            phi = phi - phi.mean(axis=0)
+            zeta = zeta - zeta.mean(axis=0)
+            sign, ld = np.linalg.slogdet(zeta.T @ phi / r.size)
+            _, lz = np.linalg.slogdet(zeta.T @ zeta / r.size)
+            _, lp = np.linalg.slogdet(phi.T @ phi / r.size)
+            logdet[m] = ld - 0.5 * (lz + lp) if sign != 0 else -np.inf
     rdi = np.ones(m_max + 1)
     for m in range(1, m_max + 1):
         rdi[m] = np.exp(np.clip(logdet[m] - logdet[m + 1], -700, 700))
@@ -110,7 +128,7 @@ def aic_orders(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, m_m
 
 def estimate_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, m_max: int = 4,
                    kappa: float = 10.0, method: str = "rdi", weights: np.ndarray | None = None,
-                   det_floor: float = -12.0) -> OrderEstimate:
+                   det_floor: float = -12.0, form: str = "raw") -> OrderEstimate:
     """Order of the ARX model of ``y`` driven by ``u`` on ``rows`` (SPEC A.5).
 
     Parameters
@@ -121,6 +139,7 @@ def estimate_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None,
         this (default −12), the delayed inputs are too collinear for the determinant ratios to
         mean anything (a held APRBS) and the AIC decides.
     weights : optional weights for the AIC fits (cluster memberships).
+    form : ``"raw"`` (SPEC A.5) or ``"canonical"`` (scale-free, see :func:`determinant_ratios`).
     """
     if method not in ("rdi", "aic"):
         raise ValueError(f"`method` = {method!r}: expected 'rdi' or 'aic'")
@@ -135,8 +154,8 @@ def estimate_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None,
         return OrderEstimate(aic_order, "aic", rdi, aic, "AIC requested")
     if multi_input:
         return OrderEstimate(aic_order, "aic", rdi, aic, "RDI is defined for one input; AIC used")
-    rdi, excitation = determinant_ratios(u.reshape(-1), y, rows, m_max)
-    info = {"instrument_logdet_per_dim": excitation}
+    rdi, excitation = determinant_ratios(u.reshape(-1), y, rows, m_max, form)
+    info = {"instrument_logdet_per_dim": excitation, "form": form}
     if not np.isfinite(excitation) or excitation < det_floor or not np.all(np.isfinite(rdi)):
         return OrderEstimate(aic_order, "aic", rdi, aic,
                              f"instruments (delayed inputs) nearly collinear: log|det R_zeta|/dim = "

@@ -41,6 +41,8 @@ class IdentificationOptions:
     order_method : ``"rdi"`` (RDI with AIC fallback), ``"aic"``, or ``"fixed"``.
     fixed_order : order(s) for ``"fixed"``: an int or one per output.
     m_max : largest order tested (4).  kappa : RDI jump factor (10).
+    rdi_form : ``"raw"`` (SPEC A.5 determinant ratio) or ``"canonical"`` (scale-free variant,
+        :func:`~fdi_monitor.identification.order.determinant_ratios`).
     order_policy : ``"per_cluster"`` (each cluster keeps its own orders: heterogeneous
         multi-model) or ``"common"`` (per output, the largest order found over clusters).
     coupling : ``"none"`` (decoupled outputs, diagonal structure as in the paper) or ``"aic"``
@@ -68,6 +70,7 @@ class IdentificationOptions:
     fixed_order: Any = None
     m_max: int = 4
     kappa: float = 10.0
+    rdi_form: str = "raw"
     order_policy: str = "per_cluster"
     coupling: str = "none"
     coupling_margin: float = 10.0
@@ -82,7 +85,8 @@ class IdentificationOptions:
 
     def __post_init__(self):
         choices = {"order_method": ("rdi", "aic", "fixed"), "order_policy": ("per_cluster", "common"),
-                   "coupling": ("none", "aic"), "weighting": ("membership", "validity", "hard")}
+                   "coupling": ("none", "aic"), "weighting": ("membership", "validity", "hard"),
+                   "rdi_form": ("raw", "canonical")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"IdentificationOptions.{name} = {getattr(self, name)!r}: expected one of {allowed}")
@@ -267,7 +271,8 @@ def _orders_for_cluster(u, y, rows, w, opts: IdentificationOptions) -> tuple[lis
     orders, tests = [], []
     for j in range(p):
         est: OrderEstimate = estimate_order(u if u.shape[1] > 1 else u[:, 0], y[:, j], rows, opts.m_max,
-                                            opts.kappa, opts.order_method, weights=None)
+                                            opts.kappa, opts.order_method, weights=None,
+                                            form=opts.rdi_form)
         orders.append(est.order)
         tests.append(est.to_dict())
     return orders, tests

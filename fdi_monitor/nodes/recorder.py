@@ -262,50 +262,18 @@ def _policy_name(policy: Any) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", text).lower()
 
 
-def _qos_from_dds(q: Any) -> QosProfile:
-    """QosProfile from a cyclonedds ``Qos`` seen in discovery (missing policies: DDS
-    defaults for a writer: reliable, volatile, keep_last 1)."""
-    from cyclonedds.core import Policy
-
-    def get(kind):
-        try:
-            return q[kind]
-        except (KeyError, TypeError, IndexError):
-            return None
-
-    rel = get(Policy.Reliability)
-    dur = get(Policy.Durability)
-    hist = get(Policy.History)
-    reliability = _policy_name(rel) if rel is not None else "reliable"
-    durability = _policy_name(dur) if dur is not None else "volatile"
-    if hist is None:
-        history, depth = "unknown", 0
-    else:
-        history = _policy_name(hist)
-        depth = int(getattr(hist, "depth", 0) or 0)
-    return QosProfile(history=history if history in ("keep_last", "keep_all") else "unknown",
-                      depth=depth,
-                      reliability=reliability if reliability in ("reliable", "best_effort")
-                      else "unknown",
-                      durability=durability if durability in ("volatile", "transient_local")
-                      else "unknown")
-
-
 def offered_qos(node: Any, topic: str) -> list[QosProfile]:
-    """QoS profiles offered by the publishers of ``topic`` (empty if none is known)."""
-    if hasattr(node, "get_publishers_info_by_topic"):          # rclpy
-        out = []
-        for info in node.get_publishers_info_by_topic(topic):
-            p = info.qos_profile
-            out.append(QosProfile(history=_policy_name(p.history), depth=int(p.depth),
-                                  reliability=_policy_name(p.reliability),
-                                  durability=_policy_name(p.durability)))
-        return out
-    ctx = getattr(node, "_context", None)                       # DDS backend
-    if ctx is None or not hasattr(ctx, "endpoints"):
-        return []
-    dds_name = "rt" + topic
-    return [_qos_from_dds(ep[2]) for ep in ctx.endpoints("pub") if ep[0] == dds_name]
+    """QoS profiles offered by the publishers of ``topic`` (empty if none is known).
+
+    ``node.get_publishers_info_by_topic`` is rclpy's graph query; the DDS backend's node
+    has the same method (``docs/runtime.md``), its profiles use lower-case strings."""
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        p = info.qos_profile
+        out.append(QosProfile(history=_policy_name(p.history), depth=int(p.depth),
+                              reliability=_policy_name(p.reliability),
+                              durability=_policy_name(p.durability)))
+    return out
 
 
 def subscription_qos(offered: Sequence[QosProfile], runtime_qos: Any) -> Any:

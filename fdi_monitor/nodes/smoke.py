@@ -168,12 +168,14 @@ def _run(factory, argv) -> int:
         print(f"error: {exc}", file=sys.stderr)
         runtime.shutdown()
         return 2
+    # shut down first: after a signal the runtime delivers what the reader still holds,
+    # and the listener's summary must count those samples too
+    runtime.shutdown()
     if isinstance(obj, Listener):
         code, line = obj.summary()
         print(line, flush=True)
     else:
         code = obj.exit_code
-    runtime.shutdown()
     return code
 
 

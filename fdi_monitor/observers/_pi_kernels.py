@@ -19,7 +19,7 @@ few arguments to unbox.
 dims (N), offsets (N+1), signal is-output flags (d), signal indices (d).
 
 ``fp``: dynamics (diag: a, b, c, D, e, kp (N×p each, b N×p×m), ki, m (p);  general: A, B, C, D,
-E, K_P padded to n_max, K_I, M), then σ (p), centres (N×d), z_min (d), z_max (d), and
+E, K_P padded to n_max, K_I, M), then 1/σ (p), centres (N×d), z_min (d), z_max (d), and
 [denominator floor, low-pass λ, Gaussian α].
 
 State ``st``: x̂ (n_total), f̂ (l), V̂(k−1) (N), guard counter, sample counter.
@@ -86,7 +86,7 @@ def _out_offsets(ip):
 # ----------------------------------------------------------------------------------------
 @numba.njit(cache=True)
 def _validity_params(fp, o, N, p, d):
-    sigma = fp[o:o + p]
+    isig = fp[o:o + p]
     o += p
     cent = fp[o:o + N * d].reshape((N, d))
     o += N * d
@@ -94,7 +94,7 @@ def _validity_params(fp, o, N, p, d):
     o += d
     zmax = fp[o:o + d]
     o += d
-    return sigma, cent, zmin, zmax, fp[o], fp[o + 1], fp[o + 2]
+    return isig, cent, zmin, zmax, fp[o], fp[o + 1], fp[o + 2]
 
 
 # ----------------------------------------------------------------------------------------
@@ -123,8 +123,8 @@ def params_diag(fp, ip):
     o += p
     mm = fp[o:o + p]
     o += p
-    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
-    return a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha
+    isig, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
+    return a, b, c, dd, e, kp, ki, mm, isig, cent, zmin, zmax, floor, lam, galpha
 
 
 @numba.njit(cache=True)
@@ -133,7 +133,7 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
     outputs into OUT[k]."""
     # unpacked here, once: the per-sample body must not create array references (each costs
     # atomic reference-count updates)
-    a, b, c, dd, e, kp, ki, mm, sigma, cent, zmin, zmax, floor, lam, galpha = params_diag(fp, ip)
+    a, b, c, dd, e, kp, ki, mm, isig, cent, zmin, zmax, floor, lam, galpha = params_diag(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -191,7 +191,7 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
                 sr = 0.0
                 for j in range(p):
                     yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
-                    t = (Y[k, j] - yl_ij) / sigma[j]
+                    t = (Y[k, j] - yl_ij) * isig[j]      # isig = 1/σ (packed)
                     sr += t * t
                 ws[o_rho + i] = sr
             den = 0.0
@@ -295,15 +295,15 @@ def params_general(fp, ip):
     o += l * p
     Mm = fp[o:o + p * l].reshape((p, l))
     o += p * l
-    sigma, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
-    return A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha
+    isig, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
+    return A, B, C, D, E, KP, KI, Mm, isig, cent, zmin, zmax, floor, lam, galpha
 
 
 @numba.njit(cache=True)
 def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     """Samples k = 0..K−1 of eq. (32) for general local models (blocks zero-padded to n_max)."""
     # unpacked here, once: the per-sample body must not create array references
-    A, B, C, D, E, KP, KI, Mm, sigma, cent, zmin, zmax, floor, lam, galpha = params_general(fp, ip)
+    A, B, C, D, E, KP, KI, Mm, isig, cent, zmin, zmax, floor, lam, galpha = params_general(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -370,7 +370,7 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
                 sr = 0.0
                 for j in range(p):
                     yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
-                    t = (Y[k, j] - yl_ij) / sigma[j]
+                    t = (Y[k, j] - yl_ij) * isig[j]      # isig = 1/σ (packed)
                     sr += t * t
                 ws[o_rho + i] = sr
             den = 0.0

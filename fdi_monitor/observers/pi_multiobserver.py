@@ -495,7 +495,7 @@ class PIMultiObserver:
                    pad([lm.D[:, None] for lm in model.models], nmax, 1)[:, :, 0],
                    pad([lm.E for lm in model.models], nmax, l),
                    pad(gains.K_P, nmax, p), gains.K_I, model.M]
-        sigma = ad.sigma if ad is not None else np.ones(p)
+        isig = 1.0 / ad.sigma if ad is not None else np.ones(p)      # kernels multiply by 1/σ
         lam = 1.0 - math.exp(-self.model.sample_time / ad.filter_tau) if (ad is not None and ad.filter_tau > 0) else 1.0
         floor = ad.denominator_floor if ad is not None else 0.0
         if val is not None:
@@ -504,7 +504,7 @@ class PIMultiObserver:
         else:
             vparts = []
             galpha = 0.0
-        fp = np.concatenate([np.ravel(a) for a in dyn] + [sigma] + [np.ravel(a) for a in vparts]
+        fp = np.concatenate([np.ravel(a) for a in dyn] + [isig] + [np.ravel(a) for a in vparts]
                             + [np.array([floor, lam, galpha])])
         return np.ascontiguousarray(fp, dtype=float), ip
 

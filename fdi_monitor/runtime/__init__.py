@@ -149,14 +149,19 @@ class _DdsBackend:
         if _context is not None:
             _context.request_shutdown()
 
-    def shutdown(self):
+    def shutdown(self, drain_timeout_sec):
         global _context
-        if self._executor is not None:
-            self._executor.shutdown()
+        try:
+            if self._executor is not None:
+                # after a requested shutdown (signal, request_shutdown) the readers may still
+                # hold samples that arrived before it: deliver them before destroying readers
+                requested = _context is not None and _context.shutdown_requested
+                self._executor.shutdown(drain_timeout_sec if requested else None)
+        finally:
             self._executor = None
-        if _context is not None:
-            _context.shutdown()
-        _context = None
+            if _context is not None:
+                _context.shutdown()
+            _context = None
 
     def messages(self):
         from fdi_monitor.runtime import dds_msgs
@@ -219,10 +224,24 @@ def request_shutdown() -> None:
         _backend.request_shutdown()
 
 
-def shutdown() -> None:
-    """Destroy every node and release the middleware (idempotent)."""
+#: Default bound on how long :func:`shutdown` delivers samples the readers still hold.
+SHUTDOWN_DRAIN_S = 2.0
+
+
+def shutdown(drain_timeout_sec: float = SHUTDOWN_DRAIN_S) -> None:
+    """Destroy every node and release the middleware (idempotent).
+
+    DDS backend: after a requested shutdown (SIGINT/SIGTERM or :func:`request_shutdown`),
+    the samples the subscriptions' readers already hold are first delivered to their
+    callbacks, for at most ``drain_timeout_sec`` seconds (0: none); nothing is waited for.
+    rclpy backend: no callbacks run (rclpy's behaviour).
+    """
+    if isinstance(drain_timeout_sec, bool) or not isinstance(drain_timeout_sec, (int, float)) \
+            or not drain_timeout_sec >= 0:
+        raise ValueError(f"shutdown: drain_timeout_sec={drain_timeout_sec!r}, expected "
+                         "seconds >= 0")
     if _backend is not None:
-        _backend.shutdown()
+        _backend.shutdown(float(drain_timeout_sec))
 
 
 def messages():

@@ -10,6 +10,7 @@ default executor.
 """
 from __future__ import annotations
 
+import enum
 import os
 import signal
 import sys
@@ -22,7 +23,8 @@ from fdi_monitor.runtime.rosargs import ParameterError
 from fdi_monitor.runtime.time import Clock, ClockType
 
 __all__ = ["Context", "Node", "Publisher", "Subscription", "Timer", "Parameter", "Executor",
-           "Logger", "RuntimeShutdown", "discovery_config_xml"]
+           "Logger", "RuntimeShutdown", "TopicEndpointInfo", "TopicEndpointTypeEnum",
+           "discovery_config_xml"]
 
 _LOG_LEVELS = {"debug": 10, "info": 20, "warn": 30, "warning": 30, "error": 40, "fatal": 50,
                "unset": 0}
@@ -286,7 +288,11 @@ class Context:
             return self._builtin_readers
 
     def endpoints(self, kind: str = "both") -> list:
-        """Alive DDS endpoints seen by discovery: ``[(dds topic, dds type, qos, key)]``."""
+        """Alive DDS endpoints seen by discovery: ``[(dds topic, dds type, qos, key)]``.
+
+        Internal (``key`` is the endpoint's DDS GUID as a ``uuid.UUID``); node code uses
+        :meth:`Node.get_publishers_info_by_topic` / :meth:`Node.get_subscriptions_info_by_topic`.
+        """
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
 
         pubs, subs = self.builtin_readers()
@@ -320,6 +326,18 @@ class Context:
                 self._graph_cond = ReadCondition(
                     self._graph_reader, SampleState.Any | ViewState.Any | InstanceState.Alive)
             return [s for s in self._graph_reader.read(N=100000, condition=self._graph_cond)]
+
+    def endpoint_nodes(self, kind: str) -> dict:
+        """``{16-byte endpoint GID: (node name, node namespace)}`` from ``ros_discovery_info``
+        (``kind`` ``"pub"``: writer GIDs, ``"sub"``: reader GIDs), as rmw_dds_common's graph
+        cache associates DDS endpoints with the nodes that announced them."""
+        out = {}
+        for info in self.graph_entities():
+            for node in info.node_entities_info_seq:
+                gids = node.writer_gid_seq if kind == "pub" else node.reader_gid_seq
+                for gid in gids:
+                    out[bytes(gid.data)] = (node.node_name, node.node_namespace)
+        return out
 
     def node_names_and_namespaces(self) -> list:
         """``[(name, namespace)]`` of every node announced on ``ros_discovery_info``."""
@@ -877,6 +895,45 @@ class Node:
     def count_subscribers(self, topic: str) -> int:
         return self._count("sub", topic)
 
+    def get_publishers_info_by_topic(self, topic_name: str, no_mangle: bool = False) -> list:
+        """Publishers of ``topic_name`` as :class:`TopicEndpointInfo` (rclpy's method).
+
+        Parameters
+        ----------
+        topic_name : str
+            ROS topic name, expanded and remapped as for ``create_publisher`` (rcl's
+            ``rcl_get_publishers_info_by_topic``).
+        no_mangle : bool
+            If True, ``topic_name`` is the DDS topic name as is (no ``rt`` prefix, no
+            expansion), as in rclpy.
+        """
+        return self._endpoints_info("pub", topic_name, no_mangle)
+
+    def get_subscriptions_info_by_topic(self, topic_name: str, no_mangle: bool = False) -> list:
+        """Subscriptions of ``topic_name`` as :class:`TopicEndpointInfo` (rclpy's method);
+        the arguments are those of :meth:`get_publishers_info_by_topic`."""
+        return self._endpoints_info("sub", topic_name, no_mangle)
+
+    def _endpoints_info(self, kind, topic_name, no_mangle):
+        if not isinstance(topic_name, str) or not topic_name:
+            raise ValueError(f"topic_name={topic_name!r}: expected a non-empty topic name")
+        self._check_alive()
+        dds_name = topic_name if no_mangle else "rt" + self.resolve_topic_name(topic_name)
+        owners = self._context.endpoint_nodes(kind)
+        endpoint_type = (TopicEndpointTypeEnum.PUBLISHER if kind == "pub"
+                         else TopicEndpointTypeEnum.SUBSCRIPTION)
+        out = []
+        for topic, type_name, dds_qos, key in self._context.endpoints(kind):
+            if topic != dds_name:
+                continue
+            gid = bytes(key.bytes)
+            name, namespace = owners.get(gid, (NODE_NAME_UNKNOWN, NODE_NAMESPACE_UNKNOWN))
+            out.append(TopicEndpointInfo(
+                name, namespace, (type_name if no_mangle else demangle_type(type_name) or type_name),
+                _type_hash_of(dds_qos), endpoint_type, list(gid), qos_profile_from_dds(dds_qos)))
+        out.sort(key=lambda i: i.endpoint_gid)
+        return out
+
     def _count(self, kind, topic):
         name = "rt" + self.resolve_topic_name(topic)
         return sum(1 for t, *_ in self._context.endpoints(kind) if t == name)
@@ -901,6 +958,115 @@ class Node:
 
     def __repr__(self):
         return f"<fdi_monitor DDS Node {self._fqn}>"
+
+
+class TopicEndpointTypeEnum(enum.IntEnum):
+    """rclpy.topic_endpoint_info.TopicEndpointTypeEnum (rmw_endpoint_type_t values)."""
+
+    INVALID = 0
+    PUBLISHER = 1
+    SUBSCRIPTION = 2
+
+
+#: rmw_dds_common's names for an endpoint no node has announced (a plain DDS entity).
+NODE_NAME_UNKNOWN = "_NODE_NAME_UNKNOWN_"
+NODE_NAMESPACE_UNKNOWN = "_NODE_NAMESPACE_UNKNOWN_"
+
+
+class TopicEndpointInfo:
+    """One publisher or subscription of a topic, shaped like rclpy's ``TopicEndpointInfo``.
+
+    Attributes
+    ----------
+    node_name, node_namespace : str
+        The node that announced the endpoint on ``ros_discovery_info``;
+        ``_NODE_NAME_UNKNOWN_`` / ``_NODE_NAMESPACE_UNKNOWN_`` for a DDS entity no node
+        announced (rmw_dds_common's convention).
+    topic_type : str
+        ROS type name (``geometry_msgs/msg/Vector3Stamped``); the DDS type name if it is
+        not a ROS type.
+    topic_type_hash : str
+        ``RIHS01_<hex>`` from the endpoint's USER_DATA, ``""`` if it carries none (rclpy
+        gives a ``TypeHash`` object; here the REP 2011 string form).
+    endpoint_type : TopicEndpointTypeEnum
+    endpoint_gid : list of int
+        The 16-byte DDS GUID (Jazzy's GID size), as rclpy gives it.
+    qos_profile : fdi_monitor.runtime.qos.QoSProfile
+        Reliability, durability, history + depth, deadline, lifespan and liveliness lease
+        the endpoint offers (writer) or requests (reader) in discovery; infinite durations
+        are ``None``.
+    """
+
+    __slots__ = ("node_name", "node_namespace", "topic_type", "topic_type_hash",
+                 "endpoint_type", "endpoint_gid", "qos_profile")
+
+    def __init__(self, node_name, node_namespace, topic_type, topic_type_hash, endpoint_type,
+                 endpoint_gid, qos_profile):
+        self.node_name = node_name
+        self.node_namespace = node_namespace
+        self.topic_type = topic_type
+        self.topic_type_hash = topic_type_hash
+        self.endpoint_type = endpoint_type
+        self.endpoint_gid = endpoint_gid
+        self.qos_profile = qos_profile
+
+    def __repr__(self):
+        return (f"TopicEndpointInfo(node_name={self.node_name!r}, node_namespace="
+                f"{self.node_namespace!r}, topic_type={self.topic_type!r}, endpoint_type="
+                f"{self.endpoint_type.name}, qos_profile={self.qos_profile!r})")
+
+
+_INFINITE_NS = 2**63 - 1
+
+
+def qos_profile_from_dds(q) -> "qos_mod.QoSProfile":
+    """:class:`~fdi_monitor.runtime.qos.QoSProfile` of a cyclonedds ``Qos`` seen in discovery.
+
+    The inverse of :func:`fdi_monitor.runtime.qos.to_dds_qos` for the policies the profile
+    models.  A policy absent from ``q`` takes the DDS default for a writer (reliable,
+    volatile, keep-last 1, infinite durations); Cyclone's builtin topics carry them all.
+    """
+    from cyclonedds.core import Policy
+
+    def get(policy_cls):
+        try:
+            return q[policy_cls]
+        except (KeyError, TypeError, IndexError):
+            return None
+
+    def seconds(policy, attr):
+        value = getattr(policy, attr, None) if policy is not None else None
+        return None if value is None or value >= _INFINITE_NS else value / 1e9
+
+    def kind(policy, default):
+        # cyclonedds policy classes are named e.g. "Reliability.BestEffort", "KeepAll"
+        return type(policy).__name__.split(".")[-1] if policy is not None else default
+
+    hist = get(Policy.History)
+    history = "keep_all" if kind(hist, "KeepLast") == "KeepAll" else "keep_last"
+    depth = 0 if history == "keep_all" else max(1, int(getattr(hist, "depth", 1) or 1))
+    return qos_mod.QoSProfile(
+        reliability="best_effort" if kind(get(Policy.Reliability), "Reliable") == "BestEffort"
+        else "reliable",
+        durability="transient_local" if kind(get(Policy.Durability), "Volatile") == "TransientLocal"
+        else "volatile",
+        history=history, depth=depth,
+        deadline=seconds(get(Policy.Deadline), "deadline"),
+        lifespan=seconds(get(Policy.Lifespan), "lifespan"),
+        liveliness_lease=seconds(get(Policy.Liveliness), "lease_duration"))
+
+
+def _type_hash_of(q) -> str:
+    from cyclonedds.core import Policy
+
+    try:
+        data = q[Policy.Userdata].data
+    except (KeyError, TypeError, IndexError, AttributeError):
+        return ""
+    for item in bytes(data or b"").decode("ascii", "replace").split(";"):
+        if item.startswith("typehash="):
+            return item[len("typehash="):]
+    return ""
 
 
 def _check_msg_type(msg_type, where):
@@ -1024,20 +1190,25 @@ class Executor:
                 return ran
 
     def _run_ready(self) -> bool:
+        """Run the callbacks of every subscription with data, then the due timers.
+
+        Every sample taken from a reader reaches its callback: a shutdown requested inside
+        a callback (or by a signal) ends the round only between two takes, never in the
+        middle of a batch, so nothing taken is dropped; what the readers still hold is
+        left to :meth:`drain`.
+        """
         ran = False
         for node in list(self._nodes):
             for sub in list(node._subscriptions):
-                if sub._reader is None:
-                    continue
-                while True:
+                while sub._reader is not None:
                     samples = sub.take_samples()
                     if not samples:
                         break
                     for sample in samples:
                         sub.callback(sample)
-                        ran = True
-                        if self._context.shutdown_requested:
-                            return ran
+                    ran = True
+                    if self._context.shutdown_requested:
+                        return ran
         now = time.monotonic_ns()
         for node in list(self._nodes):
             for timer in list(node._timers):
@@ -1048,6 +1219,32 @@ class Executor:
                     if self._context.shutdown_requested:
                         return ran
         return ran
+
+    def drain(self, timeout_sec: float = 2.0) -> int:
+        """Deliver what the subscriptions' readers already hold; returns how many samples.
+
+        Takes until every reader is empty or ``timeout_sec`` has passed (checked between
+        batches, so a batch already taken is always delivered in full).  Nothing is waited
+        for: samples still in flight or published later are not included.  Timers do not
+        run.  Used by :func:`fdi_monitor.runtime.shutdown` after a requested shutdown.
+        """
+        if not timeout_sec >= 0:
+            raise ValueError(f"drain: timeout_sec={timeout_sec!r}, expected seconds >= 0")
+        end = time.monotonic() + timeout_sec
+        delivered = 0
+        busy = True
+        while busy and time.monotonic() < end:
+            busy = False
+            for node in list(self._nodes):
+                for sub in list(node._subscriptions):
+                    if sub._reader is None:
+                        continue
+                    samples = sub.take_samples()
+                    for sample in samples:
+                        sub.callback(sample)
+                    delivered += len(samples)
+                    busy = busy or bool(samples)
+        return delivered
 
     def spin(self):
         """Run callbacks until shutdown is requested (signal, ``runtime.shutdown()``)."""
@@ -1066,7 +1263,13 @@ class Executor:
             self.spin_once(min(remaining, 0.05) if remaining is not None else 0.05)
         return True
 
-    def shutdown(self):
-        for node in list(self._nodes):
-            self.remove_node(node)
-        self._waitset = None
+    def shutdown(self, drain_timeout_sec: float | None = None):
+        """Detach every node; first :meth:`drain` the readers if ``drain_timeout_sec`` is
+        given (the nodes are detached even if a drained callback raises)."""
+        try:
+            if drain_timeout_sec is not None and not self._context._shutdown:
+                self.drain(drain_timeout_sec)
+        finally:
+            for node in list(self._nodes):
+                self.remove_node(node)
+            self._waitset = None

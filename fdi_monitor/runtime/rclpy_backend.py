@@ -150,7 +150,9 @@ class Backend:
         if rclpy.ok():
             rclpy.shutdown()
 
-    def shutdown(self):
+    def shutdown(self, drain_timeout_sec=None):
+        # rclpy's shutdown runs no callbacks; samples left in the readers are not delivered
+        # (drain_timeout_sec is the DDS backend's; accepted here so both have one signature)
         if self._executor is not None:
             self._executor.shutdown()
             self._executor = None

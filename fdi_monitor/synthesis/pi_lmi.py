@@ -252,6 +252,55 @@ class _DecayProblem:
         return ok, Ka, P, solver, status, eigs
 
 
+class _FixedGainDecay:
+    """With ``K_a`` fixed, LMI (17) is equivalent (Schur) to ``A_clᵀ P A_cl − (1−2α) P ≺ 0``,
+    linear in ``P`` and half the size: used to certify given gains and to re-certify a
+    synthesis whose solver returned an inaccurate ``P``."""
+
+    def __init__(self, sys: AugmentedSystem, K: np.ndarray, margin: float = MARGIN):
+        import cvxpy as cp
+
+        na = sys.na
+        self.sys, self.K = sys, K
+        self.alpha = cp.Parameter(nonneg=True, value=0.0)
+        self.P = cp.Variable((na, na), symmetric=True)
+        cons = [self.P >> np.eye(na)]
+        for Acl in closed_loop_vertices(sys, K):
+            cons.append(_sym(Acl.T @ self.P @ Acl - (1 - 2 * self.alpha) * self.P) << -margin * np.eye(na))
+        self.problem = cp.Problem(cp.Minimize(0), cons)
+
+    def solve(self, alpha: float, solvers: Sequence[str] = SOLVERS):
+        self.alpha.value = float(alpha)
+        solver, status = _solve(self.problem, solvers)
+        if self.P.value is None:
+            return False, self.K, None, solver, status, []
+        P = 0.5 * (self.P.value + self.P.value.T)
+        eigs = decay_certificate_eigs(self.sys, self.K, P, alpha)
+        return status in ("optimal", "optimal_inaccurate") and max(eigs) < 0.0, self.K, P, solver, status, eigs
+
+
+def _fixed_gain_h2(sys: AugmentedSystem, K: np.ndarray, w_v: float, alpha: float, margin: float,
+                   solvers: Sequence[str]):
+    """H2 analysis of fixed gains: minimise ``trace(B_wᵀ P B_w)`` subject to
+    ``A_clᵀ P A_cl − (1−2α) P + C_zᵀ C_z ≺ 0`` at every vertex (the Schur-reduced form of the
+    synthesis LMIs).  Returns (P, Z, solver, status) with ``Z = B_wᵀ P B_w + margin I``."""
+    import cvxpy as cp
+
+    na = sys.na
+    Bw = np.hstack([sys.Bd, -w_v * K])
+    P = cp.Variable((na, na), symmetric=True)
+    cons = [_sym(Acl.T @ P @ Acl - (1 - 2 * alpha) * P + sys.Cz.T @ sys.Cz) << -margin * np.eye(na)
+            for Acl in closed_loop_vertices(sys, K)]
+    prob = cp.Problem(cp.Minimize(cp.trace(Bw.T @ P @ Bw)), cons)
+    solver, status = _solve(prob, solvers)
+    if P.value is None:
+        return None, None, solver, status
+    Pv = 0.5 * (P.value + P.value.T)
+    Z = Bw.T @ Pv @ Bw
+    Z = 0.5 * (Z + Z.T) + 10 * margin * np.eye(Z.shape[0])
+    return Pv, Z, solver, status
+
+
 def _solve(problem, solvers: Sequence[str]) -> tuple[str, str]:
     """Solve with the first solver that returns an (inaccurate-)optimal status."""
     import cvxpy as cp
@@ -436,6 +485,11 @@ def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | st
         else:
             a = alphas[c]
             res = prob.solve(a, solvers)
+        if not res[0] and res[1] is not None and res[4] in ("optimal", "optimal_inaccurate"):
+            # inaccurate P: re-certify the returned gains with the fixed-gain LMI (linear in P)
+            res2 = _FixedGainDecay(sys, res[1]).solve(a, solvers)
+            if res2[0]:
+                res = res2
         if not res[0]:
             where = f" (channel {model.output_names[c]})" if use else ""
             raise SynthesisError(_bound_message(
@@ -528,13 +582,24 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         Zfull = info[0]["Z"]
     eigs = _h2_eigs(full, Ka, Pfull, Zfull, w_v, alpha)
     ok = all(i["status"] in ("optimal", "optimal_inaccurate") for i in info) and max(eigs) < 0.0
+    source = "synthesis"
+    if not ok and all(i["status"] in ("optimal", "optimal_inaccurate") for i in info):
+        # the solver's P is slightly outside the strict LMIs (inaccurate solve): re-certify the
+        # returned gains with the fixed-gain analysis LMI (linear in P, half the size)
+        P2, Z2, s2, st2 = _fixed_gain_h2(full, Ka, w_v, alpha, margin, solvers)
+        if P2 is not None:
+            eigs2 = _h2_eigs(full, Ka, P2, Z2, w_v, alpha)
+            if max(eigs2) < 0.0:
+                Pfull, Zfull, eigs, ok = P2, Z2, eigs2, True
+                source = f"fixed-gain H2 analysis ({s2}: {st2})"
     norms = h2_norms(full, Ka, w_v)
     extra = {"w_v": w_v, "alpha_imposed": alpha, "per_channel": use,
              "necessary_alpha_bound": necessary_alpha_bound(model)[0],
              "certified_alpha": certified_decay_rate(full, Ka, Pfull),
              "h2_bound": float(math.sqrt(max(np.trace(Zfull), 0.0))),
              "vertex_h2_norm": norms, "vertex_spectral_radius": _spectral_radii(full, Ka),
-             "runtime_s": time.perf_counter() - t0, "P": Pfull.tolist(), "Z": Zfull.tolist()}
+             "runtime_s": time.perf_counter() - t0, "P": Pfull.tolist(), "Z": Zfull.tolist(),
+             "certificate_source": source}
     if use:
         extra["channels"] = [{"name": model.output_names[c], "status": info[c]["status"],
                               "solver": info[c]["solver"], "trace_Z": info[c]["trace_Z"],
@@ -545,9 +610,9 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
                        vertex_max_eig=[float(e) for e in eigs], alpha=extra["certified_alpha"],
                        gamma=extra["h2_bound"], objective=float(np.trace(Zfull)), extra=extra)
     if not ok:
-        raise SynthesisError(_bound_message(model, f"H2 design not certified (status {cert.status}, "
-                                                   f"recomputed max eig {max(eigs):.3g})",
-                                            bounds if use else None))
+        what = (f"H2 design not certified (status {cert.status}, recomputed max eig {max(eigs):.3g}; "
+                f"the solver's answer violates the strict LMIs even after re-solving P for the returned gains)")
+        raise SynthesisError(_bound_message(model, what, bounds if use else None) if alpha > 0 else what)
     gains = PIGains(K_P=[np.asarray(k) for k in KP], K_I=np.asarray(KI), method="pi_h2",
                     certificate=cert.to_dict())
     return gains, cert
@@ -593,7 +658,7 @@ def check_gains(model: DecoupledMultiModel, gains: PIGains, alpha: float | None 
         rho = max(_spectral_radii(sys, K))
         limit = (1 - rho ** 2) / 2 if rho < 1 else 0.0
         limits.append(limit)
-        prob = _DecayProblem(sys, fixed_K=K)
+        prob = _FixedGainDecay(sys, K)
         if alpha is None:
             if rho >= 1:
                 results.append((False, K, None, "none", "unstable vertex", []))
