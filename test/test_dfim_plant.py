@@ -103,6 +103,11 @@ def test_same_seed_identical_and_step_equals_run():
     np.testing.assert_array_equal(np.array([s.t for s in samples]), a.t)
     sim.reset()
     assert sim.step().y.tolist() == a.y[0].tolist()
+    # advance() continues the stream: run(1.0) + advance(500) == run(1.5)
+    sim = DfimSimulator(seed=11, faults=faults)
+    head, tail = sim.run(1.0), sim.advance(500)
+    np.testing.assert_array_equal(np.vstack([head.y, tail.y]), a.y)
+    np.testing.assert_array_equal(np.concatenate([head.t, tail.t]), a.t)
 
 
 def test_sensor_faults_enter_measurement_and_controller():

@@ -69,7 +69,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_gap_samples": (50, "A gap of more missing samples re-initialises observer and evaluation from the next valid sample."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
-    "sync_queue": (10000, "Most messages of one stream kept waiting for their partner (same stamp) on the other stream."),
+    "sync_queue": (100000, "Most messages of one stream kept waiting for their partner (same stamp) while the other stream lags behind (a memory bound; the executor may deliver long runs of one topic)."),
     "input_qos_depth": (0, "Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N."),
     "output_qos_depth": (0, "Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N."),
 }

@@ -15,7 +15,8 @@ one float array ``fp`` and one integer array ``ip`` (layout below) so that a str
 few arguments to unbox.
 
 ``ip`` header: N, p, m, l, n_max, n_total, d (validity signals), mode (0 given, 1 membership,
-2 adaptive), form (0 exponential, 1 simple, 2 reinforced), compensate, filter, square M; then
+2 adaptive), form (0 exponential, 1 simple, 2 reinforced), compensate, filter, square M, work
+size; then
 dims (N), offsets (N+1), signal is-output flags (d), signal indices (d).
 
 ``fp``: dynamics (diag: a, b, c, D, e, kp (N×p each, b N×p×m), ki, m (p);  general: A, B, C, D,
@@ -23,6 +24,11 @@ E, K_P padded to n_max, K_I, M), then 1/σ (p), centres (N×d), z_min (d), z_max
 [denominator floor, low-pass λ, Gaussian α].
 
 State ``st``: x̂ (n_total), f̂ (l), V̂(k−1) (N), guard counter, sample counter.
+
+Streaming calls take one float array ``mem = [len(st), len(fp), len(ip), 0 | st | fp | ip]``
+(``ip`` bit-cast into float64 slots) and return a fresh buffer ``[output row | work]``:
+unboxing an array argument costs a MemInfo allocation per call, so fewer arguments is the
+largest saving for one-sample calls.
 """
 from __future__ import annotations
 
@@ -32,7 +38,7 @@ import numba
 import numpy as np
 from numba import float64, int64
 
-H_N, H_P, H_M, H_L, H_NMAX, H_NTOT, H_D, H_MODE, H_FORM, H_COMP, H_FILT, H_SQM = range(12)
+H_N, H_P, H_M, H_L, H_NMAX, H_NTOT, H_D, H_MODE, H_FORM, H_COMP, H_FILT, H_SQM, H_NWORK = range(13)
 HEADER = 16
 MODE = {"given": 0, "membership": 1, "adaptive": 2}
 FORM = {"exponential": 0, "simple": 1, "reinforced": 2}
@@ -466,22 +472,11 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
 # ----------------------------------------------------------------------------------------
 # streaming and batch entry points
 # ----------------------------------------------------------------------------------------
-# step(fp, ip, st, u, y, vg, buf) -> 0 or a size error code (1 u, 2 y, 3 validities);
-# buf = [output row | work].  batch(fp, ip, st, U, Y, VG, OUT, ws) -> 0; VG has K rows or 1.
-_STEP_SIG = int64(_f1, _i1, _f1, _f1, _f1, _f1, _f1)
+# step(mem, u, y[, vg]) -> buf = [output row | work], or an empty array when a size is wrong;
+# batch(fp, ip, st, U, Y, VG, OUT, ws) -> 0; VG has K rows or 1.
+_STEP_SIG = float64[::1](_f1, _f1, _f1)
+_STEP_V_SIG = float64[::1](_f1, _f1, _f1, _f1)
 _BATCH_SIG = int64(_f1, _i1, _f1, _f2, _f2, _f2, _f2, _f1)
-
-
-@numba.njit(cache=True, inline="always")
-def _check(ip, u, y, vg):
-    """Sizes are checked here (numba does not bounds-check)."""
-    if u.shape[0] != ip[H_M]:
-        return 1
-    if y.shape[0] != ip[H_P]:
-        return 2
-    if vg.shape[0] != ip[H_N]:
-        return 3
-    return 0
 
 
 @numba.njit(cache=True)
@@ -490,26 +485,69 @@ def out_width(ip):
     return o_v + ip[H_N]
 
 
-@numba.njit(_STEP_SIG, cache=True)
-def step_diag(fp, ip, st, u, y, vg, buf):
-    rc = _check(ip, u, y, vg)
-    if rc != 0:
-        return rc
-    w = out_width(ip)
-    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
-              vg.reshape((1, vg.shape[0])), buf[:w].reshape((1, w)), buf[w:])
-    return 0
+@numba.njit(cache=True, inline="always")
+def _unmem(mem):
+    ns = int(mem[0])
+    nf = int(mem[1])
+    ni = int(mem[2])
+    st = mem[4:4 + ns]
+    fp = mem[4 + ns:4 + ns + nf]
+    ip = mem[4 + ns + nf:4 + ns + nf + ni].view(np.int64)
+    return st, fp, ip
 
 
 @numba.njit(_STEP_SIG, cache=True)
-def step_general(fp, ip, st, u, y, vg, buf):
-    rc = _check(ip, u, y, vg)
-    if rc != 0:
-        return rc
+def step_diag(mem, u, y):
+    st, fp, ip = _unmem(mem)
+    N = ip[H_N]
+    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
+        return np.empty(0)
     w = out_width(ip)
-    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])),
-                 vg.reshape((1, vg.shape[0])), buf[:w].reshape((1, w)), buf[w:])
-    return 0
+    buf = np.empty(w + ip[H_NWORK])
+    vg = st[0:N].reshape((1, N))           # unused outside validity='given'
+    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg,
+              buf[:w].reshape((1, w)), buf[w:])
+    return buf
+
+
+@numba.njit(_STEP_V_SIG, cache=True)
+def step_diag_v(mem, u, y, vg):
+    st, fp, ip = _unmem(mem)
+    N = ip[H_N]
+    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
+        return np.empty(0)
+    w = out_width(ip)
+    buf = np.empty(w + ip[H_NWORK])
+    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg.reshape((1, N)),
+              buf[:w].reshape((1, w)), buf[w:])
+    return buf
+
+
+@numba.njit(_STEP_SIG, cache=True)
+def step_general(mem, u, y):
+    st, fp, ip = _unmem(mem)
+    N = ip[H_N]
+    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
+        return np.empty(0)
+    w = out_width(ip)
+    buf = np.empty(w + ip[H_NWORK])
+    vg = st[0:N].reshape((1, N))
+    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg,
+                 buf[:w].reshape((1, w)), buf[w:])
+    return buf
+
+
+@numba.njit(_STEP_V_SIG, cache=True)
+def step_general_v(mem, u, y, vg):
+    st, fp, ip = _unmem(mem)
+    N = ip[H_N]
+    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
+        return np.empty(0)
+    w = out_width(ip)
+    buf = np.empty(w + ip[H_NWORK])
+    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg.reshape((1, N)),
+                 buf[:w].reshape((1, w)), buf[w:])
+    return buf
 
 
 @numba.njit(_BATCH_SIG, cache=True)
