@@ -95,6 +95,7 @@ def main() -> int:
                     help="observer preset (default: dfim if its monitor file exists, else satellite)")
     ap.add_argument("--samples", type=int, default=3000, help="1 kHz samples for the latency phase")
     ap.add_argument("--burst", type=int, default=20000, help="samples for the rate phase")
+    ap.add_argument("--monitor", default=None, help="monitor file (default: the preset's shipped one)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
@@ -110,7 +111,8 @@ def main() -> int:
 
     relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     _CHILDREN.append(relay)
-    obs = _observer(plant, ["-p", "diagnostics_period_s:=0.0", "-p", "stale_timeout_s:=30.0"])
+    mon = ["-p", f"monitor_file:={os.path.abspath(args.monitor)}"] if args.monitor else []
+    obs = _observer(plant, ["-p", "diagnostics_period_s:=0.0", "-p", "stale_timeout_s:=30.0"] + mon)
     runtime.init([])
     msgs = runtime.messages()
     node = runtime.create_node("bench_nodes")
@@ -189,7 +191,7 @@ def main() -> int:
           flush=True)
 
     # ---- phase 2: loss-free input rate ------------------------------------------------------
-    obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"])
+    obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"] + mon)
     outs = [0]
     last_out = [0]
 

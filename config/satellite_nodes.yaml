@@ -94,6 +94,8 @@ satellite_observer:
     warn_hold_s: 1.0
     # Diagnostics publication period in stamp time (also published at once on any change).
     diagnostics_period_s: 0.1
+    # When input queues up (a backlog), up to this many samples go through the monitor's batch path at once (same numbers as step by step); 1 = always one by one.
+    max_batch: 256
     # Most messages of one stream kept waiting for their partner (same stamp) while the other stream lags behind (a memory bound; the executor may deliver long runs of one topic).
     sync_queue: 100000
     # Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N.

@@ -7,7 +7,6 @@ plain data (JSON-serialisable) for the seed-000 reproduction.
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np

@@ -39,6 +39,7 @@ B12_DELAY = (0.12, 0.87, 0.28)
 B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
 SKIP = 1.0                               # s ignored at the start of every record (warm start)
 BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # SPEC B.11's design
+FAULT_FILTER_TAU = 0.2   # s: causal low pass of M f̂ for the "filtered" fault-estimate NRMSE
 
 
 def _json_default(o):
@@ -361,8 +362,8 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
             per_run = []
             for r, o in zip(fault_runs, o_fault):
                 ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], ts)
-                tau_f = float(np.max(ev_cfg["tau"])) if ev_cfg.get("signal") == "lowpass" else 0.2
-                per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, ts, min(tau_f, 0.2))})
+                per_run.append({"name": r["name"], "seed": r["seed"],
+                                **_fault_metrics(ev, r, o, ts, FAULT_FILTER_TAU)})
             summ = _summarise(per_run)
             score = _score(summ, fa_total)
             table[oname]["variants"][vname] = {"evaluation": ev_cfg, "calibration": cal_info,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -195,7 +195,6 @@ def _collect(app: ObserverApp, outcomes, out, compression: str, name: str) -> Re
     rows: dict[str, list] = {k: [] for k in keys}
     t_acc, det, lev, thr = [], [], [], []
     diags: list[tuple[int, list[dg.StatusRecord]]] = []
-    events: list[tuple[int, int, str, Any]] = []   # (stamp, order, kind, payload) for the bag
     for i, oc in enumerate(outcomes):
         vals = app.outputs_of(oc)
         if vals is not None:
@@ -245,9 +244,7 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
             for k, arr in vals.items():
                 w.write(ch[k], oc.stamp_ns, _vec3(msgs, oc.stamp_ns, arr, frame))
         if oc.statuses is not None:
-            st = oc.stamp_ns
-            arr = dg.to_msg(oc.statuses, (st // 1_000_000_000, st % 1_000_000_000), msgs)
-            w.write(ch_diag, st, arr.serialize())
+            w.write(ch_diag, oc.stamp_ns, dg.to_cdr(oc.statuses, oc.stamp_ns))
     w.close()
     return Path(out)
 

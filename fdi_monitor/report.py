@@ -294,7 +294,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     fig.suptitle("Outputs and output estimates")
     fig.tight_layout()
     files.append(out_dir / "outputs.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
@@ -309,7 +309,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     fig.suptitle("Fault estimates vs true faults")
     fig.tight_layout()
     files.append(out_dir / "faults.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
@@ -325,7 +325,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     fig.suptitle("Residual evaluation vs thresholds")
     fig.tight_layout()
     files.append(out_dir / "residuals.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(9, 0.8 + 0.7 * l))
@@ -346,7 +346,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     ax.set_title("Flags (green OK, amber WARN, red ERROR; black bar: true fault active)")
     fig.tight_layout()
     files.append(out_dir / "flags.png")
-    fig.savefig(files[-1], dpi=110)
+    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
     return files
 

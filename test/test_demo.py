@@ -4,7 +4,6 @@ report; then replay determinism and the evaluate/report commands on the same bag
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

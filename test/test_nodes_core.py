@@ -126,6 +126,7 @@ def test_diagnostic_records_roundtrip_through_runtime_messages():
             dg.StatusRecord("obs: i_rd", "dfim", dg.OK, "OK", [])]
     arr = dg.to_msg(recs, (12, 500), msgs)
     stamp, back = dg.from_msg(arr)
+    assert dg.to_cdr(recs, 12_000_000_500) == arr.serialize()   # the fast encoder, byte for byte
     assert stamp == 12_000_000_500
     assert [(r.name, r.level, r.message, r.values) for r in back] == \
         [(r.name, r.level, r.message, r.values) for r in recs]
@@ -247,7 +248,7 @@ def test_core_reports_each_problem_as_warn_with_reason():
     assert o.step is None and all(s.level == dg.WARN and "duplicate" in s.message for s in o.statuses)
     # the WARN expires warn_hold_s (0.2 s) of stamp time after the last problem
     for k in range(201, 500):
-        last = core.offer(k * MS, u[k], y[k])
+        core.offer(k * MS, u[k], y[k])
     assert [s.level for s in core.last_statuses] == [dg.OK, dg.OK]
     # a long gap re-initialises and says so
     o = core.offer(900 * MS, u[900], y[900])

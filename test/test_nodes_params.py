@@ -32,7 +32,7 @@ def test_launch_file_starts_the_nodes_with_the_parameters_file(plant):
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
     assert 'executable=f"{PLANT}_observer"' in text and 'executable=f"{PLANT}_simulator"' in text
     assert 'executable="recorder"' in text and f'PLANT = "{plant}"' in text
-    assert f'"{{PLANT}}_nodes.yaml"' in text or "_nodes.yaml" in text
+    assert 'f"{PLANT}_nodes.yaml"' in text
     # the recorded topics are exactly the ones `fdi-monitor launch --record` records
     from fdi_monitor.commands.launch import plant_topics
 
@@ -101,3 +101,23 @@ def test_simulator_plants_publish_si_units():
     s = simulator.SatellitePlant(1, {"x": {"type": "step", "amplitude": 0.5, "start": 0.0}})
     b = s.next_block(5)
     assert b["faults"][:, 0].tolist() == [0.5] * 5 and b["u"].shape == (5, 3)
+
+
+def test_docs_table_lists_every_parameter():
+    text = (ROOT / "docs" / "nodes.md").read_text()
+    for mod in (simulator, observer_node):
+        for name in mod.PARAMETERS:
+            assert f"| `{name}` |" in text, name
+
+
+def test_node_exits_2_naming_a_bad_parameter():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "fdi_monitor.nodes.entry", "satellite_observer", "--ros-args",
+                        "-p", "stale_timeout_s:=0.0"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "stale_timeout_s" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "fdi_monitor.nodes.entry", "dfim_simulator", "--ros-args",
+                        "-p", "faults:='{rotor: {type: step, amplitude: 1.0}}'"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "rotor" in r.stderr

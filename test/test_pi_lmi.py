@@ -7,8 +7,7 @@ import pytest
 import scipy.linalg
 import yaml
 
-from dfim_fdi.published_plant import (d1_faults, d1_input, published_gains, published_models,
-                                      published_plant_study, simulate_plant)
+from dfim_fdi.published_plant import published_gains, published_models, published_plant_study
 from fdi_monitor.cli import main as cli_main
 from fdi_monitor.multimodel import DecoupledMultiModel, LocalModel
 from fdi_monitor.observers.pi_multiobserver import PIGains, PIMultiObserver
@@ -31,7 +30,7 @@ def h2(model):
 
 def _augmented(model):
     """Independent construction of A_a and the vertex C_{a,i} (SPEC B.3), not via pi_lmi."""
-    N, p = model.n_models, model.n_outputs
+    p = model.n_outputs
     n = sum(lm.n for lm in model.models)
     A = scipy.linalg.block_diag(*[lm.A for lm in model.models])
     E = np.vstack([lm.E for lm in model.models])

@@ -14,8 +14,7 @@ from dfim_fdi.published_plant import (d1_faults, d1_input, deadbeat_gains, plant
 from fdi_monitor import observers
 from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
 from fdi_monitor.observers import ObserverBatch, ObserverStep
-from fdi_monitor.observers.pi_multiobserver import (AdaptiveValidityOptions, PIGains, PIMultiObserver,
-                                                    is_decoupled, reference_step)
+from fdi_monitor.observers.pi_multiobserver import PIGains, PIMultiObserver, is_decoupled, reference_step
 
 TOL = dict(rtol=1e-12, atol=1e-12)
 FIELDS = ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities")
@@ -160,7 +159,7 @@ def test_state_save_restore_continues_identically(plant):
     saved = json.loads(json.dumps(first.get_state()))        # plain data survives JSON
     second = PIMultiObserver(plant["model"], published_gains(), **kw)
     second.set_state(saved)
-    rest = [second.step(U[k], Y[k]) for k in range(1700, 2000)] 
+    rest = [second.step(U[k], Y[k]) for k in range(1700, 2000)]
     tail = second.run_batch(U[2000:], Y[2000:])
     for name in FIELDS:
         got = np.concatenate([np.stack([getattr(s, name) for s in rest]), getattr(tail, name)])

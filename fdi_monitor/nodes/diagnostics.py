@@ -164,3 +164,15 @@ def stale_records(records: Iterable[StatusRecord], silent_for: float, timeout_s:
 
 
 __all__.append("stale_records")
+
+
+def to_cdr(records: Sequence[StatusRecord], stamp_ns: int, frame_id: str = "") -> bytes:
+    """CDR bytes of the ``DiagnosticArray`` of ``records`` (what :func:`to_msg` serialises to,
+    byte for byte, ~6× faster: the observer publishes and the replay writes these)."""
+    from fdi_monitor.nodes.fastcdr import encode_diagnostic_array
+
+    return encode_diagnostic_array(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000, frame_id,
+                                   [(r.level, r.name, r.message, r.hardware_id, r.values) for r in records])
+
+
+__all__.append("to_cdr")

@@ -28,12 +28,12 @@ gap > max_gap_samples   observer and evaluation re-initialised from this sample 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
 
-from fdi_monitor.nodes.diagnostics import ERROR, OK, WARN, StatusRecord, format_value
+from fdi_monitor.nodes.diagnostics import ERROR, WARN, StatusRecord, format_value
 
 __all__ = ["Verdict", "InputGuard", "Outcome", "ObserverCore", "PROBLEM_KINDS"]
 
@@ -250,9 +250,11 @@ class ObserverCore:
     def process_batch(self, t_ns: Sequence[int | None], U: np.ndarray, Y: np.ndarray,
                       problems: Sequence[tuple[str | None, str, Sequence[int]]] | None = None
                       ) -> list[Outcome]:
-        """All samples of a recording at once: guard verdicts first, then the monitor's
-        ``run_batch`` over each stretch between re-initialisations, then the same
-        bookkeeping as :meth:`offer`, sample by sample."""
+        """Many samples at once: guard verdicts first, then the monitor's ``run_batch`` over
+        each stretch between re-initialisations, then the same bookkeeping as :meth:`offer`,
+        sample by sample.  Continues from the current state, so a recording can be given
+        whole (replay) or in consecutive pieces (the live node's backlog micro-batches);
+        either way the numbers are those of the ``step`` loop (monitor contract)."""
         K = len(t_ns)
         U = np.asarray(U, float)
         Y = np.asarray(Y, float)
@@ -271,7 +273,10 @@ class ObserverCore:
             if not seg:
                 return
             idx = np.array(seg)
-            _reset_monitor(self.monitor, U[idx[0]], Y[idx[0]])
+            # a stretch starts with a re-initialisation (first valid sample, long gap) or
+            # continues the current state (incremental use by the live node's micro-batches)
+            if verdicts[seg[0]].reset:
+                _reset_monitor(self.monitor, U[idx[0]], Y[idx[0]])
             tt = np.array([verdicts[k].t_ns for k in seg], dtype=np.int64) * 1e-9
             batch = self.monitor.run_batch(tt, U[idx], Y[idx])
             for j, k in enumerate(seg):

@@ -33,7 +33,7 @@ import numpy as np
 
 from fdi_monitor.nodes import diagnostics as dg
 from fdi_monitor.nodes.fastcdr import FAST_TYPES, CdrDecodeError, decode as fast_decode, encode_vector3_stamped
-from fdi_monitor.nodes.io_mapping import StreamMapping, sec_to_stamp, stamp_ns, unit_factor
+from fdi_monitor.nodes.io_mapping import StreamMapping, stamp_ns, unit_factor
 from fdi_monitor.nodes.observer_core import ObserverCore, Outcome
 
 __all__ = ["PARAMETERS", "PRESETS", "ObserverConfig", "ObserverApp", "PairSync", "ObserverNode",
@@ -69,6 +69,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_gap_samples": (50, "A gap of more missing samples re-initialises observer and evaluation from the next valid sample."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
+    "max_batch": (256, "When input queues up (a backlog), up to this many samples go through the monitor's batch path at once (same numbers as step by step); 1 = always one by one."),
     "sync_queue": (100000, "Most messages of one stream kept waiting for their partner (same stamp) while the other stream lags behind (a memory bound; the executor may deliver long runs of one topic)."),
     "input_qos_depth": (0, "Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N."),
     "output_qos_depth": (0, "Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N."),
@@ -142,6 +143,8 @@ class ObserverConfig:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be ≥ 0")
         if not float(full["idle_exit_s"]) >= 0:
             raise ValueError(f"parameter `idle_exit_s` = {full['idle_exit_s']!r}: must be ≥ 0")
+        if int(full["max_batch"]) != full["max_batch"] or int(full["max_batch"]) < 1:
+            raise ValueError(f"parameter `max_batch` = {full['max_batch']!r}: must be an integer ≥ 1")
         for key in ("max_gap_samples", "sync_queue", "input_qos_depth", "output_qos_depth"):
             if int(full[key]) != full[key] or int(full[key]) < 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be an integer ≥ 0")
@@ -301,6 +304,32 @@ class ObserverApp:
                 return (t_ns, None, None, ex.problem, f"{where}: {ex.detail}", bad)
         return (t_ns, u.values, y.values, None, "", ())
 
+    BACKLOG = 8
+
+    def backlogged(self) -> bool:
+        """At least :attr:`BACKLOG` messages of one topic wait for their partner: the
+        executor is draining a queue (it takes one topic's queued messages, then the
+        other's), so the samples paired so far can wait for a batch.  A lag of a sample or
+        two (normal operation) is not a backlog: those samples go one by one, with no wait."""
+        return not self.single and (len(self.sync._pending[0]) >= self.BACKLOG
+                                    or len(self.sync._pending[1]) >= self.BACKLOG)
+
+    def process(self, samples: list[tuple]) -> list[Outcome]:
+        """Samples → outcomes: one by one through ``step`` for a single sample, else through
+        the monitor's batch path (``ObserverCore.process_batch``, the same numbers)."""
+        if len(samples) == 1:
+            t_ns, u, y, problem, detail, bad = samples[0]
+            return [self.core.offer(t_ns, u, y, problem, detail, bad)]
+        K = len(samples)
+        U = np.zeros((K, len(self.u_map)))
+        Y = np.zeros((K, len(self.y_map)))
+        for k, smp in enumerate(samples):
+            if smp[1] is not None:
+                U[k] = smp[1]
+                Y[k] = smp[2]
+        return self.core.process_batch([smp[0] for smp in samples], U, Y,
+                                       [(smp[3], smp[4], smp[5]) for smp in samples])
+
     def handle(self, stream: int, msg: Any, type_name: str | None = None) -> list[Outcome]:
         """Live path: every sample goes through ``ObserverCore.offer`` (monitor ``step``)."""
         out = []
@@ -349,6 +378,9 @@ class ObserverNode:
             params[key] = node.declare_parameter(key, defaults[key], description=desc).value
         self.config = ObserverConfig.from_params(params)
         self.app = ObserverApp(self.config, monitor=monitor, node_name=name)
+        self._buf: list[tuple] = []
+        self._max_batch = int(self.config.max_batch)
+        self.batches = [0, 0, 0]   # flushes, samples, largest flush
         self._warm_up()
         cfg = self.config
         qos = runtime.qos
@@ -400,11 +432,28 @@ class ObserverNode:
             msg = fast_decode(type_name, data)
         except CdrDecodeError as exc:
             self.stale.note(None)
+            self._flush()   # keep the order of events
             self._emit(self.app.malformed(stream, type_name, exc))
             return
         self.stale.note(stamp_ns(msg.header.stamp))
         self._stale_published = False
-        for outcome in self.app.handle(stream, msg, type_name):
+        samples = self.app.samples_from(stream, msg, type_name)
+        if not samples:
+            return
+        self._buf.extend(samples)
+        # with a backlog (partners already waiting) keep collecting, then one batch
+        if self.app.backlogged() and len(self._buf) < self._max_batch:
+            return
+        self._flush()
+
+    def _flush(self) -> None:
+        if not self._buf:
+            return
+        buf, self._buf = self._buf, []
+        self.batches[0] += 1
+        self.batches[1] += len(buf)
+        self.batches[2] = max(self.batches[2], len(buf))
+        for outcome in self.app.process(buf):
             self._emit(outcome)
 
     def _on_msg(self, stream: int, msg: Any) -> None:
@@ -415,24 +464,22 @@ class ObserverNode:
         self.stale.note(stamp)
         self._stale_published = False
         type_name = getattr(msg, "__ros_type__", None) or _ros_type_name(msg)
+        self._flush()
         for outcome in self.app.handle(stream, msg, type_name):
             self._emit(outcome)
 
     def _emit(self, outcome: Outcome) -> None:
         v = outcome.verdict
-        if v.kind is not None and v.kind not in ("gap",):
+        if v.kind is not None:
             self._log_problem(v.kind, v.detail)
-        elif v.kind == "gap":
-            self._log_problem("gap", v.detail)
+        # /diagnostics first: it is the latency-critical output (fault flags)
+        if outcome.statuses is not None:
+            self.diag_pub.publish(dg.to_cdr(outcome.statuses, outcome.stamp_ns))
         vals = self.app.outputs_of(outcome)
         if vals is not None:
             frame = self.config.plant
             for key, arr in vals.items():
                 self.pub[key].publish(_vec3(self.msgs, outcome.stamp_ns, arr, frame))
-        if outcome.statuses is not None:
-            st = outcome.stamp_ns
-            self.diag_pub.publish(dg.to_msg(outcome.statuses, (st // 1_000_000_000, st % 1_000_000_000),
-                                            self.msgs))
 
     def _log_problem(self, kind: str, detail: str) -> None:
         # Log the first occurrences of each kind and then every 1000th, so that a flood of bad
@@ -455,9 +502,16 @@ class ObserverNode:
             for t in graph.get(topic, []):
                 if _norm(t) != want and (topic, t) not in self._wrong_types:
                     self._wrong_types.add((topic, t))
+                    self._flush()
                     self._emit(self.app.core.offer(
                         None, None, None, "wrong_type",
                         f"a publisher of {t} on {topic} (expected {want}): its messages cannot be received"))
+
+    def summary(self) -> str:
+        c = self.app.core.guard.counts
+        n, k, big = self.batches
+        return (f"{c['received']} samples received, {c['accepted']} accepted, {c['rejected']} rejected; "
+                f"{n} flushes (mean {k / max(n, 1):.2f} samples, largest {big})")
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until reliable subscribers acknowledged every output (before exiting)."""
@@ -467,6 +521,7 @@ class ObserverNode:
                 wait(timeout_s)
 
     def _check_stale(self) -> None:
+        self._flush()   # never leave paired samples waiting for a batch that does not come
         idle = float(self.config.idle_exit_s)
         if idle > 0 and self.stale.ever_received and self.stale.silent_for() > idle:
             self.log.info(f"no input for {self.stale.silent_for():.1f} s (idle_exit_s {idle:g}): "
@@ -485,8 +540,7 @@ class ObserverNode:
         if not self._stale_published:
             self.log.warn(recs[0].message)
             self._stale_published = True
-        self.diag_pub.publish(dg.to_msg(recs, sec_to_stamp(self.stale.stale_stamp_ns() * 1e-9),
-                                        self.msgs))
+        self.diag_pub.publish(dg.to_cdr(recs, self.stale.stale_stamp_ns()))
 
 
 def _ros_type_name(msg: Any) -> str | None:
@@ -505,7 +559,9 @@ def main(argv: Sequence[str] | None = None, preset: str = "dfim") -> int:
     try:
         node = ObserverNode(preset)
         runtime.spin(node.node)
+        node._flush()
         node.flush(5.0)
+        node.log.info(node.summary())
     except KeyboardInterrupt:
         pass
     except (runtime.RosArgsError, runtime.ParameterError, ValueError, FileNotFoundError) as exc:

@@ -23,7 +23,6 @@ speed sensor, as SPEC B.10/B.11; N·m for the satellite actuators).
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any, Sequence
@@ -269,7 +268,7 @@ class SimulatorNode:
         deadline = time.monotonic() + float(self.p["wait_timeout_s"])
 
         def missing():
-            return [pub.topic for pub, n in want.items() if pub.get_subscription_count() < n]
+            return [getattr(pub, "topic_name", "?") for pub, n in want.items() if pub.get_subscription_count() < n]
         while missing() and time.monotonic() < deadline and not should_stop():
             time.sleep(0.02)
         if missing():

@@ -8,7 +8,7 @@ Two per-sample routines implement eq. (32) with the validity sources of SPEC B.6
 
 The streaming kernels (``step_*``) and the batch kernels (``batch_*``) call the *same* routine,
 so a step loop and a batch give the same arithmetic.  Nothing is allocated and no array view is
-created per sample (views cost reference-count updates): inputs are read as ``U[k, j]``, the
+created per sample (views cost reference-count updates): inputs are read as ``U[k * m + j]``, the
 outputs of sample k are written to one row ``OUT[k] = [x̂ | ŷ | f̂ | R | fault signal | V]``, and
 temporaries live in a work array at fixed offsets.  Parameters are packed by the observer into
 one float array ``fp`` and one integer array ``ip`` (layout below) so that a streaming call has
@@ -90,56 +90,43 @@ def _out_offsets(ip):
 # ----------------------------------------------------------------------------------------
 # validity parameters
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True)
-def _validity_params(fp, o, N, p, d):
-    isig = fp[o:o + p]
-    o += p
-    cent = fp[o:o + N * d].reshape((N, d))
-    o += N * d
-    zmin = fp[o:o + d]
-    o += d
-    zmax = fp[o:o + d]
-    o += d
-    return isig, cent, zmin, zmax, fp[o], fp[o + 1], fp[o + 2]
-
-
 # ----------------------------------------------------------------------------------------
 # decoupled (diagonal) models
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def params_diag(fp, ip):
+    """Offsets in ``fp`` of a, b, c, D, e, kp (N×p; b N×p×m), ki, m (p), 1/σ, centres, z_min,
+    z_max, and the scalars floor, λ, Gaussian α."""
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
     d = ip[H_D]
-    o = 0
-    a = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    b = fp[o:o + N * p * m].reshape((N, p, m))
-    o += N * p * m
-    c = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    dd = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    e = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    kp = fp[o:o + N * p].reshape((N, p))
-    o += N * p
-    ki = fp[o:o + p]
-    o += p
-    mm = fp[o:o + p]
-    o += p
-    isig, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
-    return a, b, c, dd, e, kp, ki, mm, isig, cent, zmin, zmax, floor, lam, galpha
+    o_a = 0
+    o_b = o_a + N * p
+    o_c = o_b + N * p * m
+    o_dd = o_c + N * p
+    o_e = o_dd + N * p
+    o_kp = o_e + N * p
+    o_ki = o_kp + N * p
+    o_mm = o_ki + p
+    o_isig = o_mm + p
+    o_cent = o_isig + p
+    o_zmin = o_cent + N * d
+    o_zmax = o_zmin + d
+    o_sc = o_zmax + d
+    return (o_a, o_b, o_c, o_dd, o_e, o_kp, o_ki, o_mm, o_isig, o_cent, o_zmin, o_zmax,
+            fp[o_sc], fp[o_sc + 1], fp[o_sc + 2])
 
 
 @numba.njit(cache=True)
 def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
+    # U, Y, VG, OUT are flat (row-major) with rows of m, p, N, W values; VG has K rows or one
     """Samples k = 0..K−1 of eq. (32) for channel-decoupled models; VG has K rows or one;
     outputs into OUT[k]."""
-    # unpacked here, once: the per-sample body must not create array references (each costs
-    # atomic reference-count updates)
-    a, b, c, dd, e, kp, ki, mm, isig, cent, zmin, zmax, floor, lam, galpha = params_diag(fp, ip)
+    # parameters are read as fp[offset + index]: no array views (each costs reference-count
+    # updates, which dominate a one-sample call)
+    (o_a, o_b, o_c, o_dd, o_e, o_kp, o_ki, o_mm, o_isig, o_cent, o_zmin, o_zmax,
+     floor, lam, galpha) = params_diag(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -153,20 +140,22 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
     filt = ip[H_FILT] == 1
     gbase = HEADER + 2 * N + 1
     o_prev = ntot + p
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
+    W = out_width(ip)
+    K = Y.shape[0] // p
+    nv = VG.shape[0] // N
+    for k in range(K):
         kv = k if nv > 1 else 0
         kk = k
         for i in range(N):
             for j in range(p):
-                ws[i * p + j] = c[i, j] * st[i * p + j]
+                ws[i * p + j] = fp[o_c + i * p + j] * st[i * p + j]
         for j in range(p):
-            ws[o_mf + j] = mm[j] * st[ntot + j]
+            ws[o_mf + j] = fp[o_mm + j] * st[ntot + j]
         # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
         # arrays cost reference-count updates per sample) ----
         if mode == 0:
             for i in range(N):
-                OUT[kk, o_v + i] = VG[kv, i]
+                OUT[kk * W + o_v + i] = VG[kv * N + i]
         elif mode == 1:
             # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
             best = -np.inf
@@ -174,30 +163,30 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
                 sg = 0.0
                 for j in range(d):
                     idx = ip[gbase + d + j]
-                    raw = Y[k, idx] if ip[gbase + j] == 1 else U[k, idx]
-                    z = (raw - zmin[j]) / (zmax[j] - zmin[j])
-                    diff = z - cent[i, j]
+                    raw = Y[k * p + idx] if ip[gbase + j] == 1 else U[k * m + idx]
+                    z = (raw - fp[o_zmin + j]) / (fp[o_zmax + j] - fp[o_zmin + j])
+                    diff = z - fp[o_cent + i * d + j]
                     sg += diff * diff
                 v = -galpha * sg
-                OUT[kk, o_v + i] = v
+                OUT[kk * W + o_v + i] = v
                 if v > best:
                     best = v
             tot = 0.0
             for i in range(N):
-                v = math.exp(OUT[kk, o_v + i] - best)
-                OUT[kk, o_v + i] = v
+                v = math.exp(OUT[kk * W + o_v + i] - best)
+                OUT[kk * W + o_v + i] = v
                 tot += v
             for i in range(N):
-                OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
+                OUT[kk * W + o_v + i] = OUT[kk * W + o_v + i] / tot
         elif N == 1:
-            OUT[kk, o_v] = 1.0
+            OUT[kk * W + o_v] = 1.0
         else:
             # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
             for i in range(N):
                 sr = 0.0
                 for j in range(p):
                     yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
-                    t = (Y[k, j] - yl_ij) * isig[j]      # isig = 1/σ (packed)
+                    t = (Y[k * p + j] - yl_ij) * fp[o_isig + j]      # isig = 1/σ (packed)
                     sr += t * t
                 ws[o_rho + i] = sr
             den = 0.0
@@ -236,80 +225,80 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
             if held or not den >= floor or den == 0.0:
                 # safeguard 2: hold the previous V̂ and count it
                 for i in range(N):
-                    OUT[kk, o_v + i] = st[o_prev + i]
+                    OUT[kk * W + o_v + i] = st[o_prev + i]
                 st[o_prev + N] += 1.0
             else:
                 for i in range(N):
                     raw = ws[o_num + i] / den
                     vp = st[o_prev + i]
-                    OUT[kk, o_v + i] = vp + lam * (raw - vp) if filt else raw
+                    OUT[kk * W + o_v + i] = vp + lam * (raw - vp) if filt else raw
         for j in range(p):
             yh = 0.0
             rs = 0.0
             mfj = ws[o_mf + j]
             for i in range(N):
-                v = OUT[kk, o_v + i]
+                v = OUT[kk * W + o_v + i]
                 yh += v * (ws[i * p + j] + mfj)
                 rs += v * ws[i * p + j]
-            OUT[kk, o_y + j] = yh
-            ws[o_in + j] = Y[k, j] - yh
-            OUT[kk, o_r + j] = Y[k, j] - rs
-            OUT[kk, o_s + j] = mfj
-            OUT[kk, o_f + j] = st[ntot + j]
+            OUT[kk * W + o_y + j] = yh
+            ws[o_in + j] = Y[k * p + j] - yh
+            OUT[kk * W + o_r + j] = Y[k * p + j] - rs
+            OUT[kk * W + o_s + j] = mfj
+            OUT[kk * W + o_f + j] = st[ntot + j]
         for q in range(ntot):
-            OUT[kk, q] = st[q]
+            OUT[kk * W + q] = st[q]
         for i in range(N):
             for j in range(p):
                 q = i * p + j
-                s = dd[i, j] + a[i, j] * st[q]
+                s = fp[o_dd + i * p + j] + fp[o_a + i * p + j] * st[q]
                 for r in range(m):
-                    s += b[i, j, r] * U[k, r]
-                s += e[i, j] * st[ntot + j] + kp[i, j] * ws[o_in + j]
+                    s += fp[o_b + (i * p + j) * m + r] * U[k * m + r]
+                s += fp[o_e + i * p + j] * st[ntot + j] + fp[o_kp + i * p + j] * ws[o_in + j]
                 st[q] = s
         for j in range(p):
-            st[ntot + j] = st[ntot + j] + ki[j] * ws[o_in + j]
+            st[ntot + j] = st[ntot + j] + fp[o_ki + j] * ws[o_in + j]
         for i in range(N):
-            st[ntot + p + i] = OUT[kk, o_v + i]
+            st[ntot + p + i] = OUT[kk * W + o_v + i]
         st[ntot + p + N + 1] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
 # general (padded-block) models
 # ----------------------------------------------------------------------------------------
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def params_general(fp, ip):
+    """Offsets in ``fp`` of A, B, C, D, E, K_P (zero-padded to n_max), K_I, M, 1/σ, centres,
+    z_min, z_max, and the scalars floor, λ, Gaussian α."""
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
     l = ip[H_L]
     nm = ip[H_NMAX]
     d = ip[H_D]
-    o = 0
-    A = fp[o:o + N * nm * nm].reshape((N, nm, nm))
-    o += N * nm * nm
-    B = fp[o:o + N * nm * m].reshape((N, nm, m))
-    o += N * nm * m
-    C = fp[o:o + N * p * nm].reshape((N, p, nm))
-    o += N * p * nm
-    D = fp[o:o + N * nm].reshape((N, nm))
-    o += N * nm
-    E = fp[o:o + N * nm * l].reshape((N, nm, l))
-    o += N * nm * l
-    KP = fp[o:o + N * nm * p].reshape((N, nm, p))
-    o += N * nm * p
-    KI = fp[o:o + l * p].reshape((l, p))
-    o += l * p
-    Mm = fp[o:o + p * l].reshape((p, l))
-    o += p * l
-    isig, cent, zmin, zmax, floor, lam, galpha = _validity_params(fp, o, N, p, d)
-    return A, B, C, D, E, KP, KI, Mm, isig, cent, zmin, zmax, floor, lam, galpha
+    o_A = 0
+    o_B = o_A + N * nm * nm
+    o_C = o_B + N * nm * m
+    o_D = o_C + N * p * nm
+    o_E = o_D + N * nm
+    o_KP = o_E + N * nm * l
+    o_KI = o_KP + N * nm * p
+    o_Mm = o_KI + l * p
+    o_isig = o_Mm + p * l
+    o_cent = o_isig + p
+    o_zmin = o_cent + N * d
+    o_zmax = o_zmin + d
+    o_sc = o_zmax + d
+    return (o_A, o_B, o_C, o_D, o_E, o_KP, o_KI, o_Mm, o_isig, o_cent, o_zmin, o_zmax,
+            fp[o_sc], fp[o_sc + 1], fp[o_sc + 2])
 
 
 @numba.njit(cache=True)
 def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
+    # flat arrays as in _run_diag; parameter blocks zero-padded to n_max = nm
     """Samples k = 0..K−1 of eq. (32) for general local models (blocks zero-padded to n_max)."""
     # unpacked here, once: the per-sample body must not create array references
-    A, B, C, D, E, KP, KI, Mm, isig, cent, zmin, zmax, floor, lam, galpha = params_general(fp, ip)
+    (o_A, o_B, o_C, o_D, o_E, o_KP, o_KI, o_Mm, o_isig, o_cent, o_zmin, o_zmax,
+     floor, lam, galpha) = params_general(fp, ip)
     N = ip[H_N]
     p = ip[H_P]
     m = ip[H_M]
@@ -324,8 +313,11 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     filt = ip[H_FILT] == 1
     gbase = HEADER + 2 * N + 1
     o_prev = ntot + l
-    nv = VG.shape[0]
-    for k in range(U.shape[0]):
+    W = out_width(ip)
+    nm = ip[H_NMAX]
+    K = Y.shape[0] // p
+    nv = VG.shape[0] // N
+    for k in range(K):
         kv = k if nv > 1 else 0
         kk = k
         for i in range(N):
@@ -334,18 +326,18 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             for j in range(p):
                 s = 0.0
                 for r in range(ni):
-                    s += C[i, j, r] * st[oi + r]
+                    s += fp[o_C + (i * p + j) * nm + r] * st[oi + r]
                 ws[i * p + j] = s
         for j in range(p):
             s = 0.0
             for r in range(l):
-                s += Mm[j, r] * st[ntot + r]
+                s += fp[o_Mm + j * l + r] * st[ntot + r]
             ws[o_mf + j] = s
         # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
         # arrays cost reference-count updates per sample) ----
         if mode == 0:
             for i in range(N):
-                OUT[kk, o_v + i] = VG[kv, i]
+                OUT[kk * W + o_v + i] = VG[kv * N + i]
         elif mode == 1:
             # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
             best = -np.inf
@@ -353,30 +345,30 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
                 sg = 0.0
                 for j in range(d):
                     idx = ip[gbase + d + j]
-                    raw = Y[k, idx] if ip[gbase + j] == 1 else U[k, idx]
-                    z = (raw - zmin[j]) / (zmax[j] - zmin[j])
-                    diff = z - cent[i, j]
+                    raw = Y[k * p + idx] if ip[gbase + j] == 1 else U[k * m + idx]
+                    z = (raw - fp[o_zmin + j]) / (fp[o_zmax + j] - fp[o_zmin + j])
+                    diff = z - fp[o_cent + i * d + j]
                     sg += diff * diff
                 v = -galpha * sg
-                OUT[kk, o_v + i] = v
+                OUT[kk * W + o_v + i] = v
                 if v > best:
                     best = v
             tot = 0.0
             for i in range(N):
-                v = math.exp(OUT[kk, o_v + i] - best)
-                OUT[kk, o_v + i] = v
+                v = math.exp(OUT[kk * W + o_v + i] - best)
+                OUT[kk * W + o_v + i] = v
                 tot += v
             for i in range(N):
-                OUT[kk, o_v + i] = OUT[kk, o_v + i] / tot
+                OUT[kk * W + o_v + i] = OUT[kk * W + o_v + i] / tot
         elif N == 1:
-            OUT[kk, o_v] = 1.0
+            OUT[kk * W + o_v] = 1.0
         else:
             # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
             for i in range(N):
                 sr = 0.0
                 for j in range(p):
                     yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
-                    t = (Y[k, j] - yl_ij) * isig[j]      # isig = 1/σ (packed)
+                    t = (Y[k * p + j] - yl_ij) * fp[o_isig + j]      # isig = 1/σ (packed)
                     sr += t * t
                 ws[o_rho + i] = sr
             den = 0.0
@@ -415,67 +407,67 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             if held or not den >= floor or den == 0.0:
                 # safeguard 2: hold the previous V̂ and count it
                 for i in range(N):
-                    OUT[kk, o_v + i] = st[o_prev + i]
+                    OUT[kk * W + o_v + i] = st[o_prev + i]
                 st[o_prev + N] += 1.0
             else:
                 for i in range(N):
                     raw = ws[o_num + i] / den
                     vp = st[o_prev + i]
-                    OUT[kk, o_v + i] = vp + lam * (raw - vp) if filt else raw
+                    OUT[kk * W + o_v + i] = vp + lam * (raw - vp) if filt else raw
         for j in range(p):
             yh = 0.0
             rs = 0.0
             mfj = ws[o_mf + j]
             for i in range(N):
-                v = OUT[kk, o_v + i]
+                v = OUT[kk * W + o_v + i]
                 yh += v * (ws[i * p + j] + mfj)
                 rs += v * ws[i * p + j]
-            OUT[kk, o_y + j] = yh
-            ws[o_in + j] = Y[k, j] - yh
-            OUT[kk, o_r + j] = Y[k, j] - rs
+            OUT[kk * W + o_y + j] = yh
+            ws[o_in + j] = Y[k * p + j] - yh
+            OUT[kk * W + o_r + j] = Y[k * p + j] - rs
         if ip[H_SQM] == 1:
             for j in range(p):
-                OUT[kk, o_s + j] = ws[o_mf + j]
+                OUT[kk * W + o_s + j] = ws[o_mf + j]
         else:
             for r in range(l):
-                OUT[kk, o_s + r] = st[ntot + r]
+                OUT[kk * W + o_s + r] = st[ntot + r]
         for r in range(ntot):
-            OUT[kk, r] = st[r]
+            OUT[kk * W + r] = st[r]
         for r in range(l):
-            OUT[kk, o_f + r] = st[ntot + r]
+            OUT[kk * W + o_f + r] = st[ntot + r]
         for i in range(N):
             oi = ip[HEADER + N + i]
             ni = ip[HEADER + i]
             for r in range(ni):
-                s = D[i, r]
+                s = fp[o_D + i * nm + r]
                 for q in range(ni):
-                    s += A[i, r, q] * st[oi + q]
+                    s += fp[o_A + (i * nm + r) * nm + q] * st[oi + q]
                 for q in range(m):
-                    s += B[i, r, q] * U[k, q]
+                    s += fp[o_B + (i * nm + r) * m + q] * U[k * m + q]
                 for q in range(l):
-                    s += E[i, r, q] * st[ntot + q]
+                    s += fp[o_E + (i * nm + r) * l + q] * st[ntot + q]
                 for j in range(p):
-                    s += KP[i, r, j] * ws[o_in + j]
+                    s += fp[o_KP + (i * nm + r) * p + j] * ws[o_in + j]
                 ws[o_xn + r] = s
             for r in range(ni):
                 st[oi + r] = ws[o_xn + r]
         for r in range(l):
             s = st[ntot + r]
             for j in range(p):
-                s += KI[r, j] * ws[o_in + j]
+                s += fp[o_KI + r * p + j] * ws[o_in + j]
             st[ntot + r] = s
         for i in range(N):
-            st[ntot + l + i] = OUT[kk, o_v + i]
+            st[ntot + l + i] = OUT[kk * W + o_v + i]
         st[ntot + l + N + 1] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
 # streaming and batch entry points
 # ----------------------------------------------------------------------------------------
-# step(mem, u, y[, vg]) -> buf = [output row | work], or an empty array when a size is wrong;
+# step(mem, u, y[, vg], buf) -> 0, or 1 when a size is wrong; buf = [output row | work];
 # batch(fp, ip, st, U, Y, VG, OUT, ws) -> 0; VG has K rows or 1.
-_STEP_SIG = float64[::1](_f1, _f1, _f1)
-_STEP_V_SIG = float64[::1](_f1, _f1, _f1, _f1)
+_STEP_SIG = int64(_f1, _f1, _f1, _f1)
+_STEP_V_SIG = int64(_f1, _f1, _f1, _f1, _f1)
 _BATCH_SIG = int64(_f1, _i1, _f1, _f2, _f2, _f2, _f2, _f1)
 
 
@@ -497,68 +489,68 @@ def _unmem(mem):
 
 
 @numba.njit(_STEP_SIG, cache=True)
-def step_diag(mem, u, y):
+def step_diag(mem, u, y, buf):
     st, fp, ip = _unmem(mem)
     N = ip[H_N]
     if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
-        return np.empty(0)
+        return 1
     w = out_width(ip)
-    buf = np.empty(w + ip[H_NWORK])
-    vg = st[0:N].reshape((1, N))           # unused outside validity='given'
-    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg,
-              buf[:w].reshape((1, w)), buf[w:])
-    return buf
+    if buf.shape[0] != w + ip[H_NWORK]:
+        return 1
+    # one row; st[0:N] stands in for V (unused outside validity='given')
+    _run_diag(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
-def step_diag_v(mem, u, y, vg):
+def step_diag_v(mem, u, y, vg, buf):
     st, fp, ip = _unmem(mem)
     N = ip[H_N]
     if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return np.empty(0)
+        return 1
     w = out_width(ip)
-    buf = np.empty(w + ip[H_NWORK])
-    _run_diag(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg.reshape((1, N)),
-              buf[:w].reshape((1, w)), buf[w:])
-    return buf
+    if buf.shape[0] != w + ip[H_NWORK]:
+        return 1
+    _run_diag(fp, ip, st, u, y, vg, buf[:w], buf[w:])
+    return 0
 
 
 @numba.njit(_STEP_SIG, cache=True)
-def step_general(mem, u, y):
+def step_general(mem, u, y, buf):
     st, fp, ip = _unmem(mem)
     N = ip[H_N]
     if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
-        return np.empty(0)
+        return 1
     w = out_width(ip)
-    buf = np.empty(w + ip[H_NWORK])
-    vg = st[0:N].reshape((1, N))
-    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg,
-                 buf[:w].reshape((1, w)), buf[w:])
-    return buf
+    if buf.shape[0] != w + ip[H_NWORK]:
+        return 1
+    _run_general(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
-def step_general_v(mem, u, y, vg):
+def step_general_v(mem, u, y, vg, buf):
     st, fp, ip = _unmem(mem)
     N = ip[H_N]
     if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return np.empty(0)
+        return 1
     w = out_width(ip)
-    buf = np.empty(w + ip[H_NWORK])
-    _run_general(fp, ip, st, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), vg.reshape((1, N)),
-                 buf[:w].reshape((1, w)), buf[w:])
-    return buf
+    if buf.shape[0] != w + ip[H_NWORK]:
+        return 1
+    _run_general(fp, ip, st, u, y, vg, buf[:w], buf[w:])
+    return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
 def batch_diag(fp, ip, st, U, Y, VG, OUT, ws):
-    _run_diag(fp, ip, st, U, Y, VG, OUT, ws)
+    _run_diag(fp, ip, st, U.reshape(U.size), Y.reshape(Y.size), VG.reshape(VG.size), OUT.reshape(OUT.size), ws)
     return 0
 
 
 @numba.njit(_BATCH_SIG, cache=True)
 def batch_general(fp, ip, st, U, Y, VG, OUT, ws):
-    _run_general(fp, ip, st, U, Y, VG, OUT, ws)
+    _run_general(fp, ip, st, U.reshape(U.size), Y.reshape(Y.size), VG.reshape(VG.size), OUT.reshape(OUT.size),
+                 ws)
     return 0
 
 

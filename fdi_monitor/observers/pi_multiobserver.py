@@ -438,19 +438,25 @@ class PIMultiObserver:
             self._v0 = v0
         else:
             self._v0 = None
-        self._fp, self._ip = self._pack()
-        if backend == "decoupled":
-            self._kstep, self._kbatch = _k.step_diag, _k.batch_diag
-        else:
-            self._kstep, self._kbatch = _k.step_general, _k.batch_general
         self._nwork = _k.work_size(N, p, max(self._dims))
         self._width = _k.out_size(self._n, p, l, self._ls, N)
-        self._buflen = self._width + self._nwork          # streaming buffer: output row + work
         self._sl = self._slices()
+        self._buflen = self._width + self._nwork          # streaming buffer: output row + work
         self._given = validity == "given"
         self._ref = backend == "reference"
         self._vg_dummy = np.full(N, 1.0 / N)
-        self._st = np.zeros(self._n + l + N + 2)
+        fp, ip = self._pack()
+        ip[_k.H_NWORK] = self._nwork
+        # one array for the streaming kernels: [len st, len fp, len ip, 0 | st | fp | ip bits]
+        ns = self._n + l + N + 2
+        self._mem = np.concatenate([[ns, fp.size, ip.size, 0.0], np.zeros(ns), fp, ip.view(np.float64)])
+        self._st = self._mem[4:4 + ns]                       # views: state, parameters, header
+        self._fp = self._mem[4 + ns:4 + ns + fp.size]
+        self._ip = self._mem[4 + ns + fp.size:].view(np.int64)
+        if backend == "decoupled":
+            self._kstep, self._kstep_v, self._kbatch = _k.step_diag, _k.step_diag_v, _k.batch_diag
+        else:
+            self._kstep, self._kstep_v, self._kbatch = _k.step_general, _k.step_general_v, _k.batch_general
         self.reset()
 
     # -- packing for the kernels -----------------------------------------------------------
@@ -588,22 +594,26 @@ class PIMultiObserver:
                                    self._vec(vg, m.n_models, "validities"))
         buf = np.empty(self._buflen)
         try:
-            # fast path: the compiled signature accepts C-contiguous float64 vectors only
-            rc = self._kstep(self._fp, self._ip, self._st, u, y, vg, buf)
+            # fast path: the compiled signatures accept C-contiguous float64 vectors only
+            rc = self._kstep_v(self._mem, u, y, vg, buf) if self._given else self._kstep(self._mem, u, y, buf)
         except TypeError:
             m = self.model
-            rc = self._kstep(self._fp, self._ip, self._st, self._vec(u, m.n_inputs, "u"),
-                             self._vec(y, m.n_outputs, "y"), self._vec(vg, m.n_models, "validities"), buf)
+            u, y = self._vec(u, m.n_inputs, "u"), self._vec(y, m.n_outputs, "y")
+            if self._given:
+                rc = self._kstep_v(self._mem, u, y, self._vec(vg, m.n_models, "validities"), buf)
+            else:
+                rc = self._kstep(self._mem, u, y, buf)
         if rc:
-            self._size_error(rc, u, y, vg)
+            self._size_error(u, y, vg)
         s = self._sl
         return ObserverStep(buf[s[0]], buf[s[1]], buf[s[2]], buf[s[3]], buf[s[4]], buf[s[5]])
 
-    def _size_error(self, rc: int, u, y, vg):
+    def _size_error(self, u, y, vg):
         m = self.model
-        name, size, arr = {1: ("u", m.n_inputs, u), 2: ("y", m.n_outputs, y),
-                           3: ("validities", m.n_models, vg)}[rc]
-        raise ValueError(f"`{name}`: {np.size(arr)} values, expected {size}")
+        for name, size, arr in (("u", m.n_inputs, u), ("y", m.n_outputs, y), ("validities", m.n_models, vg)):
+            if np.size(arr) != size:
+                raise ValueError(f"`{name}`: {np.size(arr)} values, expected {size}")
+        raise ValueError("step: input sizes rejected by the kernel")
 
     def _reference(self, u, y, vg) -> ObserverStep:
         st = self._unpack_state()

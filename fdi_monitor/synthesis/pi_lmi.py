@@ -92,7 +92,7 @@ def necessary_alpha_bound(model: DecoupledMultiModel) -> tuple[float, float, int
 def augmented_system(model: DecoupledMultiModel) -> AugmentedSystem:
     """The full augmented system of SPEC B.3."""
     st = model.stacked()
-    n, l, p = st["A"].shape[0], model.n_faults, model.n_outputs
+    n, l = st["A"].shape[0], model.n_faults
     Aa = np.block([[st["A"], st["E"]], [np.zeros((l, n)), np.eye(l)]])
     Cs = [np.hstack([st["Cv"][i], model.M]) for i in range(model.n_models)]
     Bd = np.vstack([np.zeros((n, l)), np.eye(l)])
