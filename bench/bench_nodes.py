@@ -96,6 +96,8 @@ def main() -> int:
     ap.add_argument("--samples", type=int, default=3000, help="1 kHz samples for the latency phase")
     ap.add_argument("--burst", type=int, default=20000, help="samples for the rate phase")
     ap.add_argument("--monitor", default=None, help="monitor file (default: the preset's shipped one)")
+    ap.add_argument("--max-batch", type=int, default=None,
+                    help="observer parameter max_batch for both phases (default: the node's, 256)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
@@ -112,6 +114,8 @@ def main() -> int:
     relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     _CHILDREN.append(relay)
     mon = ["-p", f"monitor_file:={os.path.abspath(args.monitor)}"] if args.monitor else []
+    if args.max_batch is not None:
+        mon += ["-p", f"max_batch:={args.max_batch}"]
     obs = _observer(plant, ["-p", "diagnostics_period_s:=0.0", "-p", "stale_timeout_s:=30.0"] + mon)
     runtime.init([])
     msgs = runtime.messages()

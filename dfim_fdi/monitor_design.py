@@ -336,13 +336,17 @@ def export_monitor(source: str | Path, target: str | Path) -> Path:
     obs = doc.get("observer") or {}
     model = obs.get("model")
     if isinstance(model, str):
+        import hashlib
+
         mpath = Path(model) if Path(model).is_absolute() else source.parent / model
+        # the thresholds are only valid for this exact model: record its digest
+        doc.setdefault("provenance", {})["model_sha256"] = hashlib.sha256(mpath.read_bytes()).hexdigest()
         if mpath.resolve().parent == target.resolve().parent:
             obs["model"] = mpath.name
         else:
             obs["model"] = DecoupledMultiModel.load(mpath).to_dict()
     doc["observer"] = obs
-    doc.setdefault("provenance", {})["exported_from"] = str(source)
+    doc.setdefault("provenance", {})["exported_with"] = "python -m dfim_fdi.monitor_design --from DIR"
     return write_monitor(target, doc, header="DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce "
                                              "seed000`; regenerate with `python -m dfim_fdi.monitor_design`")
 

@@ -78,3 +78,38 @@ def test_reproduce_command_errors_cleanly(tmp_path, capsys):
     rc = cli.main(["reproduce", "seed000", "--out", str(tmp_path), "--model", str(tmp_path / "nope.yaml")])
     assert rc == 2
     assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_shipped_dfim_monitor_is_current_and_works():
+    """config/dfim_monitor.yaml: calibrated for the shipped model (digest), no alarm on a fresh
+    fault-free record, and the B.10 i_rq fault detected and isolated within 0.5 s."""
+    import hashlib
+
+    import yaml
+
+    from dfim_fdi import monitor_design as md
+    from fdi_monitor.monitor import load_monitor
+
+    try:
+        path = config_path("dfim_monitor.yaml")
+    except FileNotFoundError:
+        pytest.skip("config/dfim_monitor.yaml not shipped")
+    doc = yaml.safe_load(path.read_text())
+    if isinstance(doc["observer"]["model"], str):
+        model = path.parent / doc["observer"]["model"]
+        assert hashlib.sha256(model.read_bytes()).hexdigest() == doc["provenance"]["model_sha256"], \
+            "the shipped model changed since the monitor was calibrated: rerun the monitor design"
+    mon = load_monitor(path)
+    for faults, seed in ((None, 901), (md.sinusoid_faults(on=(False, False, True)), 902)):
+        run = md.simulate({"seed": seed, "duration": 20.0, "faults": faults})
+        mon.reset(run["u"][0], run["y"][0])
+        b = mon.run_batch(run["t"], run["u"], run["y"])
+        after_warmup = run["t"] >= 1.0
+        if faults is None:
+            assert not b.detected[after_warmup].any()
+        else:
+            from fdi_monitor import metrics
+
+            assert not b.detected[after_warmup & (run["t"] < 5.0)].any()
+            assert metrics.detection_delay(run["t"], b.isolated[:, 2], 5.0) < 0.5
+            assert not b.isolated[:, :2].any()

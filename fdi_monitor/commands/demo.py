@@ -85,7 +85,10 @@ def run(args) -> int:
         if d.exists():
             shutil.rmtree(d)
     t_start = time.monotonic()
-    sim = {"duration_s": duration, "realtime_factor": rtf, "faults": fault_spec(plant, duration)}
+    # wait_timeout_s: on a cold machine the observer's imports and JIT warm-up take seconds;
+    # the simulator must not start before observer and recorder are listening
+    sim = {"duration_s": duration, "realtime_factor": rtf, "faults": fault_spec(plant, duration),
+           "wait_timeout_s": 90.0, "start_delay_s": 2.0}
     if args.seed is not None:
         sim["seed"] = int(args.seed)
     obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
@@ -95,7 +98,7 @@ def run(args) -> int:
           f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
     stack.start()
     try:
-        code = stack.wait_simulator(timeout=duration / rtf + 90.0)
+        code = stack.wait_simulator(timeout=duration / rtf + 180.0)
     except RuntimeError as exc:
         stack.stop(settle_s=0.0)
         print(f"[demo] error: {exc}", file=sys.stderr)

@@ -246,6 +246,13 @@ class ObserverCore:
             step = self.monitor.step(t, u, y)
         return self._book(verdict, step)
 
+    def note_problem(self, kind: str, detail: str) -> Outcome:
+        """A problem seen outside the data (e.g. a wrong-type publisher in the graph, whose
+        messages cannot arrive): counted under ``kind`` and reported (WARN) without
+        counting a received or rejected sample."""
+        self.guard.counts[kind] = self.guard.counts.get(kind, 0) + 1
+        return self._book(Verdict(None, False, kind=kind, detail=detail), None)
+
     # ------------------------------------------------------------------ batch path
     def process_batch(self, t_ns: Sequence[int | None], U: np.ndarray, Y: np.ndarray,
                       problems: Sequence[tuple[str | None, str, Sequence[int]]] | None = None

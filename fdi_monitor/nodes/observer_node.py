@@ -503,8 +503,10 @@ class ObserverNode:
                 if _norm(t) != want and (topic, t) not in self._wrong_types:
                     self._wrong_types.add((topic, t))
                     self._flush()
-                    self._emit(self.app.core.offer(
-                        None, None, None, "wrong_type",
+                    # a live-only event (a bag holds no trace of it), reported without
+                    # touching the sample counters
+                    self._emit(self.app.core.note_problem(
+                        "wrong_type",
                         f"a publisher of {t} on {topic} (expected {want}): its messages cannot be received"))
 
     def summary(self) -> str:

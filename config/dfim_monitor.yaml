@@ -1,0 +1,57 @@
+# DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce seed000`; regenerate with `python -m dfim_fdi.monitor_design`
+format: fdi_monitor/monitor
+format_version: 1
+channels: [speed, i_rd, i_rq]
+observer:
+  kind: pi_multiobserver
+  model: dfim_multimodel.yaml
+  validity: membership
+  gains:
+    method: b11_simple
+    K_P:
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    - - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+      - [0.0, 0.0, 0.0]
+    K_I:
+    - [0.1, 0.0, 0.0]
+    - [0.0, 0.1, 0.0]
+    - [0.0, 0.0, 0.1]
+evaluation:
+  source: fault_signal
+  signal: lowpass
+  tau: 0.05
+  adaptive:
+    inputs: [0]
+    smooth_tau: 0.005
+    decay_tau: [0.2, 0.1, 0.1]
+    gain: [0.004587491606888111, 0.002088996498573733, 0.0010865024225007994]
+  thresholds: [0.5839650975070158, 0.7289924825569125, 0.24466591421983166]
+isolation:
+  signature:
+  - [1, 0, 0]
+  - [0, 1, 0]
+  - [0, 0, 1]
+  mode: strong
+provenance:
+  made_by: dfim_fdi.reproduce
+  observer: shipped_membership
+  variant: lowpass_0.05s_activity_auto
+  quick: false
+  calibration_seeds: [100, 101, 102, 103, 104, 105]
+  model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
+  exported_with: python -m dfim_fdi.monitor_design --from DIR
