@@ -25,7 +25,6 @@ import copy
 import math
 import multiprocessing as mp
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 

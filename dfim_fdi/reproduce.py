@@ -39,6 +39,7 @@ B12_DELAY = (0.12, 0.87, 0.28)
 B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
 SKIP = 1.0                               # s ignored at the start of every record (warm start)
 BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # SPEC B.11's design
+QUICK_VARIANTS = ("b11_lowpass_1s", "lowpass_0.2s_activity", "lowpass_0.05s_activity_auto")
 FAULT_FILTER_TAU = 0.2   # s: causal low pass of M f̂ for the "filtered" fault-estimate NRMSE
 
 
@@ -314,6 +315,9 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
 
     # B.11's baseline model is the decoupled first-order WLS multi-model (A.11.5); the
     # identification area ships it as dfim_multimodel_decoupled.yaml next to the default model
+    # --quick (tests): fewer variants and no ARX(8) identification; numbers are not the reported ones
+    variants = md.VARIANTS if not quick else {k: md.VARIANTS[k] for k in QUICK_VARIANTS}
+    rich = rich and not quick
     models = {}
     dec = model_path.parent / "dfim_multimodel_decoupled.yaml"
     models["decoupled1"] = dec if (model is None and dec.is_file()) else model_path
@@ -347,7 +351,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                     "fault_signal_max": np.abs(np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal])).max(0),
                     "fault_signal_mean": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).mean(0)}
         table[oname] = {"observer": ocfg, "fault_free": ff_stats, "variants": {}}
-        for vname, var in md.VARIANTS.items():
+        for vname, var in variants.items():
             cal_info: dict = {}
             ev_cfg = md.calibrate_variant(var, [o["fault_signal"] for o in o_cal], [r["u"] for r in calib_runs],
                                           ts, skip=SKIP, info=cal_info)
@@ -668,7 +672,7 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
 def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
          model: str | Path | None = None) -> int:
     """Regenerate every seed-000 table (JSON) and figure (PNG) in ``out_dir``."""
-    model_path = _model_path(model)   # fail before any work if the model is missing
+    _model_path(model)   # fail before any work if the model is missing
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()

@@ -101,12 +101,14 @@ def test_bad_input_and_stale_over_dds(observer_process):
         pub_y.publish(bytes(raw))                          # malformed
         for k in range(1000, 1100):                        # a gap of 600 samples
             send(k); sent.append(k)
-        t_end = time.monotonic()
-        # wait until the observer went STALE after our last message
-        assert runtime.spin_until(
-            lambda: any(st > 1100 * TS_NS and all(r.level == dg.STALE for r in rs) for st, rs in diags),
-            [node], timeout_sec=30)
-        assert time.monotonic() - t_end >= 0.6 - 0.05  # STALE only after the timeout
+        # wait until the observer went STALE after our last message ("no input for …"; the
+        # "no input received yet" statuses before the first message do not count)
+        def stale_after_data():
+            return [rs for st, rs in diags
+                    if rs and all(r.level == dg.STALE and "no input for" in r.message for r in rs)]
+        assert runtime.spin_until(lambda: bool(stale_after_data()), [node], timeout_sec=30)
+        # STALE only once the silence exceeded the 0.6 s timeout, as the status itself says
+        assert all(float(r.value("silent_for_s")) > 0.6 for rs in stale_after_data() for r in rs)
         # a publisher of the wrong type on the input topic (another process: DDS allows one
         # type per topic and participant) is seen in the graph and reported
         wrong = subprocess.Popen([sys.executable, "-c", WRONG_TYPE_PUBLISHER])
@@ -145,5 +147,6 @@ def test_bad_input_and_stale_over_dds(observer_process):
     assert int(last.value("reinitialised")) == 1
     assert int(last.value("missing_samples")) >= 600
     stale = [rs for st, rs in diags if rs and all(r.level == dg.STALE for r in rs)][-1]
+    assert stale[0].value("accepted") == str(len(sent))
     assert {r.name.split(": ")[-1] for r in stale} == {"x", "y", "z"}
     assert all("no input for" in r.message for r in stale)

@@ -2,7 +2,6 @@
 as valid JSON and every figure as PNG, and the monitor file it writes loads and reproduces
 the study's detections on a fresh simulated record."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -22,7 +22,7 @@ Any of them may be preceded by a signed first-order pre-filter (``prefilter_tau`
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 

@@ -100,43 +100,53 @@ def decode(type_name: str, data: bytes | memoryview):
                            linear_acceleration_covariance=list(d[28:37]))
 
 
+_PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
+_STR_CACHE: dict[str, bytes] = {}
+
+
+def _string_bytes(s: str) -> bytes:
+    """``uint32 length`` + UTF-8 bytes + NUL; names, keys and messages repeat, so they are
+    memoised (bounded: values that change every sample are not kept once it is full)."""
+    enc = _STR_CACHE.get(s)
+    if enc is None:
+        b = s.encode("utf-8")
+        enc = _U32.pack(len(b) + 1) + b + b"\x00"
+        if len(_STR_CACHE) < 4096:
+            _STR_CACHE[s] = enc
+    return enc
+
+
 def _put_string(buf: bytearray, s: str) -> None:
-    b = s.encode("utf-8")
-    pad = (-(len(buf) - 4)) % 4          # uint32 length aligned to 4 in the payload
-    if pad:
-        buf += b"\x00" * pad
-    buf += _U32.pack(len(b) + 1)
-    buf += b
-    buf += b"\x00"
+    buf += _PADS[(4 - len(buf)) % 4]   # uint32 length aligned to 4 in the payload (offset 4)
+    buf += _string_bytes(s)
 
 
 def encode_diagnostic_array(sec: int, nanosec: int, frame: str, statuses) -> bytes:
     """CDR bytes of a ``diagnostic_msgs/msg/DiagnosticArray``.
 
     ``statuses``: iterable of ``(level, name, message, hardware_id, [(key, value), ...])``
-    (field order of ``DiagnosticStatus``).  ~10× faster than the generic serialiser; byte
-    equality is tested.
+    (field order of ``DiagnosticStatus``).  Several times faster than the generic
+    serialiser; byte equality is tested.
     """
     buf = bytearray(_HDR)
     buf += struct.pack("<iI", sec, nanosec)
     _put_string(buf, frame)
     statuses = list(statuses)
-    pad = (-(len(buf) - 4)) % 4
-    if pad:
-        buf += b"\x00" * pad
+    buf += _PADS[(4 - len(buf)) % 4]
     buf += _U32.pack(len(statuses))
+    pads, sb, u32 = _PADS, _string_bytes, _U32.pack
     for level, name, message, hardware_id, values in statuses:
         buf.append(int(level) & 0xFF)
-        _put_string(buf, name)
-        _put_string(buf, message)
-        _put_string(buf, hardware_id)
-        pad = (-(len(buf) - 4)) % 4
-        if pad:
-            buf += b"\x00" * pad
-        buf += _U32.pack(len(values))
+        for text in (name, message, hardware_id):
+            buf += pads[(4 - len(buf)) % 4]
+            buf += sb(text)
+        buf += pads[(4 - len(buf)) % 4]
+        buf += u32(len(values))
         for k, v in values:
-            _put_string(buf, k)
-            _put_string(buf, v)
+            buf += pads[(4 - len(buf)) % 4]
+            buf += sb(k)
+            buf += pads[(4 - len(buf)) % 4]
+            buf += sb(v)
     return bytes(buf)
 
 
