@@ -307,7 +307,7 @@ def evaluate(ev_cfg: Mapping[str, Any], signal: np.ndarray, u: np.ndarray, sampl
 
 def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], provenance: Mapping) -> dict:
     """A complete ``fdi_monitor/monitor`` v1 mapping (CONTRACTS.md)."""
-    from fdi_monitor.multimodel import _plain
+    from fdi_monitor.plaindata import to_plain as _plain
 
     return {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
             "observer": _plain(dict(observer_cfg)),
@@ -317,10 +317,10 @@ def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any],
 
 
 def write_monitor(path: str | Path, doc: Mapping[str, Any], header: str = "") -> Path:
+    from fdi_monitor.plaindata import write_yaml
+
     path = Path(path)
-    text = yaml.safe_dump(dict(doc), sort_keys=False, default_flow_style=None, width=120)
-    comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-    path.write_text(comment + text)
+    write_yaml(path, dict(doc), header)
     return path
 
 

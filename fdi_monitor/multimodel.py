@@ -26,6 +26,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from fdi_monitor.plaindata import as_matrix, as_vector, to_plain, write_yaml
+
 __all__ = ["LocalModel", "GaussianValidity", "DecoupledMultiModel", "ModelFileError"]
 
 FORMAT = "fdi_monitor/decoupled_multimodel"
@@ -37,36 +39,13 @@ class ModelFileError(ValueError):
 
 
 def _matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"`{name}`: not a numeric matrix") from None
-    if arr.ndim == 1 and shape[1] == 1:
-        arr = arr.reshape(-1, 1)
-    if arr.ndim == 0 and shape == (1, 1):
-        arr = arr.reshape(1, 1)
-    if arr.ndim != 2:
-        raise ModelFileError(f"`{name}`: expected a 2-D matrix, got {arr.ndim}-D with shape {arr.shape}")
-    for axis, want in enumerate(shape):
-        if want is not None and arr.shape[axis] != want:
-            raise ModelFileError(f"`{name}`: shape {arr.shape}, expected "
-                                 f"({shape[0] if shape[0] is not None else '*'}, "
-                                 f"{shape[1] if shape[1] is not None else '*'})")
-    if not np.all(np.isfinite(arr)):
-        raise ModelFileError(f"`{name}`: contains NaN or Inf")
-    return arr
+    return as_matrix(value, name, shape, error=ModelFileError)
 
 
 def _vector(value: Any, name: str, length: int | None) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ModelFileError(f"`{name}`: not a numeric vector") from None
-    if length is not None and arr.size != length:
-        raise ModelFileError(f"`{name}`: length {arr.size}, expected {length}")
-    if not np.all(np.isfinite(arr)):
-        raise ModelFileError(f"`{name}`: contains NaN or Inf")
-    return arr
+    return as_vector(value, name, length, error=ModelFileError)
+
+
 
 
 @dataclass(frozen=True)
@@ -314,13 +293,11 @@ class DecoupledMultiModel:
             "models": [{"A": lm.A.tolist(), "B": lm.B.tolist(), "C": lm.C.tolist(),
                         "D": lm.D.tolist(), "E": lm.E.tolist()} for lm in self.models],
             "validity": self.validity.to_dict() if self.validity is not None else None,
-            "provenance": _plain(self.provenance),
+            "provenance": to_plain(self.provenance),
         }
 
     def save(self, path: str | Path, header: str = "") -> None:
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
-        comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-        Path(path).write_text(comment + text)
+        write_yaml(path, self.to_dict(), header)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "DecoupledMultiModel":
@@ -367,16 +344,3 @@ class DecoupledMultiModel:
             return cls.from_dict(data)
         except ModelFileError as exc:
             raise ModelFileError(f"{path}: {exc}") from None
-
-
-def _plain(obj: Any) -> Any:
-    """Make provenance YAML-safe (numpy scalars/arrays → Python)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj

@@ -33,6 +33,8 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
+from fdi_monitor.plaindata import as_matrix, to_plain, write_yaml
+
 try:  # compiled weights: the observer's streaming step calls them once per sample
     from numba import njit
 except ImportError:  # pragma: no cover
@@ -51,26 +53,7 @@ class TSModelError(ValueError):
 
 
 def _matrix(value: Any, name: str, shape: tuple[int | None, int | None]) -> np.ndarray:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise TSModelError(f"`{name}`: not a numeric matrix") from None
-    if arr.size == 0 and None not in shape:
-        return np.zeros(shape)
-    if arr.ndim == 1 and shape[1] == 1:
-        arr = arr.reshape(-1, 1)
-    if arr.ndim == 0 and shape == (1, 1):
-        arr = arr.reshape(1, 1)
-    if arr.ndim != 2:
-        raise TSModelError(f"`{name}`: expected a 2-D matrix, got shape {arr.shape}")
-    for axis, want in enumerate(shape):
-        if want is not None and arr.shape[axis] != want:
-            raise TSModelError(f"`{name}`: shape {arr.shape}, expected "
-                               f"({shape[0] if shape[0] is not None else '*'}, "
-                               f"{shape[1] if shape[1] is not None else '*'})")
-    if not np.all(np.isfinite(arr)):
-        raise TSModelError(f"`{name}`: contains NaN or Inf")
-    return arr
+    return as_matrix(value, name, shape, error=TSModelError, empty_is_zero=True)
 
 
 # ----------------------------------------------------------------------------------------
@@ -360,14 +343,12 @@ class TSDescriptorModel:
             "E": self.E.tolist(), "A": [a.tolist() for a in self.A], "B": self.B.tolist(),
             "C": self.C.tolist(), "D": self.D.tolist(), "F": self.F.tolist(),
             "memberships": self.memberships.to_dict(),
-            "provenance": _plain(self.provenance),
+            "provenance": to_plain(self.provenance),
         }
 
     def save(self, path: str | Path, header: str = "") -> None:
         """Write the model as YAML (numbers as nested lists); ``header`` becomes comments."""
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
-        comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-        Path(path).write_text(comment + text)
+        write_yaml(path, self.to_dict(), header)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TSDescriptorModel":
@@ -403,15 +384,3 @@ class TSDescriptorModel:
             return cls.from_dict(data)
         except TSModelError as exc:
             raise TSModelError(f"{path}: {exc}") from None
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj

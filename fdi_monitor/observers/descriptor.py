@@ -46,6 +46,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from fdi_monitor.plaindata import to_plain, write_yaml
+
 from fdi_monitor.ts_model import TSDescriptorModel
 
 try:  # numba is an install requirement; the pure-python fallback keeps imports working
@@ -416,12 +418,10 @@ class DescriptorGains:
                 "S": self.S.tolist(), "L_d": self.L_d.tolist(),
                 "L_p": [L.tolist() for L in self.L_p],
                 "P": None if self.P is None else self.P.tolist(),
-                "design": _plain(self.design)}
+                "design": to_plain(self.design)}
 
     def save(self, path: str | Path, header: str = "") -> None:
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=160)
-        comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-        Path(path).write_text(comment + text)
+        write_yaml(path, self.to_dict(), header, width=160)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "DescriptorGains":
@@ -698,20 +698,6 @@ class DescriptorObserver:
         model = TSDescriptorModel.load(_path(cfg["model"]))
         gains = DescriptorGains.load(_path(cfg["gains"]))
         return cls(model, gains, float(cfg["sample_time"]), int(cfg.get("substeps", 1)), cfg.get("x0"))
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return obj
 
 
 def _register() -> None:

@@ -46,6 +46,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
+from fdi_monitor.plaindata import to_plain, write_yaml
+
 from fdi_monitor.multimodel import DecoupledMultiModel
 from fdi_monitor.observers import _pi_kernels as _k
 from fdi_monitor.observers import ObserverBatch, ObserverStep, register
@@ -105,18 +107,14 @@ class PIGains:
             raise ValueError(f"`K_I`: shape {self.K_I.shape}, expected ({l}, {p}) (faults × outputs)")
 
     def to_dict(self) -> dict:
-        from fdi_monitor.multimodel import _plain
-
         return {"format": GAINS_FORMAT, "format_version": GAINS_FORMAT_VERSION,
                 "method": self.method,
                 "K_P": [k.tolist() for k in self.K_P], "K_I": self.K_I.tolist(),
-                "certificate": _plain(self.certificate) if self.certificate is not None else None,
-                "provenance": _plain(self.provenance)}
+                "certificate": to_plain(self.certificate) if self.certificate is not None else None,
+                "provenance": to_plain(self.provenance)}
 
     def save(self, path: str | Path, header: str = "") -> None:
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=120)
-        comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
-        Path(path).write_text(comment + text)
+        write_yaml(path, self.to_dict(), header)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PIGains":

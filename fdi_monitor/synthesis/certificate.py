@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from fdi_monitor.plaindata import to_plain
+
 __all__ = ["Certificate", "SynthesisError", "lmi_max_eig"]
 
 
@@ -65,16 +67,4 @@ class Certificate:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["margin"] = self.margin
-        return _plain(d)
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
+        return to_plain(d)

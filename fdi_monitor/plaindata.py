@@ -1,0 +1,85 @@
+"""Plain-data helpers shared by the model, gains and certificate objects.
+
+Model objects (multi-models, T-S models, gains, monitor files) are plain data saved as YAML
+with numbers as nested lists. This module holds what they all need: array checks whose errors
+name the bad entry, conversion of numpy values to YAML-safe Python, and YAML writing with a
+comment header.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+__all__ = ["as_matrix", "as_vector", "to_plain", "write_yaml"]
+
+
+def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None], *,
+              error: type[Exception] = ValueError, empty_is_zero: bool = False) -> np.ndarray:
+    """``value`` as a finite 2-D float array of ``shape`` (``None`` = any size on that axis).
+
+    A 1-D value is read as a column when the expected width is 1. With ``empty_is_zero`` an
+    empty value of a fully known shape gives a zero matrix. Errors are ``error`` instances
+    whose message starts with the entry name.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise error(f"`{name}`: not a numeric matrix") from None
+    if empty_is_zero and arr.size == 0 and None not in shape:
+        return np.zeros(shape)
+    if arr.ndim == 1 and shape[1] == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim == 0 and shape == (1, 1):
+        arr = arr.reshape(1, 1)
+    if arr.ndim != 2:
+        raise error(f"`{name}`: expected a 2-D matrix, got {arr.ndim}-D with shape {arr.shape}")
+    for axis, want in enumerate(shape):
+        if want is not None and arr.shape[axis] != want:
+            raise error(f"`{name}`: shape {arr.shape}, expected "
+                        f"({shape[0] if shape[0] is not None else '*'}, "
+                        f"{shape[1] if shape[1] is not None else '*'})")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"`{name}`: contains NaN or Inf")
+    return arr
+
+
+def as_vector(value: Any, name: str, length: int | None, *,
+              error: type[Exception] = ValueError) -> np.ndarray:
+    """``value`` flattened to a finite 1-D float array of ``length`` (``None`` = any)."""
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise error(f"`{name}`: not a numeric vector") from None
+    if length is not None and arr.size != length:
+        raise error(f"`{name}`: length {arr.size}, expected {length}")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"`{name}`: contains NaN or Inf")
+    return arr
+
+
+def to_plain(obj: Any) -> Any:
+    """Recursively turn numpy arrays/scalars (and complex numbers, as ``[re, im]``) into
+    plain Python so that ``yaml.safe_dump`` and ``json`` accept the result."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_plain(obj.tolist()) if np.iscomplexobj(obj) else obj.tolist()
+    if isinstance(obj, np.generic):
+        return to_plain(obj.item())
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj
+
+
+def write_yaml(path: str | Path, data: Mapping[str, Any], header: str = "", *,
+               width: int = 120) -> None:
+    """Write ``data`` as block YAML with flow-style innermost lists (matrices stay readable);
+    each line of ``header`` becomes a ``#`` comment at the top."""
+    text = yaml.safe_dump(to_plain(data), sort_keys=False, default_flow_style=None, width=width)
+    comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
+    Path(path).write_text(comment + text)
