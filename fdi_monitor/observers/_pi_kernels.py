@@ -42,6 +42,11 @@ import numba
 import numpy as np
 from numba import float64, int64
 
+# Array indices are cast to unsigned before every access in the per-sample bodies: numba then
+# skips the negative-index wrap-around (a shift, mask and add per access that also blocks LLVM's
+# address arithmetic) — ≈ 20 % of the kernel time; the arithmetic is unchanged.
+_ux = np.uint64
+
 H_N, H_P, H_M, H_L, H_NMAX, H_NTOT, H_D, H_MODE, H_FORM, H_COMP, H_FILT, H_SQM, H_NWORK = range(13)
 HEADER = 16
 MODE = {"given": 0, "membership": 1, "adaptive": 2}
@@ -79,10 +84,10 @@ def _wo(N, p):
 
 @numba.njit(cache=True, inline="always")
 def _out_offsets(ip):
-    ntot = ip[H_NTOT]
-    p = ip[H_P]
-    l = ip[H_L]
-    ls = p if ip[H_SQM] == 1 else l
+    ntot = ip[_ux(H_NTOT)]
+    p = ip[_ux(H_P)]
+    l = ip[_ux(H_L)]
+    ls = p if ip[_ux(H_SQM)] == 1 else l
     o_y = ntot
     o_f = o_y + p
     o_r = o_f + l
@@ -101,10 +106,10 @@ def _out_offsets(ip):
 def params_diag(fp, ip):
     """Offsets in ``fp`` of a, b, c, D, e, kp (N×p; b N×p×m), ki, m (p), 1/σ, centres, z_min,
     z_max, and the scalars floor, λ, Gaussian α."""
-    N = ip[H_N]
-    p = ip[H_P]
-    m = ip[H_M]
-    d = ip[H_D]
+    N = ip[_ux(H_N)]
+    p = ip[_ux(H_P)]
+    m = ip[_ux(H_M)]
+    d = ip[_ux(H_D)]
     o_a = 0
     o_b = o_a + N * p
     o_c = o_b + N * p * m
@@ -119,29 +124,27 @@ def params_diag(fp, ip):
     o_zmax = o_zmin + d
     o_sc = o_zmax + d
     return (o_a, o_b, o_c, o_dd, o_e, o_kp, o_ki, o_mm, o_isig, o_cent, o_zmin, o_zmax,
-            fp[o_sc], fp[o_sc + 1], fp[o_sc + 2])
+            fp[_ux(o_sc)], fp[_ux(o_sc + 1)], fp[_ux(o_sc + 2)])
 
 
-@numba.njit(cache=True)
-def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
+@numba.njit(cache=True, inline="always")
+def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
     # U, Y, VG, OUT are flat (row-major) with rows of m, p, N, W values; VG has K rows or one
     """Samples k = 0..K−1 of eq. (32) for channel-decoupled models; VG has K rows or one;
-    outputs into OUT[k]."""
+    outputs into OUT[k].  N, p, m are the model sizes: read from ``ip`` by :func:`_run_diag`
+    (streaming), compile-time constants in the kernels of :func:`batch_diag_sized`."""
     # parameters are read as fp[offset + index]: no array views (each costs reference-count
     # updates, which dominate a one-sample call)
     (o_a, o_b, o_c, o_dd, o_e, o_kp, o_ki, o_mm, o_isig, o_cent, o_zmin, o_zmax,
      floor, lam, galpha) = params_diag(fp, ip)
-    N = ip[H_N]
-    p = ip[H_P]
-    m = ip[H_M]
-    d = ip[H_D]
+    d = ip[_ux(H_D)]
     ntot = N * p
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
-    mode = ip[H_MODE]
-    form = ip[H_FORM]
-    comp = ip[H_COMP] == 1
-    filt = ip[H_FILT] == 1
+    mode = ip[_ux(H_MODE)]
+    form = ip[_ux(H_FORM)]
+    comp = ip[_ux(H_COMP)] == 1
+    filt = ip[_ux(H_FILT)] == 1
     gbase = HEADER + 2 * N + 1
     o_prev = ntot + p
     W = out_width(ip)
@@ -153,126 +156,132 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
         if mode == 2:
             # M f̂ for the fault-compensated local residuals of the adaptive validities
             for j in range(p):
-                ws[o_mf + j] = fp[o_mm + j] * st[ntot + j]
+                ws[_ux(o_mf + j)] = fp[_ux(o_mm + j)] * st[_ux(ntot + j)]
         # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
         # arrays cost reference-count updates per sample) ----
         if mode == 0:
             for i in range(N):
-                OUT[kk * W + o_v + i] = VG[kv * N + i]
+                OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
         elif mode == 1:
             # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
             best = -np.inf
             for i in range(N):
                 sg = 0.0
                 for j in range(d):
-                    idx = ip[gbase + d + j]
-                    raw = Y[k * p + idx] if ip[gbase + j] == 1 else U[k * m + idx]
-                    z = (raw - fp[o_zmin + j]) / (fp[o_zmax + j] - fp[o_zmin + j])
-                    diff = z - fp[o_cent + i * d + j]
+                    idx = ip[_ux(gbase + d + j)]
+                    raw = Y[_ux(k * p + idx)] if ip[_ux(gbase + j)] == 1 else U[_ux(k * m + idx)]
+                    z = (raw - fp[_ux(o_zmin + j)]) / (fp[_ux(o_zmax + j)] - fp[_ux(o_zmin + j)])
+                    diff = z - fp[_ux(o_cent + i * d + j)]
                     sg += diff * diff
                 v = -galpha * sg
-                OUT[kk * W + o_v + i] = v
+                OUT[_ux(kk * W + o_v + i)] = v
                 if v > best:
                     best = v
             tot = 0.0
             for i in range(N):
-                v = math.exp(OUT[kk * W + o_v + i] - best)
-                OUT[kk * W + o_v + i] = v
+                v = math.exp(OUT[_ux(kk * W + o_v + i)] - best)
+                OUT[_ux(kk * W + o_v + i)] = v
                 tot += v
             for i in range(N):
-                OUT[kk * W + o_v + i] = OUT[kk * W + o_v + i] / tot
+                OUT[_ux(kk * W + o_v + i)] = OUT[_ux(kk * W + o_v + i)] / tot
         elif N == 1:
-            OUT[kk * W + o_v] = 1.0
+            OUT[_ux(kk * W + o_v)] = 1.0
         else:
             # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
             for i in range(N):
                 sr = 0.0
                 for j in range(p):
-                    cx = fp[o_c + i * p + j] * st[i * p + j]
-                    yl_ij = cx + ws[o_mf + j] if comp else cx
-                    t = (Y[k * p + j] - yl_ij) * fp[o_isig + j]      # isig = 1/σ (packed)
+                    cx = fp[_ux(o_c + i * p + j)] * st[_ux(i * p + j)]
+                    yl_ij = cx + ws[_ux(o_mf + j)] if comp else cx
+                    t = (Y[_ux(k * p + j)] - yl_ij) * fp[_ux(o_isig + j)]      # isig = 1/σ (packed)
                     sr += t * t
-                ws[o_rho + i] = sr
+                ws[_ux(o_rho + i)] = sr
             den = 0.0
             held = False
             if form == 0:        # eq. (31) reconstructed
                 for i in range(N):
-                    ws[o_q + i] = -math.expm1(-ws[o_rho + i])
+                    ws[_ux(o_q + i)] = -math.expm1(-ws[_ux(o_rho + i)])
                 # Π_{j≠i} q_j = (q_0⋯q_{i−1})·(q_{i+1}⋯q_{N−1}): suffix products in ws[o_num],
                 # prefix carried along — O(N) instead of O(N²)
                 suf = 1.0
                 for i in range(N - 1, -1, -1):
-                    ws[o_num + i] = suf
-                    suf *= ws[o_q + i]
+                    ws[_ux(o_num + i)] = suf
+                    suf *= ws[_ux(o_q + i)]
                 pre = 1.0
                 for i in range(N):
-                    pr = pre * ws[o_num + i]
-                    pre *= ws[o_q + i]
-                    ws[o_num + i] = pr
+                    pr = pre * ws[_ux(o_num + i)]
+                    pre *= ws[_ux(o_q + i)]
+                    ws[_ux(o_num + i)] = pr
                     den += pr
             elif form == 1:      # eq. (30) normalised
                 for i in range(N):
-                    den += math.sqrt(ws[o_rho + i])
+                    den += math.sqrt(ws[_ux(o_rho + i)])
                 for i in range(N):
-                    ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
+                    ws[_ux(o_num + i)] = (den - math.sqrt(ws[_ux(o_rho + i)])) / (N - 1)
             else:                # reinforced (Ksouri-Lahmari)
                 sr = 0.0
                 for i in range(N):
-                    sr += math.sqrt(ws[o_rho + i])
+                    sr += math.sqrt(ws[_ux(o_rho + i)])
                 if sr < floor:
                     held = True
                 else:
                     for i in range(N):
-                        ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / sr) / (N - 1)
+                        ws[_ux(o_q + i)] = (1.0 - math.sqrt(ws[_ux(o_rho + i)]) / sr) / (N - 1)
                     for i in range(N):
-                        pr = ws[o_q + i]
+                        pr = ws[_ux(o_q + i)]
                         for j in range(N):
                             if j != i:
-                                pr *= 1.0 - ws[o_q + j]
-                        ws[o_num + i] = pr
+                                pr *= 1.0 - ws[_ux(o_q + j)]
+                        ws[_ux(o_num + i)] = pr
                         den += pr
             if held or not den >= floor or den == 0.0:
                 # safeguard 2: hold the previous V̂ and count it
                 for i in range(N):
-                    OUT[kk * W + o_v + i] = st[o_prev + i]
-                st[o_prev + N] += 1.0
+                    OUT[_ux(kk * W + o_v + i)] = st[_ux(o_prev + i)]
+                st[_ux(o_prev + N)] += 1.0
             else:
                 for i in range(N):
-                    raw = ws[o_num + i] / den
-                    vp = st[o_prev + i]
-                    OUT[kk * W + o_v + i] = vp + lam * (raw - vp) if filt else raw
+                    raw = ws[_ux(o_num + i)] / den
+                    vp = st[_ux(o_prev + i)]
+                    OUT[_ux(kk * W + o_v + i)] = vp + lam * (raw - vp) if filt else raw
         # ---- outputs and update, one pass per channel (the channels are independent once
         # V(k) is known; fusing the loops is 1.3–1.6× faster than separate passes) ----
         for j in range(p):
-            fj = st[ntot + j]
-            mfj = fp[o_mm + j] * fj
+            fj = st[_ux(ntot + j)]
+            mfj = fp[_ux(o_mm + j)] * fj
             yh = 0.0
             rs = 0.0
             for i in range(N):
                 q = i * p + j
-                ylq = fp[o_c + q] * st[q]
-                v = OUT[kk * W + o_v + i]
+                ylq = fp[_ux(o_c + q)] * st[_ux(q)]
+                v = OUT[_ux(kk * W + o_v + i)]
                 yh += v * (ylq + mfj)
                 rs += v * ylq
-            yj = Y[k * p + j]
+            yj = Y[_ux(k * p + j)]
             inn = yj - yh
-            OUT[kk * W + o_y + j] = yh
-            OUT[kk * W + o_r + j] = yj - rs
-            OUT[kk * W + o_s + j] = mfj
-            OUT[kk * W + o_f + j] = fj
+            OUT[_ux(kk * W + o_y + j)] = yh
+            OUT[_ux(kk * W + o_r + j)] = yj - rs
+            OUT[_ux(kk * W + o_s + j)] = mfj
+            OUT[_ux(kk * W + o_f + j)] = fj
             for i in range(N):
                 q = i * p + j
-                xq = st[q]
-                OUT[kk * W + q] = xq
-                sx = fp[o_dd + q] + fp[o_a + q] * xq
+                xq = st[_ux(q)]
+                OUT[_ux(kk * W + q)] = xq
+                sx = fp[_ux(o_dd + q)] + fp[_ux(o_a + q)] * xq
                 for r in range(m):
-                    sx += fp[o_b + q * m + r] * U[k * m + r]
-                sx += fp[o_e + q] * fj + fp[o_kp + q] * inn
-                st[q] = sx
-            st[ntot + j] = fj + fp[o_ki + j] * inn
+                    sx += fp[_ux(o_b + q * m + r)] * U[_ux(k * m + r)]
+                sx += fp[_ux(o_e + q)] * fj + fp[_ux(o_kp + q)] * inn
+                st[_ux(q)] = sx
+            st[_ux(ntot + j)] = fj + fp[_ux(o_ki + j)] * inn
         for i in range(N):
-            st[ntot + p + i] = OUT[kk * W + o_v + i]
-        st[ntot + p + N + 1] += 1.0
+            st[_ux(ntot + p + i)] = OUT[_ux(kk * W + o_v + i)]
+        st[_ux(ntot + p + N + 1)] += 1.0
+
+
+@numba.njit(cache=True)
+def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
+    """:func:`_diag_body` with the model sizes read from ``ip`` (any model, one compilation)."""
+    _diag_body(fp, ip, st, U, Y, VG, OUT, ws, ip[H_N], ip[H_P], ip[H_M])
 
 
 # ----------------------------------------------------------------------------------------
@@ -282,12 +291,12 @@ def _run_diag(fp, ip, st, U, Y, VG, OUT, ws):
 def params_general(fp, ip):
     """Offsets in ``fp`` of A, B, C, D, E, K_P (zero-padded to n_max), K_I, M, 1/σ, centres,
     z_min, z_max, and the scalars floor, λ, Gaussian α."""
-    N = ip[H_N]
-    p = ip[H_P]
-    m = ip[H_M]
-    l = ip[H_L]
-    nm = ip[H_NMAX]
-    d = ip[H_D]
+    N = ip[_ux(H_N)]
+    p = ip[_ux(H_P)]
+    m = ip[_ux(H_M)]
+    l = ip[_ux(H_L)]
+    nm = ip[_ux(H_NMAX)]
+    d = ip[_ux(H_D)]
     o_A = 0
     o_B = o_A + N * nm * nm
     o_C = o_B + N * nm * m
@@ -302,7 +311,7 @@ def params_general(fp, ip):
     o_zmax = o_zmin + d
     o_sc = o_zmax + d
     return (o_A, o_B, o_C, o_D, o_E, o_KP, o_KI, o_Mm, o_isig, o_cent, o_zmin, o_zmax,
-            fp[o_sc], fp[o_sc + 1], fp[o_sc + 2])
+            fp[_ux(o_sc)], fp[_ux(o_sc + 1)], fp[_ux(o_sc + 2)])
 
 
 @numba.njit(cache=True)
@@ -312,171 +321,171 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     # unpacked here, once: the per-sample body must not create array references
     (o_A, o_B, o_C, o_D, o_E, o_KP, o_KI, o_Mm, o_isig, o_cent, o_zmin, o_zmax,
      floor, lam, galpha) = params_general(fp, ip)
-    N = ip[H_N]
-    p = ip[H_P]
-    m = ip[H_M]
-    l = ip[H_L]
-    ntot = ip[H_NTOT]
-    d = ip[H_D]
+    N = ip[_ux(H_N)]
+    p = ip[_ux(H_P)]
+    m = ip[_ux(H_M)]
+    l = ip[_ux(H_L)]
+    ntot = ip[_ux(H_NTOT)]
+    d = ip[_ux(H_D)]
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
-    mode = ip[H_MODE]
-    form = ip[H_FORM]
-    comp = ip[H_COMP] == 1
-    filt = ip[H_FILT] == 1
+    mode = ip[_ux(H_MODE)]
+    form = ip[_ux(H_FORM)]
+    comp = ip[_ux(H_COMP)] == 1
+    filt = ip[_ux(H_FILT)] == 1
     gbase = HEADER + 2 * N + 1
     o_prev = ntot + l
     W = out_width(ip)
-    nm = ip[H_NMAX]
+    nm = ip[_ux(H_NMAX)]
     K = Y.shape[0] // p
     nv = VG.shape[0] // N
     for k in range(K):
         kv = k if nv > 1 else 0
         kk = k
         for i in range(N):
-            oi = ip[HEADER + N + i]
-            ni = ip[HEADER + i]
+            oi = ip[_ux(HEADER + N + i)]
+            ni = ip[_ux(HEADER + i)]
             for j in range(p):
                 s = 0.0
                 for r in range(ni):
-                    s += fp[o_C + (i * p + j) * nm + r] * st[oi + r]
-                ws[i * p + j] = s
+                    s += fp[_ux(o_C + (i * p + j) * nm + r)] * st[_ux(oi + r)]
+                ws[_ux(i * p + j)] = s
         for j in range(p):
             s = 0.0
             for r in range(l):
-                s += fp[o_Mm + j * l + r] * st[ntot + r]
-            ws[o_mf + j] = s
+                s += fp[_ux(o_Mm + j * l + r)] * st[_ux(ntot + r)]
+            ws[_ux(o_mf + j)] = s
         # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
         # arrays cost reference-count updates per sample) ----
         if mode == 0:
             for i in range(N):
-                OUT[kk * W + o_v + i] = VG[kv * N + i]
+                OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
         elif mode == 1:
             # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
             best = -np.inf
             for i in range(N):
                 sg = 0.0
                 for j in range(d):
-                    idx = ip[gbase + d + j]
-                    raw = Y[k * p + idx] if ip[gbase + j] == 1 else U[k * m + idx]
-                    z = (raw - fp[o_zmin + j]) / (fp[o_zmax + j] - fp[o_zmin + j])
-                    diff = z - fp[o_cent + i * d + j]
+                    idx = ip[_ux(gbase + d + j)]
+                    raw = Y[_ux(k * p + idx)] if ip[_ux(gbase + j)] == 1 else U[_ux(k * m + idx)]
+                    z = (raw - fp[_ux(o_zmin + j)]) / (fp[_ux(o_zmax + j)] - fp[_ux(o_zmin + j)])
+                    diff = z - fp[_ux(o_cent + i * d + j)]
                     sg += diff * diff
                 v = -galpha * sg
-                OUT[kk * W + o_v + i] = v
+                OUT[_ux(kk * W + o_v + i)] = v
                 if v > best:
                     best = v
             tot = 0.0
             for i in range(N):
-                v = math.exp(OUT[kk * W + o_v + i] - best)
-                OUT[kk * W + o_v + i] = v
+                v = math.exp(OUT[_ux(kk * W + o_v + i)] - best)
+                OUT[_ux(kk * W + o_v + i)] = v
                 tot += v
             for i in range(N):
-                OUT[kk * W + o_v + i] = OUT[kk * W + o_v + i] / tot
+                OUT[_ux(kk * W + o_v + i)] = OUT[_ux(kk * W + o_v + i)] / tot
         elif N == 1:
-            OUT[kk * W + o_v] = 1.0
+            OUT[_ux(kk * W + o_v)] = 1.0
         else:
             # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
             for i in range(N):
                 sr = 0.0
                 for j in range(p):
-                    yl_ij = ws[i * p + j] + ws[o_mf + j] if comp else ws[i * p + j]
-                    t = (Y[k * p + j] - yl_ij) * fp[o_isig + j]      # isig = 1/σ (packed)
+                    yl_ij = ws[_ux(i * p + j)] + ws[_ux(o_mf + j)] if comp else ws[_ux(i * p + j)]
+                    t = (Y[_ux(k * p + j)] - yl_ij) * fp[_ux(o_isig + j)]      # isig = 1/σ (packed)
                     sr += t * t
-                ws[o_rho + i] = sr
+                ws[_ux(o_rho + i)] = sr
             den = 0.0
             held = False
             if form == 0:        # eq. (31) reconstructed
                 for i in range(N):
-                    ws[o_q + i] = -math.expm1(-ws[o_rho + i])
+                    ws[_ux(o_q + i)] = -math.expm1(-ws[_ux(o_rho + i)])
                 # Π_{j≠i} q_j = (q_0⋯q_{i−1})·(q_{i+1}⋯q_{N−1}): suffix products in ws[o_num],
                 # prefix carried along — O(N) instead of O(N²)
                 suf = 1.0
                 for i in range(N - 1, -1, -1):
-                    ws[o_num + i] = suf
-                    suf *= ws[o_q + i]
+                    ws[_ux(o_num + i)] = suf
+                    suf *= ws[_ux(o_q + i)]
                 pre = 1.0
                 for i in range(N):
-                    pr = pre * ws[o_num + i]
-                    pre *= ws[o_q + i]
-                    ws[o_num + i] = pr
+                    pr = pre * ws[_ux(o_num + i)]
+                    pre *= ws[_ux(o_q + i)]
+                    ws[_ux(o_num + i)] = pr
                     den += pr
             elif form == 1:      # eq. (30) normalised
                 for i in range(N):
-                    den += math.sqrt(ws[o_rho + i])
+                    den += math.sqrt(ws[_ux(o_rho + i)])
                 for i in range(N):
-                    ws[o_num + i] = (den - math.sqrt(ws[o_rho + i])) / (N - 1)
+                    ws[_ux(o_num + i)] = (den - math.sqrt(ws[_ux(o_rho + i)])) / (N - 1)
             else:                # reinforced (Ksouri-Lahmari)
                 sr = 0.0
                 for i in range(N):
-                    sr += math.sqrt(ws[o_rho + i])
+                    sr += math.sqrt(ws[_ux(o_rho + i)])
                 if sr < floor:
                     held = True
                 else:
                     for i in range(N):
-                        ws[o_q + i] = (1.0 - math.sqrt(ws[o_rho + i]) / sr) / (N - 1)
+                        ws[_ux(o_q + i)] = (1.0 - math.sqrt(ws[_ux(o_rho + i)]) / sr) / (N - 1)
                     for i in range(N):
-                        pr = ws[o_q + i]
+                        pr = ws[_ux(o_q + i)]
                         for j in range(N):
                             if j != i:
-                                pr *= 1.0 - ws[o_q + j]
-                        ws[o_num + i] = pr
+                                pr *= 1.0 - ws[_ux(o_q + j)]
+                        ws[_ux(o_num + i)] = pr
                         den += pr
             if held or not den >= floor or den == 0.0:
                 # safeguard 2: hold the previous V̂ and count it
                 for i in range(N):
-                    OUT[kk * W + o_v + i] = st[o_prev + i]
-                st[o_prev + N] += 1.0
+                    OUT[_ux(kk * W + o_v + i)] = st[_ux(o_prev + i)]
+                st[_ux(o_prev + N)] += 1.0
             else:
                 for i in range(N):
-                    raw = ws[o_num + i] / den
-                    vp = st[o_prev + i]
-                    OUT[kk * W + o_v + i] = vp + lam * (raw - vp) if filt else raw
+                    raw = ws[_ux(o_num + i)] / den
+                    vp = st[_ux(o_prev + i)]
+                    OUT[_ux(kk * W + o_v + i)] = vp + lam * (raw - vp) if filt else raw
         for j in range(p):
             yh = 0.0
             rs = 0.0
-            mfj = ws[o_mf + j]
+            mfj = ws[_ux(o_mf + j)]
             for i in range(N):
-                v = OUT[kk * W + o_v + i]
-                yh += v * (ws[i * p + j] + mfj)
-                rs += v * ws[i * p + j]
-            OUT[kk * W + o_y + j] = yh
-            ws[o_in + j] = Y[k * p + j] - yh
-            OUT[kk * W + o_r + j] = Y[k * p + j] - rs
-        if ip[H_SQM] == 1:
+                v = OUT[_ux(kk * W + o_v + i)]
+                yh += v * (ws[_ux(i * p + j)] + mfj)
+                rs += v * ws[_ux(i * p + j)]
+            OUT[_ux(kk * W + o_y + j)] = yh
+            ws[_ux(o_in + j)] = Y[_ux(k * p + j)] - yh
+            OUT[_ux(kk * W + o_r + j)] = Y[_ux(k * p + j)] - rs
+        if ip[_ux(H_SQM)] == 1:
             for j in range(p):
-                OUT[kk * W + o_s + j] = ws[o_mf + j]
+                OUT[_ux(kk * W + o_s + j)] = ws[_ux(o_mf + j)]
         else:
             for r in range(l):
-                OUT[kk * W + o_s + r] = st[ntot + r]
+                OUT[_ux(kk * W + o_s + r)] = st[_ux(ntot + r)]
         for r in range(ntot):
-            OUT[kk * W + r] = st[r]
+            OUT[_ux(kk * W + r)] = st[_ux(r)]
         for r in range(l):
-            OUT[kk * W + o_f + r] = st[ntot + r]
+            OUT[_ux(kk * W + o_f + r)] = st[_ux(ntot + r)]
         for i in range(N):
-            oi = ip[HEADER + N + i]
-            ni = ip[HEADER + i]
+            oi = ip[_ux(HEADER + N + i)]
+            ni = ip[_ux(HEADER + i)]
             for r in range(ni):
-                s = fp[o_D + i * nm + r]
+                s = fp[_ux(o_D + i * nm + r)]
                 for q in range(ni):
-                    s += fp[o_A + (i * nm + r) * nm + q] * st[oi + q]
+                    s += fp[_ux(o_A + (i * nm + r) * nm + q)] * st[_ux(oi + q)]
                 for q in range(m):
-                    s += fp[o_B + (i * nm + r) * m + q] * U[k * m + q]
+                    s += fp[_ux(o_B + (i * nm + r) * m + q)] * U[_ux(k * m + q)]
                 for q in range(l):
-                    s += fp[o_E + (i * nm + r) * l + q] * st[ntot + q]
+                    s += fp[_ux(o_E + (i * nm + r) * l + q)] * st[_ux(ntot + q)]
                 for j in range(p):
-                    s += fp[o_KP + (i * nm + r) * p + j] * ws[o_in + j]
-                ws[o_xn + r] = s
+                    s += fp[_ux(o_KP + (i * nm + r) * p + j)] * ws[_ux(o_in + j)]
+                ws[_ux(o_xn + r)] = s
             for r in range(ni):
-                st[oi + r] = ws[o_xn + r]
+                st[_ux(oi + r)] = ws[_ux(o_xn + r)]
         for r in range(l):
-            s = st[ntot + r]
+            s = st[_ux(ntot + r)]
             for j in range(p):
-                s += fp[o_KI + r * p + j] * ws[o_in + j]
-            st[ntot + r] = s
+                s += fp[_ux(o_KI + r * p + j)] * ws[_ux(o_in + j)]
+            st[_ux(ntot + r)] = s
         for i in range(N):
-            st[ntot + l + i] = OUT[kk * W + o_v + i]
-        st[ntot + l + N + 1] += 1.0
+            st[_ux(ntot + l + i)] = OUT[_ux(kk * W + o_v + i)]
+        st[_ux(ntot + l + N + 1)] += 1.0
 
 
 # ----------------------------------------------------------------------------------------
@@ -572,3 +581,28 @@ def batch_general(fp, ip, st, U, Y, VG, OUT, ws):
     return 0
 
 
+# Batch kernels specialised to the model sizes: with N, p, m known at compile time LLVM unrolls
+# the per-model and per-channel loops and keeps the row offsets in registers (≈ 35 % less kernel
+# time for N = 6, p = 3, m = 1).  Without fast-math LLVM may not reorder floating-point
+# operations, so these give bit-identical numbers to the generic kernel (tests check it).
+# Closures whose cells are the sizes: numba's disk cache keys on the cell contents, so each size
+# compiles once per machine (a few seconds) and later processes load it.
+_BATCH_DIAG_SIZED: dict = {}
+
+
+def batch_diag_sized(N: int, p: int, m: int):
+    """Batch kernel (same signature and numbers as :func:`batch_diag`) compiled for N local
+    models, p outputs and m inputs; created on first use and memoised."""
+    key = (int(N), int(p), int(m))
+    fn = _BATCH_DIAG_SIZED.get(key)
+    if fn is None:
+        n_c, p_c, m_c = key
+
+        @numba.njit(_BATCH_SIG, cache=True)
+        def fn(fp, ip, st, U, Y, VG, OUT, ws):
+            _diag_body(fp, ip, st, U.reshape(U.size), Y.reshape(Y.size), VG.reshape(VG.size),
+                       OUT.reshape(OUT.size), ws, n_c, p_c, m_c)
+            return 0
+
+        _BATCH_DIAG_SIZED[key] = fn
+    return fn
