@@ -21,12 +21,12 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Not in rosdep's Debian keys everywhere; installed with pip (see README). -->
-  <exec_depend>python3-cvxpy-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-numba-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- cvxpy, numba and mcap are used too but have no rosdep key we could verify; install
+       them with `pip install cvxpy numba mcap` (README, "Under ROS 2 Jazzy"). -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- The tests also use rosbags (pip) as an independent CDR/bag implementation. -->
 
   <export>
     <build_type>ament_python</build_type>
