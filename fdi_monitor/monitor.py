@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from fdi_monitor.evaluation import ResidualEvaluator, SignatureIsolator
+from fdi_monitor.evaluation._kernels import evaluate_one
 
 __all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor", "monitor_from_config",
            "MonitorFileError", "FORMAT", "FORMAT_VERSION", "SOURCES"]
@@ -47,7 +48,7 @@ class MonitorFileError(ValueError):
     """A monitor file is malformed (the message names the key and what was expected)."""
 
 
-@dataclass
+@dataclass(slots=True)
 class MonitorStep:
     """One monitored sample: the observer's fields plus the evaluation.
 
@@ -145,6 +146,7 @@ class FaultMonitor:
         self.channels = tuple(channels) if channels is not None else evaluator.channels
         if len(self.channels) != p:
             raise ValueError(f"`channels`: {len(self.channels)} names for {p} evaluated channels")
+        self._p = p
         self.sample_time = float(observer.sample_time)
         self.fault_names = self.isolator.fault_names
 
@@ -173,14 +175,28 @@ class FaultMonitor:
         return x
 
     def step(self, t: float, u: np.ndarray, y: np.ndarray) -> MonitorStep:
-        """One sample: observer step, evaluation of its ``source`` output, isolation."""
-        u = np.asarray(u, dtype=float).reshape(-1)
-        obs = self.observer.step(u, np.asarray(y, dtype=float).reshape(-1))
-        ev = self.evaluator.step(self._signal(obs), u)
-        info = self.isolator.explain(ev.detected)
-        return MonitorStep(float(t), *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS),
-                           ev.evaluation, ev.threshold, ev.detected, ev.level, info["isolated"],
-                           info["candidates"], info["unexplained"])
+        """One sample: observer step, evaluation of its ``source`` output, isolation.
+
+        The evaluation chain is one compiled call (``ResidualEvaluator.step_pattern``) and
+        the isolation a table lookup by the detection pattern it returns: the per-sample
+        cost is dominated by the observer (docs/nodes.md, benchmarks)."""
+        u = np.ascontiguousarray(u, dtype=float).reshape(-1)
+        obs = self.observer.step(u, np.ascontiguousarray(y, dtype=float).reshape(-1))
+        asarray = np.asarray
+        x = np.ascontiguousarray(getattr(obs, self.source), dtype=float)
+        ev = self.evaluator
+        if x.shape != (self._p,) or u.shape[0] <= ev._u_col:
+            # the slow path raises the evaluator's error naming the bad size
+            s, thr, d, lv, pat = ev.step_pattern(self._signal(obs), u)
+        else:
+            # inlined ResidualEvaluator.step_pattern (sizes checked just above)
+            F, I, B = ev._fused()
+            s, thr, d, lv, pat = evaluate_one(x, u if ev._u_col >= 0 else x, F, I, B)
+        iso = self.isolator
+        return MonitorStep(float(t), asarray(obs.x_hat), asarray(obs.y_hat), asarray(obs.f_hat),
+                           asarray(obs.residual), asarray(obs.fault_signal), asarray(obs.validities),
+                           s, thr, d, lv, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
+                           iso._unexpl_list[pat])
 
     def run_batch(self, t: np.ndarray, U: np.ndarray, Y: np.ndarray) -> MonitorBatch:
         """A whole record: ``t`` (K,), ``U`` (K, m), ``Y`` (K, p); continues from the
@@ -190,11 +206,10 @@ class FaultMonitor:
         U = U.reshape(t.size, -1)
         Y = np.asarray(Y, dtype=float).reshape(t.size, -1)
         obs = self.observer.run_batch(U, Y)
-        ev = self.evaluator.batch(self._signal(obs), U)
-        iso = self.isolator.batch(ev.detected)
-        return MonitorBatch(t, *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS), ev.evaluation,
-                            ev.threshold, ev.detected, ev.level, iso["isolated"], iso["candidates"],
-                            iso["unexplained"])
+        S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
+        iso = self.isolator
+        return MonitorBatch(t, *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS), S, T, D, L,
+                            iso._iso_table[P], iso._cand_table[P], iso._unexpl_table[P])
 
     def to_config(self) -> dict:
         """The ``channels``/``evaluation``/``isolation`` sections (the observer section is the

@@ -175,3 +175,178 @@ def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, 
         i += 1
         rpos[0] = 0 if i == n else i
     return D, L
+
+
+# -- fused evaluator (signal → threshold → decision → pattern) ------------------------------
+# Signal and threshold codes of :func:`evaluate` (set by the classes' ``_FUSED_CODE``).
+SIG_ABS, SIG_LOWPASS, SIG_RMS, SIG_NARENDRA, SIG_CUSUM = 0, 1, 2, 3, 4
+THR_FIXED, THR_ACTIVITY = 0, 1
+
+# Layout of the packed integer array ``I`` of :func:`evaluate`: header fields, then the
+# offsets (into ``F`` for floats, into ``I`` for integers) of every parameter/state vector.
+(I_USE_PRE, I_SIG, I_THR, I_KREQ, I_LATCH, I_NRMS, I_M, I_NRING,
+ O_PRE_A, O_PRE, O_S0, O_S1, O_S2, O_ST0, O_ST1, O_BUF, O_BASE, O_GAIN, O_LAM, O_US, O_UP, O_ACT,
+ O_REL, O_SCAL, O_POS, O_STARTED, O_RPOS, O_COUNTS, O_IDX, I_HEADER) = range(30)
+
+
+@njit(cache=True)
+def evaluate(X, U, F, I, B):
+    """The whole evaluation chain of one :class:`ResidualEvaluator` in one compiled loop.
+
+    Performs, per sample and in the same order, exactly the floating-point operations of
+    :func:`lowpass` (the pre-filter, if enabled), the selected signal kernel
+    (:func:`absolute`, :func:`lowpass` + :func:`absolute`, :func:`moving_rms`,
+    :func:`narendra`, :func:`cusum`), the threshold (fixed ``base``, or ``base + gain·a``
+    with :func:`activity`) and :func:`decide`, so its results equal the stage-by-stage path
+    bit for bit (no ``fastmath``).  Fusing them removes the per-stage dispatch and
+    temporaries, which dominated the streaming step (one sample per call).
+
+    All parameters and state live in three packed arrays (few arguments = cheap dispatch):
+    ``F`` float64, ``I`` int64 (header and offsets ``I_*``/``O_*``, then the integer state),
+    ``B`` bool (exceedance ``p``, persistence ring ``n_ring·p``, latches ``p``).  Signal
+    vectors by kind: lowpass ``s0 = a``, ``st0 = y``; moving_rms ``buf``, ``st0 = Σx²``,
+    ``pos``; narendra ``s0, s1, s2 = α, β, γ``, ``st0 = re``; cusum ``s0, s1, s2 = bias,
+    scale, drift``, ``st0, st1 = g⁺, g⁻``.  ``F[O_SCAL:+3]`` = smoother coefficient,
+    ``1/T_s``, warn ratio.
+
+    Returns ``(S, T, D, L, P)``: statistic, threshold, detection, level (K, p) and the
+    detection bit pattern ``Σ_j d_j 2^j`` (K,), the index of the isolation lookup tables.
+    """
+    K, p = X.shape
+    use_pre = I[I_USE_PRE] != 0
+    sig = I[I_SIG]
+    thr = I[I_THR]
+    k_req = I[I_KREQ]
+    latch = I[I_LATCH] != 0
+    n_rms = I[I_NRMS]
+    m = I[I_M]
+    n_ring = I[I_NRING]
+    o_pa, o_pre, o_s0, o_s1, o_s2 = I[O_PRE_A], I[O_PRE], I[O_S0], I[O_S1], I[O_S2]
+    o_st0, o_st1, o_buf = I[O_ST0], I[O_ST1], I[O_BUF]
+    o_base, o_gain, o_lam, o_us, o_up, o_act = I[O_BASE], I[O_GAIN], I[O_LAM], I[O_US], I[O_UP], I[O_ACT]
+    o_rel, o_sc = I[O_REL], I[O_SCAL]
+    o_pos, o_started, o_rpos, o_counts, o_idx = I[O_POS], I[O_STARTED], I[O_RPOS], I[O_COUNTS], I[O_IDX]
+    a_smooth = F[o_sc]
+    inv_ts = F[o_sc + 1]
+    warn_ratio = F[o_sc + 2]
+    o_ring = p
+    o_latched = p + n_ring * p
+    S = np.empty((K, p))
+    T = np.empty((K, p))
+    D = np.empty((K, p), dtype=np.bool_)
+    L = np.empty((K, p), dtype=np.int8)
+    P = np.zeros(K, dtype=np.int64)
+    xs = np.empty(p)
+    for k in range(K):
+        # pre-filter (signed first-order low pass, as `lowpass`)
+        for j in range(p):
+            if use_pre:
+                v = F[o_pa + j] * F[o_pre + j] + (1.0 - F[o_pa + j]) * X[k, j]
+                F[o_pre + j] = v
+                xs[j] = v
+            else:
+                xs[j] = X[k, j]
+        # evaluation signal
+        if sig == 0:        # absolute
+            for j in range(p):
+                S[k, j] = abs(xs[j])
+        elif sig == 1:      # lowpass + absolute
+            for j in range(p):
+                a = F[o_s0 + j]
+                v = a * F[o_st0 + j] + (1.0 - a) * xs[j]
+                F[o_st0 + j] = v
+                S[k, j] = abs(v)
+        elif sig == 2:      # moving_rms
+            i = I[o_pos]
+            for j in range(p):
+                x2 = xs[j] * xs[j]
+                F[o_st0 + j] += x2 - F[o_buf + i * p + j]
+                F[o_buf + i * p + j] = x2
+            i += 1
+            if i == n_rms:
+                i = 0
+                for j in range(p):
+                    acc = 0.0
+                    for q in range(n_rms):
+                        acc += F[o_buf + q * p + j]
+                    F[o_st0 + j] = acc
+            I[o_pos] = i
+            if I[o_pos + 1] < n_rms:
+                I[o_pos + 1] += 1
+            cnt = I[o_pos + 1]
+            for j in range(p):
+                v = F[o_st0 + j] / cnt
+                S[k, j] = np.sqrt(v) if v > 0.0 else 0.0
+        elif sig == 3:      # narendra
+            for j in range(p):
+                ax = abs(xs[j])
+                F[o_st0 + j] = F[o_s2 + j] * F[o_st0 + j] + ax
+                S[k, j] = F[o_s0 + j] * ax + F[o_s1 + j] * F[o_st0 + j]
+        else:               # cusum
+            for j in range(p):
+                z = (xs[j] - F[o_s0 + j]) / F[o_s1 + j]
+                a = F[o_st0 + j] + z - F[o_s2 + j]
+                b = F[o_st1 + j] - z - F[o_s2 + j]
+                F[o_st0 + j] = a if a > 0.0 else 0.0
+                F[o_st1 + j] = b if b > 0.0 else 0.0
+                S[k, j] = F[o_st0 + j] if F[o_st0 + j] > F[o_st1 + j] else F[o_st1 + j]
+        # threshold
+        if thr == 0:
+            for j in range(p):
+                T[k, j] = F[o_base + j]
+        else:               # activity envelope (as `activity`), then base + gain·a
+            d = 0.0
+            if I[o_started] == 0:
+                for q in range(m):
+                    F[o_us + q] = U[k, I[o_idx + q]]
+                    F[o_up + q] = F[o_us + q]
+                I[o_started] = 1
+            else:
+                for q in range(m):
+                    F[o_us + q] = a_smooth * F[o_us + q] + (1.0 - a_smooth) * U[k, I[o_idx + q]]
+                    dq = abs(F[o_us + q] - F[o_up + q]) * inv_ts
+                    F[o_up + q] = F[o_us + q]
+                    if dq > d:
+                        d = dq
+            for j in range(p):
+                v = F[o_lam + j] * F[o_act + j]
+                F[o_act + j] = v if v > d else d
+                T[k, j] = F[o_base + j] + F[o_gain + j] * F[o_act + j]
+        # decision (as `decide`)
+        i = I[o_rpos]
+        pat = 0
+        for j in range(p):
+            s = S[k, j]
+            t = T[k, j]
+            if B[j]:
+                e = s > F[o_rel + j] * t
+            else:
+                e = s > t
+            B[j] = e
+            I[o_counts + j] += np.int64(e) - np.int64(B[o_ring + i * p + j])
+            B[o_ring + i * p + j] = e
+            dd = I[o_counts + j] >= k_req
+            if latch:
+                dd = dd or B[o_latched + j]
+                B[o_latched + j] = dd
+            D[k, j] = dd
+            if dd:
+                L[k, j] = 2
+                if j < 63:
+                    pat |= np.int64(1) << j
+            elif s > warn_ratio * t:
+                L[k, j] = 1
+            else:
+                L[k, j] = 0
+        i += 1
+        I[o_rpos] = 0 if i == n_ring else i
+        P[k] = pat
+    return S, T, D, L, P
+
+
+@njit(cache=True)
+def evaluate_one(x, u, F, I, B):
+    """:func:`evaluate` on one sample ``x`` (p,), ``u`` (m,) → ``(s, τ, d, level, pattern)``
+    (the streaming step: the same loop as the batch, on a block of one)."""
+    S, T, D, L, P = evaluate(x.reshape((1, x.shape[0])), u.reshape((1, u.shape[0])), F, I, B)
+    return S[0], T[0], D[0], L[0], P[0]

@@ -39,6 +39,8 @@ class DecisionLogic:
         WARN level when the statistic exceeds this fraction of the threshold (> 0).
     """
 
+    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
+
     def __init__(self, n_channels: int, k: int = 1, n: int = 1, release=1.0, latch: bool = False,
                  warn_ratio: float = 0.8):
         self.n_channels = _check_p(n_channels)
@@ -65,6 +67,12 @@ class DecisionLogic:
 
     def reset(self) -> None:
         """Clear every channel (exceedance memory, persistence window, latches)."""
+        # allocated once, then overwritten in place: the evaluator's fused kernel holds
+        # references to these arrays (ResidualEvaluator._fused)
+        if hasattr(self, "_exceed"):
+            for a in (self._exceed, self._ring, self._rpos, self._counts, self._latched):
+                a[...] = 0
+            return
         p = self.n_channels
         self._exceed = np.zeros(p, dtype=np.bool_)
         self._ring = np.zeros((self.n, p), dtype=np.bool_)
@@ -86,11 +94,14 @@ class DecisionLogic:
                 "counts": self._counts.tolist(), "latched": self._latched.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        self._exceed = np.array(state["exceed"], dtype=np.bool_)
-        self._ring = np.array(state["ring"], dtype=np.bool_).reshape(self.n, self.n_channels)
-        self._rpos = np.array(state["rpos"], dtype=np.int64)
-        self._counts = np.array(state["counts"], dtype=np.int64)
-        self._latched = np.array(state["latched"], dtype=np.bool_)
+        for name in ("exceed", "ring", "rpos", "counts", "latched"):   # in place (see reset)
+            cur = getattr(self, "_" + name)
+            cur[...] = np.array(state[name], dtype=cur.dtype).reshape(cur.shape)
+
+    def _fused_args(self) -> tuple:
+        """Arguments of :func:`_kernels.evaluate` (live state references)."""
+        return (self.k, self.release, self.latch, self.warn_ratio, self._exceed, self._ring,
+                self._rpos, self._counts, self._latched)
 
     def batch(self, S: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Decisions for statistics ``S`` and thresholds ``T`` (both (K, p)) →

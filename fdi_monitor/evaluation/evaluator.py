@@ -6,6 +6,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import _kernels as kern
 from .decision import DecisionLogic
 from .signals import EvaluationSignal, signal_from_config
 from .thresholds import ActivityThreshold, FixedThreshold, threshold_from_config
@@ -56,6 +57,9 @@ class ResidualEvaluator:
         self.channels = tuple(channels) if channels is not None else tuple(f"c{j}" for j in range(p))
         if len(self.channels) != p:
             raise ValueError(f"`channels`: {len(self.channels)} names for {p} channels")
+        self._packed: tuple | None = None   # built on first use (see _fused)
+        # highest input index the activity threshold reads (-1: the threshold reads no input)
+        self._u_col = int(threshold.inputs.max()) if isinstance(threshold, ActivityThreshold) else -1
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -81,25 +85,101 @@ class ResidualEvaluator:
         self.decision.set_state(state["decision"])
 
     # -- processing ----------------------------------------------------------------------
+    def _fused(self) -> tuple:
+        """``(F, I, B)``: the packed parameter/state arrays of :func:`_kernels.evaluate`.
+
+        Built on first use: the stages' parameters are copied in, and their state arrays
+        are *moved* in, i.e. the stages' state attributes become views of the packed arrays
+        (the stages only ever update their state in place, see their ``reset`` and
+        ``set_state``), so the stage-by-stage methods and the fused kernel advance the very
+        same state.  Re-packed if another evaluator took over a shared stage object.
+        """
+        packed = self._packed
+        if (packed is None or self.signal._fused_owner is not self
+                or self.threshold._fused_owner is not self or self.decision._fused_owner is not self):
+            packed = self._packed = self._pack()
+        return packed
+
+    def _pack(self) -> tuple:
+        sig, thr, dec = self.signal, self.threshold, self.decision
+        (use_pre, pre_a, pre, sig_code, s0, s1, s2, st0, st1, buf, pos) = sig._fused_args()
+        (thr_code, base, gain, idx, a_s, lam, inv_ts, us, up, act, started) = thr._fused_args()
+        (k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, latched) = dec._fused_args()
+        p = self.n_channels
+        f_vecs = [pre_a, pre, s0, s1, s2, st0, st1, buf, base, gain, lam, us, up, act, release,
+                  np.array([a_s, inv_ts, warn_ratio], dtype=float)]
+        i_vecs = [pos, started, rpos, counts, idx]
+        f_off = np.cumsum([0] + [v.size for v in f_vecs])
+        H = kern.I_HEADER
+        i_off = H + np.cumsum([0] + [v.size for v in i_vecs])
+        F = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in f_vecs])
+        I = np.zeros(int(i_off[-1]), dtype=np.int64)
+        I[:kern.O_PRE_A] = [int(use_pre), sig_code, thr_code, k_req, int(latch), buf.shape[0], idx.size,
+                            ring.shape[0]]
+        I[kern.O_PRE_A:kern.O_POS] = f_off[:16]      # pre_a .. release, then the scalars
+        I[kern.O_POS:kern.I_HEADER] = i_off[:5]
+        for v, o in zip(i_vecs, i_off):
+            I[o:o + v.size] = v.reshape(-1)
+        B = np.concatenate([exceed.reshape(-1), ring.reshape(-1), latched.reshape(-1)]).astype(np.bool_)
+        if B.size != p * (2 + ring.shape[0]):   # pragma: no cover - layout invariant
+            raise AssertionError("fused layout: decision state size")
+        # move the stage state into the packed arrays (views; values were copied above)
+        moves = [(sig, pre, F, f_off[1]), (sig, st0, F, f_off[5]), (sig, st1, F, f_off[6]),
+                 (sig, buf, F, f_off[7]), (thr, us, F, f_off[11]), (thr, up, F, f_off[12]),
+                 (thr, act, F, f_off[13]), (sig, pos, I, i_off[0]), (thr, started, I, i_off[1]),
+                 (dec, rpos, I, i_off[2]), (dec, counts, I, i_off[3]),
+                 (dec, exceed, B, 0), (dec, ring, B, p), (dec, latched, B, p + ring.size)]
+        for obj, arr, dst, o in moves:
+            _move_state(obj, arr, dst[int(o):int(o) + arr.size].reshape(arr.shape))
+        for obj in (sig, thr, dec):
+            obj._fused_owner = self
+        return F, I, B
+
     def batch(self, X: np.ndarray, U: np.ndarray | None = None) -> EvaluationResult:
         """Evaluate a block: ``X`` (K, p) fault signals, ``U`` (K, m) inputs (needed only
         by an activity-adaptive threshold)."""
-        X = np.asarray(X, dtype=float)
-        if X.ndim != 2:
-            raise ValueError(f"`X`: shape {X.shape}, expected (K, {self.n_channels})")
-        if isinstance(self.threshold, ActivityThreshold):
-            if U is None:
-                raise ValueError("`U` (observer inputs) is required by the activity-adaptive threshold")
-            U = np.asarray(U, dtype=float).reshape(X.shape[0], -1)
-        S = self.signal.batch(X)
-        T = self.threshold.batch(U if U is not None else X)
-        D, L = self.decision.batch(S, T)
+        S, T, D, L, _ = self.batch_pattern(X, U)
         return EvaluationResult(S, T, D, L)
 
+    def batch_pattern(self, X: np.ndarray, U: np.ndarray | None = None) -> tuple:
+        """:meth:`batch` as a tuple ``(S, T, D, L, P)`` where ``P`` (K,) is the detection bit
+        pattern ``Σ_j D[:, j] 2^j`` (the index of :class:`SignatureIsolator`'s tables)."""
+        F, I, B = self._fused()
+        X = np.ascontiguousarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.n_channels:
+            raise ValueError(f"`X`: shape {X.shape}, expected (K, {self.n_channels})")
+        if self._u_col >= 0:
+            if U is None:
+                raise ValueError("`U` (observer inputs) is required by the activity-adaptive threshold")
+            U = np.ascontiguousarray(U, dtype=float).reshape(X.shape[0], -1)
+            if U.shape[1] <= self._u_col:
+                # checked here: the compiled kernel does not bounds-check
+                raise ValueError(f"activity input `u`: shape {U.shape}, needs column {self._u_col}")
+        else:
+            U = X   # unused by a fixed threshold
+        return kern.evaluate(X, U, F, I, B)
+
     def step(self, x: np.ndarray, u: np.ndarray | None = None) -> EvaluationResult:
-        r = self.batch(np.asarray(x, dtype=float).reshape(1, -1),
-                       None if u is None else np.asarray(u, dtype=float).reshape(1, -1))
-        return EvaluationResult(r.evaluation[0], r.threshold[0], r.detected[0], r.level[0])
+        """Evaluate one sample ``x`` (p,) [with the observer input ``u`` (m,)]."""
+        S, T, D, L, _ = self.step_pattern(x, u)
+        return EvaluationResult(S, T, D, L)
+
+    def step_pattern(self, x: np.ndarray, u: np.ndarray | None = None) -> tuple:
+        """:meth:`step` as a tuple ``(s, τ, d, level, pattern)`` (``pattern`` an int, see
+        :meth:`batch_pattern`): the same compiled loop as the batch, on one sample."""
+        F, I, B = self._fused()
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1)
+        if x.shape[0] != self.n_channels:
+            raise ValueError(f"`x`: {x.shape[0]} values, expected {self.n_channels} channels")
+        if self._u_col >= 0:
+            if u is None:
+                raise ValueError("`u` (observer input) is required by the activity-adaptive threshold")
+            u = np.ascontiguousarray(u, dtype=float).reshape(-1)
+            if u.shape[0] <= self._u_col:
+                raise ValueError(f"activity input `u`: {u.shape[0]} values, needs index {self._u_col}")
+        else:
+            u = x
+        return kern.evaluate_one(x, u, F, I, B)
 
     def statistic(self, X: np.ndarray) -> np.ndarray:
         """Statistic only, from a fresh signal state (for calibration); state is restored."""
@@ -124,3 +204,14 @@ class ResidualEvaluator:
         threshold = threshold_from_config(cfg, n_channels, sample_time)
         decision = DecisionLogic.from_config(cfg, n_channels)
         return cls(signal, threshold, decision, channels)
+
+
+def _move_state(obj: Any, arr: np.ndarray, view: np.ndarray) -> None:
+    """Point the attribute of ``obj`` that holds ``arr`` to ``view`` (same values)."""
+    if arr.size == 0:
+        return   # a placeholder of an unused kernel slot
+    for name, val in vars(obj).items():
+        if val is arr:
+            setattr(obj, name, view)
+            return
+    # not an attribute (e.g. the unused `started` of a fixed threshold): nothing to move

@@ -107,6 +107,10 @@ class SignatureIsolator:
                 iso[pat, sorted(always)] = True
                 cand[pat, sorted(some)] = True
         self._iso_table, self._cand_table, self._unexpl_table = iso, cand, unexpl
+        # the same tables as index lists, for the streaming step (no array work per sample)
+        self._iso_lists = tuple(tuple(np.flatnonzero(r).tolist()) for r in iso)
+        self._cand_lists = tuple(tuple(np.flatnonzero(r).tolist()) for r in cand)
+        self._unexpl_list = tuple(bool(b) for b in unexpl)
 
     # -- evaluation ------------------------------------------------------------------------
     def patterns(self, detected: np.ndarray) -> np.ndarray:
@@ -125,13 +129,17 @@ class SignatureIsolator:
     def step(self, detected: np.ndarray) -> list[int]:
         """Isolated fault indices for one detection vector (p,)."""
         pat = int(self.patterns(np.asarray(detected, dtype=bool).reshape(-1)))
-        return np.flatnonzero(self._iso_table[pat]).tolist()
+        return list(self._iso_lists[pat])
 
     def explain(self, detected: np.ndarray) -> dict[str, Any]:
         pat = int(self.patterns(np.asarray(detected, dtype=bool).reshape(-1)))
-        return {"isolated": np.flatnonzero(self._iso_table[pat]).tolist(),
-                "candidates": np.flatnonzero(self._cand_table[pat]).tolist(),
-                "unexplained": bool(self._unexpl_table[pat])}
+        return self.explain_pattern(pat)
+
+    def explain_pattern(self, pattern: int) -> dict[str, Any]:
+        """:meth:`explain` from a bit pattern ``Σ_j d_j 2^j`` (e.g. the evaluator's
+        :meth:`~fdi_monitor.evaluation.ResidualEvaluator.step_pattern`)."""
+        return {"isolated": list(self._iso_lists[pattern]), "candidates": list(self._cand_lists[pattern]),
+                "unexplained": self._unexpl_list[pattern]}
 
     def to_config(self) -> dict:
         return {"signature": self.signature.tolist(), "mode": self.mode, "nearest": self.nearest}

@@ -60,6 +60,11 @@ def _check_p(n_channels: int) -> int:
     return int(n_channels)
 
 
+_NO_F = np.zeros(0)
+_NO_BUF = np.zeros((0, 0))
+_NO_POS = np.zeros(2, dtype=np.int64)
+
+
 def _as_block(X: np.ndarray, p: int) -> np.ndarray:
     X = np.ascontiguousarray(X, dtype=float)
     if X.ndim != 2 or X.shape[1] != p:
@@ -71,6 +76,7 @@ class EvaluationSignal:
     """Base class.  Subclasses implement ``_init_state`` and ``_run(X)``."""
 
     kind = "base"
+    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
 
     def __init__(self, n_channels: int, sample_time: float, prefilter_tau: float = 0.0):
         self.n_channels = _check_p(n_channels)
@@ -83,8 +89,15 @@ class EvaluationSignal:
 
     # -- state ---------------------------------------------------------------------------
     def reset(self) -> None:
-        self._pre = np.zeros(self.n_channels)
-        self._init_state()
+        # State arrays are allocated once and then overwritten in place (reset, set_state):
+        # the evaluator's fused kernel holds references to them (ResidualEvaluator._fused).
+        if not hasattr(self, "_pre"):
+            self._pre = np.zeros(self.n_channels)
+            self._init_state()
+            return
+        self._pre[...] = 0.0
+        for name in self._state_names():
+            getattr(self, "_" + name)[...] = 0
 
     def _init_state(self) -> None:  # pragma: no cover - overridden
         pass
@@ -99,10 +112,19 @@ class EvaluationSignal:
         return out
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        self._pre = np.array(state["pre"], dtype=float)
+        # in place (see reset); a wrong size raises instead of silently changing the shape
+        self._pre[...] = np.array(state["pre"], dtype=float).reshape(self._pre.shape)
         for name in self._state_names():
             cur = getattr(self, "_" + name)
-            setattr(self, "_" + name, np.array(state[name], dtype=cur.dtype).reshape(cur.shape))
+            cur[...] = np.array(state[name], dtype=cur.dtype).reshape(cur.shape)
+
+    def _fused_args(self) -> tuple:
+        """Arguments of :func:`_kernels.evaluate` for this signal (live state references)."""
+        a = self._fused_params()
+        return (self._use_pre, self._pre_a, self._pre, self._FUSED_CODE) + a
+
+    def _fused_params(self) -> tuple:  # pragma: no cover - overridden
+        raise NotImplementedError
 
     # -- processing ----------------------------------------------------------------------
     def batch(self, X: np.ndarray) -> np.ndarray:
@@ -130,15 +152,20 @@ class Absolute(EvaluationSignal):
     """``s = |r|`` (the paper's direct residual test, SPEC B.8)."""
 
     kind = "abs"
+    _FUSED_CODE = kern.SIG_ABS
 
     def _run(self, X):
         return kern.absolute(X)
+
+    def _fused_params(self):
+        return (_NO_F, _NO_F, _NO_F, _NO_F, _NO_F, _NO_BUF, _NO_POS)
 
 
 class MovingRMS(EvaluationSignal):
     """RMS of ``r`` over a sliding window of ``window`` samples."""
 
     kind = "moving_rms"
+    _FUSED_CODE = kern.SIG_RMS
 
     def __init__(self, n_channels, sample_time, window: int, prefilter_tau=0.0):
         if not isinstance(window, (int, np.integer)) or window < 1:
@@ -157,6 +184,9 @@ class MovingRMS(EvaluationSignal):
     def _run(self, X):
         return kern.moving_rms(X, self._buf, self._sumsq, self._pos)
 
+    def _fused_params(self):
+        return (_NO_F, _NO_F, _NO_F, self._sumsq, _NO_F, self._buf, self._pos)
+
     def to_config(self):
         return {**super().to_config(), "window": self.window}
 
@@ -165,6 +195,7 @@ class LowPass(EvaluationSignal):
     """``s = |y|`` with ``y ← a y + (1 − a) r``, ``a = exp(−T_s/τ)`` (SPEC B.11, τ_e)."""
 
     kind = "lowpass"
+    _FUSED_CODE = kern.SIG_LOWPASS
 
     def __init__(self, n_channels, sample_time, tau, prefilter_tau=0.0):
         super_p = _check_p(n_channels)
@@ -182,6 +213,9 @@ class LowPass(EvaluationSignal):
     def _run(self, X):
         return kern.absolute(kern.lowpass(X, self._a, self._y))
 
+    def _fused_params(self):
+        return (self._a, _NO_F, _NO_F, self._y, _NO_F, _NO_BUF, _NO_POS)
+
     def to_config(self):
         return {**super().to_config(), "tau": self.tau.tolist()}
 
@@ -191,6 +225,7 @@ class Narendra(EvaluationSignal):
     index, used as an evaluation signal); ``0 ≤ γ < 1``."""
 
     kind = "narendra"
+    _FUSED_CODE = kern.SIG_NARENDRA
 
     def __init__(self, n_channels, sample_time, alpha=1.0, beta=1.0, gamma=0.99, prefilter_tau=0.0):
         p = _check_p(n_channels)
@@ -210,6 +245,9 @@ class Narendra(EvaluationSignal):
     def _run(self, X):
         return kern.narendra(X, self.alpha, self.beta, self.gamma, self._re)
 
+    def _fused_params(self):
+        return (self.alpha, self.beta, self.gamma, self._re, _NO_F, _NO_BUF, _NO_POS)
+
     def to_config(self):
         return {**super().to_config(), "alpha": self.alpha.tolist(), "beta": self.beta.tolist(),
                 "gamma": self.gamma.tolist()}
@@ -223,6 +261,7 @@ class Cusum(EvaluationSignal):
     """
 
     kind = "cusum"
+    _FUSED_CODE = kern.SIG_CUSUM
 
     def __init__(self, n_channels, sample_time, drift=0.5, bias=0.0, scale=1.0, prefilter_tau=0.0):
         p = _check_p(n_channels)
@@ -240,6 +279,9 @@ class Cusum(EvaluationSignal):
 
     def _run(self, X):
         return kern.cusum(X, self.bias, self.scale, self.drift, self._gp, self._gm)
+
+    def _fused_params(self):
+        return (self.bias, self.scale, self.drift, self._gp, self._gm, _NO_BUF, _NO_POS)
 
     def to_config(self):
         return {**super().to_config(), "drift": self.drift.tolist(), "bias": self.bias.tolist(),

@@ -28,6 +28,9 @@ import numpy as np
 from . import _kernels as kern
 from .signals import _check_p, _check_ts, _per_channel
 
+_NO_F = np.zeros(0)
+_NO_I = np.zeros(0, dtype=np.int64)
+
 __all__ = ["FixedThreshold", "ActivityThreshold", "calibrate_kmax", "calibrate_quantile",
            "calibrate_activity", "threshold_from_config"]
 
@@ -36,6 +39,7 @@ class FixedThreshold:
     """Constant thresholds ``values`` (p,), all > 0."""
 
     kind = "fixed"
+    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
 
     def __init__(self, values: Sequence[float]):
         self.values = np.array(values, dtype=float).reshape(-1)
@@ -58,6 +62,11 @@ class FixedThreshold:
 
     def step(self, u: np.ndarray) -> np.ndarray:
         return self.values.copy()
+
+    def _fused_args(self) -> tuple:
+        """Arguments of :func:`_kernels.evaluate` (``base`` = the values; the rest unused)."""
+        return (kern.THR_FIXED, self.values, _NO_F, _NO_I, 0.0, _NO_F, 1.0, _NO_F, _NO_F, _NO_F,
+                np.zeros(1, dtype=np.int64))
 
     def to_config(self) -> dict:
         return {"thresholds": self.values.tolist()}
@@ -83,6 +92,7 @@ class ActivityThreshold:
     """
 
     kind = "activity"
+    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
 
     def __init__(self, base, gain, sample_time, inputs=(0,), smooth_tau=0.01, decay_tau=1.0):
         self.base = np.array(base, dtype=float).reshape(-1)
@@ -104,21 +114,31 @@ class ActivityThreshold:
         self.reset()
 
     def reset(self) -> None:
-        m = self.inputs.size
-        self._us = np.zeros(m)
-        self._up = np.zeros(m)
-        self._act = np.zeros(self.n_channels)
-        self._started = np.zeros(1, dtype=np.int64)
+        # allocated once, then overwritten in place: the evaluator's fused kernel holds
+        # references to these arrays (ResidualEvaluator._fused)
+        if not hasattr(self, "_us"):
+            m = self.inputs.size
+            self._us = np.zeros(m)
+            self._up = np.zeros(m)
+            self._act = np.zeros(self.n_channels)
+            self._started = np.zeros(1, dtype=np.int64)
+            return
+        for a in (self._us, self._up, self._act, self._started):
+            a[...] = 0
 
     def get_state(self) -> dict:
         return {"us": self._us.tolist(), "up": self._up.tolist(), "act": self._act.tolist(),
                 "started": self._started.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        self._us = np.array(state["us"], dtype=float)
-        self._up = np.array(state["up"], dtype=float)
-        self._act = np.array(state["act"], dtype=float)
-        self._started = np.array(state["started"], dtype=np.int64)
+        for name in ("us", "up", "act", "started"):   # in place (see reset)
+            cur = getattr(self, "_" + name)
+            cur[...] = np.array(state[name], dtype=cur.dtype).reshape(cur.shape)
+
+    def _fused_args(self) -> tuple:
+        """Arguments of :func:`_kernels.evaluate` (live state references)."""
+        return (kern.THR_ACTIVITY, self.base, self.gain, self.inputs, self._a_s, self._lam,
+                1.0 / self.sample_time, self._us, self._up, self._act, self._started)
 
     def activity(self, U: np.ndarray) -> np.ndarray:
         """Envelopes ``a_j(k)`` (K, p) for a block of inputs (K, m); advances the state."""

@@ -226,6 +226,8 @@ class ObserverCore:
         self.period_ns = int(round(diagnostics_period_s * 1e9))
         # bookkeeping state (identical in live and batch use)
         self._warn: list[tuple[int, str, str] | None] = [None] * nc   # (until_ns, kind, detail)
+        self._warn_active = False      # some entry of _warn may be set (else all are None)
+        self._no_warn = (None,) * nc
         self._last_step: Any | None = None
         self._last_pub_ns: int | None = None
         self._last_signature: tuple | None = None
@@ -299,6 +301,8 @@ class ObserverCore:
 
     # ------------------------------------------------------------------ bookkeeping
     def _channels_of(self, bad_outputs: Sequence[int]) -> tuple[int, ...]:
+        if not bad_outputs:
+            return ()   # the per-sample common case
         chans = set()
         for j in bad_outputs:
             c = self.output_channel[j] if 0 <= j < len(self.output_channel) else -1
@@ -320,6 +324,7 @@ class ObserverCore:
             self._last_stamp = max(verdict.t_ns, self._last_stamp or verdict.t_ns)
         new_reason = False
         if verdict.kind is not None and stamp is not None:
+            self._warn_active = True
             targets = verdict.channels or range(len(self.channels))
             for c in targets:
                 w = self._warn[c]
@@ -346,16 +351,22 @@ class ObserverCore:
         return Outcome(verdict, step, statuses, stamp)
 
     def _signature(self, stamp: int) -> tuple:
-        warn = []
-        for j, w in enumerate(self._warn):
-            if w is not None and stamp > w[0]:
-                self._warn[j] = w = None   # the hold time of this problem is over
-            warn.append(None if w is None else w[1])
+        if self._warn_active:
+            warn = []
+            for j, w in enumerate(self._warn):
+                if w is not None and stamp > w[0]:
+                    self._warn[j] = w = None   # the hold time of this problem is over
+                warn.append(None if w is None else w[1])
+            warn = tuple(warn)
+            # no channel warns any more: skip this loop until the next problem (per-sample cost)
+            self._warn_active = warn != self._no_warn
+        else:
+            warn = self._no_warn
         s = self._last_step
         if s is None:
-            return (None, tuple(warn))
-        return (tuple(np.asarray(s.level).tolist()), tuple(np.asarray(s.detected).tolist()),
-                tuple(_isolated_names(s, self.channels)), tuple(warn))
+            return (None, warn)
+        return (tuple(s.level.tolist()), tuple(s.detected.tolist()),
+                tuple(_isolated_names(s, self.channels)), warn)
 
     def _compose(self, stamp: int, counters: list[tuple[str, str]] | None = None) -> list[StatusRecord]:
         s = self._last_step
@@ -405,6 +416,13 @@ def _isolated_names(step: Any, channels: Sequence[str]) -> list[str]:
     iso = getattr(step, "isolated", None)
     if iso is None:
         return []
+    if type(iso) is list:
+        # MonitorStep: a list of fault indices (the per-sample case, no array work)
+        n = len(channels)
+        try:
+            return [channels[i] for i in iso if 0 <= i < n]
+        except TypeError:
+            pass   # names or other items: the general path below
     arr = np.asarray(iso)
     if arr.dtype == bool and arr.shape == (len(channels),):
         return [c for c, b in zip(channels, arr) if b]

@@ -11,7 +11,9 @@ The products Π_{j≠i} q_j of eq. (31) use prefix·suffix products (O(N)); they
 reference's sequential products only by rounding (the tests hold them to 1e-12).
 
 The streaming kernels (``step_*``) and the batch kernels (``batch_*``) call the *same* routine,
-so a step loop and a batch give the same arithmetic.  Nothing is allocated and no array view is
+so a step loop and a batch give the same arithmetic.  For decoupled models the observer's
+``run_batch`` uses :func:`batch_diag_sized`, the same body compiled with the model sizes as
+constants (bit-identical results, ≈ 1.3× faster; docs/pi_observer.md "Speed").  Nothing is allocated and no array view is
 created per sample (views cost reference-count updates): inputs are read as ``U[k * m + j]``, the
 outputs of sample k are written to one row ``OUT[k] = [x̂ | ŷ | f̂ | R | fault signal | V]``, and
 temporaries live in a work array at fixed offsets.  Parameters are packed by the observer into
