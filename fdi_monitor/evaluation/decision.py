@@ -39,8 +39,6 @@ class DecisionLogic:
         WARN level when the statistic exceeds this fraction of the threshold (> 0).
     """
 
-    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
-
     def __init__(self, n_channels: int, k: int = 1, n: int = 1, release=1.0, latch: bool = False,
                  warn_ratio: float = 0.8):
         self.n_channels = _check_p(n_channels)

@@ -92,11 +92,14 @@ class ResidualEvaluator:
         are *moved* in, i.e. the stages' state attributes become views of the packed arrays
         (the stages only ever update their state in place, see their ``reset`` and
         ``set_state``), so the stage-by-stage methods and the fused kernel advance the very
-        same state.  Re-packed if another evaluator took over a shared stage object.
+        same state.  Re-packed (from the stages' current values) when a stage's state is no
+        longer a view of these arrays: another evaluator took over a shared stage object, or
+        this evaluator is a copy (``copy.deepcopy``, pickle) whose views became arrays.
         """
         packed = self._packed
-        if (packed is None or self.signal._fused_owner is not self
-                or self.threshold._fused_owner is not self or self.decision._fused_owner is not self):
+        if (packed is None or self.signal._pre.base is not packed[0]
+                or self.decision._exceed.base is not packed[2]
+                or (self._u_col >= 0 and self.threshold._act.base is not packed[0])):
             packed = self._packed = self._pack()
         return packed
 
@@ -131,8 +134,6 @@ class ResidualEvaluator:
                  (dec, exceed, B, 0), (dec, ring, B, p), (dec, latched, B, p + ring.size)]
         for obj, arr, dst, o in moves:
             _move_state(obj, arr, dst[int(o):int(o) + arr.size].reshape(arr.shape))
-        for obj in (sig, thr, dec):
-            obj._fused_owner = self
         return F, I, B
 
     def batch(self, X: np.ndarray, U: np.ndarray | None = None) -> EvaluationResult:

@@ -76,8 +76,6 @@ class EvaluationSignal:
     """Base class.  Subclasses implement ``_init_state`` and ``_run(X)``."""
 
     kind = "base"
-    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
-
     def __init__(self, n_channels: int, sample_time: float, prefilter_tau: float = 0.0):
         self.n_channels = _check_p(n_channels)
         self.sample_time = _check_ts(sample_time)

@@ -39,8 +39,6 @@ class FixedThreshold:
     """Constant thresholds ``values`` (p,), all > 0."""
 
     kind = "fixed"
-    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
-
     def __init__(self, values: Sequence[float]):
         self.values = np.array(values, dtype=float).reshape(-1)
         if self.values.size == 0 or not np.all(np.isfinite(self.values)) or np.any(self.values <= 0):
@@ -92,8 +90,6 @@ class ActivityThreshold:
     """
 
     kind = "activity"
-    _fused_owner = None   # the ResidualEvaluator whose packed arrays hold the state
-
     def __init__(self, base, gain, sample_time, inputs=(0,), smooth_tau=0.01, decay_tau=1.0):
         self.base = np.array(base, dtype=float).reshape(-1)
         p = _check_p(self.base.size)

@@ -365,7 +365,7 @@ class ObserverCore:
         s = self._last_step
         if s is None:
             return (None, warn)
-        return (tuple(s.level.tolist()), tuple(s.detected.tolist()),
+        return (tuple(np.asarray(s.level).tolist()), tuple(np.asarray(s.detected).tolist()),
                 tuple(_isolated_names(s, self.channels)), warn)
 
     def _compose(self, stamp: int, counters: list[tuple[str, str]] | None = None) -> list[StatusRecord]:
