@@ -182,6 +182,9 @@ def main() -> int:
             runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
             lat_obs.clear()
             lat_raw.clear()
+            # restart the 1 kHz clock after the pause: without this the loop would publish
+            # the 500 samples it "missed" back to back and measure that burst's queueing
+            t_next = time.monotonic_ns() + period
     runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
     _stop(obs)
     lo, lr = np.array(lat_obs), np.array(lat_raw)

@@ -415,15 +415,19 @@ class ObserverNode:
                       f"inputs {cfg.measurement_topic} + {cfg.input_topic}")
 
     def _warm_up(self) -> None:
-        # Compile the monitor's kernels (numba) before the first message arrives, so that the
-        # first samples are not queued behind a one-second compilation.  The state is reset
-        # again at the first valid sample (InputGuard verdict ``reset``).
+        # Compile (or load from numba's cache) the monitor's kernels before the first message
+        # arrives, both the per-sample path and the batch path used for a backlog
+        # (``max_batch``): otherwise the first backlog stalls the node for tens of
+        # milliseconds.  The state is reset again at the first valid sample (InputGuard
+        # verdict ``reset``).
         mon = self.app.monitor
         u0 = np.zeros(len(self.app.u_map))
         y0 = np.zeros(len(self.app.y_map))
         try:
             mon.reset(u0, y0)
             mon.step(0.0, u0, y0)
+            mon.reset(u0, y0)
+            mon.run_batch(np.array([0.0, 1e-3]), np.stack([u0, u0]), np.stack([y0, y0]))
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not hide the real one
             self.node.get_logger().warn(f"monitor warm-up failed: {exc}")
 
