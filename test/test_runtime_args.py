@@ -5,13 +5,8 @@ import pytest
 from fdi_monitor import runtime
 from fdi_monitor.runtime import rosargs
 
-@pytest.fixture(autouse=True)
-def _dds_backend():
-    """These tests exercise the DDS backend itself, whatever backend the host would pick."""
-    previous = runtime.select_backend("dds")
-    yield
-    runtime.shutdown()
-    runtime.select_backend(previous)
+# These tests exercise the DDS backend itself, whatever backend the host would pick.
+pytestmark = pytest.mark.usefixtures("dds_backend")
 
 
 

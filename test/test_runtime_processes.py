@@ -10,13 +10,8 @@ import pytest
 from fdi_monitor import runtime
 from fdi_monitor.nodes.smoke import expected_values
 
-@pytest.fixture(autouse=True)
-def _dds_backend():
-    """These tests exercise the DDS backend itself, whatever backend the host would pick."""
-    previous = runtime.select_backend("dds")
-    yield
-    runtime.shutdown()
-    runtime.select_backend(previous)
+# These tests exercise the DDS backend itself, whatever backend the host would pick.
+pytestmark = pytest.mark.usefixtures("dds_backend")
 
 SMOKE = [sys.executable, "-m", "fdi_monitor.nodes.smoke"]
 
@@ -87,11 +82,20 @@ def test_graph_and_sigterm_clean_shutdown(rt):
             assert runtime.spin_until(
                 lambda: ("far_listener", "/smoke_ns") in node.get_node_names_and_namespaces(),
                 node, 20.0), node.get_node_names_and_namespaces()
-            # the announced reader GID is the DDS GUID of its reader on rt/smoke_ns/smoke/vector
-            infos = [n for p in node.context.graph_entities() for n in p.node_entities_info_seq
-                     if n.node_name == "far_listener"]
-            readers = {bytes(k.bytes) for t, _ty, _q, k in node.context.endpoints("sub")
-                       if t == "rt/smoke_ns/smoke/vector"}
+
+            # the announced reader GID is the DDS GUID of its reader on rt/smoke_ns/smoke/vector;
+            # ros_discovery_info and DDS endpoint discovery arrive independently, so wait until
+            # both have been seen before comparing them
+            def announced_and_discovered():
+                infos = [n for p in node.context.graph_entities() for n in p.node_entities_info_seq
+                         if n.node_name == "far_listener"]
+                readers = {bytes(k.bytes) for t, _ty, _q, k in node.context.endpoints("sub")
+                           if t == "rt/smoke_ns/smoke/vector"}
+                return infos, readers
+
+            runtime.spin_until(lambda: all(announced_and_discovered())
+                               and announced_and_discovered()[0][0].reader_gid_seq, node, 20.0)
+            infos, readers = announced_and_discovered()
             assert readers and {g.data for g in infos[0].reader_gid_seq} == readers
             assert all(len(g.data) == 16 for g in infos[0].reader_gid_seq)
         finally:
