@@ -59,33 +59,50 @@ def _vec(a, b, c):
     return SimpleNamespace(x=a, y=b, z=c)
 
 
+def decode_flat(type_name: str, data: bytes | memoryview) -> tuple[int, int, str, tuple]:
+    """``(sec, nanosec, frame_id, doubles)`` of one of :data:`FAST_TYPES`, the float64 fields
+    after the header in message order (no namespace objects: the observer's per-message path).
+
+    Raises :class:`CdrDecodeError` on truncated or malformed bytes (same checks and texts as
+    :func:`decode`).
+    """
+    st = _DOUBLES.get(type_name)
+    if st is None:
+        raise KeyError(f"fastcdr: no fast codec for {type_name!r}; known {sorted(FAST_TYPES)}")
+    n = len(data)
+    if n < 16 or data[:2] != b"\x00\x01":
+        raise CdrDecodeError(f"{type_name}: {n} bytes without a CDR_LE encapsulation header")
+    try:
+        sec, nanosec, slen = _STAMP.unpack_from(data, 4)
+        end = 16 + slen
+        if slen < 1 or end > n:
+            raise CdrDecodeError(f"{type_name}: frame_id length {slen} exceeds the message ({n} bytes)")
+        frame = bytes(data[16:end - 1]).decode("utf-8")
+        pos = end + ((-(end - 4)) % 8)
+        if pos + st.size > n:
+            raise CdrDecodeError(f"{type_name}: {n} bytes, expected at least {pos + st.size}")
+        d = st.unpack_from(data, pos)
+    except struct.error as exc:
+        raise CdrDecodeError(f"{type_name}: {exc}") from None
+    except UnicodeDecodeError:
+        raise CdrDecodeError(f"{type_name}: frame_id is not UTF-8") from None
+    return sec, nanosec, frame, d
+
+
 def decode(type_name: str, data: bytes | memoryview):
     """Decode one of :data:`FAST_TYPES` into a namespace with the message's field names.
 
     Raises :class:`CdrDecodeError` on truncated or malformed bytes.
     """
-    st = _DOUBLES.get(type_name)
-    if st is None:
+    if type_name not in _DOUBLES:
         raise KeyError(f"fastcdr: no fast codec for {type_name!r}; known {sorted(FAST_TYPES)}")
-    buf = memoryview(data)
-    n = len(buf)
-    if n < 16 or bytes(buf[:2]) != b"\x00\x01":
-        raise CdrDecodeError(f"{type_name}: {n} bytes without a CDR_LE encapsulation header")
-    try:
-        sec, nanosec, slen = _STAMP.unpack_from(buf, 4)
-        start = 16
-        end = start + slen
-        if slen < 1 or end > n:
-            raise CdrDecodeError(f"{type_name}: frame_id length {slen} exceeds the message ({n} bytes)")
-        frame = bytes(buf[start:end - 1]).decode("utf-8")
-        pos = end + ((-(end - 4)) % 8)
-        if pos + st.size > n:
-            raise CdrDecodeError(f"{type_name}: {n} bytes, expected at least {pos + st.size}")
-        d = st.unpack_from(buf, pos)
-    except struct.error as exc:
-        raise CdrDecodeError(f"{type_name}: {exc}") from None
-    except UnicodeDecodeError:
-        raise CdrDecodeError(f"{type_name}: frame_id is not UTF-8") from None
+    buf = data if isinstance(data, bytes) else bytes(memoryview(data))
+    sec, nanosec, frame, d = decode_flat(type_name, buf)
+    return namespace_of(type_name, sec, nanosec, frame, d)
+
+
+def namespace_of(type_name: str, sec: int, nanosec: int, frame: str, d: tuple):
+    """The message namespace of :func:`decode` from :func:`decode_flat`'s parts."""
     header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id=frame)
     if type_name == "geometry_msgs/msg/Vector3Stamped":
         return SimpleNamespace(header=header, vector=_vec(*d))
@@ -98,6 +115,9 @@ def decode(type_name: str, data: bytes | memoryview):
                            angular_velocity_covariance=list(d[16:25]),
                            linear_acceleration=_vec(*d[25:28]),
                            linear_acceleration_covariance=list(d[28:37]))
+
+
+__all__ += ["decode_flat", "namespace_of"]
 
 
 _PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
@@ -127,27 +147,63 @@ def encode_diagnostic_array(sec: int, nanosec: int, frame: str, statuses) -> byt
     ``statuses``: iterable of ``(level, name, message, hardware_id, [(key, value), ...])``
     (field order of ``DiagnosticStatus``).  Several times faster than the generic
     serialiser; byte equality is tested.
+
+    The constant parts are cached: a status's head (level, name, message, hardware_id,
+    number of values) and each key with its alignment padding, per position modulo 4; only
+    the value strings are encoded per call, and the position is tracked modulo 4 instead of
+    padding a growing buffer.
     """
-    buf = bytearray(_HDR)
-    buf += struct.pack("<iI", sec, nanosec)
-    _put_string(buf, frame)
+    sb = _string_bytes
+    fenc = sb(frame)
+    m = len(fenc) & 3                     # payload offset of frame_id is 8 (aligned)
     statuses = list(statuses)
-    buf += _PADS[(4 - len(buf)) % 4]
-    buf += _U32.pack(len(statuses))
-    pads, sb, u32 = _PADS, _string_bytes, _U32.pack
+    parts = [_HDR, _SECNS.pack(sec, nanosec), fenc, _PADS[-m & 3], _U32.pack(len(statuses))]
+    m = 0
+    heads, keys = _HEAD_CACHE, _KEY_CACHE
     for level, name, message, hardware_id, values in statuses:
-        buf.append(int(level) & 0xFF)
-        for text in (name, message, hardware_id):
-            buf += pads[(4 - len(buf)) % 4]
-            buf += sb(text)
-        buf += pads[(4 - len(buf)) % 4]
-        buf += u32(len(values))
+        hk = (m, level, name, message, hardware_id, len(values))
+        head = heads.get(hk)
+        if head is None:
+            head = _head_bytes(*hk)
+            if len(heads) < 1024:
+                heads[hk] = head
+        parts.append(head)
+        m = 0                             # the head ends with the aligned uint32 count
         for k, v in values:
-            buf += pads[(4 - len(buf)) % 4]
-            buf += sb(k)
-            buf += pads[(4 - len(buf)) % 4]
-            buf += sb(v)
-    return bytes(buf)
+            kv = keys.get(k)
+            if kv is None:
+                kv = _key_variants(k)
+                if len(keys) < 1024:
+                    keys[k] = kv
+            e = sb(v)
+            parts.append(kv[m])
+            parts.append(e)
+            m = len(e) & 3
+    return b"".join(parts)
+
+
+_SECNS = struct.Struct("<iI")
+_HEAD_CACHE: dict[tuple, bytes] = {}
+_KEY_CACHE: dict[str, tuple[bytes, bytes, bytes, bytes]] = {}
+
+
+def _head_bytes(m: int, level: int, name: str, message: str, hardware_id: str, n: int) -> bytes:
+    """level octet at position ≡ m (mod 4), then the three strings and the values count."""
+    buf = bytearray(_PADS[m])             # placeholder so that alignment is computed on len
+    buf.append(int(level) & 0xFF)
+    for text in (name, message, hardware_id):
+        buf += _PADS[(4 - len(buf)) % 4]
+        buf += _string_bytes(text)
+    buf += _PADS[(4 - len(buf)) % 4]
+    buf += _U32.pack(n)
+    return bytes(buf[m:])
+
+
+def _key_variants(key: str) -> tuple[bytes, bytes, bytes, bytes]:
+    """For each position modulo 4 before the key: padding + key + padding to the value."""
+    e = _string_bytes(key)
+    tail = _PADS[-len(e) & 3]
+    return tuple(_PADS[-m & 3] + e + tail for m in range(4))
 
 
 __all__.append("encode_diagnostic_array")

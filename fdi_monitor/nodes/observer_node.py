@@ -24,6 +24,7 @@ nothing but the silence (STALE) check.
 from __future__ import annotations
 
 import functools
+import gc
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,8 +33,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from fdi_monitor.nodes import diagnostics as dg
+from fdi_monitor.nodes import fastcdr
 from fdi_monitor.nodes.fastcdr import FAST_TYPES, CdrDecodeError, decode as fast_decode, encode_vector3_stamped
-from fdi_monitor.nodes.io_mapping import StreamMapping, stamp_ns, unit_factor
+from fdi_monitor.nodes.io_mapping import Extracted, StreamMapping, stamp_ns, unit_factor
 from fdi_monitor.nodes.observer_core import ObserverCore, Outcome
 
 __all__ = ["PARAMETERS", "PRESETS", "ObserverConfig", "ObserverApp", "PairSync", "ObserverNode",
@@ -272,6 +274,9 @@ class ObserverApp:
             y, u = self.y_map.extract(msg), self.u_map.extract(msg)
             return [self._combine(t_ns, y, u)]
         ex = (self.y_map if stream == 0 else self.u_map).extract(msg)
+        return self._paired(stream, t_ns, ex)
+
+    def _paired(self, stream: int, t_ns: int, ex: Extracted) -> list[tuple]:
         out = []
         for kind, payload in self.sync.add(stream, t_ns, ex):
             if kind == "pair":
@@ -287,6 +292,45 @@ class ObserverApp:
                             f"message stamped {payload * 1e-9:.6f} s has no partner message "
                             f"with the same stamp", ()))
         return out
+
+    def flat_plan(self, stream: int, type_name: str) -> tuple | None:
+        """Where the mapped fields of ``stream`` sit in :func:`fastcdr.decode_flat`'s doubles:
+        ``(indices, scales or None)`` per mapping used by the stream (y and u for a single
+        topic), or None when a field is not one of them (then the generic path is used)."""
+        if _norm(type_name) != _norm(self.expected_types[stream]) or type_name not in FAST_TYPES:
+            return None
+        nd = fastcdr._NDOUBLES[type_name]
+        probe = fastcdr.namespace_of(type_name, 0, 0, "", tuple(float(i) for i in range(nd)))
+        maps = (self.y_map, self.u_map) if self.single else ((self.y_map if stream == 0 else self.u_map),)
+        plan = []
+        for mp in maps:
+            try:
+                ex = StreamMapping(mp.fields, scales=[1.0] * len(mp)).extract(probe)
+            except Exception:  # noqa: BLE001 - no fast plan: the generic path handles it
+                return None
+            if ex.problem is not None:
+                return None
+            idx = tuple(int(v) for v in ex.values)
+            if any(float(i) != v for i, v in zip(idx, ex.values)):
+                return None
+            plan.append((idx, None if mp._identity else mp.scales))
+        return tuple(plan)
+
+    def samples_from_flat(self, stream: int, t_ns: int, doubles: tuple, plan: tuple) -> list[tuple] | None:
+        """:meth:`samples_from` for a message already decoded by :func:`fastcdr.decode_flat`
+        (same samples, same pairing).  None when a value is not finite: the caller then takes
+        the generic path, which words the problem."""
+        exs = []
+        for idx, scales in plan:
+            vals = np.array([doubles[i] for i in idx])
+            if scales is not None:
+                vals *= scales
+            if not np.isfinite(vals).all():
+                return None
+            exs.append(Extracted(vals))
+        if self.single:
+            return [self._combine(t_ns, exs[0], exs[1])]
+        return self._paired(stream, t_ns, exs[0])
 
     def malformed(self, stream: int, type_name: str, exc: Exception) -> Outcome:
         """An undecodable message (same text live and in replay)."""
@@ -395,6 +439,8 @@ class ObserverNode:
         self.stale = dg.StaleTracker(float(cfg.stale_timeout_s))
         self._stale_published = False
         topics = [cfg.measurement_topic] + ([] if self.app.single else [cfg.input_topic])
+        self._plans = [self.app.flat_plan(stream, _norm(self.app.expected_types[stream]))
+                       for stream in range(len(topics))]
         for stream, topic in enumerate(topics):
             type_name = _norm(self.app.expected_types[stream])
             if type_name in FAST_TYPES:
@@ -433,15 +479,21 @@ class ObserverNode:
 
     def _on_raw(self, stream: int, data: bytes, type_name: str) -> None:
         try:
-            msg = fast_decode(type_name, data)
+            sec, nanosec, frame, doubles = fastcdr.decode_flat(type_name, data)
         except CdrDecodeError as exc:
             self.stale.note(None)
             self._flush()   # keep the order of events
             self._emit(self.app.malformed(stream, type_name, exc))
             return
-        self.stale.note(stamp_ns(msg.header.stamp))
+        t_ns = sec * 1_000_000_000 + nanosec
+        self.stale.note(t_ns)
         self._stale_published = False
-        samples = self.app.samples_from(stream, msg, type_name)
+        plan = self._plans[stream]
+        samples = None if plan is None else self.app.samples_from_flat(stream, t_ns, doubles, plan)
+        if samples is None:
+            # the generic path (non-finite values: it words the problem; unusual fields)
+            msg = fastcdr.namespace_of(type_name, sec, nanosec, frame, doubles)
+            samples = self.app.samples_from(stream, msg, type_name)
         if not samples:
             return
         self._buf.extend(samples)
@@ -564,6 +616,12 @@ def main(argv: Sequence[str] | None = None, preset: str = "dfim") -> int:
     node = None
     try:
         node = ObserverNode(preset)
+        # Everything loaded so far (numpy, numba, the monitor, the middleware: ~10⁵ objects)
+        # lives as long as the process: move it out of the cyclic collector's reach, so that
+        # the collections triggered by the per-sample allocations stay sub-millisecond (a
+        # full collection of that heap takes tens of ms, a latency spike on one sample).
+        gc.collect()
+        gc.freeze()
         runtime.spin(node.node)
         node._flush()
         node.flush(5.0)

@@ -1101,6 +1101,9 @@ def _names_and_types(endpoints, no_demangle) -> list:
 
 
 # ====================================================================== executor
+_TAKE_MAX = 64   # samples per take (Subscription.take_samples default)
+
+
 class Executor:
     """Single-threaded executor: one DDS WaitSet over the nodes' subscriptions plus timers.
 
@@ -1150,6 +1153,9 @@ class Executor:
         self._dirty = False
 
     def check_overrides(self):
+        checked = self._overrides_checked
+        if all(id(node) in checked for node in self._nodes):
+            return   # every node checked already (the per-wake-up common case)
         declared = set()
         for node in self._nodes:
             declared.update(node._parameters)
@@ -1198,17 +1204,24 @@ class Executor:
         left to :meth:`drain`.
         """
         ran = False
+        ctx = self._context
         for node in list(self._nodes):
             for sub in list(node._subscriptions):
                 while sub._reader is not None:
-                    samples = sub.take_samples()
+                    samples = sub.take_samples(_TAKE_MAX)
                     if not samples:
                         break
+                    callback = sub.callback
                     for sample in samples:
-                        sub.callback(sample)
+                        callback(sample)
                     ran = True
-                    if self._context.shutdown_requested:
+                    if ctx.shutdown_requested:
                         return ran
+                    if len(samples) < _TAKE_MAX:
+                        # the reader held fewer than a full batch: it was drained, and
+                        # whatever arrived since keeps its read condition triggered, so the
+                        # next wait returns at once (no extra empty take per wake-up)
+                        break
         now = time.monotonic_ns()
         for node in list(self._nodes):
             for timer in list(node._timers):
