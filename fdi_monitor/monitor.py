@@ -34,6 +34,7 @@ import yaml
 
 from fdi_monitor.evaluation import ResidualEvaluator, SignatureIsolator
 from fdi_monitor.evaluation._kernels import evaluate_one
+from fdi_monitor.plaindata import check_header
 
 __all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor", "monitor_from_config",
            "MonitorFileError", "FORMAT", "FORMAT_VERSION", "SOURCES"]
@@ -223,12 +224,7 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
     """Build a :class:`FaultMonitor` from a monitor mapping (see module docstring).
 
     ``observer`` overrides the ``observer`` section (e.g. to wrap an existing object)."""
-    if not isinstance(cfg, Mapping):
-        raise MonitorFileError("monitor file: top level must be a mapping")
-    if cfg.get("format") != FORMAT:
-        raise MonitorFileError(f"`format` = {cfg.get('format')!r}: expected {FORMAT!r}")
-    if cfg.get("format_version") != FORMAT_VERSION:
-        raise MonitorFileError(f"`format_version` = {cfg.get('format_version')!r}: this version reads {FORMAT_VERSION}")
+    check_header(cfg, "monitor file", FORMAT, FORMAT_VERSION, (), error=MonitorFileError)
     channels = cfg.get("channels")
     if not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels):
         raise MonitorFileError("`channels`: expected a non-empty list of channel names")

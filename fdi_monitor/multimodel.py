@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from fdi_monitor.plaindata import as_matrix, as_vector, to_plain, write_yaml
+from fdi_monitor.plaindata import as_matrix, as_vector, check_header, to_plain, write_yaml
 
 __all__ = ["LocalModel", "GaussianValidity", "DecoupledMultiModel", "ModelFileError"]
 
@@ -301,16 +301,8 @@ class DecoupledMultiModel:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "DecoupledMultiModel":
-        if not isinstance(d, Mapping):
-            raise ModelFileError("model file: top level must be a mapping")
-        if d.get("format") != FORMAT:
-            raise ModelFileError(f"`format` = {d.get('format')!r}: expected {FORMAT!r}")
-        if d.get("format_version") != FORMAT_VERSION:
-            raise ModelFileError(f"`format_version` = {d.get('format_version')!r}: this version reads "
-                                 f"{FORMAT_VERSION}")
-        for key in ("sample_time", "M", "models"):
-            if key not in d:
-                raise ModelFileError(f"`{key}` is missing")
+        check_header(d, "model file", FORMAT, FORMAT_VERSION, ("sample_time", "M", "models"),
+                     error=ModelFileError)
         if not isinstance(d["models"], list) or not d["models"]:
             raise ModelFileError("`models`: expected a non-empty list of local models")
         models = []

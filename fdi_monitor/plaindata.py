@@ -83,3 +83,18 @@ def write_yaml(path: str | Path, data: Mapping[str, Any], header: str = "", *,
     text = yaml.safe_dump(to_plain(data), sort_keys=False, default_flow_style=None, width=width)
     comment = "".join(f"# {line}\n" for line in header.splitlines()) if header else ""
     Path(path).write_text(comment + text)
+
+
+def check_header(d: Any, what: str, fmt: str, version: int, required: tuple[str, ...], *,
+                 error: type[Exception] = ValueError) -> None:
+    """Check the top of a loaded file: a mapping with ``format`` = ``fmt``, ``format_version``
+    = ``version`` and every key of ``required``; ``what`` names the kind of file in errors."""
+    if not isinstance(d, Mapping):
+        raise error(f"{what}: top level must be a mapping")
+    if d.get("format") != fmt:
+        raise error(f"`format` = {d.get('format')!r}: expected {fmt!r}")
+    if d.get("format_version") != version:
+        raise error(f"`format_version` = {d.get('format_version')!r}: this version reads {version}")
+    for key in required:
+        if key not in d:
+            raise error(f"`{key}` is missing")

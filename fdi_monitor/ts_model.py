@@ -33,7 +33,7 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from fdi_monitor.plaindata import as_matrix, to_plain, write_yaml
+from fdi_monitor.plaindata import as_matrix, check_header, to_plain, write_yaml
 
 try:  # compiled weights: the observer's streaming step calls them once per sample
     from numba import njit
@@ -352,16 +352,8 @@ class TSDescriptorModel:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TSDescriptorModel":
-        if not isinstance(d, Mapping):
-            raise TSModelError("T-S model: top level must be a mapping")
-        if d.get("format") != FORMAT:
-            raise TSModelError(f"`format` = {d.get('format')!r}: expected {FORMAT!r}")
-        if d.get("format_version") != FORMAT_VERSION:
-            raise TSModelError(f"`format_version` = {d.get('format_version')!r}: this version "
-                               f"reads {FORMAT_VERSION}")
-        for key in ("E", "A", "B", "C", "F"):
-            if key not in d:
-                raise TSModelError(f"`{key}` is missing")
+        check_header(d, "T-S model", FORMAT, FORMAT_VERSION, ("E", "A", "B", "C", "F"),
+                     error=TSModelError)
         if not isinstance(d["A"], list) or not d["A"]:
             raise TSModelError("`A`: expected a non-empty list of rule matrices")
         return cls(E=d["E"], A=list(d["A"]), B=d["B"], C=d["C"], D=d.get("D") or [], F=d["F"],

@@ -46,7 +46,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from fdi_monitor.plaindata import to_plain, write_yaml
+from fdi_monitor.plaindata import check_header, to_plain, write_yaml
 
 from fdi_monitor.multimodel import DecoupledMultiModel
 from fdi_monitor.observers import _pi_kernels as _k
@@ -118,16 +118,7 @@ class PIGains:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "PIGains":
-        if not isinstance(d, Mapping):
-            raise ValueError("gains file: top level must be a mapping")
-        if d.get("format") != GAINS_FORMAT:
-            raise ValueError(f"`format` = {d.get('format')!r}: expected {GAINS_FORMAT!r}")
-        if d.get("format_version") != GAINS_FORMAT_VERSION:
-            raise ValueError(f"`format_version` = {d.get('format_version')!r}: this version reads "
-                             f"{GAINS_FORMAT_VERSION}")
-        for key in ("K_P", "K_I"):
-            if key not in d:
-                raise ValueError(f"`{key}` is missing")
+        check_header(d, "gains file", GAINS_FORMAT, GAINS_FORMAT_VERSION, ("K_P", "K_I"))
         return cls(K_P=list(d["K_P"]), K_I=d["K_I"], method=str(d.get("method") or ""),
                    certificate=d.get("certificate"), provenance=dict(d.get("provenance") or {}))
 
