@@ -24,9 +24,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
-from fdi_monitor.plaindata import as_matrix, as_vector, check_header, to_plain, write_yaml
+from fdi_monitor.plaindata import as_matrix, as_vector, check_header, load_yaml, to_plain, write_yaml
 
 __all__ = ["LocalModel", "GaussianValidity", "DecoupledMultiModel", "ModelFileError"]
 
@@ -327,12 +326,4 @@ class DecoupledMultiModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "DecoupledMultiModel":
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ModelFileError(f"{path}: not valid YAML ({exc})") from None
-        try:
-            return cls.from_dict(data)
-        except ModelFileError as exc:
-            raise ModelFileError(f"{path}: {exc}") from None
+        return load_yaml(path, cls.from_dict, error=ModelFileError)

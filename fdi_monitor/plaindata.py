@@ -8,12 +8,14 @@ comment header.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, TypeVar
 
 import numpy as np
 import yaml
 
-__all__ = ["as_matrix", "as_vector", "to_plain", "write_yaml"]
+__all__ = ["as_matrix", "as_vector", "check_header", "load_yaml", "to_plain", "write_yaml"]
+
+T = TypeVar("T")
 
 
 def as_matrix(value: Any, name: str, shape: tuple[int | None, int | None], *,
@@ -98,3 +100,18 @@ def check_header(d: Any, what: str, fmt: str, version: int, required: tuple[str,
     for key in required:
         if key not in d:
             raise error(f"`{key}` is missing")
+
+
+def load_yaml(path: str | Path, build: Callable[[Any], T], *,
+              error: type[Exception] = ValueError) -> T:
+    """Parse the YAML file at ``path`` and return ``build(data)``; invalid YAML and ``error``
+    raised by ``build`` come back as ``error`` prefixed with the path (OS errors propagate)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML ({exc})") from None
+    try:
+        return build(data)
+    except error as exc:
+        raise error(f"{path}: {exc}") from None

@@ -31,9 +31,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
-from fdi_monitor.plaindata import as_matrix, check_header, to_plain, write_yaml
+from fdi_monitor.plaindata import as_matrix, check_header, load_yaml, to_plain, write_yaml
 
 try:  # compiled weights: the observer's streaming step calls them once per sample
     from numba import njit
@@ -367,12 +366,4 @@ class TSDescriptorModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "TSDescriptorModel":
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise TSModelError(f"{path}: not valid YAML ({exc})") from None
-        try:
-            return cls.from_dict(data)
-        except TSModelError as exc:
-            raise TSModelError(f"{path}: {exc}") from None
+        return load_yaml(path, cls.from_dict, error=TSModelError)

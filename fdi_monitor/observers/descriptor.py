@@ -44,9 +44,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
-from fdi_monitor.plaindata import to_plain, write_yaml
+from fdi_monitor.plaindata import load_yaml, to_plain, write_yaml
 
 from fdi_monitor.ts_model import TSDescriptorModel
 
@@ -439,11 +438,7 @@ class DescriptorGains:
 
     @classmethod
     def load(cls, path: str | Path) -> "DescriptorGains":
-        path = Path(path)
-        try:
-            return cls.from_dict(yaml.safe_load(path.read_text()))
-        except (ValueError, yaml.YAMLError) as exc:
-            raise ValueError(f"{path}: {exc}") from None
+        return load_yaml(path, cls.from_dict)
 
 
 # ----------------------------------------------------------------------------------------

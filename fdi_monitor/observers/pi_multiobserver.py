@@ -44,9 +44,8 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
-from fdi_monitor.plaindata import check_header, to_plain, write_yaml
+from fdi_monitor.plaindata import check_header, load_yaml, to_plain, write_yaml
 
 from fdi_monitor.multimodel import DecoupledMultiModel
 from fdi_monitor.observers import _pi_kernels as _k
@@ -124,15 +123,7 @@ class PIGains:
 
     @classmethod
     def load(cls, path: str | Path) -> "PIGains":
-        path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({exc})") from None
-        try:
-            return cls.from_dict(data)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+        return load_yaml(path, cls.from_dict)
 
     @classmethod
     def diagonal(cls, kp: Sequence[Sequence[float]], ki: Sequence[float], **kw) -> "PIGains":
