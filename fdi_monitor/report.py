@@ -264,6 +264,21 @@ def _units(plant: str) -> list[str]:
     return ["rad/s", "A", "A"] if plant == "dfim" else ["N·m", "N·m", "N·m"]
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _finish_channel_figure(plt, fig, axes, title: str, path: Path, ncol: int = 1) -> Path:
+    """Legend on the top panel, time label on the bottom one, title; save and close."""
+    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=ncol)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return _save(plt, fig, path)
+
+
 def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> list[Path]:
     """PNG figures of a run (matplotlib, Agg backend)."""
     import matplotlib
@@ -289,13 +304,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
             ax.plot(t, run.y_true[::step, j], lw=0.6, ls="--", label="fault-free y")
         ax.set_ylabel(f"{run.channels[j]} [{y_units[j]}]")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=3)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Outputs and output estimates")
-    fig.tight_layout()
-    files.append(out_dir / "outputs.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_finish_channel_figure(plt, fig, axes, "Outputs and output estimates", out_dir / "outputs.png", ncol=3))
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
     for j in range(l):
@@ -304,13 +313,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
         ax.plot(t, run.fault_est[::step, j], lw=0.7, label="fault estimate")
         ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Fault estimates vs true faults")
-    fig.tight_layout()
-    files.append(out_dir / "faults.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_finish_channel_figure(plt, fig, axes, "Fault estimates vs true faults", out_dir / "faults.png"))
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
     for j in range(l):
@@ -320,13 +323,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
         ax.plot(t, -run.threshold[::step, j], lw=1.0, color="r", ls="--")
         ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("t [s]")
-    fig.suptitle("Residual evaluation vs thresholds")
-    fig.tight_layout()
-    files.append(out_dir / "residuals.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_finish_channel_figure(plt, fig, axes, "Residual evaluation vs thresholds", out_dir / "residuals.png"))
 
     fig, ax = plt.subplots(figsize=(9, 0.8 + 0.7 * l))
     colors = {-1: "#dddddd", 0: "#4caf50", 1: "#ffc107", 2: "#e53935", 3: "#9e9e9e"}
@@ -344,10 +341,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     ax.set_yticklabels(run.channels)
     ax.set_xlabel("t [s]")
     ax.set_title("Flags (green OK, amber WARN, red ERROR; black bar: true fault active)")
-    fig.tight_layout()
-    files.append(out_dir / "flags.png")
-    fig.savefig(files[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    files.append(_save(plt, fig, out_dir / "flags.png"))
     return files
 
 
