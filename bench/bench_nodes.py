@@ -1,6 +1,6 @@
 """Observer node benchmark, across processes over DDS on loopback (2-core machine).
 
-Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 3000]``
+Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000]``
 
 1. **Latency, sensor → /diagnostics at 1 kHz.**  This process publishes the observer's two
    input messages (input, then measurement) every millisecond; the observer node (its own
@@ -9,7 +9,8 @@ Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--sample
    DiagnosticArray − send time of the measurement.  In the same run, at the same rate, a
    *raw DDS hop* goes through a relay process that republishes the bytes it receives
    (``/bench/ping`` → ``/bench/pong``): the same two process crossings with no work.
-   Printed: p50/p99 of both and the ratios (targets: p50 ratio ≤ 2, observer p99 ≤ 2 ms).
+   Printed: p50/p99 of both and the ratios (targets: p50 ratio ≤ 2, observer p99 ≤ 2 ms), and
+   the CPU time the observer and the relay processes used per sample.
 2. **Loss-free input rate.**  A fresh observer (default diagnostics period) is fed
    ``--burst`` samples back to back with reliable keep-all QoS (flow control: a slow
    reader slows the writer down, nothing is dropped); rate = input messages (2 per sample)
@@ -29,12 +30,15 @@ import time
 import numpy as np
 
 RELAY = """
+import gc
 from fdi_monitor import runtime
 runtime.init([])
 node = runtime.create_node("bench_relay")
 V = runtime.messages().geometry_msgs.Vector3Stamped
 pub = node.create_publisher(V, "/bench/pong", runtime.qos.RELIABLE_KEEP_ALL)
 node.create_subscription(V, "/bench/ping", lambda data: pub.publish(data), runtime.qos.RELIABLE_KEEP_ALL, raw=True)
+gc.collect()
+gc.freeze()   # as the observer node does: no full collection of the start-up heap mid-run
 runtime.spin(node)
 runtime.shutdown()
 """
@@ -89,11 +93,21 @@ class Feeder:
         return self.wr.serialize(), self.imu.serialize()
 
 
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process (Linux /proc), None where unavailable."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--plant", choices=["dfim", "satellite"], default=None,
                     help="observer preset (default: dfim if its monitor file exists, else satellite)")
-    ap.add_argument("--samples", type=int, default=3000, help="1 kHz samples for the latency phase")
+    ap.add_argument("--samples", type=int, default=5000, help="1 kHz samples for the latency phase")
     ap.add_argument("--burst", type=int, default=20000, help="samples for the rate phase")
     ap.add_argument("--monitor", default=None, help="monitor file (default: the preset's shipped one)")
     ap.add_argument("--max-batch", type=int, default=None,
@@ -159,6 +173,12 @@ def main() -> int:
         return 1
     runtime.spin_until(lambda: False, [node], timeout_sec=3.0)   # observer warm-up and matching
 
+    # the harness's own start-up heap out of the cyclic collector (both paths are timed by
+    # this process: a full collection here would add the same stall to both)
+    import gc
+
+    gc.collect()
+    gc.freeze()
     # ---- phase 1: latency at 1 kHz -------------------------------------------------------
     period = 1_000_000  # ns
     warm = 200
@@ -182,10 +202,12 @@ def main() -> int:
             runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
             lat_obs.clear()
             lat_raw.clear()
+            cpu0 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
             # restart the 1 kHz clock after the pause: without this the loop would publish
             # the 500 samples it "missed" back to back and measure that burst's queueing
             t_next = time.monotonic_ns() + period
     runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
+    cpu1 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
     _stop(obs)
     lo, lr = np.array(lat_obs), np.array(lat_raw)
     print(f"\nlatency at 1 kHz over {lo.size} samples (observer) / {lr.size} (raw hop):")
@@ -196,6 +218,10 @@ def main() -> int:
     print(f"  ratio observer/raw       p50 {np.percentile(lo, 50) / np.percentile(lr, 50):.2f}x  "
           f"p99 {np.percentile(lo, 99) / np.percentile(lr, 99):.2f}x   (targets: p50 <= 2x, p99 <= 2 ms)",
           flush=True)
+    if None not in cpu0 + cpu1:
+        per = [(b - a) / args.samples * 1e6 for a, b in zip(cpu0, cpu1)]
+        print(f"  CPU per sample (all threads, clock-tick resolution): observer {per[0]:.0f} us, "
+              f"relay {per[1]:.0f} us", flush=True)
 
     # ---- phase 2: loss-free input rate ------------------------------------------------------
     obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"] + mon)

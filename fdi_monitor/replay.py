@@ -224,7 +224,6 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
     """Write what the live node would have published, each message logged at its stamp."""
     from fdi_monitor.bag import BagWriter
     from fdi_monitor.bag.qos import qos_from_runtime
-    from fdi_monitor.nodes.observer_node import _vec3
     from fdi_monitor.runtime import dds_msgs, qos as rqos
 
     msgs = dds_msgs.packages()
@@ -237,14 +236,13 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
     ch = {k: w.add_topic(getattr(cfg, k + "_topic"), vec, offered)
           for k in ("estimate", "residual", "fault", "evaluation")}
     ch_diag = w.add_topic(cfg.diagnostics_topic, msgs.diagnostic_msgs.DiagnosticArray, offered)
-    frame = cfg.plant
     for oc in outcomes:
-        vals = app.outputs_of(oc)
-        if vals is not None:
-            for k, arr in vals.items():
-                w.write(ch[k], oc.stamp_ns, _vec3(msgs, oc.stamp_ns, arr, frame))
-        if oc.statuses is not None:
-            w.write(ch_diag, oc.stamp_ns, dg.to_cdr(oc.statuses, oc.stamp_ns))
+        encoded = app.output_cdr(oc)
+        if encoded is not None:
+            for k, data in encoded:
+                w.write(ch[k], oc.stamp_ns, data)
+        if oc.frame is not None:
+            w.write(ch_diag, oc.stamp_ns, oc.diagnostics_cdr())
     w.close()
     return Path(out)
 

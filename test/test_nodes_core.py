@@ -231,6 +231,56 @@ def test_core_live_path_equals_batch_path_with_bad_input():
     assert detected[:, 0].any() and not detected[:, 1].any()
 
 
+def test_status_frames_encode_like_the_generic_serialiser():
+    """The observer publishes StatusFrame bytes (cached heads, shared counter block); they
+    must be what the generic serialiser makes of the same records, in every state met on a
+    run with faults and every kind of bad input (warnings add a value, change the message)."""
+    runtime = pytest.importorskip("fdi_monitor.runtime")
+    msgs = runtime.messages()
+    u, y = _stream()
+    core = _core(_small_monitor()[0])
+    frames = [(o.stamp_ns, o.frame) for o in (core.offer(*s) for s in _bad_sequence(u, y))
+              if o.frame is not None]
+    frames.append((5, core._compose(5)))          # and before any valid sample
+    fresh = _core(_small_monitor()[0])
+    frames.append((7, fresh._compose(7)))
+    kinds = set()
+    for stamp, frame in frames:
+        recs = frame.records()
+        kinds.update((r.level, r.message) for r in recs)
+        data = frame.to_cdr(stamp)
+        assert data == dg.to_cdr(recs, stamp)
+        assert data == dg.to_msg(recs, divmod(stamp, 1_000_000_000), msgs).serialize()
+    assert {lv for lv, _ in kinds} >= {dg.OK, dg.WARN, dg.ERROR}
+    assert (dg.WARN, "waiting for valid input") in kinds
+    assert any("input problem: reinitialised" in m for _, m in kinds)
+
+
+def test_output_messages_carry_the_outputs_of_each_sample():
+    from fdi_monitor.nodes import fastcdr
+    from fdi_monitor.nodes.observer_node import ObserverApp, ObserverConfig, preset_parameters
+
+    p = preset_parameters("satellite")
+    app = ObserverApp(ObserverConfig.from_params(p), node_name="sat")
+    rng = np.random.default_rng(3)
+    n_out = 0
+    for k in range(1, 400):
+        o = app.core.offer(k * 2 * MS, rng.normal(size=3) * 0.01, rng.normal(size=3) * 1e-3)
+        enc = app.output_cdr(o)
+        arrays = app.outputs_of(o)
+        assert (enc is None) == (arrays is None)
+        if enc is None:
+            continue
+        n_out += 1
+        assert [k for k, _ in enc] == list(ObserverApp.OUTPUT_KEYS)
+        for key, data in enc:
+            sec, ns, frame, d = fastcdr.decode_flat("geometry_msgs/msg/Vector3Stamped", data)
+            assert (sec * 1_000_000_000 + ns, frame) == (o.stamp_ns, p["plant"])
+            want = list(arrays[key]) + [0.0] * (3 - len(arrays[key]))
+            assert list(d) == want          # the same products, bit for bit
+    assert n_out == 399
+
+
 def test_core_reports_each_problem_as_warn_with_reason():
     u, y = _stream(K=1200)
     core = _core(_small_monitor()[0])

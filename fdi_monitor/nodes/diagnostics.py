@@ -176,3 +176,40 @@ def to_cdr(records: Sequence[StatusRecord], stamp_ns: int, frame_id: str = "") -
 
 
 __all__.append("to_cdr")
+
+
+class StatusFrame:
+    """The statuses of one publication, as the observer core composes them: per channel a
+    level, a message and its own value texts, then the shared counters.
+
+    Two views of the same content: :meth:`records` (``StatusRecord`` list, built on first
+    use) and :meth:`to_cdr` (the ``DiagnosticArray`` bytes, encoded straight from the parts
+    by a :class:`~fdi_monitor.nodes.fastcdr.StatusArrayEncoder`).  The live node publishes
+    the bytes and the replay writes them, so both go through the same encoder; that
+    ``to_cdr(frame.records(), stamp) == frame.to_cdr(stamp)`` is tested.
+    """
+
+    __slots__ = ("encoder", "rows", "shared_keys", "shared_texts", "_records")
+
+    def __init__(self, encoder, rows, shared_keys: tuple, shared_texts):
+        self.encoder = encoder
+        self.rows = rows                  # [(level, message, keys, texts)] per channel
+        self.shared_keys = shared_keys
+        self.shared_texts = shared_texts
+        self._records: list[StatusRecord] | None = None
+
+    def records(self) -> list[StatusRecord]:
+        if self._records is None:
+            shared = list(zip(self.shared_keys, self.shared_texts))
+            enc = self.encoder
+            self._records = [StatusRecord(name, enc.hardware_id, level, message,
+                                          list(zip(keys, texts)) + shared)
+                             for name, (level, message, keys, texts) in zip(enc.names, self.rows)]
+        return self._records
+
+    def to_cdr(self, stamp_ns: int) -> bytes:
+        return self.encoder.encode(stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000, self.rows,
+                                   self.shared_keys, self.shared_texts)
+
+
+__all__.append("StatusFrame")

@@ -207,3 +207,92 @@ def _key_variants(key: str) -> tuple[bytes, bytes, bytes, bytes]:
 
 
 __all__.append("encode_diagnostic_array")
+
+
+class StatusArrayEncoder:
+    """``DiagnosticArray`` CDR for a fixed set of statuses whose values end in a shared block.
+
+    The observer publishes, per sample, one status per channel: a name and hardware id that
+    never change, a level and message from a handful of possibilities, a few values of its
+    own, and the same bookkeeping counters at the end of every status.  This encoder caches
+    everything constant (heads per level/message, each key string with its padding) and
+    encodes the shared counters once per array, so that only the numbers are encoded per
+    call.  Output: the bytes :func:`encode_diagnostic_array` gives for the same statuses
+    (tested byte for byte), i.e. what the generic serialiser writes.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Status ``name`` per row (the row order of :meth:`encode`).
+    hardware_id : str
+        ``hardware_id`` of every status.
+    """
+
+    def __init__(self, names, hardware_id: str):
+        self.names = tuple(names)
+        self.hardware_id = str(hardware_id)
+        self._heads: dict[tuple, bytes] = {}
+        self._keys: dict[tuple, tuple] = {}
+
+    def _aligned_keys(self, keys: tuple) -> tuple:
+        kb = self._keys.get(keys)
+        if kb is None:
+            # a key always starts 4-aligned here (every value before it is padded), so one
+            # variant per key: the string and its padding up to the value's length field
+            kb = tuple(_string_bytes(k) + _PADS[-len(_string_bytes(k)) & 3] for k in keys)
+            if len(self._keys) < 256:
+                self._keys[keys] = kb
+        return kb
+
+    def encode(self, sec: int, nanosec: int, rows, shared_keys: tuple, shared_texts) -> bytes:
+        """``rows``: per status ``(level, message, keys, texts)`` (keys a tuple of str, texts
+        the value strings); every status's values are its own followed by ``shared_keys`` /
+        ``shared_texts`` (may be empty)."""
+        pack, nulpad = _U32.pack, _NUL_PAD
+        # the value texts change with every sample: encoded directly, not memoised.  Every
+        # value is padded to 4 except the very last of a status: what follows it is the next
+        # status's level octet (alignment 1) or the end of the message.
+        block = []
+        for kb, text in zip(self._aligned_keys(shared_keys), shared_texts):
+            b = text.encode("utf-8")
+            block += (kb, pack(len(b) + 1), b, nulpad[len(b) & 3])
+        block_end = 0
+        if block:
+            b = block[-2]
+            block[-1] = b"\x00"
+            block_end = (len(b) + 1) & 3
+        block_bytes = b"".join(block)
+        parts = [_HDR, _SECNS.pack(sec, nanosec), _EMPTY_FRAME, pack(len(rows))]
+        m = 0
+        heads, names, hw = self._heads, self.names, self.hardware_id
+        for j, (level, message, keys, texts) in enumerate(rows):
+            n = len(keys) + len(shared_keys)
+            hk = (m, j, level, message, n)
+            head = heads.get(hk)
+            if head is None:
+                head = _head_bytes(m, level, names[j], message, hw, n)
+                if len(heads) < 1024:
+                    heads[hk] = head
+            parts.append(head)
+            m = 0                             # the head ends with the aligned uint32 count
+            for kb, text in zip(self._aligned_keys(keys), texts):
+                b = text.encode("utf-8")
+                parts += (kb, pack(len(b) + 1), b, nulpad[len(b) & 3])
+            if block:
+                parts.append(block_bytes)
+                m = block_end
+            elif keys:
+                parts[-1] = b"\x00"
+                m = (len(parts[-2]) + 1) & 3
+        return b"".join(parts)
+
+
+# a string's NUL and the padding after it to 4, by its byte length modulo 4 (the length
+# field is 4 bytes, so only the text length decides)
+_NUL_PAD = (b"\x00" * 4, b"\x00" * 3, b"\x00" * 2, b"\x00")
+
+
+# frame_id "" (uint32 1, NUL) at payload offset 8, then padding to the aligned status count
+_EMPTY_FRAME = _U32.pack(1) + b"\x00" + _PADS[3]
+
+__all__.append("StatusArrayEncoder")

@@ -28,12 +28,12 @@ gap > max_gap_samples   observer and evaluation re-initialised from this sample 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from fdi_monitor.nodes.diagnostics import ERROR, WARN, StatusRecord, format_value
+from fdi_monitor.nodes.diagnostics import ERROR, WARN, StatusFrame, StatusRecord
+from fdi_monitor.nodes.fastcdr import StatusArrayEncoder
 
 __all__ = ["Verdict", "InputGuard", "Outcome", "ObserverCore", "PROBLEM_KINDS"]
 
@@ -42,9 +42,9 @@ PROBLEM_KINDS = ("non_finite", "wrong_length", "missing_field", "not_a_number", 
 """Every counted kind of input problem."""
 
 
-@dataclass(frozen=True)
-class Verdict:
-    """What the guard decided about one received sample."""
+class Verdict(NamedTuple):
+    """What the guard decided about one received sample (immutable; a named tuple because
+    one is made per sample)."""
 
     t_ns: int | None
     accepted: bool
@@ -137,14 +137,35 @@ class InputGuard:
         return Verdict(t_ns, True)
 
 
-@dataclass
 class Outcome:
-    """Result of one received sample."""
+    """Result of one received sample: the guard's verdict, the monitor step (accepted
+    samples), and the statuses when a publication is due (``frame``; None otherwise)."""
 
-    verdict: Verdict
-    step: Any | None = None                 # MonitorStep-like (accepted samples)
-    statuses: list[StatusRecord] | None = None   # due diagnostics, else None
-    stamp_ns: int | None = None             # stamp of ``statuses`` / ``step``
+    __slots__ = ("verdict", "step", "frame", "stamp_ns")
+
+    def __init__(self, verdict: Verdict, step: Any | None = None, frame: StatusFrame | None = None,
+                 stamp_ns: int | None = None):
+        self.verdict = verdict
+        self.step = step                    # MonitorStep-like (accepted samples)
+        self.frame = frame                  # due diagnostics, else None
+        self.stamp_ns = stamp_ns            # stamp of ``frame`` / ``step``
+
+    @property
+    def statuses(self) -> list[StatusRecord] | None:
+        """The due statuses as records (None when no publication is due)."""
+        return None if self.frame is None else self.frame.records()
+
+    def diagnostics_cdr(self) -> bytes | None:
+        """The ``DiagnosticArray`` bytes to publish (None when no publication is due)."""
+        return None if self.frame is None else self.frame.to_cdr(self.stamp_ns)
+
+
+_COUNTER_KEYS = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")
+
+
+def _aslist(values: Any) -> list:
+    # Python numbers: indexing and formatting them is several times cheaper than numpy scalars
+    return values.tolist() if hasattr(values, "tolist") else list(values)
 
 
 class _Row:
@@ -221,7 +242,14 @@ class ObserverCore:
         units = list(fault_units) if fault_units is not None else [""] * nc
         if len(units) != nc:
             raise ValueError(f"ObserverCore: `fault_units` has {len(units)} entries, expected {nc}")
-        self._suffix = [f" [{u}]" if u else "" for u in units]
+        suffix = [f" [{u}]" if u else "" for u in units]
+        # per channel: its value keys (with and without the residual, which is only reported
+        # when there is one output per channel), and the model → topic factor as a float
+        own = ("evaluation", "threshold", "fault_estimate")
+        self._keys_plain = [tuple(k + sfx for k in own) + ("detected", "isolated") for sfx in suffix]
+        self._keys_res = [("residual" + sfx,) + keys for sfx, keys in zip(suffix, self._keys_plain)]
+        self._scale = [float(v) for v in self.fault_scale]
+        self._encoder = StatusArrayEncoder([f"{node_name}: {ch}" for ch in self.channels], hardware_id)
         self.warn_hold_ns = int(round(warn_hold_s * 1e9))
         self.period_ns = int(round(diagnostics_period_s * 1e9))
         # bookkeeping state (identical in live and batch use)
@@ -229,10 +257,16 @@ class ObserverCore:
         self._warn_active = False      # some entry of _warn may be set (else all are None)
         self._no_warn = (None,) * nc
         self._last_step: Any | None = None
+        self._step_view: tuple | None = None   # (level, detected, isolated) of _last_step
         self._last_pub_ns: int | None = None
         self._last_signature: tuple | None = None
         self._last_stamp: int | None = None
-        self.last_statuses: list[StatusRecord] | None = None
+        self.last_frame: StatusFrame | None = None
+
+    @property
+    def last_statuses(self) -> list[StatusRecord] | None:
+        """The statuses last due for publication (records)."""
+        return None if self.last_frame is None else self.last_frame.records()
 
     # ------------------------------------------------------------------ live path
     def offer(self, t_ns: int | None, u: np.ndarray | None, y: np.ndarray | None,
@@ -311,14 +345,13 @@ class ObserverCore:
             chans.add(c)
         return tuple(sorted(chans))
 
-    def _counters(self) -> list[tuple[str, str]]:
+    def _counters(self) -> tuple[str, ...]:
         c = self.guard.counts
-        return [("accepted", str(c["accepted"])), ("rejected", str(c["rejected"])),
-                ("gaps", str(c["gap"])), ("missing_samples", str(c["missing_samples"])),
-                ("reinitialised", str(c["reinitialised"]))]
+        return (str(c["accepted"]), str(c["rejected"]), str(c["gap"]), str(c["missing_samples"]),
+                str(c["reinitialised"]))
 
     def _book(self, verdict: Verdict, step: Any | None,
-              counters: list[tuple[str, str]] | None = None) -> Outcome:
+              counters: tuple[str, ...] | None = None) -> Outcome:
         stamp = verdict.t_ns if verdict.t_ns is not None else self._last_stamp
         if verdict.t_ns is not None:
             self._last_stamp = max(verdict.t_ns, self._last_stamp or verdict.t_ns)
@@ -335,20 +368,30 @@ class ObserverCore:
                 self._warn[c] = (stamp + self.warn_hold_ns, verdict.kind, verdict.detail)
         if step is not None:
             self._last_step = step
+            self._step_view = None
         if stamp is None:
             return Outcome(verdict, step, None, None)
-        # what the status texts and flags depend on; the full records (string formatting)
+        # what the status texts and flags depend on; the full statuses (string formatting)
         # are composed only when they are due
         sig = self._signature(stamp)
         due = (self._last_pub_ns is None or new_reason or sig != self._last_signature
                or stamp - self._last_pub_ns >= self.period_ns)
         if not due:
             return Outcome(verdict, step, None, stamp)
-        statuses = self._compose(stamp, counters)
+        frame = self._compose(stamp, counters)
         self._last_pub_ns = stamp
         self._last_signature = sig
-        self.last_statuses = statuses
-        return Outcome(verdict, step, statuses, stamp)
+        self.last_frame = frame
+        return Outcome(verdict, step, frame, stamp)
+
+    def _view(self) -> tuple[list, list, tuple]:
+        """``(level, detected, isolated names)`` of the last step, as Python values (once per step)."""
+        v = self._step_view
+        if v is None:
+            s = self._last_step
+            v = self._step_view = (_aslist(s.level), _aslist(s.detected),
+                                   tuple(_isolated_names(s, self.channels)))
+        return v
 
     def _signature(self, stamp: int) -> tuple:
         if self._warn_active:
@@ -362,54 +405,60 @@ class ObserverCore:
             self._warn_active = warn != self._no_warn
         else:
             warn = self._no_warn
-        s = self._last_step
-        if s is None:
+        if self._last_step is None:
             return (None, warn)
-        return (tuple(np.asarray(s.level).tolist()), tuple(np.asarray(s.detected).tolist()),
-                tuple(_isolated_names(s, self.channels)), warn)
+        level, detected, isolated = self._view()
+        return (tuple(level), tuple(detected), isolated, warn)
 
-    def _compose(self, stamp: int, counters: list[tuple[str, str]] | None = None) -> list[StatusRecord]:
+    def compose_records(self, stamp: int) -> list[StatusRecord]:
+        """The statuses for ``stamp`` from the current state, as records (STALE reports)."""
+        return self._compose(stamp).records()
+
+    def _compose(self, stamp: int, counters: tuple[str, ...] | None = None) -> StatusFrame:
         s = self._last_step
         counters = counters if counters is not None else self._counters()
-        out = []
-        isolated = _isolated_names(s, self.channels) if s is not None else []
+        nc = len(self.channels)
+        rows = []
+        if s is not None:
+            level, detected, isolated = self._view()
+            ev, th, fs = _aslist(s.evaluation), _aslist(s.threshold), _aslist(s.fault_signal)
+            res = _aslist(s.residual)
+            with_residual = len(res) == nc
         for j, ch in enumerate(self.channels):
-            name = f"{self.node_name}: {ch}"
-            values: list[tuple[str, str]] = []
             if s is None:
-                level, msg = WARN, "waiting for valid input"
+                lvl, msg, keys, texts = WARN, "waiting for valid input", (), []
             else:
-                level = int(np.asarray(s.level)[j])
-                ev = float(np.asarray(s.evaluation)[j]) * self.fault_scale[j]
-                th = float(np.asarray(s.threshold)[j]) * self.fault_scale[j]
-                fs = float(np.asarray(s.fault_signal)[j]) * self.fault_scale[j]
-                res = np.asarray(s.residual)
-                sfx = self._suffix[j]
-                if res.shape[0] == len(self.channels):
-                    values.append(("residual" + sfx, format_value(float(res[j]) * self.fault_scale[j])))
-                values += [("evaluation" + sfx, format_value(ev)), ("threshold" + sfx, format_value(th)),
-                           ("fault_estimate" + sfx, format_value(fs)),
-                           ("detected", format_value(bool(np.asarray(s.detected)[j]))),
-                           ("isolated", format_value(ch in isolated))]
+                lvl = int(level[j])
+                sc = self._scale[j]
+                is_isolated = ch in isolated
+                # the texts of diagnostics.format_value: 9 significant digits, true/false
+                texts = [format(ev[j] * sc, ".9g"), format(th[j] * sc, ".9g"), format(fs[j] * sc, ".9g"),
+                         "true" if detected[j] else "false", "true" if is_isolated else "false"]
+                if with_residual:
+                    texts.insert(0, format(res[j] * sc, ".9g"))
+                    keys = self._keys_res[j]
+                else:
+                    keys = self._keys_plain[j]
                 # constant texts: the numbers are in `values`, and a message that changed with
                 # every sample would force a publication at every sample (see _book)
-                if level >= ERROR:
-                    msg = "fault detected" + (" and isolated" if ch in isolated else "")
-                elif level == WARN:
+                if lvl >= ERROR:
+                    msg = "fault detected and isolated" if is_isolated else "fault detected"
+                elif lvl == WARN:
                     msg = "evaluation above the warning level"
                 else:
                     msg = "OK"
             w = self._warn[j]
             if w is not None and stamp <= w[0]:
-                level = max(level, WARN)
+                lvl = max(lvl, WARN)
                 # constant text per kind (see _book); the detail of the last one is a value
                 why = f"input problem: {w[1]}"
                 msg = why if (msg == "OK" or s is None) else f"{msg}; {why}"
-                values = values + [("last_input_problem", f"{w[1]}: {w[2]}" if w[2] else w[1])]
+                keys = keys + ("last_input_problem",)
+                texts = texts + [f"{w[1]}: {w[2]}" if w[2] else w[1]]
             elif w is not None:
                 self._warn[j] = None
-            out.append(StatusRecord(name, self.hardware_id, level, msg, values + counters))
-        return out
+            rows.append((lvl, msg, keys, texts))
+        return StatusFrame(self._encoder, rows, _COUNTER_KEYS, counters)
 
 
 def _isolated_names(step: Any, channels: Sequence[str]) -> list[str]:

@@ -256,6 +256,8 @@ class ObserverApp:
                                  diagnostics_period_s=float(cfg.diagnostics_period_s))
         self.y_to_topic = 1.0 / self.y_map.scales
         self.fault_to_topic = np.asarray(fault_scale)
+        self._out_sizes: tuple | None = None     # output_cdr's layout, set on first use
+        self._out_scale = np.zeros(0)
 
     # A "sample" is (t_ns, u, y, problem, detail, bad_outputs) ready for the core.
     def samples_from(self, stream: int, msg: Any, type_name: str | None = None) -> list[tuple]:
@@ -313,19 +315,26 @@ class ObserverApp:
             idx = tuple(int(v) for v in ex.values)
             if any(float(i) != v for i, v in zip(idx, ex.values)):
                 return None
-            plan.append((idx, None if mp._identity else mp.scales))
+            plan.append((idx, None if mp._identity else tuple(float(v) for v in mp.scales)))
         return tuple(plan)
 
     def samples_from_flat(self, stream: int, t_ns: int, doubles: tuple, plan: tuple) -> list[tuple] | None:
         """:meth:`samples_from` for a message already decoded by :func:`fastcdr.decode_flat`
         (same samples, same pairing).  None when a value is not finite: the caller then takes
-        the generic path, which words the problem."""
+        the generic path, which words the problem.
+
+        The per-message path of the live node: plain Python floats (the monitor takes any
+        sequence; numpy arrays of three numbers cost more to make than they save)."""
         exs = []
         for idx, scales in plan:
-            vals = np.array([doubles[i] for i in idx])
-            if scales is not None:
-                vals *= scales
-            if not np.isfinite(vals).all():
+            if scales is None:
+                vals = [doubles[i] for i in idx]
+            else:
+                vals = [doubles[i] * f for i, f in zip(idx, scales)]
+            total = sum(vals)
+            if total - total != 0.0:
+                # a NaN or an infinity (or finite values whose sum overflows): the generic
+                # path checks each value and words the problem
                 return None
             exs.append(Extracted(vals))
         if self.single:
@@ -381,6 +390,33 @@ class ObserverApp:
             out.append(self.core.offer(t_ns, u, y, problem, detail, bad))
         return out
 
+    OUTPUT_KEYS = ("estimate", "residual", "fault", "evaluation")
+
+    def output_cdr(self, outcome: Outcome) -> list[tuple[str, bytes]] | None:
+        """The four output messages of one accepted sample, ``(key, Vector3Stamped CDR)`` in
+        :attr:`OUTPUT_KEYS` order: the values of :meth:`outputs_of`, stamped like the sample.
+        The live node publishes these and the replay writes them (one encoding for both)."""
+        s = outcome.step
+        if s is None:
+            return None
+        parts = (s.y_hat, s.residual, s.fault_signal, s.evaluation)
+        sizes = tuple(len(p) for p in parts)
+        if sizes != self._out_sizes:
+            self._out_sizes = sizes
+            self._out_scale = np.concatenate([self.y_to_topic[:sizes[0]], self.y_to_topic[:sizes[1]],
+                                              self.fault_to_topic[:sizes[2]], self.fault_to_topic[:sizes[3]]])
+        # one multiplication for all four vectors (element for element the products of
+        # outputs_of), then Python floats for the encoder
+        flat = (np.concatenate(parts) * self._out_scale).tolist()
+        sec, nanosec = divmod(outcome.stamp_ns, 1_000_000_000)
+        frame = self.config.plant
+        out, i = [], 0
+        for key, n in zip(self.OUTPUT_KEYS, sizes):
+            v = flat[i:i + n] + [0.0] * (3 - n)
+            i += n
+            out.append((key, encode_vector3_stamped(sec, nanosec, frame, v[0], v[1], v[2])))
+        return out
+
     def outputs_of(self, outcome: Outcome) -> dict[str, np.ndarray] | None:
         """Topic-unit vectors of one accepted sample (estimate, residual, fault, evaluation)."""
         s = outcome.step
@@ -398,12 +434,6 @@ def _norm(type_name: str) -> str:
     if len(parts) == 2:
         parts = [parts[0], "msg", parts[1]]
     return "/".join(parts)
-
-
-def _vec3(msgs: Any, t_ns: int, values: np.ndarray, frame: str) -> bytes:
-    """CDR bytes of a ``Vector3Stamped`` (publishers take bytes; bags store them)."""
-    v = [float(x) for x in values] + [0.0] * (3 - len(values))
-    return encode_vector3_stamped(t_ns // 1_000_000_000, t_ns % 1_000_000_000, frame, v[0], v[1], v[2])
 
 
 class ObserverNode:
@@ -529,13 +559,13 @@ class ObserverNode:
         if v.kind is not None:
             self._log_problem(v.kind, v.detail)
         # /diagnostics first: it is the latency-critical output (fault flags)
-        if outcome.statuses is not None:
-            self.diag_pub.publish(dg.to_cdr(outcome.statuses, outcome.stamp_ns))
-        vals = self.app.outputs_of(outcome)
-        if vals is not None:
-            frame = self.config.plant
-            for key, arr in vals.items():
-                self.pub[key].publish(_vec3(self.msgs, outcome.stamp_ns, arr, frame))
+        if outcome.frame is not None:
+            self.diag_pub.publish(outcome.diagnostics_cdr())
+        msgs = self.app.output_cdr(outcome)
+        if msgs is not None:
+            pub = self.pub
+            for key, data in msgs:
+                pub[key].publish(data)
 
     def _log_problem(self, kind: str, detail: str) -> None:
         # Log the first occurrences of each kind and then every 1000th, so that a flood of bad
@@ -591,8 +621,8 @@ class ObserverNode:
             return
         # fresh records (current counters, last estimate) rather than the last published ones
         core = self.app.core
-        base = core._compose(core._last_stamp if core._last_stamp is not None
-                             else self.stale.stale_stamp_ns())
+        base = core.compose_records(core._last_stamp if core._last_stamp is not None
+                                    else self.stale.stale_stamp_ns())
         recs = dg.stale_records(base, self.stale.silent_for(), self.stale.timeout_s,
                                 self.stale.ever_received)
         if not self._stale_published:

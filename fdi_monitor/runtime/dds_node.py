@@ -199,6 +199,7 @@ class Context:
         self._prev_handlers: dict = {}
         self._shutdown_requested = False
         self._builtin_conds = None
+        self._endpoint_cache: list = [None, None]
         self._graph_reader = None
         self._graph_topic = None
         self.signal_received = None
@@ -296,18 +297,29 @@ class Context:
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
 
         pubs, subs = self.builtin_readers()
+        out = []
         with self._lock:
             if self._builtin_conds is None:
-                # one condition per reader, kept: callers (the recorder) poll this often
-                mask = SampleState.Any | ViewState.Any | InstanceState.Alive
-                self._builtin_conds = (ReadCondition(pubs, mask), ReadCondition(subs, mask))
-            pub_cond, sub_cond = self._builtin_conds
-        pairs = {"pub": ((pubs, pub_cond),), "sub": ((subs, sub_cond),),
-                 "both": ((pubs, pub_cond), (subs, sub_cond))}[kind]
-        out = []
-        for reader, cond in pairs:
-            for ep in reader.read(N=100000, condition=cond):
-                out.append((ep.topic_name, ep.type_name, ep.qos, ep.key))
+                # per reader: its alive endpoints, and a condition that triggers on anything
+                # not yet read (a new, changed or disappeared endpoint)
+                alive = SampleState.Any | ViewState.Any | InstanceState.Alive
+                fresh = SampleState.NotRead | ViewState.Any | InstanceState.Any
+                self._builtin_conds = (ReadCondition(pubs, alive), ReadCondition(pubs, fresh),
+                                       ReadCondition(subs, alive), ReadCondition(subs, fresh))
+                self._endpoint_cache = [None, None]
+            conds, cache = self._builtin_conds, self._endpoint_cache
+            for i, reader in enumerate((pubs, subs)):
+                if (kind == "pub" and i == 1) or (kind == "sub" and i == 0):
+                    continue
+                alive, fresh = conds[2 * i], conds[2 * i + 1]
+                # Deserialising every endpoint's QoS costs milliseconds; nodes poll the graph
+                # every second (the observer's wrong-type check, the recorder's topic
+                # discovery), so the list is re-read only when discovery changed something.
+                if cache[i] is None or fresh.triggered:
+                    reader.read(N=100000, condition=fresh)   # marks every change as seen
+                    cache[i] = [(ep.topic_name, ep.type_name, ep.qos, ep.key)
+                                for ep in reader.read(N=100000, condition=alive)]
+                out.extend(cache[i])
         return out
 
     def graph_entities(self) -> list:
