@@ -30,6 +30,7 @@ _LOG_LEVELS = {"debug": 10, "info": 20, "warn": 30, "warning": 30, "error": 40, 
                "unset": 0}
 _LEVEL_NAMES = {10: "DEBUG", 20: "INFO", 30: "WARN", 40: "ERROR", 50: "FATAL"}
 _MAX_WAIT_SLICE_S = 0.1  # signal handlers run between waits: bounds shutdown latency
+_MAX_WAIT_SLICE_NS = int(_MAX_WAIT_SLICE_S * 1e9)
 
 
 class RuntimeShutdown(RuntimeError):
@@ -851,6 +852,7 @@ class Node:
         if timer in self._timers:
             self._timers.remove(timer)
             timer.destroy()
+            self._notify_executor()
             return True
         return False
 
@@ -1132,6 +1134,9 @@ class Executor:
         context.register_guard(self._guard)
         self._waitset = None
         self._dirty = True
+        self._woken = False
+        self._subs: list = []
+        self._timers: list = []
         self._overrides_checked: set = set()
 
     def add_node(self, node) -> bool:
@@ -1152,6 +1157,7 @@ class Executor:
         return list(self._nodes)
 
     def wake(self):
+        self._woken = True
         self._guard.set(True)
 
     def _rebuild(self):
@@ -1159,14 +1165,17 @@ class Executor:
 
         self._waitset = WaitSet(self._context.participant)
         self._waitset.attach(self._guard)
-        for node in self._nodes:
-            for sub in node._subscriptions:
-                self._waitset.attach(sub.condition)
+        # the per-wake-up work iterates over these flat lists (rebuilt whenever a node,
+        # subscription or timer is added or removed: _dirty)
+        self._subs = [sub for node in self._nodes for sub in node._subscriptions]
+        self._timers = [timer for node in self._nodes for timer in node._timers]
+        for sub in self._subs:
+            self._waitset.attach(sub.condition)
         self._dirty = False
 
     def check_overrides(self):
         checked = self._overrides_checked
-        if all(id(node) in checked for node in self._nodes):
+        if len(checked) == len(self._nodes) and all(id(node) in checked for node in self._nodes):
             return   # every node checked already (the per-wake-up common case)
         declared = set()
         for node in self._nodes:
@@ -1187,24 +1196,29 @@ class Executor:
         self.check_overrides()
         if self._dirty or self._waitset is None:
             self._rebuild()
-        deadline = None if timeout_sec is None else time.monotonic() + max(0.0, timeout_sec)
+        monotonic_ns = time.monotonic_ns
+        deadline = None if timeout_sec is None else monotonic_ns() + int(max(0.0, timeout_sec) * 1e9)
         while True:
-            now = time.monotonic_ns()
-            timers = [t for n in self._nodes for t in n._timers if not t.is_canceled()]
-            wait_ns = int(_MAX_WAIT_SLICE_S * 1e9)
-            if timers:
-                wait_ns = min(wait_ns, max(0, min(t._next for t in timers) - now))
-            if deadline is not None:
-                wait_ns = min(wait_ns, max(0, int((deadline - time.monotonic()) * 1e9)))
+            now = monotonic_ns()
+            wait_ns = _MAX_WAIT_SLICE_NS
+            for t in self._timers:
+                if not t._canceled and t._next - now < wait_ns:
+                    wait_ns = max(0, t._next - now)
+            if deadline is not None and deadline - now < wait_ns:
+                wait_ns = max(0, deadline - now)
             triggered = self._waitset.wait(wait_ns) if wait_ns > 0 else 0
-            if triggered:
+            if triggered and self._woken:
+                self._woken = False
                 self._guard.set(False)
             if ctx.shutdown_requested:
                 return False
             if self._dirty:
                 self._rebuild()
             ran = self._run_ready()
-            if ran or (deadline is not None and time.monotonic() >= deadline):
+            if triggered and not ran:
+                # woken with nothing to do: the guard was set from elsewhere (Context.wake_all)
+                self._guard.set(False)
+            if ran or (deadline is not None and monotonic_ns() >= deadline):
                 return ran
 
     def _run_ready(self) -> bool:
@@ -1217,32 +1231,32 @@ class Executor:
         """
         ran = False
         ctx = self._context
-        for node in list(self._nodes):
-            for sub in list(node._subscriptions):
-                while sub._reader is not None:
-                    samples = sub.take_samples(_TAKE_MAX)
-                    if not samples:
-                        break
-                    callback = sub.callback
-                    for sample in samples:
-                        callback(sample)
-                    ran = True
-                    if ctx.shutdown_requested:
-                        return ran
-                    if len(samples) < _TAKE_MAX:
-                        # the reader held fewer than a full batch: it was drained, and
-                        # whatever arrived since keeps its read condition triggered, so the
-                        # next wait returns at once (no extra empty take per wake-up)
-                        break
+        for sub in self._subs:
+            while sub._reader is not None:
+                samples = sub.take_samples(_TAKE_MAX)
+                if not samples:
+                    break
+                callback = sub.callback
+                for sample in samples:
+                    callback(sample)
+                ran = True
+                if ctx.shutdown_requested:
+                    return ran
+                if len(samples) < _TAKE_MAX:
+                    # the reader held fewer than a full batch: it was drained, and
+                    # whatever arrived since keeps its read condition triggered, so the
+                    # next wait returns at once (no extra empty take per wake-up)
+                    break
+            if self._dirty:
+                return ran   # a callback added or removed an entity: rebuild first
         now = time.monotonic_ns()
-        for node in list(self._nodes):
-            for timer in list(node._timers):
-                if timer.is_ready(now):
-                    timer._advance(now)
-                    timer.callback()
-                    ran = True
-                    if self._context.shutdown_requested:
-                        return ran
+        for timer in self._timers:
+            if not timer._canceled and now >= timer._next:
+                timer._advance(now)
+                timer.callback()
+                ran = True
+                if ctx.shutdown_requested or self._dirty:
+                    return ran
         return ran
 
     def drain(self, timeout_sec: float = 2.0) -> int:
