@@ -47,11 +47,14 @@ isolation:
   - [0, 1, 0]
   - [0, 0, 1]
   mode: strong
+estimate:
+  lowpass_tau: [0.05, 0.2, 0.02]
 provenance:
   made_by: dfim_fdi.reproduce
   observer: shipped_membership
   variant: lowpass_0.05s_activity_auto
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
+  estimate_design_seeds: [400, 401, 402]
   model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
   exported_with: python -m dfim_fdi.monitor_design --from DIR

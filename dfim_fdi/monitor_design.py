@@ -10,7 +10,10 @@ Protocol (SPEC B.11, kept so the numbers compare with B.11/B.12):
   few: the extreme fault-free transients of a 10-minute held-out set were not covered);
 * false alarms counted on 5 other fault-free 120 s runs (10 simulated minutes, seeds
   :data:`HELDOUT_SEEDS`);
-* faults on further realisations (seeds :data:`FAULT_SEEDS`).
+* faults on further realisations (seeds :data:`FAULT_SEEDS`);
+* the reported fault estimate's low pass (monitor section ``estimate``) is chosen on B.10
+  single-fault *design* runs with yet other seeds (:data:`DESIGN_FAULT_SEEDS`), never on the
+  fault runs that are reported (:func:`choose_estimate_tau`).
 
 Evaluation *variants* (``VARIANTS``) are evaluation-section templates without thresholds;
 :func:`calibrate_variant` fills the thresholds from fault-free fault signals.
@@ -31,11 +34,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from fdi_monitor.evaluation import (ActivityThreshold, ResidualEvaluator, calibrate_activity,
-                                    calibrate_kmax)
+from fdi_monitor import metrics
+from fdi_monitor.evaluation import (ActivityThreshold, FaultEstimateFilter, ResidualEvaluator,
+                                    calibrate_activity, calibrate_kmax)
 
 __all__ = ["CHANNELS", "CALIB_SEEDS", "HELDOUT_SEEDS", "FAULT_SEEDS", "B10_AMPLITUDES", "B10_FREQUENCIES",
-           "ONSET", "VARIANTS", "sinusoid_faults", "experimental_faults", "simulate", "simulate_many",
+           "ONSET", "VARIANTS", "DESIGN_FAULT_SEEDS", "ESTIMATE_TAU_GRID", "choose_estimate_tau",
+           "design_fault_jobs", "sinusoid_faults", "experimental_faults", "simulate", "simulate_many",
            "observe", "calibrate_variant", "evaluate", "monitor_document", "write_monitor",
            "default_observer_config", "export_monitor", "main"]
 
@@ -44,6 +49,10 @@ UNITS = ("rpm", "A", "A")
 CALIB_SEEDS = (100, 101, 102, 103, 104, 105)
 HELDOUT_SEEDS = (200, 201, 202, 203, 204)
 FAULT_SEEDS = (300, 301, 302)
+DESIGN_FAULT_SEEDS = (400, 401, 402)   # B.10 single faults for choosing the estimate filter only
+# reported fault estimate: low-pass time constants tried per channel (s; 0 = raw M f̂)
+ESTIMATE_TAU_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0)
+ESTIMATE_SETTLE = 1.0   # s after onset excluded from the fault-estimate NRMSE (observer transient)
 RUN_DURATION = 120.0
 B10_AMPLITUDES = (20.0, 5.0, 10.0)    # rpm, A, A (SPEC B.10 defaults, in sensor units)
 B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
@@ -184,6 +193,72 @@ def observe(observer, run: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------------
+# the reported fault estimate
+# ------------------------------------------------------------------------------------------
+def design_fault_jobs(seeds: Sequence[int] = DESIGN_FAULT_SEEDS, duration: float = 40.0) -> list[dict]:
+    """B.10 sinusoid on one sensor at a time (named ``b10_<channel>``) for each design seed."""
+    jobs = []
+    for seed in seeds:
+        for j, ch in enumerate(CHANNELS):
+            on = tuple(k == j for k in range(3))
+            jobs.append({"name": f"b10_{ch}", "seed": int(seed), "duration": float(duration),
+                         "faults": sinusoid_faults(on=on)})
+    return jobs
+
+
+def estimate_nrmse(fault: np.ndarray, estimate: np.ndarray, t: np.ndarray, channel: int,
+                   settle: float = ESTIMATE_SETTLE) -> float | None:
+    """NRMSE (SPEC D.1's relative RMSE) of ``estimate[:, channel]`` against the true sensor
+    fault, over the fault window from ``settle`` seconds after its onset (None: no window)."""
+    active = fault[:, channel] != 0
+    win = metrics.fault_windows(active, t)
+    if not win:
+        return None
+    m = active & (t >= win[0][0] + settle)
+    if not m.any():
+        return None
+    return float(metrics.fault_estimate_nrmse(fault[m, channel], estimate[m, channel])[0])
+
+
+def choose_estimate_tau(runs: Sequence[Mapping[str, Any]], fault_signals: Sequence[np.ndarray],
+                        sample_time: float, grid: Sequence[float] = ESTIMATE_TAU_GRID,
+                        info: dict | None = None) -> list[float]:
+    """Per channel, the low-pass time constant of the reported fault estimate
+    (``estimate.lowpass_tau``) minimising the mean fault-estimate NRMSE over the *design*
+    single-fault runs (``runs[i]["name"] == "b10_<channel>"``, fault signals ``fault_signals[i]``).
+
+    The filter trades lag (the error grows with τ on the sinusoid) against the fault-free
+    spread of ``M f̂`` (model-mismatch transients and the load, SPEC B.11), so the best τ
+    differs per channel.  ``info`` receives the mean NRMSE per τ and channel.
+    """
+    grid = [float(g) for g in grid]
+    table = np.full((len(grid), 3), np.nan)
+    for gi, tau in enumerate(grid):
+        per_channel: list[list[float]] = [[], [], []]
+        for run, fs in zip(runs, fault_signals):
+            name = str(run.get("name", ""))
+            if not name.startswith("b10_") or name[4:] not in CHANNELS:
+                continue
+            j = CHANNELS.index(name[4:])
+            est = FaultEstimateFilter(3, sample_time, tau).batch(fs)
+            v = estimate_nrmse(run["faults"], est, run["t"], j)
+            if v is not None:
+                per_channel[j].append(v)
+        for j in range(3):
+            if per_channel[j]:
+                table[gi, j] = float(np.mean(per_channel[j]))
+    if np.isnan(table).all(axis=0).any():
+        missing = [CHANNELS[j] for j in range(3) if np.isnan(table[:, j]).all()]
+        raise ValueError(f"choose_estimate_tau: no design single-fault run for channel(s) {missing}")
+    best = [grid[int(i)] for i in np.nanargmin(table, axis=0)]
+    if info is not None:
+        info.update({"lowpass_tau": best, "grid": grid,
+                     "design_nrmse_mean": {str(g): table[gi].tolist() for gi, g in enumerate(grid)},
+                     "design_runs": len(runs)})
+    return best
+
+
+# ------------------------------------------------------------------------------------------
 # calibration and evaluation
 # ------------------------------------------------------------------------------------------
 def _evaluator(ev_cfg: Mapping[str, Any], sample_time: float) -> ResidualEvaluator:
@@ -305,15 +380,20 @@ def evaluate(ev_cfg: Mapping[str, Any], signal: np.ndarray, u: np.ndarray, sampl
             "isolated": iso["isolated"]}
 
 
-def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], provenance: Mapping) -> dict:
-    """A complete ``fdi_monitor/monitor`` v1 mapping (CONTRACTS.md)."""
+def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], provenance: Mapping,
+                     estimate_tau: Sequence[float] | float | None = None) -> dict:
+    """A complete ``fdi_monitor/monitor`` v1 mapping (CONTRACTS.md); ``estimate_tau`` (s, per
+    channel) adds the reported fault estimate's section ``estimate: {lowpass_tau: ...}``."""
     from fdi_monitor.plaindata import to_plain as _plain
 
-    return {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
-            "observer": _plain(dict(observer_cfg)),
-            "evaluation": _plain({"source": "fault_signal", **dict(ev_cfg)}),
-            "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"},
-            "provenance": _plain(dict(provenance))}
+    doc = {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
+           "observer": _plain(dict(observer_cfg)),
+           "evaluation": _plain({"source": "fault_signal", **dict(ev_cfg)}),
+           "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"}}
+    if estimate_tau is not None:
+        doc["estimate"] = {"lowpass_tau": _plain(np.broadcast_to(np.asarray(estimate_tau, float), (3,)).tolist())}
+    doc["provenance"] = _plain(dict(provenance))
+    return doc
 
 
 def write_monitor(path: str | Path, doc: Mapping[str, Any], header: str = "") -> Path:

@@ -7,9 +7,11 @@ every figure as PNG in DIR (issue 4, items 1–3; SPEC B.10–B.12, D.1).
 2. *Nonlinear DFIM simulator with the identified multi-model* (SPEC B.11 protocol, see
    :mod:`dfim_fdi.monitor_design`): for each observer (B.11 simple gains; designed gains if
    shipped; membership vs adaptive validities) and each evaluation variant: thresholds from
-   3 × 120 s fault-free runs, false alarms on 5 × 120 s held-out fault-free runs (10 min),
+   6 × 120 s fault-free runs, false alarms on 5 × 120 s held-out fault-free runs (10 min),
    B.10 sinusoidal faults one at a time and all together, the experimental-style scenario;
-   detection delay, isolation (Table 3), fault-estimate NRMSE; minimal detectable fault per
+   detection delay, isolation (Table 3), fault-estimate NRMSE of the raw ``M f̂`` and of the
+   reported estimate (its low pass chosen per channel on separate design fault runs,
+   :func:`dfim_fdi.monitor_design.choose_estimate_tau`); minimal detectable fault per
    sensor (bisection, 3 of 3 realisations) for the baseline and the chosen monitor →
    ``dfim_*.json``; the chosen monitor file ``dfim_monitor.yaml``.
 3. Figures like 6–12 (``fig*.png``).
@@ -27,6 +29,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from fdi_monitor import metrics
+from fdi_monitor.evaluation import FaultEstimateFilter
 
 from . import monitor_design as md
 
@@ -40,7 +43,6 @@ B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
 SKIP = 1.0                               # s ignored at the start of every record (warm start)
 BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # SPEC B.11's design
 QUICK_VARIANTS = ("b11_lowpass_1s", "lowpass_0.2s_activity", "lowpass_0.05s_activity_auto")
-FAULT_FILTER_TAU = 0.2   # s: causal low pass of M f̂ for the "filtered" fault-estimate NRMSE
 
 
 def _json_default(o):
@@ -96,11 +98,13 @@ def _settings(quick: bool) -> dict[str, Any]:
         return {"calib": [(s, 20.0) for s in md.CALIB_SEEDS[:2]], "heldout": [(s, 20.0) for s in md.HELDOUT_SEEDS[:1]],
                 "fault_seeds": md.FAULT_SEEDS[:1], "fault_duration": 12.0, "exp_duration": 25.0,
                 "exp": {"speed_start": 15.0, "speed_end": 22.0, "cur_start": 8.0, "cur_end": 12.0},
-                "bisection_steps": 3, "mdf_seeds": md.FAULT_SEEDS[:1], "mdf_periods": 0.25}
+                "bisection_steps": 3, "mdf_seeds": md.FAULT_SEEDS[:1], "mdf_periods": 0.25,
+                "design_seeds": md.DESIGN_FAULT_SEEDS[:1]}
     return {"calib": [(s, md.RUN_DURATION) for s in md.CALIB_SEEDS],
             "heldout": [(s, md.RUN_DURATION) for s in md.HELDOUT_SEEDS],
             "fault_seeds": md.FAULT_SEEDS, "fault_duration": 40.0, "exp_duration": 140.0, "exp": None,
-            "bisection_steps": 7, "mdf_seeds": md.FAULT_SEEDS, "mdf_periods": 1.0}
+            "bisection_steps": 7, "mdf_seeds": md.FAULT_SEEDS, "mdf_periods": 1.0,
+            "design_seeds": md.DESIGN_FAULT_SEEDS}
 
 
 def _model_path(model: str | Path | None = None) -> Path:
@@ -180,26 +184,25 @@ def _windows(run: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def _fault_metrics(ev: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], obs: Mapping[str, np.ndarray],
-                   ts: float, filter_tau: float = 0.2) -> dict[str, Any]:
+                   estimate_tau: Sequence[float]) -> dict[str, Any]:
+    """Delays, false alarms / cross flags, isolation and fault-estimate NRMSE of one fault run;
+    ``obs["fault_estimate"]`` is the reported estimate (the monitor's ``estimate`` filter with
+    ``estimate_tau``), ``obs["fault_signal"]`` the raw ``M f̂``."""
     t = run["t"]
     active = _windows(run)
     valid = t >= SKIP
-    delays, nrmse, nrmse_f = [], [], []
-    # the fault estimate as the monitor reports it: M f̂ through the evaluation's signed low pass
-    filt = md._signed_prefilter(obs["fault_signal"], ts, filter_tau)
+    delays, nrmse, nrmse_rep = [], [], []
     for j in range(3):
         win = metrics.fault_windows(active[:, j], t)
         if not win:
             delays.append(None)
             nrmse.append(None)
-            nrmse_f.append(None)
+            nrmse_rep.append(None)
             continue
         onset, end = win[0][0], win[-1][1]
         delays.append(metrics.detection_delay(t, ev["detected"][:, j], onset, end))
-        m = active[:, j] & (t >= onset + 1.0)
-        nrmse.append(float(metrics.fault_estimate_nrmse(run["faults"][m, j], obs["fault_signal"][m, j])[0])
-                     if m.any() else None)
-        nrmse_f.append(float(metrics.fault_estimate_nrmse(run["faults"][m, j], filt[m, j])[0]) if m.any() else None)
+        nrmse.append(md.estimate_nrmse(run["faults"], obs["fault_signal"], t, j))
+        nrmse_rep.append(md.estimate_nrmse(run["faults"], obs["fault_estimate"], t, j))
     # false alarms: detections on a channel whose fault is not active (incl. cross flags),
     # with a 2 s grace after a fault ends (the filters' memory)
     fa = metrics.false_alarms(t[valid], ev["detected"][valid], active[valid], grace=2.0)
@@ -207,8 +210,8 @@ def _fault_metrics(ev: Mapping[str, np.ndarray], run: Mapping[str, np.ndarray], 
     any_active = active.any(axis=1)
     iso = metrics.isolation_accuracy(ev["isolated"], active, mask=any_active & valid)
     wrong_any = bool((ev["isolated"] & ~active)[valid & any_active].any())
-    return {"delay_s": delays, "fault_nrmse": nrmse, "fault_nrmse_filtered": nrmse_f,
-            "filter_tau": filter_tau, "false_alarm_episodes": fa["episodes"].tolist(),
+    return {"delay_s": delays, "fault_nrmse": nrmse, "fault_nrmse_reported": nrmse_rep,
+            "estimate_lowpass_tau": list(estimate_tau), "false_alarm_episodes": fa["episodes"].tolist(),
             "isolation": iso, "wrong_isolation_anywhere": wrong_any}
 
 
@@ -221,7 +224,7 @@ def _summarise(per_run: list[dict]) -> dict[str, Any]:
     for name, rs in by.items():
         d = np.array([[np.nan if v is None else v for v in r["delay_s"]] for r in rs], dtype=float)
         n = np.array([[np.nan if v is None else v for v in r["fault_nrmse"]] for r in rs], dtype=float)
-        nf = np.array([[np.nan if v is None else v for v in r["fault_nrmse_filtered"]] for r in rs], dtype=float)
+        nf = np.array([[np.nan if v is None else v for v in r["fault_nrmse_reported"]] for r in rs], dtype=float)
         with np.errstate(all="ignore"):
             import warnings
 
@@ -232,7 +235,7 @@ def _summarise(per_run: list[dict]) -> dict[str, Any]:
                     "delay_max_s": np.nanmax(d, axis=0).tolist() if d.size else None,
                     "missed": int(np.sum(np.isnan(d) & ~np.isnan(n))) if d.size else 0,
                     "fault_nrmse_mean": np.nanmean(n, axis=0).tolist() if n.size else None,
-                    "fault_nrmse_filtered_mean": np.nanmean(nf, axis=0).tolist() if nf.size else None,
+                    "fault_nrmse_reported_mean": np.nanmean(nf, axis=0).tolist() if nf.size else None,
                     "false_alarm_episodes": int(sum(sum(r["false_alarm_episodes"]) for r in rs)),
                     "isolation_exact_mean": float(np.nanmean([r["isolation"]["exact"] if r["isolation"]["exact"]
                                                               is not None else np.nan for r in rs])),
@@ -311,7 +314,13 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     fault_runs = md.simulate_many(fjobs, processes)
     for j, r in zip(fjobs, fault_runs):
         r["name"] = j["name"]
-    log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs)} runs in {time.time() - t0:.1f} s")
+    # design fault runs (other seeds): only for choosing the reported estimate's low pass
+    djobs = md.design_fault_jobs(st["design_seeds"], st["fault_duration"])
+    design_runs = md.simulate_many(djobs, processes)
+    for j, r in zip(djobs, design_runs):
+        r["name"] = j["name"]
+    log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs) + len(design_runs)} runs in "
+        f"{time.time() - t0:.1f} s")
 
     # B.11's baseline model is the decoupled first-order WLS multi-model (A.11.5); the
     # identification area ships it as dfim_multimodel_decoupled.yaml next to the default model
@@ -340,17 +349,25 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     best = (math.inf, None, None)
     calibrated: dict[tuple[str, str], dict] = {}
     observed: dict[str, dict] = {}
+    estimate_taus: dict[str, list[float]] = {}
     for oname, ocfg in observers_cfg.items():
         obs = md.build_observer(ocfg, base_dir)
         ts = obs.sample_time
         o_cal = [md.observe(obs, r) for r in calib_runs]
         o_held = [md.observe(obs, r) for r in held_runs]
         o_fault = [md.observe(obs, r) for r in fault_runs]
+        # the reported fault estimate: per-channel low pass chosen on the design runs only
+        est_info: dict = {}
+        est_tau = md.choose_estimate_tau(design_runs, [md.observe(obs, r)["fault_signal"] for r in design_runs],
+                                         ts, info=est_info)
+        for o in o_fault:
+            o["fault_estimate"] = FaultEstimateFilter(3, ts, est_tau).batch(o["fault_signal"])
+        estimate_taus[oname] = est_tau
         observed[oname] = {"fault": o_fault}
         ff_stats = {"fault_signal_std": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).std(0),
                     "fault_signal_max": np.abs(np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal])).max(0),
                     "fault_signal_mean": np.concatenate([o["fault_signal"][int(SKIP / ts):] for o in o_cal]).mean(0)}
-        table[oname] = {"observer": ocfg, "fault_free": ff_stats, "variants": {}}
+        table[oname] = {"observer": ocfg, "fault_free": ff_stats, "estimate": est_info, "variants": {}}
         for vname, var in variants.items():
             cal_info: dict = {}
             ev_cfg = md.calibrate_variant(var, [o["fault_signal"] for o in o_cal], [r["u"] for r in calib_runs],
@@ -366,8 +383,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
             per_run = []
             for r, o in zip(fault_runs, o_fault):
                 ev = md.evaluate(ev_cfg, o["fault_signal"], r["u"], ts)
-                per_run.append({"name": r["name"], "seed": r["seed"],
-                                **_fault_metrics(ev, r, o, ts, FAULT_FILTER_TAU)})
+                per_run.append({"name": r["name"], "seed": r["seed"], **_fault_metrics(ev, r, o, est_tau)})
             summ = _summarise(per_run)
             score = _score(summ, fa_total)
             table[oname]["variants"][vname] = {"evaluation": ev_cfg, "calibration": cal_info,
@@ -405,7 +421,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
         validity_cmp[oname]["fault_free"] = table[oname]["fault_free"]
     results = {"model": str(model_path), "quick": quick, "settings": st, "table": table,
                "chosen": {"observer": bo, "variant": bv, "evaluation": calibrated[(bo, bv)],
-                          "observer_config": observers_cfg[bo]},
+                          "observer_config": observers_cfg[bo], "estimate_tau": estimate_taus[bo]},
                "minimal_detectable": mdf, "validities": validity_cmp,
                "references": {"b11_delay_s": B11_DELAY, "b11_min_detectable": B11_MIN_DETECTABLE,
                               "b12_delay_s": B12_DELAY, "b12_min_detectable": B12_MIN_DETECTABLE,
@@ -422,9 +438,11 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
                        "delay_all_three_max_s": sc["b10_all"]["delay_max_s"],
                        "fault_nrmse_single": [sc[f"b10_{c}"]["fault_nrmse_mean"][j] for j, c in enumerate(md.CHANNELS)],
                        "fault_nrmse_all_three": sc["b10_all"]["fault_nrmse_mean"],
-                       "fault_nrmse_filtered_single": [sc[f"b10_{c}"]["fault_nrmse_filtered_mean"][j]
+                       "fault_nrmse_reported_single": [sc[f"b10_{c}"]["fault_nrmse_reported_mean"][j]
                                                        for j, c in enumerate(md.CHANNELS)],
-                       "fault_nrmse_filtered_all_three": sc["b10_all"]["fault_nrmse_filtered_mean"],
+                       "fault_nrmse_reported_all_three": sc["b10_all"]["fault_nrmse_reported_mean"],
+                       "estimate_lowpass_tau": estimate_taus[oname],
+                       "estimate_design": table[oname]["estimate"],
                        "cross_flag_episodes": {k: s["false_alarm_episodes"] for k, s in sc.items()},
                        "wrong_isolation_runs": {k: s["wrong_isolation_runs"] for k, s in sc.items()},
                        "experimental": sc["experimental"],
@@ -434,7 +452,8 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     _write_json(out, "dfim_headline.json", {**head, "references": results["references"]})
     _write_json(out, "dfim_variants.json", {o: {v: {k: vv[k] for k in ("heldout_false_alarm_episodes", "heldout_minutes", "calibration",
                                                                        "scenarios", "score", "evaluation")}
-                                               for v, vv in t["variants"].items()} | {"fault_free": t["fault_free"]}
+                                               for v, vv in t["variants"].items()}
+                                           | {"fault_free": t["fault_free"], "estimate": t["estimate"]}
                                            for o, t in table.items()})
     _write_json(out, "dfim_runs.json", {o: {v: vv["runs"] for v, vv in t["variants"].items()} for o, t in table.items()})
     _write_json(out, "dfim_minimal_detectable.json", mdf)
@@ -443,7 +462,9 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     obs_cfg = _expanded_observer(observers_cfg[bo], base_dir)
     doc = md.monitor_document(obs_cfg, calibrated[(bo, bv)],
                               {"made_by": "dfim_fdi.reproduce", "observer": bo, "variant": bv, "quick": quick,
-                               "calibration_seeds": [s for s, _ in st["calib"]]})
+                               "calibration_seeds": [s for s, _ in st["calib"]],
+                               "estimate_design_seeds": list(st["design_seeds"])},
+                              estimate_tau=estimate_taus[bo])
     md.write_monitor(out / "dfim_monitor.yaml", doc, header="DFIM fault monitor chosen by `fdi-monitor reproduce seed000`")
     results["_runs"] = {"fault": fault_runs, "observed": observed, "calibrated": calibrated,
                         "observers": observers_cfg, "base_dir": base_dir}
@@ -487,7 +508,7 @@ def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, p
                                  inline_model=model_dir != target.parent.resolve())
     doc = md.monitor_document(obs_cfg, ch["evaluation"], {"made_by": "dfim_fdi.monitor_design",
                                                           "observer": ch["observer"], "variant": ch["variant"],
-                                                          "quick": quick})
+                                                          "quick": quick}, estimate_tau=ch["estimate_tau"])
     md.write_monitor(target, doc, header="DFIM fault monitor (issue 4): regenerate with `python -m dfim_fdi.monitor_design`")
     return {"monitor_file": str(target), "variant": f"{ch['observer']}/{ch['variant']}", "results": res}
 
@@ -611,7 +632,8 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for j, ax in enumerate(axes):
         ax.plot(t, r["faults"][:, j], "k", lw=1.2, label="sensor fault")
-        ax.plot(t, o["fault_signal"][:, j], lw=0.6, label="estimate M f̂")
+        ax.plot(t, o["fault_signal"][:, j], lw=0.6, alpha=0.6, label="raw estimate M f̂")
+        ax.plot(t, o["fault_estimate"][:, j], lw=0.9, label="reported estimate (low pass)")
         ax.set_ylabel(f"{md.CHANNELS[j]} ({units[j]})")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
@@ -693,6 +715,7 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
         print(f"  {label:13s} {x['observer']}/{x['variant']}: FA {x['heldout_false_alarm_episodes']} in "
               f"{x['heldout_minutes']:.0f} min; delays {_r(x['delay_max_s'], 2)} s; "
               f"min detectable {_r(x['minimal_detectable'])}; "
-              f"NRMSE {_r(x['fault_nrmse_single'])} (filtered {_r(x['fault_nrmse_filtered_single'])})")
+              f"NRMSE raw M f̂ {_r(x['fault_nrmse_single'])}, reported {_r(x['fault_nrmse_reported_single'])} "
+              f"(estimate τ {x['estimate_lowpass_tau']} s)")
     print(f"done in {time.time() - t0:.1f} s")
     return 0

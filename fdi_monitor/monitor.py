@@ -6,9 +6,15 @@ default; ``residual`` or ``f_hat`` on request) with a
 :class:`~fdi_monitor.evaluation.ResidualEvaluator`, and maps the per-channel detections to
 fault indices with a :class:`~fdi_monitor.evaluation.SignatureIsolator`.
 
+Besides the detection source, the monitor reports a *fault estimate* (``fault_estimate``):
+the observer's ``fault_signal`` through an optional signed low pass
+(:class:`~fdi_monitor.evaluation.FaultEstimateFilter`, section ``estimate``).  Without that
+section ``fault_estimate`` is ``fault_signal``.  The evaluation never reads it: smoothing the
+reported estimate does not change the detections.
+
 ``step(t, u, y)`` and ``run_batch(t, U, Y)`` give the same numbers: the observer guarantees
-it for its part (its own contract) and every evaluation stage runs the same kernel in both
-paths.
+it for its part (its own contract) and every evaluation stage and the estimate filter run the
+same kernel in both paths.
 
 Monitor file (YAML, relative paths relative to the file)::
 
@@ -20,6 +26,7 @@ Monitor file (YAML, relative paths relative to the file)::
                  adaptive: {gain: [..], inputs: [0], smooth_tau: .., decay_tau: ..},
                  persistence: {k: 1, n: 1}, hysteresis: 1.0, latch: false, warn_ratio: 0.8}
     isolation: {signature: [[1,0,0],[0,1,0],[0,0,1]], mode: strong}
+    estimate: {lowpass_tau: [0.2, 0.2, 0.1]}   # optional: reported fault estimate (s)
 
 See docs/seed000.md for every key.
 """
@@ -32,8 +39,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import yaml
 
-from fdi_monitor.evaluation import ResidualEvaluator, SignatureIsolator
-from fdi_monitor.evaluation._kernels import evaluate_one
+from fdi_monitor.evaluation import FaultEstimateFilter, ResidualEvaluator, SignatureIsolator
+from fdi_monitor.evaluation._kernels import evaluate_one, lowpass
 from fdi_monitor.plaindata import check_header
 
 __all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor", "monitor_from_config",
@@ -53,6 +60,8 @@ class MonitorFileError(ValueError):
 class MonitorStep:
     """One monitored sample: the observer's fields plus the evaluation.
 
+    ``fault_estimate`` is the reported fault estimate (``fault_signal`` through the monitor's
+    estimate filter, or ``fault_signal`` itself without one; same shape).
     ``evaluation`` (test statistic), ``threshold``, ``detected`` (bool) and ``level``
     (0 OK / 1 WARN / 2 ERROR) are per evaluated channel; ``isolated`` lists fault indices,
     ``candidates`` the ambiguous ones, ``unexplained`` flags a pattern no fault explains.
@@ -64,6 +73,7 @@ class MonitorStep:
     f_hat: np.ndarray
     residual: np.ndarray
     fault_signal: np.ndarray
+    fault_estimate: np.ndarray
     validities: np.ndarray
     evaluation: np.ndarray
     threshold: np.ndarray
@@ -85,6 +95,7 @@ class MonitorBatch:
     f_hat: np.ndarray
     residual: np.ndarray
     fault_signal: np.ndarray
+    fault_estimate: np.ndarray
     validities: np.ndarray
     evaluation: np.ndarray
     threshold: np.ndarray
@@ -100,7 +111,8 @@ class MonitorBatch:
     def __getitem__(self, k: int) -> MonitorStep:
         v = self.validities[k] if self.validities.size else np.zeros(0)
         return MonitorStep(float(self.t[k]), self.x_hat[k], self.y_hat[k], self.f_hat[k],
-                           self.residual[k], self.fault_signal[k], v, self.evaluation[k],
+                           self.residual[k], self.fault_signal[k], self.fault_estimate[k], v,
+                           self.evaluation[k],
                            self.threshold[k], self.detected[k], self.level[k],
                            np.flatnonzero(self.isolated[k]).tolist(),
                            np.flatnonzero(self.candidates[k]).tolist(), bool(self.unexplained[k]))
@@ -125,11 +137,15 @@ class FaultMonitor:
         Observer output to evaluate: ``fault_signal`` (default), ``residual`` or ``f_hat``.
     channels : sequence of str, optional
         Names of the evaluated channels (default: the evaluator's).
+    estimate : FaultEstimateFilter, optional
+        Filter of the observer's ``fault_signal`` giving the reported ``fault_estimate``
+        (SPEC B.11's signed ``LPF_τ(M f̂)``); ``None`` (default): ``fault_estimate`` is
+        ``fault_signal``.  Its channel count must equal the evaluator's.
     """
 
     def __init__(self, observer: Any, evaluator: ResidualEvaluator,
                  isolator: SignatureIsolator | None = None, source: str = "fault_signal",
-                 channels: Sequence[str] | None = None):
+                 channels: Sequence[str] | None = None, estimate: FaultEstimateFilter | None = None):
         for attr in ("step", "run_batch", "reset", "sample_time"):
             if not hasattr(observer, attr):
                 raise TypeError(f"`observer`: {type(observer).__name__} lacks `{attr}` (observer protocol, "
@@ -147,25 +163,44 @@ class FaultMonitor:
         self.channels = tuple(channels) if channels is not None else evaluator.channels
         if len(self.channels) != p:
             raise ValueError(f"`channels`: {len(self.channels)} names for {p} evaluated channels")
+        if estimate is not None:
+            if not isinstance(estimate, FaultEstimateFilter):
+                raise TypeError(f"`estimate`: expected a FaultEstimateFilter or None, got {type(estimate).__name__}")
+            if estimate.n_channels != p:
+                raise ValueError(f"`estimate`: {estimate.n_channels} channels, the evaluator has {p}")
+        self.estimate = estimate
         self._p = p
         self.sample_time = float(observer.sample_time)
+        if estimate is not None and estimate.sample_time != self.sample_time:
+            raise ValueError(f"`estimate`: sample time {estimate.sample_time} s, the observer's is "
+                             f"{self.sample_time} s")
         self.fault_names = self.isolator.fault_names
 
     # -- state -------------------------------------------------------------------------
     def reset(self, u0=None, y0=None) -> None:
-        """Reset the observer (warm start from ``u0``, ``y0`` if given) and the evaluation."""
+        """Reset the observer (warm start from ``u0``, ``y0`` if given), the evaluation and the
+        fault-estimate filter (zero state, like the evaluation low pass)."""
         self.observer.reset(u0, y0)
         self.evaluator.reset()
+        if self.estimate is not None:
+            self.estimate.reset()
 
     def reset_latches(self, channel: int | None = None) -> None:
         self.evaluator.reset_latches(channel)
 
     def get_state(self) -> dict:
-        return {"observer": self.observer.get_state(), "evaluator": self.evaluator.get_state()}
+        state = {"observer": self.observer.get_state(), "evaluator": self.evaluator.get_state()}
+        if self.estimate is not None:
+            state["estimate"] = self.estimate.get_state()
+        return state
 
     def set_state(self, state: Mapping[str, Any]) -> None:
+        if self.estimate is not None and "estimate" not in state:
+            raise ValueError("`state`: no `estimate` entry, but this monitor has a fault-estimate filter")
         self.observer.set_state(state["observer"])
         self.evaluator.set_state(state["evaluator"])
+        if self.estimate is not None:
+            self.estimate.set_state(state["estimate"])
 
     # -- processing ----------------------------------------------------------------------
     def _signal(self, obs) -> np.ndarray:
@@ -193,9 +228,18 @@ class FaultMonitor:
             # inlined ResidualEvaluator.step_pattern (sizes checked just above)
             F, I, B = ev._fused()
             s, thr, d, lv, pat = evaluate_one(x, u if ev._u_col >= 0 else x, F, I, B)
+        fs = asarray(obs.fault_signal)
+        est = self.estimate
+        if est is None:
+            fe = fs
+        elif fs.shape == (self._p,):
+            # inlined FaultEstimateFilter.step: the batch kernel on a block of one sample
+            fe = lowpass(np.ascontiguousarray(fs, dtype=float).reshape(1, -1), est._a, est._y)[0]
+        else:
+            fe = est.step(fs)   # raises naming the size
         iso = self.isolator
         return MonitorStep(float(t), asarray(obs.x_hat), asarray(obs.y_hat), asarray(obs.f_hat),
-                           asarray(obs.residual), asarray(obs.fault_signal), asarray(obs.validities),
+                           asarray(obs.residual), fs, fe, asarray(obs.validities),
                            s, thr, d, lv, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
                            iso._unexpl_list[pat])
 
@@ -208,20 +252,29 @@ class FaultMonitor:
         Y = np.asarray(Y, dtype=float).reshape(t.size, -1)
         obs = self.observer.run_batch(U, Y)
         S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
+        x_hat, y_hat, f_hat, residual, fs, validities = (np.asarray(getattr(obs, f)) for f in _OBS_FIELDS)
+        fe = fs if self.estimate is None else self.estimate.batch(fs)
         iso = self.isolator
-        return MonitorBatch(t, *(np.asarray(getattr(obs, f)) for f in _OBS_FIELDS), S, T, D, L,
+        return MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
                             iso._iso_table[P], iso._cand_table[P], iso._unexpl_table[P])
 
     def to_config(self) -> dict:
-        """The ``channels``/``evaluation``/``isolation`` sections (the observer section is the
-        caller's: it refers to files)."""
-        return {"channels": list(self.channels),
-                "evaluation": {"source": self.source, **self.evaluator.to_config()},
-                "isolation": self.isolator.to_config()}
+        """The ``channels``/``evaluation``/``isolation`` sections, and ``estimate`` if the
+        monitor has a fault-estimate filter (the observer section is the caller's: it refers
+        to files)."""
+        cfg = {"channels": list(self.channels),
+               "evaluation": {"source": self.source, **self.evaluator.to_config()},
+               "isolation": self.isolator.to_config()}
+        if self.estimate is not None:
+            cfg["estimate"] = self.estimate.to_config()
+        return cfg
 
 
 def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", observer: Any = None) -> FaultMonitor:
     """Build a :class:`FaultMonitor` from a monitor mapping (see module docstring).
+
+    The optional ``estimate`` section (``{lowpass_tau: τ | [τ_1, …]}``, seconds) adds the
+    reported fault-estimate filter; absent or ``null``: ``fault_estimate`` = ``fault_signal``.
 
     ``observer`` overrides the ``observer`` section (e.g. to wrap an existing object)."""
     check_header(cfg, "monitor file", FORMAT, FORMAT_VERSION, (), error=MonitorFileError)
@@ -241,7 +294,9 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
         evaluator = ResidualEvaluator.from_config(ev_cfg, len(channels), float(observer.sample_time), channels)
         isolator = SignatureIsolator.from_config(cfg.get("isolation"), len(channels),
                                                  fault_names=getattr(observer, "fault_names", None))
-        return FaultMonitor(observer, evaluator, isolator, source=source, channels=channels)
+        estimate = (None if cfg.get("estimate") is None else
+                    FaultEstimateFilter.from_config(cfg["estimate"], len(channels), float(observer.sample_time)))
+        return FaultMonitor(observer, evaluator, isolator, source=source, channels=channels, estimate=estimate)
     except (ValueError, TypeError) as exc:
         raise MonitorFileError(f"monitor file: {exc}") from None
 

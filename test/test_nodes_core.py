@@ -215,7 +215,7 @@ def test_core_live_path_equals_batch_path_with_bad_input():
         assert (a.step is None) == (b.step is None)
         if a.step is not None:
             n_steps += 1
-            np.testing.assert_array_equal(np.asarray(a.step.fault_signal), np.asarray(b.step.fault_signal))
+            np.testing.assert_array_equal(np.asarray(a.step.fault_estimate), np.asarray(b.step.fault_estimate))
             np.testing.assert_array_equal(np.asarray(a.step.detected), np.asarray(b.step.detected))
         assert (a.statuses is None) == (b.statuses is None)
         if a.statuses is not None:

@@ -1,6 +1,7 @@
 """Seed-000 reproduction end to end on short runs (``--quick``): the command writes every table
 as valid JSON and every figure as PNG, and the monitor file it writes loads and reproduces
-the study's detections on a fresh simulated record."""
+the study's detections and reported fault estimate on a fresh simulated record; the choice of
+the reported estimate's low pass on synthetic design runs."""
 import json
 
 import numpy as np
@@ -71,6 +72,14 @@ def test_written_monitor_file_reproduces_the_study(quick_dir):
     # channel is isolated exactly when it is detected
     assert b.detected[run["t"] >= 5.0, 2].any()
     assert np.array_equal(b.isolated, b.detected)
+    # the reported fault estimate is the study's choice of low pass on the raw M f̂
+    from fdi_monitor.evaluation import FaultEstimateFilter
+
+    head = json.loads((quick_dir / "dfim_headline.json").read_text())
+    tau = head["chosen"]["estimate_lowpass_tau"]
+    assert doc["estimate"]["lowpass_tau"] == tau and all(x in md.ESTIMATE_TAU_GRID for x in tau)
+    assert np.array_equal(b.fault_estimate, FaultEstimateFilter(3, mon.sample_time, tau).batch(b.fault_signal))
+    assert all(v is not None and v > 0 for v in head["chosen"]["fault_nrmse_reported_single"])
 
 
 def test_reproduce_command_errors_cleanly(tmp_path, capsys):
@@ -112,3 +121,37 @@ def test_shipped_dfim_monitor_is_current_and_works():
             assert not b.detected[after_warmup & (run["t"] < 5.0)].any()
             assert metrics.detection_delay(run["t"], b.isolated[:, 2], 5.0) < 0.5
             assert not b.isolated[:, :2].any()
+            # the reported (low-passed) estimate is at least as accurate as the raw M f̂
+            assert mon.estimate is not None
+            raw = md.estimate_nrmse(run["faults"], b.fault_signal, run["t"], 2)
+            reported = md.estimate_nrmse(run["faults"], b.fault_estimate, run["t"], 2)
+            assert reported <= raw
+
+
+def test_choose_estimate_tau_uses_design_runs_and_trades_lag_against_noise():
+    """Synthetic design runs: channel 0 noisy, channel 2 clean; the chosen low pass is longer
+    where the raw estimate is noisier, runs that are not B.10 single faults are ignored, and a
+    channel without a design run is an error."""
+    from dfim_fdi import monitor_design as md
+
+    rng = np.random.default_rng(3)
+    ts = 1e-3
+    t = np.arange(0, 30.0, ts)
+    runs, signals = [], []
+    for j, noise in ((0, 2.0), (1, 0.3), (2, 0.0)):
+        f = np.zeros((t.size, 3))
+        f[:, j] = np.where(t >= 5.0, md.B10_AMPLITUDES[j] * np.sin(2 * np.pi * md.B10_FREQUENCIES[j] * (t - 5.0)), 0.0)
+        runs.append({"name": f"b10_{md.CHANNELS[j]}", "t": t, "faults": f})
+        signals.append(f + noise * rng.normal(size=f.shape))
+    # a run the choice must ignore (not a single-fault design run): it would pull channel 2 to τ > 0
+    runs.append({"name": "experimental", "t": t, "faults": runs[2]["faults"]})
+    signals.append(runs[2]["faults"] + 5.0 * rng.normal(size=(t.size, 3)))
+    info = {}
+    tau = md.choose_estimate_tau(runs, signals, ts, info=info)
+    assert tau[2] == 0.0                      # noise-free: any filter only adds lag
+    assert tau[0] > tau[1] > 0.0              # noisier → longer low pass
+    assert info["lowpass_tau"] == tau and set(info["design_nrmse_mean"]) == {str(g) for g in md.ESTIMATE_TAU_GRID}
+    best = info["design_nrmse_mean"][str(tau[0])][0]
+    assert all(v[0] >= best for v in info["design_nrmse_mean"].values())
+    with pytest.raises(ValueError, match="i_rq"):
+        md.choose_estimate_tau(runs[:2], signals[:2], ts)

@@ -6,10 +6,14 @@ Pipeline per sample: fault signal (observer output, ``p`` channels)
 → :mod:`decision` (hysteresis, k-of-n persistence, latching, OK/WARN/ERROR level)
 → :mod:`isolation` (fault-signature matrix, strong or weak).
 
+Beside the pipeline, :mod:`estimate` turns the fault signal into the *reported* fault
+estimate (a signed low pass), distinct from what the evaluation tests.
+
 Every stage has a streaming ``step`` and a ``batch`` that run the same compiled kernel, so
 both paths give identical numbers.  No ROS, no files.
 """
 from .decision import DecisionLogic
+from .estimate import FaultEstimateFilter
 from .evaluator import EvaluationResult, ResidualEvaluator
 from .isolation import SignatureIsolator
 from .signals import (SIGNAL_KINDS, Absolute, Cusum, EvaluationSignal, LowPass, MovingRMS, Narendra,
@@ -17,7 +21,7 @@ from .signals import (SIGNAL_KINDS, Absolute, Cusum, EvaluationSignal, LowPass, 
 from .thresholds import (ActivityThreshold, FixedThreshold, calibrate_activity, calibrate_kmax,
                          calibrate_quantile, threshold_from_config)
 
-__all__ = ["DecisionLogic", "EvaluationResult", "ResidualEvaluator", "SignatureIsolator",
+__all__ = ["DecisionLogic", "EvaluationResult", "FaultEstimateFilter", "ResidualEvaluator", "SignatureIsolator",
            "SIGNAL_KINDS", "Absolute", "Cusum", "EvaluationSignal", "LowPass", "MovingRMS", "Narendra",
            "signal_from_config", "ActivityThreshold", "FixedThreshold", "calibrate_activity",
            "calibrate_kmax", "calibrate_quantile", "threshold_from_config"]

@@ -421,7 +421,7 @@ class ObserverCore:
         rows = []
         if s is not None:
             level, detected, isolated = self._view()
-            ev, th, fs = _aslist(s.evaluation), _aslist(s.threshold), _aslist(s.fault_signal)
+            ev, th, fs = _aslist(s.evaluation), _aslist(s.threshold), _aslist(s.fault_estimate)
             res = _aslist(s.residual)
             with_residual = len(res) == nc
         for j, ch in enumerate(self.channels):

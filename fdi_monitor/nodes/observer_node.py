@@ -9,7 +9,7 @@ Configured entirely by parameters (``PARAMETERS``; ``dfim_observer`` and
   are the same topic, one message carries ``(u, y)``; otherwise messages are paired by
   exact header stamp (:class:`PairSync`).
 * outputs — per accepted sample, ``geometry_msgs/Vector3Stamped`` messages of the output
-  estimate ``ŷ``, the residual, the fault estimate (``MonitorStep.fault_signal``) and the
+  estimate ``ŷ``, the residual, the fault estimate (``MonitorStep.fault_estimate``) and the
   evaluated test statistic, in topic units; and ``/diagnostics`` (one status per fault
   channel, :mod:`fdi_monitor.nodes.diagnostics`) at ``diagnostics_period_s`` of stamp time
   and immediately on any change of level, flags or reason; STALE when the inputs have been
@@ -62,7 +62,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "model_fault_units": (["rpm", "A", "A"], "Model-side unit of each fault channel's fault signal."),
     "estimate_topic": ("/dfim/observer/output_estimate", "Output estimate ŷ (Vector3Stamped, topic units)."),
     "residual_topic": ("/dfim/observer/residual", "Residual y − ŷ (Vector3Stamped, topic units)."),
-    "fault_topic": ("/dfim/observer/fault_estimate", "Fault estimate (MonitorStep.fault_signal, Vector3Stamped, topic units)."),
+    "fault_topic": ("/dfim/observer/fault_estimate", "Fault estimate (MonitorStep.fault_estimate, Vector3Stamped, topic units)."),
     "evaluation_topic": ("/dfim/observer/evaluation", "Evaluated residual compared with the thresholds (Vector3Stamped, topic units)."),
     "diagnostics_topic": ("/diagnostics", "diagnostic_msgs/DiagnosticArray output."),
     "stale_timeout_s": (1.0, "Input silence (node clock) after which every channel is STALE."),
@@ -399,7 +399,7 @@ class ObserverApp:
         s = outcome.step
         if s is None:
             return None
-        parts = (s.y_hat, s.residual, s.fault_signal, s.evaluation)
+        parts = (s.y_hat, s.residual, s.fault_estimate, s.evaluation)
         sizes = tuple(len(p) for p in parts)
         if sizes != self._out_sizes:
             self._out_sizes = sizes
@@ -424,7 +424,7 @@ class ObserverApp:
             return None
         return {"estimate": np.asarray(s.y_hat, float) * self.y_to_topic,
                 "residual": np.asarray(s.residual, float) * self.y_to_topic,
-                "fault": np.asarray(s.fault_signal, float) * self.fault_to_topic,
+                "fault": np.asarray(s.fault_estimate, float) * self.fault_to_topic,
                 "evaluation": np.asarray(s.evaluation, float) * self.fault_to_topic}
 
 
