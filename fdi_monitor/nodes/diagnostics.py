@@ -180,7 +180,8 @@ __all__.append("to_cdr")
 
 class StatusFrame:
     """The statuses of one publication, as the observer core composes them: per channel a
-    level, a message and its own value texts, then the shared counters.
+    level, a message and its own value texts, then the shared counters (value texts as UTF-8
+    bytes: the encoder's input; :meth:`records` decodes them).
 
     Two views of the same content: :meth:`records` (``StatusRecord`` list, built on first
     use) and :meth:`to_cdr` (the ``DiagnosticArray`` bytes, encoded straight from the parts
@@ -200,10 +201,10 @@ class StatusFrame:
 
     def records(self) -> list[StatusRecord]:
         if self._records is None:
-            shared = list(zip(self.shared_keys, self.shared_texts))
+            shared = [(k, t.decode("utf-8")) for k, t in zip(self.shared_keys, self.shared_texts)]
             enc = self.encoder
             self._records = [StatusRecord(name, enc.hardware_id, level, message,
-                                          list(zip(keys, texts)) + shared)
+                                          [(k, t.decode("utf-8")) for k, t in zip(keys, texts)] + shared)
                              for name, (level, message, keys, texts) in zip(enc.names, self.rows)]
         return self._records
 

@@ -246,23 +246,22 @@ class StatusArrayEncoder:
 
     def encode(self, sec: int, nanosec: int, rows, shared_keys: tuple, shared_texts) -> bytes:
         """``rows``: per status ``(level, message, keys, texts)`` (keys a tuple of str, texts
-        the value strings); every status's values are its own followed by ``shared_keys`` /
-        ``shared_texts`` (may be empty)."""
-        pack, nulpad = _U32.pack, _NUL_PAD
-        # the value texts change with every sample: encoded directly, not memoised.  Every
-        # value is padded to 4 except the very last of a status: what follows it is the next
-        # status's level octet (alignment 1) or the end of the message.
+        the value strings as UTF-8 bytes); every status's values are its own followed by
+        ``shared_keys`` / ``shared_texts`` (may be empty)."""
+        lengths, nulpad = _LENGTHS, _NUL_PAD
+        # Every value is padded to 4 except the very last of a status: what follows it is
+        # the next status's level octet (alignment 1) or the end of the message.
         block = []
-        for kb, text in zip(self._aligned_keys(shared_keys), shared_texts):
-            b = text.encode("utf-8")
-            block += (kb, pack(len(b) + 1), b, nulpad[len(b) & 3])
+        for kb, b in zip(self._aligned_keys(shared_keys), shared_texts):
+            n = len(b)
+            block += (kb, lengths[n] if n < 256 else _U32.pack(n + 1), b, nulpad[n & 3])
         block_end = 0
         if block:
             b = block[-2]
             block[-1] = b"\x00"
             block_end = (len(b) + 1) & 3
         block_bytes = b"".join(block)
-        parts = [_HDR, _SECNS.pack(sec, nanosec), _EMPTY_FRAME, pack(len(rows))]
+        parts = [_HDR, _SECNS.pack(sec, nanosec), _EMPTY_FRAME, _U32.pack(len(rows))]
         m = 0
         heads, names, hw = self._heads, self.names, self.hardware_id
         for j, (level, message, keys, texts) in enumerate(rows):
@@ -275,9 +274,9 @@ class StatusArrayEncoder:
                     heads[hk] = head
             parts.append(head)
             m = 0                             # the head ends with the aligned uint32 count
-            for kb, text in zip(self._aligned_keys(keys), texts):
-                b = text.encode("utf-8")
-                parts += (kb, pack(len(b) + 1), b, nulpad[len(b) & 3])
+            for kb, b in zip(self._aligned_keys(keys), texts):
+                n = len(b)
+                parts += (kb, lengths[n] if n < 256 else _U32.pack(n + 1), b, nulpad[n & 3])
             if block:
                 parts.append(block_bytes)
                 m = block_end
@@ -288,8 +287,9 @@ class StatusArrayEncoder:
 
 
 # a string's NUL and the padding after it to 4, by its byte length modulo 4 (the length
-# field is 4 bytes, so only the text length decides)
+# field is 4 bytes, so only the text length decides); the length field of short strings
 _NUL_PAD = (b"\x00" * 4, b"\x00" * 3, b"\x00" * 2, b"\x00")
+_LENGTHS = tuple(_U32.pack(n + 1) for n in range(256))
 
 
 # frame_id "" (uint32 1, NUL) at payload offset 8, then padding to the aligned status count

@@ -345,13 +345,13 @@ class ObserverCore:
             chans.add(c)
         return tuple(sorted(chans))
 
-    def _counters(self) -> tuple[str, ...]:
+    def _counters(self) -> tuple[bytes, ...]:
         c = self.guard.counts
-        return (str(c["accepted"]), str(c["rejected"]), str(c["gap"]), str(c["missing_samples"]),
-                str(c["reinitialised"]))
+        return (b"%d" % c["accepted"], b"%d" % c["rejected"], b"%d" % c["gap"],
+                b"%d" % c["missing_samples"], b"%d" % c["reinitialised"])
 
     def _book(self, verdict: Verdict, step: Any | None,
-              counters: tuple[str, ...] | None = None) -> Outcome:
+              counters: tuple[bytes, ...] | None = None) -> Outcome:
         stamp = verdict.t_ns if verdict.t_ns is not None else self._last_stamp
         if verdict.t_ns is not None:
             self._last_stamp = max(verdict.t_ns, self._last_stamp or verdict.t_ns)
@@ -414,7 +414,7 @@ class ObserverCore:
         """The statuses for ``stamp`` from the current state, as records (STALE reports)."""
         return self._compose(stamp).records()
 
-    def _compose(self, stamp: int, counters: tuple[str, ...] | None = None) -> StatusFrame:
+    def _compose(self, stamp: int, counters: tuple[bytes, ...] | None = None) -> StatusFrame:
         s = self._last_step
         counters = counters if counters is not None else self._counters()
         nc = len(self.channels)
@@ -431,11 +431,12 @@ class ObserverCore:
                 lvl = int(level[j])
                 sc = self._scale[j]
                 is_isolated = ch in isolated
-                # the texts of diagnostics.format_value: 9 significant digits, true/false
-                texts = [format(ev[j] * sc, ".9g"), format(th[j] * sc, ".9g"), format(fs[j] * sc, ".9g"),
-                         "true" if detected[j] else "false", "true" if is_isolated else "false"]
+                # the texts of diagnostics.format_value (9 significant digits, true/false) as
+                # UTF-8 bytes, what the encoder needs (b"%.9g" is format(v, ".9g"), cheaper)
+                texts = [b"%.9g" % (ev[j] * sc), b"%.9g" % (th[j] * sc), b"%.9g" % (fs[j] * sc),
+                         b"true" if detected[j] else b"false", b"true" if is_isolated else b"false"]
                 if with_residual:
-                    texts.insert(0, format(res[j] * sc, ".9g"))
+                    texts.insert(0, b"%.9g" % (res[j] * sc))
                     keys = self._keys_res[j]
                 else:
                     keys = self._keys_plain[j]
@@ -454,7 +455,7 @@ class ObserverCore:
                 why = f"input problem: {w[1]}"
                 msg = why if (msg == "OK" or s is None) else f"{msg}; {why}"
                 keys = keys + ("last_input_problem",)
-                texts = texts + [f"{w[1]}: {w[2]}" if w[2] else w[1]]
+                texts = texts + [(f"{w[1]}: {w[2]}" if w[2] else w[1]).encode("utf-8")]
             elif w is not None:
                 self._warn[j] = None
             rows.append((lvl, msg, keys, texts))

@@ -17,6 +17,9 @@ Designs (all return ``(PIGains, Certificate)``):
 :func:`design_h2` (default design)
     Common-``P`` H2 bound from ``w = [Δf; w_v v]`` (fault increments and sensor noise scaled
     by ``w_v = σ_v/σ_Δf``) to ``z = ε`` (fault-estimation error), minimising ``trace Z``.
+    Optional extension (``w_x > 0``): a state disturbance ``d`` (model error, unmeasured load)
+    entering the local-model states, ``w = [Δf; w_x d; w_v v]`` — a Kalman-like design whose
+    gains correct the local-model states by the measurements (``K_P ≠ 0``).
 :func:`check_gains`
     Largest α for which given gains (e.g. the published ones, eq. 36) admit a common ``P``.
 
@@ -50,7 +53,7 @@ from fdi_monitor.observers.pi_multiobserver import PIGains, is_decoupled
 from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_max_eig
 
 __all__ = ["necessary_alpha_bound", "augmented_system", "channel_systems", "design_decay",
-           "design_h2", "check_gains", "max_decay_rate", "decay_certificate_eigs",
+           "design_h2", "check_gains", "disturbance_input", "max_decay_rate", "decay_certificate_eigs",
            "certified_decay_rate", "closed_loop_vertices", "h2_norms", "AugmentedSystem",
            "PAPER_ALPHA_NOTE"]
 
@@ -185,14 +188,26 @@ def certified_decay_rate(sys: AugmentedSystem, Ka: np.ndarray, P: np.ndarray) ->
     return (1.0 - worst) / 2.0
 
 
-def h2_norms(sys: AugmentedSystem, Ka: np.ndarray, w_v: float) -> list[float]:
-    """H2 norm from ``[Δf; w_v v]`` to ``ε`` of each frozen vertex (inf if unstable)."""
+def disturbance_input(sys: AugmentedSystem, Ka: np.ndarray, w_v: float,
+                      w_x: np.ndarray | None = None) -> np.ndarray:
+    """``B_w`` of the H2 design: ``[[0; I], −w_v K_a]`` (SPEC B.5), or with a state-disturbance
+    weight ``w_x`` (one per model state, zeros allowed) ``[[0; I], [diag(w_x); 0], −w_v K_a]``."""
+    cols = [sys.Bd]
+    if w_x is not None:
+        cols.append(np.vstack([np.diag(np.asarray(w_x, dtype=float)), np.zeros((sys.na - sys.n_state, sys.n_state))]))
+    cols.append(-w_v * Ka)
+    return np.hstack(cols)
+
+
+def h2_norms(sys: AugmentedSystem, Ka: np.ndarray, w_v: float, w_x: np.ndarray | None = None) -> list[float]:
+    """H2 norm from ``[Δf; w_x d; w_v v]`` (``w_x=None``: ``[Δf; w_v v]``) to ``ε`` of each
+    frozen vertex (inf if unstable)."""
     out = []
     for Acl in closed_loop_vertices(sys, Ka):
         if np.max(np.abs(np.linalg.eigvals(Acl))) >= 1.0:
             out.append(float("inf"))
             continue
-        Bw = np.hstack([sys.Bd, -w_v * Ka])
+        Bw = disturbance_input(sys, Ka, w_v, w_x)
         W = scipy.linalg.solve_discrete_lyapunov(Acl, Bw @ Bw.T)
         out.append(float(math.sqrt(max(np.trace(sys.Cz @ W @ sys.Cz.T), 0.0))))
     return out
@@ -280,14 +295,14 @@ class _FixedGainDecay:
 
 
 def _fixed_gain_h2(sys: AugmentedSystem, K: np.ndarray, w_v: float, alpha: float, margin: float,
-                   solvers: Sequence[str]):
+                   solvers: Sequence[str], w_x: np.ndarray | None = None):
     """H2 analysis of fixed gains: minimise ``trace(B_wᵀ P B_w)`` subject to
     ``A_clᵀ P A_cl − (1−2α) P + C_zᵀ C_z ≺ 0`` at every vertex (the Schur-reduced form of the
     synthesis LMIs).  Returns (P, Z, solver, status) with ``Z = B_wᵀ P B_w + margin I``."""
     import cvxpy as cp
 
     na = sys.na
-    Bw = np.hstack([sys.Bd, -w_v * K])
+    Bw = disturbance_input(sys, K, w_v, w_x)
     P = cp.Variable((na, na), symmetric=True)
     cons = [_sym(Acl.T @ P @ Acl - (1 - 2 * alpha) * P + sys.Cz.T @ sys.Cz) << -margin * np.eye(na)
             for Acl in closed_loop_vertices(sys, K)]
@@ -502,9 +517,24 @@ def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | st
                           else list(alpha), "alpha_fraction": alpha_fraction})
 
 
+def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
+    """``w_x`` (number, or one number per stacked model state) → vector of length n, or None
+    when every weight is zero (the plain SPEC B.5 design)."""
+    n = int(sum(model.state_dims))
+    arr = np.asarray(w_x, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    elif arr.shape != (n,):
+        raise SynthesisError(f"`w_x`: expected a number or {n} numbers (one per stacked model state, "
+                             f"local models {list(model.state_dims)}), got shape {arr.shape}")
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+        raise SynthesisError(f"`w_x` = {w_x!r}: expected finite state-disturbance weights ≥ 0 (σ_d/σ_Δf)")
+    return arr if np.any(arr > 0) else None
+
+
 def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
               per_channel: str | bool = "auto", margin: float = MARGIN,
-              solvers: Sequence[str] = SOLVERS) -> tuple[PIGains, Certificate]:
+              solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0) -> tuple[PIGains, Certificate]:
     """H2 design of SPEC B.5 (the default way to choose gains).
 
     Minimises a common-``P`` bound ``trace Z`` on the H2 norm from ``w = [Δf; w_v v]`` to the
@@ -515,6 +545,18 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         [Z      (P B_w)ᵀ]
         [P B_w   P      ] ≻ 0,    P B_w = [P [0; I], −w_v G],    K_a = P⁻¹ G.
 
+    Extension (``w_x > 0``, not in the paper): a state disturbance ``d`` — model error,
+    unmeasured load — enters the local-model states, ``x(k+1) = A x + B u + D + E f + d``, so
+    the error dynamics of SPEC B.4 become::
+
+        e_a(k+1) = (A_a − K_a C_{a,i}) e_a(k) + [0; I] Δf(k) + [I_n; 0] w_x d(k) − K_a w_v v(k)
+
+    and ``w = [Δf; w_x d; w_v v]``: ``P B_w = [P [0; I], P [diag(w_x); 0], −w_v G]`` in the
+    same LMIs (still linear in ``P, G, Z``).  With ``w_x = 0`` this is exactly the design above.
+    A state disturbance is best corrected in the states, so the optimum has ``K_P ≠ 0``
+    (measurement-corrected, Kalman-like gains); for ``w_x = 0`` and exact models ``K_P = 0``
+    (SPEC B.5's structural fact).
+
     Parameters
     ----------
     w_v : float
@@ -523,6 +565,13 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     alpha : float
         Optional decay rate imposed at the same time (``0``: stability only); must respect
         the necessary bound.
+    w_x : float or sequence of float
+        ``σ_d/σ_Δf``: state-disturbance std over fault-increment std, one number for every
+        model state or one per stacked model state (``Σ n_i`` numbers, local model 1 first);
+        ``0`` (default) = SPEC B.5.
+
+    The certificate (``extra``: ``P``, ``Z``, ``w_x``) is recomputed with numpy from the
+    returned gains: ``vertex_max_eig`` < 0 ⇔ the LMIs hold at every vertex.
     """
     import cvxpy as cp
 
@@ -531,6 +580,7 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         raise SynthesisError(f"`w_v` = {w_v}: expected a positive ratio σ_v/σ_Δf")
     if not (alpha >= 0 and math.isfinite(alpha)):
         raise SynthesisError(f"`alpha` = {alpha}: must be a decay rate ≥ 0")
+    wx_full = _state_weight(model, w_x)
     use = _want_channels(model, per_channel)
     systems = _systems(model, use)
     bounds = [_channel_bound(s) if use else necessary_alpha_bound(model)[0] for s in systems]
@@ -541,11 +591,17 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     for c, sys in enumerate(systems):
         na, p = sys.na, sys.Cs[0].shape[0]
         l = sys.Bd.shape[1]
+        wx = None if wx_full is None else (wx_full[_channel_index(model, c)[:-1]] if use else wx_full)
+        nx = 0 if wx is None else sys.n_state
         P = cp.Variable((na, na), symmetric=True)
         G = cp.Variable((na, p))
-        Z = cp.Variable((l + p, l + p), symmetric=True)
-        PBw = cp.hstack([P @ sys.Bd, -w_v * G])
-        cons = [_sym(cp.bmat([[Z, PBw.T], [PBw, P]])) >> margin * np.eye(l + p + na)]
+        Z = cp.Variable((l + nx + p, l + nx + p), symmetric=True)
+        blocks = [P @ sys.Bd]
+        if wx is not None:
+            blocks.append(P @ np.vstack([np.diag(wx), np.zeros((na - sys.n_state, sys.n_state))]))
+        blocks.append(-w_v * G)
+        PBw = cp.hstack(blocks)
+        cons = [_sym(cp.bmat([[Z, PBw.T], [PBw, P]])) >> margin * np.eye(l + nx + p + na)]
         for Ci in sys.Cs:
             PA = P @ sys.Aa - G @ Ci
             L = cp.bmat([[(1 - 2 * alpha) * P - sys.Cz.T @ sys.Cz, PA.T], [PA, P]])
@@ -558,7 +614,7 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
                                                 bounds if use else None))
         Pv = 0.5 * (P.value + P.value.T)
         K = np.linalg.solve(Pv, G.value)
-        eigs = _h2_eigs(sys, K, Pv, 0.5 * (Z.value + Z.value.T), w_v, alpha)
+        eigs = _h2_eigs(sys, K, Pv, 0.5 * (Z.value + Z.value.T), w_v, alpha, wx)
         Ks.append(K)
         Ps.append(Pv)
         info.append({"solver": solver, "status": status, "trace_Z": float(np.trace(Z.value)),
@@ -571,29 +627,33 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         KP, KI = _split_gains(model, Ka)
     full = augmented_system(model)
     # Certificate on the full system: the H2 LMIs rebuilt from the assembled gains and P.
-    # Z of the full problem is the block assembly of the channel Z's (channels decouple).
+    # Z of the full problem is the block assembly of the channel Z's (channels decouple);
+    # its rows are [Δf (l); d (n, only with w_x); v (p)].
     if use:
-        p = model.n_outputs
-        Zfull = np.zeros((2 * p, 2 * p))
+        p, l, n = model.n_outputs, model.n_faults, full.n_state
+        nx = 0 if wx_full is None else n
+        Zfull = np.zeros((l + nx + p, l + nx + p))
         for c in range(p):
-            idx = [c, p + c]
+            states = list(_channel_index(model, c)[:-1]) if nx else []
+            idx = [c] + [l + j for j in states] + [l + nx + c]
             Zfull[np.ix_(idx, idx)] = info[c]["Z"]
     else:
         Zfull = info[0]["Z"]
-    eigs = _h2_eigs(full, Ka, Pfull, Zfull, w_v, alpha)
+    eigs = _h2_eigs(full, Ka, Pfull, Zfull, w_v, alpha, wx_full)
     ok = all(i["status"] in ("optimal", "optimal_inaccurate") for i in info) and max(eigs) < 0.0
     source = "synthesis"
     if not ok and all(i["status"] in ("optimal", "optimal_inaccurate") for i in info):
         # the solver's P is slightly outside the strict LMIs (inaccurate solve): re-certify the
         # returned gains with the fixed-gain analysis LMI (linear in P, half the size)
-        P2, Z2, s2, st2 = _fixed_gain_h2(full, Ka, w_v, alpha, margin, solvers)
+        P2, Z2, s2, st2 = _fixed_gain_h2(full, Ka, w_v, alpha, margin, solvers, wx_full)
         if P2 is not None:
-            eigs2 = _h2_eigs(full, Ka, P2, Z2, w_v, alpha)
+            eigs2 = _h2_eigs(full, Ka, P2, Z2, w_v, alpha, wx_full)
             if max(eigs2) < 0.0:
                 Pfull, Zfull, eigs, ok = P2, Z2, eigs2, True
                 source = f"fixed-gain H2 analysis ({s2}: {st2})"
-    norms = h2_norms(full, Ka, w_v)
-    extra = {"w_v": w_v, "alpha_imposed": alpha, "per_channel": use,
+    norms = h2_norms(full, Ka, w_v, wx_full)
+    extra = {"w_v": w_v, "w_x": None if wx_full is None else wx_full.tolist(),
+             "alpha_imposed": alpha, "per_channel": use,
              "necessary_alpha_bound": necessary_alpha_bound(model)[0],
              "certified_alpha": certified_decay_rate(full, Ka, Pfull),
              "h2_bound": float(math.sqrt(max(np.trace(Zfull), 0.0))),
@@ -619,9 +679,9 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
 
 
 def _h2_eigs(sys: AugmentedSystem, Ka: np.ndarray, P: np.ndarray, Z: np.ndarray, w_v: float,
-             alpha: float) -> list[float]:
+             alpha: float, w_x: np.ndarray | None = None) -> list[float]:
     """Per vertex: largest eigenvalue of −(H2 LMIs) rebuilt from K_a, P, Z (< 0 ⇔ they hold)."""
-    Bw = np.hstack([sys.Bd, -w_v * Ka])
+    Bw = disturbance_input(sys, Ka, w_v, w_x)
     PBw = P @ Bw
     zeig = lmi_max_eig(-np.block([[Z, PBw.T], [PBw, P]]))
     out = []
