@@ -32,7 +32,7 @@ def _empty() -> np.ndarray:
     return np.zeros(0)
 
 
-@dataclass
+@dataclass(slots=True)   # one per sample: slots make it cheaper to build
 class ObserverStep:
     """Result of one observer step (CONTRACTS.md "Observers").
 
