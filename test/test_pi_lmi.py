@@ -201,3 +201,112 @@ def test_published_plant_study_short(model, h2):
     noisy = s["classic"]["sinusoid_noise"]
     # with noise the deadbeat design loses to H2 (D.1: 0.177/0.072/0.070 vs 0.023/0.015/0.011)
     assert np.all(np.array(noisy["h2_wv10"]["relative_rmse"]) < np.array(noisy["deadbeat"]["relative_rmse"]))
+
+
+# ------------------------------------------------------------------------------------------
+# H2 design with a state-disturbance weight (w_x: model error / load entering the states)
+# ------------------------------------------------------------------------------------------
+def _h2_check_with_wx(model, gains, cert, w_v, w_x):
+    """Recompute the extended H2 LMIs from the returned gains, P and Z with numpy only:
+    B_w = [[0; I], [diag(w_x); 0], −w_v K_a] (docstring of design_h2)."""
+    Aa, Cs = _augmented(model)
+    P, Z = np.array(cert.extra["P"]), np.array(cert.extra["Z"])
+    Ka = np.vstack(list(gains.K_P) + [gains.K_I])
+    l = model.n_faults
+    n = Aa.shape[0] - l
+    wx = np.broadcast_to(np.asarray(w_x, float), (n,))
+    Bw = np.hstack([np.vstack([np.zeros((n, l)), np.eye(l)]),
+                    np.vstack([np.diag(wx), np.zeros((l, n))]), -w_v * Ka])
+    Cz = np.hstack([np.zeros((l, n)), np.eye(l)])
+    W = np.block([[Z, Bw.T @ P], [P @ Bw, P]])
+    mins = [np.linalg.eigvalsh(0.5 * (W + W.T))[0]]
+    radii = []
+    for Ci in Cs:
+        Acl = Aa - Ka @ Ci
+        L = np.block([[P - Cz.T @ Cz, Acl.T @ P], [P @ Acl, P]])
+        mins.append(np.linalg.eigvalsh(0.5 * (L + L.T))[0])
+        radii.append(np.max(np.abs(np.linalg.eigvals(Acl))))
+    return min(mins), max(radii), Bw, Cz
+
+
+def test_h2_state_weight_zero_reproduces_the_plain_design(model, h2):
+    """w_x = 0 (scalar or one zero per state) is exactly SPEC B.5's design."""
+    g0, c0 = h2
+    for wx in (0.0, np.zeros(18)):
+        g, c = design_h2(model, w_v=10.0, w_x=wx)
+        np.testing.assert_array_equal(g.K_I, g0.K_I)
+        for a, b in zip(g.K_P, g0.K_P):
+            np.testing.assert_array_equal(a, b)
+        assert c.extra["w_x"] is None and np.array(c.extra["Z"]).shape == (6, 6)
+
+
+def test_h2_state_weight_gives_measurement_correction_per_channel(model):
+    """w_x > 0 on the (channel-decoupled) published plant: K_P ≠ 0, certificate of the full
+    21-state system recomputed here from gains, P and Z (Z assembled from the channel Z's)."""
+    g, c = design_h2(model, w_v=10.0, w_x=1.0)
+    assert c.feasible and c.extra["per_channel"] is True and c.extra["w_x"] == [1.0] * 18
+    kp = max(np.abs(k).max() for k in g.K_P)
+    assert kp > 0.05                                  # measurement-corrected states
+    worst, rho, Bw, Cz = _h2_check_with_wx(model, g, c, 10.0, 1.0)
+    assert worst > 0 and rho < 1
+    assert np.array(c.extra["Z"]).shape == (3 + 18 + 3,) * 2
+    # diagonal structure kept (bank of three multiobservers)
+    assert all(np.count_nonzero(k - np.diag(np.diag(k))) == 0 for k in g.K_P)
+
+
+def test_h2_state_weight_single_model_is_the_kalman_predictor():
+    """One local model (a single vertex): the common-P bound is the exact H2 norm, so the
+    design must equal the steady-state Kalman one-step predictor for process noise
+    diag(w_x² I, I) on (x, f) and sensor noise w_v² I (scipy DARE), and beat the w_x = 0 gains
+    on the H2 norm that includes the state disturbance."""
+    A = np.array([[0.95, 0.03], [-0.02, 0.9]])
+    lm = LocalModel(A=A, B=np.array([[0.1], [0.2]]), C=np.eye(2), D=np.zeros(2), E=np.zeros((2, 2)))
+    m = DecoupledMultiModel(models=[lm], M=0.5 * np.eye(2), sample_time=0.01)
+    w_v, w_x = 3.0, 0.5
+    g, c = design_h2(m, w_v=w_v, w_x=w_x)
+    assert c.feasible and c.extra["per_channel"] is False
+    Aa, Cs = _augmented(m)
+    Q = np.diag([w_x ** 2] * 2 + [1.0] * 2)
+    R = w_v ** 2 * np.eye(2)
+    S = scipy.linalg.solve_discrete_are(Aa.T, Cs[0].T, Q, R)
+    K_kf = Aa @ S @ Cs[0].T @ np.linalg.inv(Cs[0] @ S @ Cs[0].T + R)
+    Ka = np.vstack(list(g.K_P) + [g.K_I])
+    np.testing.assert_allclose(Ka, K_kf, rtol=2e-3, atol=2e-4)
+    assert np.abs(np.vstack(g.K_P)).max() > 0.05
+
+    def h2(K):
+        Acl = Aa - K @ Cs[0]
+        Bw = np.hstack([np.vstack([np.zeros((2, 2)), np.eye(2)]), np.vstack([w_x * np.eye(2), np.zeros((2, 2))]),
+                        -w_v * K])
+        W = scipy.linalg.solve_discrete_lyapunov(Acl, Bw @ Bw.T)
+        return np.sqrt(np.trace(W[2:, 2:]))
+
+    g0, _ = design_h2(m, w_v=w_v)
+    assert h2(Ka) < h2(np.vstack(list(g0.K_P) + [g0.K_I]))
+    assert c.gamma >= h2(Ka) * (1 - 1e-6)          # the bound bounds the true norm
+    assert max(c.extra["vertex_h2_norm"]) == pytest.approx(h2(Ka), rel=1e-9)
+    worst, rho, _, _ = _h2_check_with_wx(m, g, c, w_v, w_x)
+    assert worst > 0 and rho < 1
+
+
+def test_h2_state_weight_coupled_model_full_problem():
+    """Coupled local models (no channel decoupling), per-state weights: certificate valid
+    when recomputed here, K_P ≠ 0."""
+    rng = np.random.default_rng(3)
+    models = [LocalModel(A=np.array([[0.9, 0.05], [-0.05, 0.8]]) + 0.02 * rng.standard_normal((2, 2)),
+                         B=rng.standard_normal((2, 1)), C=np.eye(2), D=np.zeros(2), E=np.zeros((2, 2)))
+              for _ in range(2)]
+    m = DecoupledMultiModel(models=models, M=0.5 * np.eye(2), sample_time=0.01)
+    wx = [1.0, 0.5, 1.0, 0.5]
+    g, c = design_h2(m, w_v=5.0, w_x=wx)
+    assert c.feasible and c.extra["per_channel"] is False and c.extra["w_x"] == wx
+    worst, rho, _, _ = _h2_check_with_wx(m, g, c, 5.0, wx)
+    assert worst > 0 and rho < 1
+    assert max(c.vertex_max_eig) < 0
+    assert np.abs(np.vstack(g.K_P)).max() > 0.05
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), [1.0, 2.0], [[1.0]]])
+def test_h2_state_weight_errors_name_the_argument(model, bad):
+    with pytest.raises(SynthesisError, match="`w_x`"):
+        design_h2(model, w_v=10.0, w_x=bad)

@@ -644,13 +644,19 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     source = "synthesis"
     if not ok and all(i["status"] in ("optimal", "optimal_inaccurate") for i in info):
         # the solver's P is slightly outside the strict LMIs (inaccurate solve): re-certify the
-        # returned gains with the fixed-gain analysis LMI (linear in P, half the size)
-        P2, Z2, s2, st2 = _fixed_gain_h2(full, Ka, w_v, alpha, margin, solvers, wx_full)
-        if P2 is not None:
+        # returned gains with the fixed-gain analysis LMI (linear in P, half the size); a
+        # large P (state-disturbance weights: eig(P) up to ~1e4) needs a margin above the
+        # solver's relative accuracy, so larger margins are tried after the requested one
+        # (a larger margin only loosens the bound trace Z slightly; the test is unchanged)
+        for m_fb in sorted({margin, max(margin, 1e-5), max(margin, 1e-3)}):
+            P2, Z2, s2, st2 = _fixed_gain_h2(full, Ka, w_v, alpha, m_fb, solvers, wx_full)
+            if P2 is None:
+                continue
             eigs2 = _h2_eigs(full, Ka, P2, Z2, w_v, alpha, wx_full)
             if max(eigs2) < 0.0:
                 Pfull, Zfull, eigs, ok = P2, Z2, eigs2, True
-                source = f"fixed-gain H2 analysis ({s2}: {st2})"
+                source = f"fixed-gain H2 analysis ({s2}: {st2}, margin {m_fb:g})"
+                break
     norms = h2_norms(full, Ka, w_v, wx_full)
     extra = {"w_v": w_v, "w_x": None if wx_full is None else wx_full.tolist(),
              "alpha_imposed": alpha, "per_channel": use,
