@@ -183,6 +183,11 @@ def main() -> int:
     period = 1_000_000  # ns
     warm = 200
     n = args.samples + warm
+    # every message built before the timed loop (the satellite's Imu goes through the generic
+    # serialiser, ~20 µs): the harness does as little as possible between two samples
+    phase1 = [feeder.pair(k) for k in range(n)]
+    pings = [feeder.enc(st // 1_000_000_000, st % 1_000_000_000, "", 0.0, 0.0, 0.0)
+             for st in (k * feeder.ts_ns for k in range(n))]
     t_next = time.monotonic_ns()
     for k in range(n):
         while True:
@@ -190,13 +195,13 @@ def main() -> int:
             if now >= t_next:
                 break
             runtime.spin_once(node, timeout_sec=(t_next - now) * 1e-9)
-        u, y = feeder.pair(k)
+        u, y = phase1[k]
         st = k * feeder.ts_ns
         pub_u.publish(u)
         sent_y[st] = time.monotonic_ns()
         pub_y.publish(y)
         sent_ping[st] = time.monotonic_ns()
-        pub_ping.publish(feeder.enc(st // 1_000_000_000, st % 1_000_000_000, "", 0.0, 0.0, 0.0))
+        pub_ping.publish(pings[k])
         t_next += period
         if k == warm - 1:
             runtime.spin_until(lambda: False, [node], timeout_sec=0.5)

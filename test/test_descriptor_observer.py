@@ -215,3 +215,26 @@ def test_model_dimension_errors():
         TSDescriptorModel(E=np.eye(2), A=[np.eye(2)], B=np.eye(2), C=np.eye(3), D=[], F=np.eye(2))
     with pytest.raises(ValueError, match="`q`"):
         augment_pmid(rlc_model(), 0)
+
+
+def test_fused_step_equals_batch_with_box_memberships():
+    """The streaming step's single compiled call (weights + observer, packed constants) gives
+    the batch path's numbers bit for bit on the shipped satellite observer (8 rules)."""
+    from fdi_monitor.monitor import load_monitor
+    from fdi_monitor.resources import share_dir
+
+    obs = load_monitor(share_dir() / "config" / "satellite_monitor.yaml").observer
+    assert obs._step_args is not None and obs.model.n_rules == 8   # the fused path is in use
+    rng = np.random.default_rng(7)
+    K = 600
+    U = 0.05 * rng.normal(size=(K, obs.model.n_inputs))
+    # scheduling outputs sweeping across the membership box (weights vary, some saturate)
+    Y = 0.02 * np.sin(np.linspace(0, 12, K))[:, None] * np.array([1.0, -2.0, 3.0]) \
+        + 1e-3 * rng.normal(size=(K, obs.model.n_outputs))
+    obs.reset(U[0], Y[0])
+    steps = [obs.step(U[k], Y[k]) for k in range(K)]
+    obs.reset(U[0], Y[0])
+    ref = obs.run_batch(U, Y)
+    for name in ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities"):
+        np.testing.assert_array_equal(np.stack([getattr(s, name) for s in steps]), getattr(ref, name))
+    assert np.ptp(ref.validities, axis=0).max() > 0.1   # the weights did move

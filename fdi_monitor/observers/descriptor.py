@@ -47,7 +47,7 @@ import numpy as np
 
 from fdi_monitor.plaindata import load_yaml, to_plain, write_yaml
 
-from fdi_monitor.ts_model import TSDescriptorModel
+from fdi_monitor.ts_model import BoxMemberships, SingleRule, TSDescriptorModel, _box_weights
 
 try:  # numba is an install requirement; the pure-python fallback keeps imports working
     from numba import njit
@@ -521,6 +521,73 @@ def _descriptor_kernel(xi, W, U, Y, Acl, Ly, Bu, Sinv, SinvLd, C, h, substeps, X
                 xi[a] += (h / 6.0) * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
 
 
+@njit(cache=True, fastmath=False)
+def _descriptor_step(xi, U, Y, fmem, imem, out):
+    """One sample of :func:`_descriptor_kernel` with its rule weights, in one compiled call.
+
+    The streaming step's path: the same weight kernel (``ts_model._box_weights`` when
+    ``imem[0]``, else the single rule) and the same observer kernel as the batch path, so the
+    numbers are bit-identical.  The constant matrices travel packed in two flat arrays
+    (``fmem`` float64, ``imem`` int64; layout in ``DescriptorObserver._fused_step_args``):
+    checking the types of a dozen array arguments would cost more than the sample's
+    arithmetic.  Everything a step returns lands in ``out`` = [x̂ | ŷ | y − ŷ | f̂ | w].
+    """
+    box, N, nb, p, m, d, substeps, f0, f1 = (imem[0], imem[1], imem[2], imem[3], imem[4],
+                                              imem[5], imem[6], imem[7], imem[8])
+    idx = imem[9:9 + d]
+    plus = imem[9 + d:9 + d + N * d].reshape((N, d))
+    o = 0
+    lo = fmem[o:o + d]
+    o += d
+    inv_width = fmem[o:o + d]
+    o += d
+    Acl = fmem[o:o + N * nb * nb].reshape((N, nb, nb))
+    o += N * nb * nb
+    Ly = fmem[o:o + N * nb * p].reshape((N, nb, p))
+    o += N * nb * p
+    Bu = fmem[o:o + nb * m].reshape((nb, m))
+    o += nb * m
+    Sinv = fmem[o:o + nb * nb].reshape((nb, nb))
+    o += nb * nb
+    SinvLd = fmem[o:o + nb * p].reshape((nb, p))
+    o += nb * p
+    C = fmem[o:o + p * nb].reshape((p, nb))
+    o += p * nb
+    h = fmem[o]
+    W = np.empty((1, N))
+    if box:
+        _box_weights(Y, idx, lo, inv_width, plus, W)
+    else:
+        W[0, 0] = 1.0
+    Xhat = np.empty((1, nb))
+    Yhat = np.empty((1, p))
+    _descriptor_kernel(xi, W, U, Y, Acl, Ly, Bu, Sinv, SinvLd, C, h, substeps, Xhat, Yhat)
+    for a in range(nb):
+        out[a] = Xhat[0, a]
+    o = nb
+    for j in range(p):
+        out[o + j] = Yhat[0, j]
+        out[o + p + j] = Y[0, j] - Yhat[0, j]
+    o += 2 * p
+    for a in range(f0, f1):
+        out[o + a - f0] = Xhat[0, a]
+    o += f1 - f0
+    for i in range(N):
+        out[o + i] = W[0, i]
+
+
+_STEP_CLASS: list = []
+
+
+def _observer_step_class():
+    # fdi_monitor.observers imports this module: its result class is fetched once, lazily
+    if not _STEP_CLASS:
+        from fdi_monitor.observers import ObserverStep
+
+        _STEP_CLASS.append(ObserverStep)
+    return _STEP_CLASS[0]
+
+
 # ----------------------------------------------------------------------------------------
 # the observer
 # ----------------------------------------------------------------------------------------
@@ -585,6 +652,8 @@ class DescriptorObserver:
         self._Bu = np.ascontiguousarray(self.aug.B)
         self._C = np.ascontiguousarray(self.aug.C)
         self._fsl = self.aug.fault_slice
+        self._step_args = self._fused_step_args()
+        self._m, self._p = model.n_inputs, model.n_outputs
         self._x0_default = np.zeros(nb) if x0 is None else np.asarray(x0, dtype=float).reshape(nb)
         self.reset()
 
@@ -640,17 +709,54 @@ class DescriptorObserver:
         F = Xhat[:, self._fsl].copy()
         return Xhat, Yhat, Y - Yhat, F, W
 
+    def _fused_step_args(self):
+        """``(fmem, imem)`` for :func:`_descriptor_step` and the output layout; None for a
+        membership kind it does not know (then ``step`` takes the batch path)."""
+        mem = self.model.memberships
+        nb, p, m, N = self.aug.n_bar, self.model.n_outputs, self.model.n_inputs, self.model.n_rules
+        if isinstance(mem, BoxMemberships):
+            box, idx, lo, inv_width = 1, mem._idx, mem._lo, mem._inv_width
+            plus = mem._plus.astype(np.int64)
+        elif isinstance(mem, SingleRule) and N == 1:
+            box, idx, lo, inv_width, plus = 0, np.zeros(0, np.int64), np.zeros(0), np.zeros(0), \
+                np.zeros((1, 0), np.int64)
+        else:
+            return None
+        fsl = self._fsl
+        if fsl.step not in (None, 1):
+            return None
+        f0, f1 = (fsl.start or 0), (fsl.stop if fsl.stop is not None else nb)
+        d = int(len(idx))
+        imem = np.concatenate([np.array([box, N, nb, p, m, d, self.substeps, f0, f1], np.int64),
+                               np.asarray(idx, np.int64).reshape(-1), plus.reshape(-1)])
+        fmem = np.concatenate([np.asarray(lo, float).reshape(-1), np.asarray(inv_width, float).reshape(-1)]
+                              + [a.reshape(-1) for a in (self._Acl, self._Ly, self._Bu, self._Sinv,
+                                                         self._SinvLd, self._C)]
+                              + [np.array([self.sample_time / self.substeps])])
+        nf = f1 - f0
+        edges = np.cumsum([0, nb, p, p, nf, N])
+        layout = (int(edges[-1]),) + tuple(slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]))
+        return (np.ascontiguousarray(fmem), np.ascontiguousarray(imem)), layout
+
     def step(self, u, y):
         """One sample: returns the :class:`~fdi_monitor.observers.ObserverStep` at this sample
         and advances the internal state ``ξ`` to the next sample."""
-        from fdi_monitor.observers import ObserverStep
-
+        ObserverStep = _observer_step_class()
         U = np.asarray(u, dtype=float).reshape(1, -1)
         Y = np.asarray(y, dtype=float).reshape(1, -1)
-        if U.shape[1] != self.model.n_inputs or Y.shape[1] != self.model.n_outputs:
+        if U.shape[1] != self._m or Y.shape[1] != self._p:
             U, Y = self._check_uy(U, Y)      # raises the explanatory error
-        X, Yh, R, F, W = self._advance(U, Y)
-        return ObserverStep(X[0], Yh[0], F[0], R[0], F[0].copy(), W[0])
+        if self._step_args is None:
+            X, Yh, R, F, W = self._advance(U, Y)
+            return ObserverStep(X[0], Yh[0], F[0], R[0], F[0].copy(), W[0])
+        if not self._started:
+            self._start(Y[0])
+        (fmem, imem), (size, sx, sy, sr, sf, sw) = self._step_args
+        out = np.empty(size)
+        # one compiled call per sample (weights + observer), the batch path's kernels
+        _descriptor_step(self._xi, U, Y, fmem, imem, out)
+        f = out[sf]
+        return ObserverStep(out[sx], out[sy], f, out[sr], f.copy(), out[sw])
 
     def run_batch(self, U, Y):
         """All samples at once (same kernel, same numbers as the step loop); continues from the
