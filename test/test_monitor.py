@@ -123,12 +123,17 @@ def test_load_monitor_file_matches_programmatic_monitor(tmp_path):
     assert np.array_equal(b1.detected, b2.detected) and np.array_equal(b1.evaluation, b2.evaluation)
     assert mon.channels == ("a", "b")
     # to_config round trip gives the same evaluation
+    mon2, _ = _reloaded(path, mon)
+    mon2.reset(u[0], y[0])
+    assert np.array_equal(mon2.run_batch(t, u, y).evaluation, b1.evaluation)
+
+
+def _reloaded(path, mon):
+    """The monitor file at ``path`` updated with ``mon.to_config()`` and loaded again."""
     cfg = yaml.safe_load(path.read_text())
     cfg.update(mon.to_config())
     path.write_text(yaml.safe_dump(cfg))
-    mon2 = load_monitor(path)
-    mon2.reset(u[0], y[0])
-    assert np.array_equal(mon2.run_batch(t, u, y).evaluation, b1.evaluation)
+    return load_monitor(path), cfg
 
 
 def test_monitor_file_errors_name_the_key(tmp_path):
@@ -231,10 +236,7 @@ def test_estimate_section_round_trips_through_the_monitor_file(tmp_path):
     ref = _monitor(estimate_tau=[0.05, 0.02])
     ref.reset(u[0], y[0])
     assert np.array_equal(ref.run_batch(t, u, y).fault_estimate, b1.fault_estimate)
-    cfg2 = yaml.safe_load(path.read_text())
-    cfg2.update(mon.to_config())
-    path.write_text(yaml.safe_dump(cfg2))
-    mon2 = load_monitor(path)
+    mon2, cfg2 = _reloaded(path, mon)
     mon2.reset(u[0], y[0])
     assert np.array_equal(mon2.run_batch(t, u, y).fault_estimate, b1.fault_estimate)
     # a single τ applies to every channel
