@@ -303,3 +303,12 @@ def test_core_reports_each_problem_as_warn_with_reason():
     # a long gap re-initialises and says so
     o = core.offer(900 * MS, u[900], y[900])
     assert o.verdict.reset and all("reinitialised" in s.message for s in o.statuses)
+
+
+def test_status_number_texts_are_format_value():
+    """The core formats status numbers with b"%.9g" (bytes for the encoder): the same texts as
+    diagnostics.format_value, which the records and the replay's readers rely on."""
+    rng = np.random.default_rng(11)
+    values = list(rng.normal(size=5000) * 10.0 ** rng.integers(-12, 12, size=5000))
+    values += [0.0, -0.0, 1.0, 0.1, 1e-300, 123456789.123, float("nan"), float("inf"), -float("inf")]
+    assert [(b"%.9g" % v).decode() for v in values] == [dg.format_value(float(v)) for v in values]

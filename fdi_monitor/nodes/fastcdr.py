@@ -237,9 +237,9 @@ class StatusArrayEncoder:
     def _aligned_keys(self, keys: tuple) -> tuple:
         kb = self._keys.get(keys)
         if kb is None:
-            # a key always starts 4-aligned here (every value before it is padded), so one
-            # variant per key: the string and its padding up to the value's length field
-            kb = tuple(_string_bytes(k) + _PADS[-len(_string_bytes(k)) & 3] for k in keys)
+            # a key always starts 4-aligned here (every value before it is padded), so the
+            # aligned variant of each key is the one needed (string + padding to the value)
+            kb = tuple(_key_variants(k)[0] for k in keys)
             if len(self._keys) < 256:
                 self._keys[keys] = kb
         return kb
