@@ -1175,7 +1175,7 @@ class Executor:
 
     def check_overrides(self):
         checked = self._overrides_checked
-        if len(checked) == len(self._nodes) and all(id(node) in checked for node in self._nodes):
+        if all(id(node) in checked for node in self._nodes):
             return   # every node checked already (the per-wake-up common case)
         declared = set()
         for node in self._nodes:
