@@ -691,6 +691,25 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------------
+def load_bound_part(out: Path, quick: bool = False, processes: int | None = None, log=print) -> dict[str, Any]:
+    """Writes ``dfim_load_bound.json`` (:mod:`dfim_fdi.load_bound`) and returns its summary:
+    the analytic bound and the perfect-model oracle's best i_rd delay per safety factor."""
+    from dfim_fdi import load_bound
+
+    res = load_bound.load_bound_study(quick=quick, processes=processes)
+    _write_json(out, "dfim_load_bound.json", res)
+    best = {}
+    for f in load_bound.FACTORS:
+        row = load_bound.best_rows(res["oracle_prbs_load"], f)
+        best[str(f)] = None if row is None else {"delay_max_s": row["delay_max_s"], "lowpass_tau_s": row["lowpass_tau_s"]}
+    summary = {"analytic_delay_bound_s": res["analytic"]["delay_bound_s"], "oracle_best_by_factor": best,
+               "i_rd_over_i_rq_load_sensitivity": res["load_sensitivity"]["i_rd_over_i_rq"]}
+    log(f"  analytic bound {summary['analytic_delay_bound_s']:.3f} s; perfect-model oracle, best max delay per "
+        f"safety factor: " + ", ".join(f"{k}: {'-' if v is None else round(v['delay_max_s'], 3)} s"
+                                      for k, v in best.items()))
+    return summary
+
+
 def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
          model: str | Path | None = None) -> int:
     """Regenerate every seed-000 table (JSON) and figure (PNG) in ``out_dir``."""
@@ -704,10 +723,13 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
     print(f"  {p1.get('status')}" + (f": {p1.get('reason')}" if p1.get("status") != "ok" else ""))
     print("part 2: nonlinear DFIM simulator, identified multi-model (SPEC B.10-B.12)")
     res = dfim_study(out, quick=quick, processes=processes, model=model)
+    print("part 2b: how early any i_rd test can be under the unmeasured load (dfim_fdi.load_bound)")
+    lb = load_bound_part(out, quick, processes)
     print("part 3: figures")
     figs = _figures(out, res)
     summary = {"elapsed_s": time.time() - t0, "quick": quick, "published_plant": p1.get("status"),
-               "figures": figs, "headline": res["headline"], "references": res["references"]}
+               "figures": figs, "headline": res["headline"], "references": res["references"],
+               "i_rd_load_bound": lb}
     _write_json(out, "summary.json", summary)
     h = res["headline"]
     for label in ("b11_baseline", "chosen"):

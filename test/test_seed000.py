@@ -34,7 +34,7 @@ def quick_dir(tmp_path_factory):
 
 def test_tables_and_figures_are_written(quick_dir):
     for name in ("summary.json", "dfim_headline.json", "dfim_variants.json", "dfim_runs.json",
-                 "dfim_minimal_detectable.json", "dfim_validities.json"):
+                 "dfim_minimal_detectable.json", "dfim_validities.json", "dfim_load_bound.json"):
         data = json.loads((quick_dir / name).read_text())
         assert data, name
     head = json.loads((quick_dir / "dfim_headline.json").read_text())
