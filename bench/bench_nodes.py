@@ -1,6 +1,6 @@
 """Observer node benchmark, across processes over DDS on loopback (2-core machine).
 
-Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000]``
+Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000] [--realtime 20]``
 
 1. **Latency, sensor → /diagnostics at 1 kHz.**  This process publishes the observer's two
    input messages (input, then measurement) every millisecond; the observer node (its own
@@ -103,6 +103,20 @@ def _cpu_seconds(pid: int) -> float | None:
         return None
 
 
+def _context_switches(pid: int) -> int | None:
+    """Voluntary + involuntary context switches of all threads of a process (Linux /proc)."""
+    try:
+        total = 0
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith(("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches")):
+                        total += int(line.split()[1])
+        return total
+    except (OSError, ValueError):
+        return None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--plant", choices=["dfim", "satellite"], default=None,
@@ -112,7 +126,21 @@ def main() -> int:
     ap.add_argument("--monitor", default=None, help="monitor file (default: the preset's shipped one)")
     ap.add_argument("--max-batch", type=int, default=None,
                     help="observer parameter max_batch for both phases (default: the node's, 256)")
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                    help="run this harness, the relay and the observer under SCHED_FIFO at PRIORITY "
+                         "(1-99; the children inherit it, so both paths get the same scheduling; "
+                         "needs CAP_SYS_NICE; default 0 = the normal scheduler)")
+    ap.add_argument("--save", default=None, metavar="FILE.npz",
+                    help="also save the per-sample latencies (ms, by sample stamp; NaN = not received) "
+                         "of both paths, to look at where the outliers fall")
     args = ap.parse_args()
+    if args.realtime:
+        if not 1 <= args.realtime <= 99:
+            ap.error(f"--realtime {args.realtime}: expected a SCHED_FIFO priority in 1..99")
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
+        except PermissionError:
+            ap.error(f"--realtime {args.realtime}: SCHED_FIFO not permitted here (needs CAP_SYS_NICE or root)")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     from fdi_monitor import runtime
@@ -122,8 +150,9 @@ def main() -> int:
 
     plant = args.plant or ("dfim" if (share_dir() / "config" / "dfim_monitor.yaml").is_file() else "satellite")
     p = preset_parameters(plant)
+    sched = f"SCHED_FIFO priority {args.realtime}" if args.realtime else "normal scheduler"
     print(f"plant preset: {plant} (topics {p['input_topic']} + {p['measurement_topic']}); "
-          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}", flush=True)
+          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; {sched} (harness, relay, observer)", flush=True)
 
     relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     _CHILDREN.append(relay)
@@ -146,6 +175,8 @@ def main() -> int:
     sent_ping: dict[int, int] = {}
     lat_obs: list[float] = []
     lat_raw: list[float] = []
+    by_stamp_obs: dict[int, float] = {}
+    by_stamp_raw: dict[int, float] = {}
 
     last_diag = [None]
 
@@ -156,6 +187,7 @@ def main() -> int:
         t0 = sent_y.pop(st, None)
         if t0 is not None:
             lat_obs.append((t - t0) * 1e-6)
+            by_stamp_obs[st] = lat_obs[-1]
 
     def on_pong(data):
         t = time.monotonic_ns()
@@ -163,6 +195,7 @@ def main() -> int:
         t0 = sent_ping.pop(st, None)
         if t0 is not None:
             lat_raw.append((t - t0) * 1e-6)
+            by_stamp_raw[st] = lat_raw[-1]
 
     node.create_subscription(msgs.diagnostic_msgs.DiagnosticArray, "/diagnostics", on_diag, q, raw=True)
     node.create_subscription(V, "/bench/pong", on_pong, q, raw=True)
@@ -207,12 +240,16 @@ def main() -> int:
             runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
             lat_obs.clear()
             lat_raw.clear()
+            by_stamp_obs.clear()
+            by_stamp_raw.clear()
             cpu0 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
+            csw0 = (_context_switches(obs.pid), _context_switches(relay.pid))
             # restart the 1 kHz clock after the pause: without this the loop would publish
             # the 500 samples it "missed" back to back and measure that burst's queueing
             t_next = time.monotonic_ns() + period
     runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
     cpu1 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
+    csw1 = (_context_switches(obs.pid), _context_switches(relay.pid))
     _stop(obs)
     lo, lr = np.array(lat_obs), np.array(lat_raw)
     print(f"\nlatency at 1 kHz over {lo.size} samples (observer) / {lr.size} (raw hop):")
@@ -223,10 +260,19 @@ def main() -> int:
     print(f"  ratio observer/raw       p50 {np.percentile(lo, 50) / np.percentile(lr, 50):.2f}x  "
           f"p99 {np.percentile(lo, 99) / np.percentile(lr, 99):.2f}x   (targets: p50 <= 2x, p99 <= 2 ms)",
           flush=True)
+    if args.save:
+        stamps = [k * feeder.ts_ns for k in range(warm, n)]
+        np.savez(args.save, stamp_ns=np.array(stamps, dtype=np.int64),
+                 observer_ms=np.array([by_stamp_obs.get(st, np.nan) for st in stamps]),
+                 raw_ms=np.array([by_stamp_raw.get(st, np.nan) for st in stamps]))
+        print(f"  per-sample latencies saved to {args.save}")
     if None not in cpu0 + cpu1:
         per = [(b - a) / args.samples * 1e6 for a, b in zip(cpu0, cpu1)]
         print(f"  CPU per sample (all threads, clock-tick resolution): observer {per[0]:.0f} us, "
               f"relay {per[1]:.0f} us", flush=True)
+    if None not in csw0 + csw1:
+        per = [(b - a) / args.samples for a, b in zip(csw0, csw1)]
+        print(f"  context switches per sample (all threads): observer {per[0]:.1f}, relay {per[1]:.1f}", flush=True)
 
     # ---- phase 2: loss-free input rate ------------------------------------------------------
     obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"] + mon)

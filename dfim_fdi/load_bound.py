@@ -42,7 +42,7 @@ from scipy.signal import lfilter
 
 from dfim_fdi import monitor_design as md
 
-__all__ = ["analytic_delay_bound", "load_sensitivities", "oracle_residual", "load_bound_study", "main"]
+__all__ = ["analytic_delay_bound", "load_sensitivities", "oracle_residual", "load_bound_study", "best_rows", "main"]
 
 I_RD = 1          # output index of i_rd (speed, i_rd, i_rq)
 TAUS = (0.0, 0.02, 0.05, 0.1, 0.2)
