@@ -67,29 +67,6 @@ def _lowpass(x: np.ndarray, sample_time: float, tau: float) -> np.ndarray:
     return lfilter([1.0 - a], [1.0, -a], np.asarray(x, dtype=float), axis=0)
 
 
-def _simulate(job: dict) -> dict[str, np.ndarray]:
-    """Like :func:`monitor_design.simulate`, plus the load and an optional constant load."""
-    from dfim_fdi.plant import DfimSimulator
-
-    kw = {} if job.get("load") is None else {"load": {"kind": "constant", "value": float(job["load"])}}
-    r = DfimSimulator(faults=job.get("faults"), seed=int(job["seed"]), scenario=md.SCENARIO, **kw).run(
-        float(job["duration"]))
-    return {"t": r.t, "u": r.u.reshape(-1), "y": r.y, "y_true": r.y_true, "load": r.load_torque}
-
-
-def _simulate_many(jobs: Sequence[dict], processes: int | None) -> list[dict]:
-    import multiprocessing as mp
-    import os
-
-    jobs = list(jobs)
-    processes = min(2, os.cpu_count() or 1) if processes is None else int(processes)
-    if processes <= 1 or len(jobs) <= 1:
-        return [_simulate(j) for j in jobs]
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-    with ctx.Pool(processes) as pool:
-        return pool.map(_simulate, jobs, chunksize=1)
-
-
 def load_sensitivities(runs: Sequence[dict], sample_time: float, skip: float = 2.0,
                        tau: float = 0.2) -> dict[str, Any]:
     """Least-squares sensitivity of each true output to the load (per N·m) and to f_r, on the
@@ -98,8 +75,8 @@ def load_sensitivities(runs: Sequence[dict], sample_time: float, skip: float = 2
         raise ValueError("`runs`: expected at least one fault-free record")
     n0 = int(round(skip / sample_time))
     Y = np.concatenate([_lowpass(r["y_true"], sample_time, tau)[n0:] for r in runs])
-    L = np.concatenate([_lowpass(r["load"], sample_time, tau)[n0:] for r in runs])
-    U = np.concatenate([_lowpass(r["u"], sample_time, tau)[n0:] for r in runs])
+    L = np.concatenate([_lowpass(r["load_torque"], sample_time, tau)[n0:] for r in runs])
+    U = np.concatenate([_lowpass(r["u"].reshape(-1), sample_time, tau)[n0:] for r in runs])
     X = np.column_stack([np.ones_like(L), L, U])
     coef, *_ = np.linalg.lstsq(X, Y, rcond=None)
     per_load = coef[1]
@@ -170,7 +147,7 @@ def load_bound_study(quick: bool = False, processes: int | None = None, l_ref: f
         jobs += [{"seed": s, "duration": fault_s, "load": load, "faults": fault} for s in fseeds]
     jobs += [{"seed": s, "duration": run_s, "load": l_ref} for s in calib + heldout]   # oracle references
     jobs += [{"seed": s, "duration": fault_s, "load": l_ref} for s in fseeds]
-    runs = _simulate_many(jobs, processes)
+    runs = md.simulate_many(jobs, processes)
     n = len(calib) + len(heldout) + len(fseeds)
     prbs, const, ref = runs[:n], runs[n:2 * n], runs[2 * n:]
     ts = float(prbs[0]["t"][1] - prbs[0]["t"][0])

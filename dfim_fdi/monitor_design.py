@@ -131,14 +131,17 @@ def experimental_faults(speed_amplitude: float = 3.0, current_amplitude: float =
 # simulation (parallel) and observation
 # ------------------------------------------------------------------------------------------
 def simulate(job: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """One closed-loop run: ``{seed, duration, faults (spec or None), scenario}`` → arrays
-    ``t, u (K, 1), y, y_true, faults`` (top-level so that a process pool can call it)."""
+    """One closed-loop run: ``{seed, duration, faults (spec or None), scenario, load (optional
+    constant load torque, N·m, instead of the scenario's)}`` → arrays ``t, u (K, 1), y, y_true,
+    faults, omega_ref, load_torque`` (top-level so that a process pool can call it)."""
     from dfim_fdi.plant import DfimSimulator
 
-    sim = DfimSimulator(faults=job.get("faults"), seed=int(job["seed"]), scenario=job.get("scenario", SCENARIO))
+    load = None if job.get("load") is None else {"kind": "constant", "value": float(job["load"])}
+    sim = DfimSimulator(faults=job.get("faults"), seed=int(job["seed"]), scenario=job.get("scenario", SCENARIO),
+                        load=load)
     run = sim.run(float(job["duration"]))
     return {"t": run.t, "u": run.u.reshape(-1, 1), "y": run.y, "y_true": run.y_true, "faults": run.faults,
-            "omega_ref": run.omega_ref, "seed": int(job["seed"])}
+            "omega_ref": run.omega_ref, "load_torque": run.load_torque, "seed": int(job["seed"])}
 
 
 def simulate_many(jobs: Sequence[Mapping[str, Any]], processes: int | None = None) -> list[dict]:
