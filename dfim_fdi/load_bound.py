@@ -42,7 +42,7 @@ from scipy.signal import lfilter
 
 from dfim_fdi import monitor_design as md
 
-__all__ = ["analytic_delay_bound", "load_sensitivities", "oracle_residual", "load_bound_study", "best_rows", "main"]
+__all__ = ["analytic_delay_bound", "load_sensitivities", "oracle_residual", "load_bound_study", "best_row", "main"]
 
 I_RD = 1          # output index of i_rd (speed, i_rd, i_rq)
 TAUS = (0.0, 0.02, 0.05, 0.1, 0.2)
@@ -171,7 +171,7 @@ def load_bound_study(quick: bool = False, processes: int | None = None, l_ref: f
     }
 
 
-def best_rows(rows: Sequence[dict], target_factor: float) -> dict | None:
+def best_row(rows: Sequence[dict], target_factor: float) -> dict | None:
     """The row with the smallest max delay among those with ``factor == target_factor`` and
     no held-out false alarm."""
     ok = [r for r in rows if r["factor"] == target_factor and r["heldout_alarmed_runs"] == 0

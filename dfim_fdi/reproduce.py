@@ -700,7 +700,7 @@ def load_bound_part(out: Path, quick: bool = False, processes: int | None = None
     _write_json(out, "dfim_load_bound.json", res)
     best = {}
     for f in load_bound.FACTORS:
-        row = load_bound.best_rows(res["oracle_prbs_load"], f)
+        row = load_bound.best_row(res["oracle_prbs_load"], f)
         best[str(f)] = None if row is None else {"delay_max_s": row["delay_max_s"], "lowpass_tau_s": row["lowpass_tau_s"]}
     summary = {"analytic_delay_bound_s": res["analytic"]["delay_bound_s"], "oracle_best_by_factor": best,
                "i_rd_over_i_rq_load_sensitivity": res["load_sensitivity"]["i_rd_over_i_rq"]}
