@@ -38,9 +38,11 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.signal import lfilter
 
 from dfim_fdi import monitor_design as md
+
+# the first-order low pass the monitor design uses for its signed pre-filter
+_lowpass = md._signed_prefilter
 
 __all__ = ["analytic_delay_bound", "load_sensitivities", "oracle_residual", "load_bound_study", "best_row", "main"]
 
@@ -58,13 +60,6 @@ def analytic_delay_bound(swing: float, amplitude: float, frequency_hz: float) ->
             raise ValueError(f"`{name}` = {v!r}: expected a finite number > 0")
     ratio = 2.0 * swing / amplitude
     return math.inf if ratio >= 1.0 else math.asin(ratio) / (2.0 * math.pi * frequency_hz)
-
-
-def _lowpass(x: np.ndarray, sample_time: float, tau: float) -> np.ndarray:
-    if tau <= 0:
-        return np.asarray(x, dtype=float)
-    a = math.exp(-sample_time / tau)
-    return lfilter([1.0 - a], [1.0, -a], np.asarray(x, dtype=float), axis=0)
 
 
 def load_sensitivities(runs: Sequence[dict], sample_time: float, skip: float = 2.0,
