@@ -11,6 +11,12 @@ Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--sample
    (``/bench/ping`` → ``/bench/pong``): the same two process crossings with no work.
    Printed: p50/p99 of both and the ratios (targets: p50 ratio ≤ 2, observer p99 ≤ 2 ms), and
    the CPU time the observer and the relay processes used per sample.
+   With ``--floor``, the same phase runs a second time with a *floor node* in place of the
+   observer: a process on the same runtime with the observer's I/O (both input topics in,
+   a ``DiagnosticArray`` of the observer's size and four ``Vector3Stamped`` out per sample,
+   paired by stamp) and no other work.  Its latency is what any observer node costs at
+   least on this machine and runtime; the observer's figures next to it show what the
+   monitoring work adds.
 2. **Loss-free input rate.**  A fresh observer (default diagnostics period) is fed
    ``--burst`` samples back to back with reliable keep-all QoS (flow control: a slow
    reader slows the writer down, nothing is dropped); rate = input messages (2 per sample)
@@ -43,6 +49,45 @@ runtime.spin(node)
 runtime.shutdown()
 """
 
+
+# The floor node: the observer's inputs and outputs, no work in between.  Its status array and
+# output vector are ones the observer really published in phase 1 (passed in as hex), with the
+# sample's stamp copied from the measurement's header (same CDR offset in every stamped message).
+# Paired by stamp in either arrival order, as the observer's PairSync does.
+FLOOR = """
+import gc, sys
+from fdi_monitor import runtime
+y_topic, y_type, u_topic, u_type, diag_topic, diag_hex, vec_hex, out_topics = sys.argv[1:9]
+runtime.init([])
+node = runtime.create_node("bench_floor")
+msgs = runtime.messages()
+q = runtime.qos.RELIABLE_KEEP_ALL
+V = msgs.geometry_msgs.Vector3Stamped
+diag = node.create_publisher(msgs.diagnostic_msgs.DiagnosticArray, diag_topic, q)
+outs = [node.create_publisher(V, t, q) for t in out_topics.split(",")]
+status = bytes.fromhex(diag_hex)
+vec = bytes.fromhex(vec_hex)
+waiting = ({}, {})   # stamps of measurements / inputs still without a partner
+def emit(stamp):
+    diag.publish(status[:4] + stamp + status[12:])
+    v = vec[:4] + stamp + vec[12:]
+    for o in outs:
+        o.publish(v)
+def on(stream, data):
+    stamp = data[4:12]
+    if waiting[1 - stream].pop(stamp, None):
+        emit(stamp)
+    else:
+        waiting[stream][stamp] = True
+on_y = lambda data: on(0, data)
+on_u = lambda data: on(1, data)
+node.create_subscription(runtime.message_class(y_type), y_topic, on_y, q, raw=True)
+node.create_subscription(runtime.message_class(u_type), u_topic, on_u, q, raw=True)
+gc.collect()
+gc.freeze()
+runtime.spin(node)
+runtime.shutdown()
+"""
 
 _CHILDREN: list[subprocess.Popen] = []
 
@@ -130,6 +175,9 @@ def main() -> int:
                     help="run this harness, the relay and the observer under SCHED_FIFO at PRIORITY "
                          "(1-99; the children inherit it, so both paths get the same scheduling; "
                          "needs CAP_SYS_NICE; default 0 = the normal scheduler)")
+    ap.add_argument("--floor", action="store_true",
+                    help="repeat the latency phase with a floor node (the observer's I/O, no work) "
+                         "in place of the observer")
     ap.add_argument("--save", default=None, metavar="FILE.npz",
                     help="also save the per-sample latencies (ms, by sample stamp; NaN = not received) "
                          "of both paths, to look at where the outliers fall")
@@ -221,58 +269,86 @@ def main() -> int:
     phase1 = [feeder.pair(k) for k in range(n)]
     pings = [feeder.enc(st // 1_000_000_000, st % 1_000_000_000, "", 0.0, 0.0, 0.0)
              for st in (k * feeder.ts_ns for k in range(n))]
-    t_next = time.monotonic_ns()
-    for k in range(n):
-        while True:
-            now = time.monotonic_ns()
-            if now >= t_next:
-                break
-            runtime.spin_once(node, timeout_sec=(t_next - now) * 1e-9)
-        u, y = phase1[k]
-        st = k * feeder.ts_ns
-        pub_u.publish(u)
-        sent_y[st] = time.monotonic_ns()
-        pub_y.publish(y)
-        sent_ping[st] = time.monotonic_ns()
-        pub_ping.publish(pings[k])
-        t_next += period
-        if k == warm - 1:
-            runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
-            lat_obs.clear()
-            lat_raw.clear()
-            by_stamp_obs.clear()
-            by_stamp_raw.clear()
-            cpu0 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
-            csw0 = (_context_switches(obs.pid), _context_switches(relay.pid))
-            # restart the 1 kHz clock after the pause: without this the loop would publish
-            # the 500 samples it "missed" back to back and measure that burst's queueing
-            t_next = time.monotonic_ns() + period
-    runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
-    cpu1 = (_cpu_seconds(obs.pid), _cpu_seconds(relay.pid))
-    csw1 = (_context_switches(obs.pid), _context_switches(relay.pid))
-    _stop(obs)
-    lo, lr = np.array(lat_obs), np.array(lat_raw)
-    print(f"\nlatency at 1 kHz over {lo.size} samples (observer) / {lr.size} (raw hop):")
-    print(f"  sensor -> /diagnostics   p50 {np.percentile(lo, 50):.3f} ms  p99 {np.percentile(lo, 99):.3f} ms"
-          f"  max {lo.max():.3f} ms")
-    print(f"  raw DDS hop (relay)      p50 {np.percentile(lr, 50):.3f} ms  p99 {np.percentile(lr, 99):.3f} ms"
-          f"  max {lr.max():.3f} ms")
-    print(f"  ratio observer/raw       p50 {np.percentile(lo, 50) / np.percentile(lr, 50):.2f}x  "
-          f"p99 {np.percentile(lo, 99) / np.percentile(lr, 99):.2f}x   (targets: p50 <= 2x, p99 <= 2 ms)",
-          flush=True)
-    if args.save:
-        stamps = [k * feeder.ts_ns for k in range(warm, n)]
-        np.savez(args.save, stamp_ns=np.array(stamps, dtype=np.int64),
-                 observer_ms=np.array([by_stamp_obs.get(st, np.nan) for st in stamps]),
-                 raw_ms=np.array([by_stamp_raw.get(st, np.nan) for st in stamps]))
-        print(f"  per-sample latencies saved to {args.save}")
-    if None not in cpu0 + cpu1:
-        per = [(b - a) / args.samples * 1e6 for a, b in zip(cpu0, cpu1)]
-        print(f"  CPU per sample (all threads, clock-tick resolution): observer {per[0]:.0f} us, "
-              f"relay {per[1]:.0f} us", flush=True)
-    if None not in csw0 + csw1:
-        per = [(b - a) / args.samples for a, b in zip(csw0, csw1)]
-        print(f"  context switches per sample (all threads): observer {per[0]:.1f}, relay {per[1]:.1f}", flush=True)
+
+    def latency_phase(proc: subprocess.Popen, label: str) -> None:
+        """1 kHz through ``proc`` (observer or floor node) and the relay; prints the figures."""
+        sent_y.clear()
+        sent_ping.clear()
+        t_next = time.monotonic_ns()
+        for k in range(n):
+            while True:
+                now = time.monotonic_ns()
+                if now >= t_next:
+                    break
+                runtime.spin_once(node, timeout_sec=(t_next - now) * 1e-9)
+            u, y = phase1[k]
+            st = k * feeder.ts_ns
+            pub_u.publish(u)
+            sent_y[st] = time.monotonic_ns()
+            pub_y.publish(y)
+            sent_ping[st] = time.monotonic_ns()
+            pub_ping.publish(pings[k])
+            t_next += period
+            if k == warm - 1:
+                runtime.spin_until(lambda: False, [node], timeout_sec=0.5)
+                lat_obs.clear()
+                lat_raw.clear()
+                by_stamp_obs.clear()
+                by_stamp_raw.clear()
+                cpu0 = (_cpu_seconds(proc.pid), _cpu_seconds(relay.pid))
+                csw0 = (_context_switches(proc.pid), _context_switches(relay.pid))
+                # restart the 1 kHz clock after the pause: without this the loop would publish
+                # the 500 samples it "missed" back to back and measure that burst's queueing
+                t_next = time.monotonic_ns() + period
+        runtime.spin_until(lambda: not sent_y and not sent_ping, [node], timeout_sec=10.0)
+        cpu1 = (_cpu_seconds(proc.pid), _cpu_seconds(relay.pid))
+        csw1 = (_context_switches(proc.pid), _context_switches(relay.pid))
+        _stop(proc)
+        lo, lr = np.array(lat_obs), np.array(lat_raw)
+        name = f"sensor -> /diagnostics ({label})"
+        print(f"\nlatency at 1 kHz over {lo.size} samples ({label}) / {lr.size} (raw hop):")
+        print(f"  {name:<{w}} p50 {np.percentile(lo, 50):.3f} ms  p99 {np.percentile(lo, 99):.3f} ms"
+              f"  max {lo.max():.3f} ms")
+        print(f"  {'raw DDS hop (relay)':<{w}} p50 {np.percentile(lr, 50):.3f} ms  p99 {np.percentile(lr, 99):.3f} ms"
+              f"  max {lr.max():.3f} ms")
+        print(f"  {'ratio ' + label + '/raw':<{w}} p50 {np.percentile(lo, 50) / np.percentile(lr, 50):.2f}x  "
+              f"p99 {np.percentile(lo, 99) / np.percentile(lr, 99):.2f}x   (targets: p50 <= 2x, p99 <= 2 ms)",
+              flush=True)
+        if args.save:
+            stamps = [k * feeder.ts_ns for k in range(warm, n)]
+            path = args.save if label == "observer" else args.save.replace(".npz", "") + f"_{label}.npz"
+            np.savez(path, stamp_ns=np.array(stamps, dtype=np.int64),
+                     observer_ms=np.array([by_stamp_obs.get(st, np.nan) for st in stamps]),
+                     raw_ms=np.array([by_stamp_raw.get(st, np.nan) for st in stamps]))
+            print(f"  per-sample latencies saved to {path}")
+        if None not in cpu0 + cpu1:
+            per = [(b - a) / args.samples * 1e6 for a, b in zip(cpu0, cpu1)]
+            print(f"  CPU per sample (all threads, clock-tick resolution): {label} {per[0]:.0f} us, "
+                  f"relay {per[1]:.0f} us", flush=True)
+        if None not in csw0 + csw1:
+            per = [(b - a) / args.samples for a, b in zip(csw0, csw1)]
+            print(f"  context switches per sample (all threads): {label} {per[0]:.1f}, relay {per[1]:.1f}",
+                  flush=True)
+
+    w = len("sensor -> /diagnostics (observer)")
+    latency_phase(obs, "observer")
+    if args.floor:
+        # the floor node publishes what the observer published: its last status array and
+        # an output vector of the observer's frame (sizes as in phase 1)
+        from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
+
+        status = last_diag[0] or b""
+        vec = encode_vector3_stamped(0, 0, p["plant"], 0.0, 0.0, 0.0)
+        outs = ",".join(p[k + "_topic"] for k in ("estimate", "residual", "fault", "evaluation"))
+        floor = subprocess.Popen([sys.executable, "-c", FLOOR, p["measurement_topic"], p["measurement_type"],
+                                  p["input_topic"], p["input_type"], p["diagnostics_topic"],
+                                  bytes(status).hex(), vec.hex(), outs],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+        _CHILDREN.append(floor)
+        runtime.spin_until(lambda: pub_y.get_subscription_count() > 0 and pub_u.get_subscription_count() > 0,
+                           [node], timeout_sec=60)
+        runtime.spin_until(lambda: False, [node], timeout_sec=2.0)
+        latency_phase(floor, "floor")
 
     # ---- phase 2: loss-free input rate ------------------------------------------------------
     obs = _observer(plant, ["-p", "stale_timeout_s:=5.0"] + mon)
