@@ -190,14 +190,44 @@ class StatusFrame:
     ``to_cdr(frame.records(), stamp) == frame.to_cdr(stamp)`` is tested.
     """
 
-    __slots__ = ("encoder", "rows", "shared_keys", "shared_texts", "_records")
+    __slots__ = ("encoder", "_rows", "shared_keys", "_shared_texts", "_records", "_make")
 
     def __init__(self, encoder, rows, shared_keys: tuple, shared_texts):
         self.encoder = encoder
-        self.rows = rows                  # [(level, message, keys, texts)] per channel
+        self._rows = rows                 # [(level, message, keys, texts)] per channel
         self.shared_keys = shared_keys
-        self.shared_texts = shared_texts
+        self._shared_texts = shared_texts
         self._records: list[StatusRecord] | None = None
+        self._make = None
+
+    @classmethod
+    def deferred(cls, encoder, shared_keys: tuple, make, args: tuple) -> "StatusFrame":
+        """A frame whose ``rows`` and ``shared_texts`` are ``make(*args)`` (a pair), built on
+        first use: the observer's fast lane encodes its bytes directly and keeps the frame
+        only as the record of what it published (usually never read)."""
+        frame = cls.__new__(cls)
+        frame.encoder = encoder
+        frame._rows = frame._shared_texts = frame._records = None
+        frame.shared_keys = shared_keys
+        frame._make = (make, args)
+        return frame
+
+    def _build(self) -> None:
+        make, args = self._make
+        self._rows, self._shared_texts = make(*args)
+        self._make = None
+
+    @property
+    def rows(self) -> list:
+        if self._make is not None:
+            self._build()
+        return self._rows
+
+    @property
+    def shared_texts(self):
+        if self._make is not None:
+            self._build()
+        return self._shared_texts
 
     def records(self) -> list[StatusRecord]:
         if self._records is None:

@@ -48,11 +48,47 @@ def encode_vector3_stamped(sec: int, nanosec: int, frame: str, x: float, y: floa
     """CDR bytes of a ``geometry_msgs/msg/Vector3Stamped`` (with encapsulation header)."""
     fb = _cache.get(frame)
     if fb is None:
-        raw = _frame_bytes(frame)
-        pos = 8 + len(raw)              # payload offset after sec, nanosec, frame_id
-        pad = (-pos) % 8
-        fb = _cache[frame] = raw + b"\x00" * pad
+        fb = _cache[frame] = _frame_block(frame)
     return _HDR + struct.pack("<iI", sec, nanosec) + fb + _D3.pack(x, y, z)
+
+
+def _frame_block(frame: str) -> bytes:
+    """frame_id of a header and the padding after it to the 8-aligned doubles."""
+    raw = _frame_bytes(frame)
+    pos = 8 + len(raw)              # payload offset after sec, nanosec, frame_id
+    return raw + b"\x00" * ((-pos) % 8)
+
+
+class Vector3StampedPacker:
+    """:func:`encode_vector3_stamped` for one frame_id, four messages at a time (the
+    observer's output vectors of one sample)."""
+
+    def __init__(self, frame: str):
+        fb = _frame_block(frame)
+        self._st = struct.Struct(f"<4siI{len(fb)}s3d")
+        self._fb = fb
+
+    def pack4(self, sec: int, nanosec: int, v) -> tuple[bytes, bytes, bytes, bytes]:
+        """Four messages stamped ``sec, nanosec`` of ``v[0:3], v[3:6], v[6:9], v[9:12]``."""
+        pk, fb = self._st.pack, self._fb
+        return (pk(_HDR, sec, nanosec, fb, v[0], v[1], v[2]), pk(_HDR, sec, nanosec, fb, v[3], v[4], v[5]),
+                pk(_HDR, sec, nanosec, fb, v[6], v[7], v[8]), pk(_HDR, sec, nanosec, fb, v[9], v[10], v[11]))
+
+
+def flat_selector(slen: int, n_doubles: int, idx) -> tuple[struct.Struct, tuple | None]:
+    """A struct reading, from a message of :data:`FAST_TYPES` with ``n_doubles`` float64
+    after a header whose frame_id length field is ``slen``, everything :func:`decode_flat`
+    checks and the doubles ``idx``: ``(first two bytes, sec, nanosec, slen, frame_id bytes,
+    doubles…)``, and the positions of ``idx`` in those doubles (None: in order).  Its size
+    covers all the doubles, so a message too short for :func:`decode_flat` is too short for it."""
+    end = 16 + slen
+    pos = end + ((-(end - 4)) % 8)
+    fmt = f"<2s2xiII{slen - 1}s{pos - end + 1}x"
+    idx = [int(i) for i in idx]
+    lo, hi = min(idx), max(idx)
+    if idx == list(range(lo, hi + 1)):
+        return struct.Struct(fmt + f"{8 * lo}x{hi - lo + 1}d{8 * (n_doubles - hi - 1)}x"), None
+    return struct.Struct(fmt + f"{n_doubles}d"), tuple(idx)
 
 
 def _vec(a, b, c):
@@ -117,7 +153,7 @@ def namespace_of(type_name: str, sec: int, nanosec: int, frame: str, d: tuple):
                            linear_acceleration_covariance=list(d[28:37]))
 
 
-__all__ += ["decode_flat", "namespace_of"]
+__all__ += ["decode_flat", "namespace_of", "Vector3StampedPacker", "flat_selector"]
 
 
 _PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
@@ -283,6 +319,67 @@ class StatusArrayEncoder:
             elif keys:
                 parts[-1] = b"\x00"
                 m = (len(parts[-2]) + 1) & 3
+        return b"".join(parts)
+
+
+    def row_plan(self, rows, n_shared: int) -> tuple:
+        """The constant parts of :meth:`encode` for rows whose leading values vary and whose
+        other values are fixed, for :meth:`encode_plan`.
+
+        ``rows``: per status ``(level, message, keys, n_var, fixed_texts)``: the first
+        ``n_var`` keys take per-call texts, the others ``fixed_texts`` (UTF-8 bytes);
+        ``n_shared`` (≥ 1) shared values follow every status's own values."""
+        if n_shared < 1:
+            raise ValueError("row_plan: the rows must end in a shared block (n_shared >= 1)")
+        plan = []
+        for j, (level, message, keys, n_var, fixed) in enumerate(rows):
+            n = len(keys) + n_shared
+            heads = []
+            for m in range(4):
+                hk = (m, j, level, message, n)
+                head = self._heads.get(hk)
+                if head is None:
+                    head = _head_bytes(m, level, self.names[j], message, self.hardware_id, n)
+                    if len(self._heads) < 1024:
+                        self._heads[hk] = head
+                heads.append(head)
+            kb = self._aligned_keys(tuple(keys))
+            # every own value is followed by another value (the shared block): padded to 4
+            tail = b"".join(kb[n_var + i] + _U32.pack(len(b) + 1) + b + _NUL_PAD[len(b) & 3]
+                            for i, b in enumerate(fixed))
+            plan.append((tuple(heads), kb[:n_var], tail))
+        return tuple(plan)
+
+    def shared_block(self, shared_keys: tuple, shared_texts) -> tuple[bytes, int]:
+        """``(bytes, m)``: the shared values as :meth:`encode` appends them to every status,
+        and the position modulo 4 after them (:meth:`encode_plan`'s ``block``)."""
+        lengths, nulpad = _LENGTHS, _NUL_PAD
+        block = []
+        for kb, b in zip(self._aligned_keys(shared_keys), shared_texts):
+            n = len(b)
+            block += (kb, lengths[n] if n < 256 else _U32.pack(n + 1), b, nulpad[n & 3])
+        b = block[-2]
+        block[-1] = b"\x00"
+        return b"".join(block), (len(b) + 1) & 3
+
+    def encode_plan(self, sec: int, nanosec: int, plan: tuple, texts, block: bytes, block_end: int) -> bytes:
+        """:meth:`encode` of the rows of ``plan`` (:meth:`row_plan`) with the variable texts
+        ``texts`` (all rows' in row order) and the shared ``block`` (:meth:`shared_block`):
+        the same bytes, with only the variable values encoded per call."""
+        lengths, nulpad = _LENGTHS, _NUL_PAD
+        parts = [_HDR, _SECNS.pack(sec, nanosec), _EMPTY_FRAME, _U32.pack(len(plan))]
+        m = 0
+        i = 0
+        for heads, kbs, tail in plan:
+            parts.append(heads[m])
+            for kb in kbs:
+                b = texts[i]
+                i += 1
+                n = len(b)
+                parts += (kb, lengths[n] if n < 256 else _U32.pack(n + 1), b, nulpad[n & 3])
+            parts.append(tail)
+            parts.append(block)
+            m = block_end
         return b"".join(parts)
 
 

@@ -28,12 +28,13 @@ gap > max_gap_samples   observer and evaluation re-initialised from this sample 
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
 from fdi_monitor.nodes.diagnostics import ERROR, WARN, StatusFrame, StatusRecord
-from fdi_monitor.nodes.fastcdr import StatusArrayEncoder
+from fdi_monitor.nodes.fastcdr import _LENGTHS, _NUL_PAD, StatusArrayEncoder
 
 __all__ = ["Verdict", "InputGuard", "Outcome", "ObserverCore", "PROBLEM_KINDS"]
 
@@ -182,6 +183,24 @@ class _Row:
         return v[self._k]
 
 
+class _LazyStep:
+    """The ``MonitorStep`` of a fast-lane sample, made on first attribute access (the fast
+    lane itself reads only the stepper's products)."""
+
+    __slots__ = ("_args", "_step")
+
+    def __init__(self, stepper: Any, t: float, obs: np.ndarray, rec: np.ndarray):
+        self._args = (stepper, t, obs, rec)
+        self._step = None
+
+    def __getattr__(self, name: str) -> Any:
+        s = self._step
+        if s is None:
+            st, t, obs, rec = self._args
+            s = self._step = st.monitor_step(t, obs, rec)
+        return getattr(s, name)
+
+
 def _reset_monitor(monitor: Any, u: np.ndarray, y: np.ndarray) -> None:
     # Warm start from the first valid sample (CONTRACTS.md observer protocol: reset(u0, y0)).
     try:
@@ -262,6 +281,7 @@ class ObserverCore:
         self._last_signature: tuple | None = None
         self._last_stamp: int | None = None
         self.last_frame: StatusFrame | None = None
+        self._flat = None              # FlatStepper of the fast lane (enable_flat), else None
 
     @property
     def last_statuses(self) -> list[StatusRecord] | None:
@@ -281,6 +301,147 @@ class ObserverCore:
                 _reset_monitor(self.monitor, u, y)
             step = self.monitor.step(t, u, y)
         return self._book(verdict, step)
+
+    # ------------------------------------------------------------------ fast lane
+    def flat_products(self, n_residual: int) -> list[tuple[str, int, float]]:
+        """The numbers the status texts of :meth:`_compose` format, as
+        ``FlatStepper`` products (per channel: residual when there is one per channel,
+        evaluation, threshold, fault estimate, each times the channel's topic factor)."""
+        out = []
+        for j in range(len(self.channels)):
+            sc = self._scale[j]
+            if n_residual == len(self.channels):
+                out.append(("residual", j, sc))
+            out += [("evaluation", j, sc), ("threshold", j, sc), ("fault_estimate", j, sc)]
+        return out
+
+    def enable_flat(self, stepper: Any, offset: int, n_residual: int) -> None:
+        """Use ``stepper`` (a ``FlatStepper`` of the monitor whose products from ``offset``
+        on are :meth:`flat_products`) for :meth:`offer_flat`."""
+        self._flat = stepper
+        self._flat_off = offset
+        n_text = len(self.flat_products(n_residual))
+        self._flat_end = offset + n_text
+        self._flat_res = n_residual == len(self.channels)
+        # one formatting operation for every number of a frame: the texts of b"%.9g" % v
+        # (format_value's), separated by a byte no such text contains
+        self._flat_fmt = b" ".join([b"%.9g"] * n_text)
+        self._flat_codes: dict[float, tuple] = {}
+        self._flat_blocks: dict[tuple, tuple] = {}
+        self._flat_acc_key = self._encoder._aligned_keys(_COUNTER_KEYS[:1])[0]
+
+    def can_offer_flat(self, t_ns: int) -> bool:
+        """Whether :meth:`offer_flat` applies to a sample stamped ``t_ns``: the sample just
+        after the last accepted one with nothing since (no gap, no rejected sample between,
+        not the first), and no channel warning (the guard verdict is then a plain accept
+        and the statuses have no input-problem part)."""
+        g = self.guard
+        prev = t_ns - g.ts_ns
+        return (self._flat is not None and g._last_acc == prev and g._last_rx == prev
+                and not self._warn_active)
+
+    def offer_flat(self, t_ns: int) -> tuple[bytes | None, list]:
+        """:meth:`offer` of a valid sample (values already in the stepper's ``u``, ``y``) for
+        which :meth:`can_offer_flat` holds → ``(diagnostics bytes or None, products)``.
+
+        Updates exactly the state :meth:`offer` would (guard counters and stamps, the last
+        step, signature, publication time, last frame) and produces the same bytes, with a
+        fraction of the Python work: the monitor through its ``FlatStepper``, the statuses
+        of one detection state looked up (levels, messages, flags, heads), the numbers
+        formatted in one operation and encoded by ``StatusArrayEncoder.encode_plan``; the
+        ``MonitorStep`` and the frame's records are made only if something reads them."""
+        g = self.guard
+        c = g.counts
+        c["received"] += 1
+        c["accepted"] += 1
+        g._last_rx = g._last_acc = t_ns
+        self._last_stamp = t_ns        # the guard's stamps only increase: t_ns is the latest
+        fl = self._flat
+        obs, rec, vals = fl.step()
+        self._last_step = _LazyStep(fl, t_ns * 1e-9, obs, rec)
+        ent = self._flat_codes.get(vals[-1])
+        if ent is None:
+            ent = self._flat_state(vals[-1])
+        sig, view, plan, msgs = ent
+        self._step_view = view
+        last = self._last_pub_ns
+        if not (last is None or sig != self._last_signature or t_ns - last >= self.period_ns):
+            return None, vals
+        texts = (self._flat_fmt % tuple(vals[self._flat_off:self._flat_end])).split(b" ")
+        rest = (c["rejected"], c["gap"], c["missing_samples"], c["reinitialised"])
+        blk = self._flat_blocks.get(rest)
+        if blk is None:
+            blk = self._flat_block(rest)
+        rest_texts, rest_bytes, block_end = blk
+        acc = b"%d" % c["accepted"]
+        n = len(acc)
+        block = b"".join((self._flat_acc_key, _LENGTHS[n], acc, _NUL_PAD[n & 3], rest_bytes))
+        data = self._encoder.encode_plan(t_ns // 1_000_000_000, t_ns % 1_000_000_000, plan, texts,
+                                         block, block_end)
+        self._last_pub_ns = t_ns
+        self._last_signature = sig
+        self.last_frame = StatusFrame.deferred(self._encoder, _COUNTER_KEYS, self._flat_rows,
+                                               (msgs, texts, acc, rest_texts))
+        return data, vals
+
+    def _flat_state(self, code: float) -> tuple:
+        """What the statuses depend on besides the numbers, for one level code
+        (``Σ_j level_j 3^j``; levels determine detections, hence the isolation):
+        ``(signature, view, encoder plan, per-row (level, message, keys, fixed texts))`` —
+        the values :meth:`_signature`, :meth:`_view` and :meth:`_compose` derive from a step."""
+        nc = len(self.channels)
+        c = int(code)
+        level = []
+        for _ in range(nc):
+            level.append(c % 3)
+            c //= 3
+        detected = [lv == 2 for lv in level]
+        pat = sum(1 << j for j, d in enumerate(detected) if d and j < 63)
+        iso = self.monitor.isolator
+        isolated = tuple(_isolated_names(SimpleNamespace(isolated=list(iso._iso_lists[pat])), self.channels))
+        view = (level, detected, isolated)
+        sig = (tuple(level), tuple(detected), isolated, self._no_warn)
+        rows = []
+        for j, ch in enumerate(self.channels):
+            lvl = level[j]
+            is_isolated = ch in isolated
+            if lvl >= ERROR:
+                msg = "fault detected and isolated" if is_isolated else "fault detected"
+            elif lvl == WARN:
+                msg = "evaluation above the warning level"
+            else:
+                msg = "OK"
+            keys = self._keys_res[j] if self._flat_res else self._keys_plain[j]
+            fixed = (b"true" if detected[j] else b"false", b"true" if is_isolated else b"false")
+            rows.append((lvl, msg, keys, fixed))
+        plan = self._encoder.row_plan([(lvl, msg, keys, len(keys) - 2, fixed)
+                                       for lvl, msg, keys, fixed in rows], len(_COUNTER_KEYS))
+        ent = (sig, view, plan, tuple(rows))
+        if len(self._flat_codes) < 4096:
+            self._flat_codes[code] = ent
+        return ent
+
+    def _flat_block(self, rest: tuple) -> tuple:
+        """``(texts, bytes, m)`` of the counters after ``accepted`` (they change only on
+        problems): their texts, their encoding ending the shared block, the position modulo
+        4 after them."""
+        texts = tuple(b"%d" % v for v in rest)
+        enc = self._encoder
+        # the counters block with a one-digit `accepted`, minus that value's encoding
+        # (keys are 4-aligned, so the rest does not depend on what precedes it)
+        full, m = enc.shared_block(_COUNTER_KEYS, (b"0",) + texts)
+        head = self._flat_acc_key + _LENGTHS[1] + b"0" + _NUL_PAD[1]
+        ent = (texts, full[len(head):], m)
+        if len(self._flat_blocks) < 256:
+            self._flat_blocks[rest] = ent
+        return ent
+
+    def _flat_rows(self, msgs: tuple, texts: list, acc: bytes, rest_texts: tuple) -> tuple:
+        # the rows and counters of a fast-lane frame, as _compose makes them
+        k = len(texts) // len(msgs)
+        rows = [(lvl, msg, keys, texts[j * k:(j + 1) * k] + list(fixed))
+                for j, (lvl, msg, keys, fixed) in enumerate(msgs)]
+        return rows, (acc,) + rest_texts
 
     def note_problem(self, kind: str, detail: str) -> Outcome:
         """A problem seen outside the data (e.g. a wrong-type publisher in the graph, whose

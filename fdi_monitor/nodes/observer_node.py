@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import gc
+import struct
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -417,6 +418,41 @@ class ObserverApp:
             out.append((key, encode_vector3_stamped(sec, nanosec, frame, v[0], v[1], v[2])))
         return out
 
+    def enable_flat(self) -> Any | None:
+        """Set up the core's fast lane (:meth:`ObserverCore.offer_flat`): a ``FlatStepper``
+        whose products are the twelve numbers of :meth:`output_cdr` (the four vectors, padded
+        with 0.0 to three entries) followed by the status texts' numbers.  Returns the
+        stepper (its ``u``, ``y`` take the sample), or None when this monitor has no flat
+        step or its sizes are not those the generic path handles without an error."""
+        mon = self.monitor
+        make = getattr(mon, "flat_stepper", None)
+        probe = make([]) if make is not None else None
+        if probe is None:
+            return None
+        sl = probe._slices
+        n_y = sl["y_hat"].stop - sl["y_hat"].start
+        n_r = sl["residual"].stop - sl["residual"].start
+        p = mon._p
+        if not (n_y == n_r == len(self.y_to_topic) and p == len(self.fault_to_topic) <= 3 and n_y <= 3
+                and len(probe.u) == len(self.u_map) and len(probe.y) == len(self.y_map)):
+            return None
+        products = []
+        for name, n, scale in (("y_hat", n_y, self.y_to_topic), ("residual", n_r, self.y_to_topic),
+                               ("fault_estimate", p, self.fault_to_topic),
+                               ("evaluation", p, self.fault_to_topic)):
+            products += [(name, i, float(scale[i])) for i in range(n)] + [(None, 0, 0.0)] * (3 - n)
+        text = self.core.flat_products(n_r)
+        stepper = make(products + text)
+        self.core.enable_flat(stepper, len(products), n_r)
+        self._vec = fastcdr.Vector3StampedPacker(self.config.plant)
+        return stepper
+
+    def output_cdr_flat(self, t_ns: int, vals: list) -> tuple[bytes, bytes, bytes, bytes]:
+        """:meth:`output_cdr`'s four messages (:attr:`OUTPUT_KEYS` order) from the fast
+        lane's products (the first twelve: the vectors in topic units, padded)."""
+        sec, nanosec = divmod(t_ns, 1_000_000_000)
+        return self._vec.pack4(sec, nanosec, vals)
+
     def outputs_of(self, outcome: Outcome) -> dict[str, np.ndarray] | None:
         """Topic-unit vectors of one accepted sample (estimate, residual, fault, evaluation)."""
         s = outcome.step
@@ -439,7 +475,8 @@ def _norm(type_name: str) -> str:
 class ObserverNode:
     """The observer node on :mod:`fdi_monitor.runtime` (rclpy or Cyclone DDS)."""
 
-    def __init__(self, preset: str = "dfim", node_name: str | None = None, monitor: Any | None = None):
+    def __init__(self, preset: str = "dfim", node_name: str | None = None, monitor: Any | None = None,
+                 fast_lane: bool = True):
         from fdi_monitor import runtime
 
         self.runtime = runtime
@@ -481,6 +518,9 @@ class ObserverNode:
                                          in_qos, raw=True)
             else:
                 node.create_subscription(types[stream], topic, lambda m, s=stream: self._on_msg(s, m), in_qos)
+        self._lane = None
+        if fast_lane and len(topics) == 2 and all(self._plans):
+            self._setup_lane()
         node.create_timer(float(cfg.stale_check_period_s), self._check_stale)
         self._wrong_types: set[tuple[str, str]] = set()
         self._topics = topics
@@ -507,7 +547,116 @@ class ObserverNode:
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not hide the real one
             self.node.get_logger().warn(f"monitor warm-up failed: {exc}")
 
+    # ------------------------------------------------------------------ fast lane
+    # The common case — two messages of the fast codec paired by stamp, finite values, the
+    # sample right after the last accepted one, no warning — decoded, paired and processed
+    # with a fraction of the generic path's Python work (docs/nodes.md "Fast lane"): the
+    # generic path per sample creates ~60 objects and makes ~300 calls; on a node that
+    # sleeps between samples, caches are cold and that work costs ~4× its hot-loop time.
+    # Anything else goes the generic way; a message is either handled here completely
+    # (the same state changes and bytes as the generic path) or not touched at all.
+    def _setup_lane(self) -> None:
+        stepper = self.app.enable_flat()
+        if stepper is None:
+            return
+        self._stepper = stepper
+        self._dec = []
+        for stream in range(2):
+            type_name = _norm(self.app.expected_types[stream])
+            (idx, scales), = self._plans[stream]
+            # [struct, frame_id length, frame_id bytes, selection, scales]; learnt from the
+            # first message (frame ids are fixed per publisher in practice)
+            self._dec.append([None, -1, b"", None, scales, type_name, tuple(idx),
+                              fastcdr._NDOUBLES[type_name]])
+        self._vec_pubs = tuple(self.pub[k] for k in ObserverApp.OUTPUT_KEYS)
+        self._lane = self._lane_raw
+
+    def _lane_learn(self, stream: int, data: bytes) -> bool:
+        # a message the lane's decoder does not fit (first one, another frame_id, malformed):
+        # learn its layout if it is valid, and let the generic path take this one
+        dec = self._dec[stream]
+        try:
+            fastcdr.decode_flat(dec[5], data)
+            _, _, slen = fastcdr._STAMP.unpack_from(data, 4)
+        except (CdrDecodeError, struct.error):
+            return False
+        st, sel = fastcdr.flat_selector(slen, dec[7], dec[6])
+        dec[0], dec[1], dec[2], dec[3] = st, slen, bytes(data[16:16 + slen - 1]), sel
+        return False
+
+    def _lane_raw(self, stream: int, data: bytes) -> bool:
+        dec = self._dec[stream]
+        st = dec[0]
+        if st is None:
+            return self._lane_learn(stream, data)
+        try:
+            r = st.unpack_from(data)
+        except struct.error:
+            return self._lane_learn(stream, data)
+        if r[0] != b"\x00\x01" or r[3] != dec[1] or r[4] != dec[2]:
+            return self._lane_learn(stream, data)
+        sel = dec[3]
+        vals = list(r[5:]) if sel is None else [r[5 + i] for i in sel]
+        sc = dec[4]
+        if sc is not None:
+            vals = [v * f for v, f in zip(vals, sc)]
+        total = sum(vals)
+        if total - total != 0.0:
+            return False           # a NaN or an infinity: the generic path words it
+        t_ns = r[1] * 1_000_000_000 + r[2]
+        sync = self.app.sync
+        mine = sync._pending[stream]
+        if mine or self._buf:
+            return False
+        latest = sync._latest
+        last = latest[stream]
+        if last is not None and t_ns <= last:
+            return False
+        theirs = sync._pending[1 - stream]
+        if not theirs:
+            # the first of the pair: PairSync.add keeps it for its partner
+            other = latest[1 - stream]
+            if other is not None and t_ns < other:
+                return False
+            latest[stream] = t_ns
+            mine[t_ns] = Extracted(vals)
+            self.stale.note(t_ns)
+            self._stale_published = False
+            return True
+        if len(theirs) != 1 or t_ns not in theirs:
+            return False
+        mate = theirs[t_ns]
+        core = self.app.core
+        if mate.problem is not None or not core.can_offer_flat(t_ns):
+            return False
+        # the second of the pair: PairSync.add pairs them, _flush offers the sample
+        latest[stream] = t_ns
+        del theirs[t_ns]
+        self.stale.note(t_ns)
+        self._stale_published = False
+        b = self.batches
+        b[0] += 1
+        b[1] += 1
+        if b[2] < 1:
+            b[2] = 1
+        stepper = self._stepper
+        if stream == 0:
+            stepper.y[:] = vals
+            stepper.u[:] = mate.values
+        else:
+            stepper.u[:] = vals
+            stepper.y[:] = mate.values
+        diag, out = core.offer_flat(t_ns)
+        if diag is not None:
+            self.diag_pub.publish(diag)
+        for pub, data in zip(self._vec_pubs, self.app.output_cdr_flat(t_ns, out)):
+            pub.publish(data)
+        return True
+
     def _on_raw(self, stream: int, data: bytes, type_name: str) -> None:
+        lane = self._lane
+        if lane is not None and lane(stream, data):
+            return
         try:
             sec, nanosec, frame, doubles = fastcdr.decode_flat(type_name, data)
         except CdrDecodeError as exc:
