@@ -560,6 +560,14 @@ class ObserverNode:
         if stepper is None:
             return
         self._stepper = stepper
+        # compile (or load from numba's cache) the lane's kernels now, not at the first
+        # sample (see _warm_up); the first valid sample resets the monitor again
+        mon = self.app.monitor
+        try:
+            stepper.step()
+            mon.reset(np.zeros(len(stepper.u)), np.zeros(len(stepper.y)))
+        except Exception as exc:  # noqa: BLE001 - a warm-up failure must not hide the real one
+            self.node.get_logger().warn(f"fast lane warm-up failed: {exc}")
         self._dec = []
         for stream in range(2):
             type_name = _norm(self.app.expected_types[stream])
