@@ -551,7 +551,7 @@ class ObserverNode:
     # The common case — two messages of the fast codec paired by stamp, finite values, the
     # sample right after the last accepted one, no warning — decoded, paired and processed
     # with a fraction of the generic path's Python work (docs/nodes.md "Fast lane"): the
-    # generic path per sample creates ~60 objects and makes ~300 calls; on a node that
+    # generic path makes ~240 function calls per sample (cProfile), and on a node that
     # sleeps between samples, caches are cold and that work costs ~4× its hot-loop time.
     # Anything else goes the generic way; a message is either handled here completely
     # (the same state changes and bytes as the generic path) or not touched at all.
