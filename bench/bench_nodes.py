@@ -1,6 +1,6 @@
 """Observer node benchmark, across processes over DDS on loopback (2-core machine).
 
-Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000] [--realtime 20]``
+Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000] [--floor] [--realtime 20]``
 
 1. **Latency, sensor → /diagnostics at 1 kHz.**  This process publishes the observer's two
    input messages (input, then measurement) every millisecond; the observer node (its own
