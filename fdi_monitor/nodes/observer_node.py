@@ -519,6 +519,7 @@ class ObserverNode:
             else:
                 node.create_subscription(types[stream], topic, lambda m, s=stream: self._on_msg(s, m), in_qos)
         self._lane = None
+        self.lane_samples = 0          # samples the fast lane processed (logged at exit)
         if fast_lane and len(topics) == 2 and all(self._plans):
             self._setup_lane()
         node.create_timer(float(cfg.stale_check_period_s), self._check_stale)
@@ -647,6 +648,7 @@ class ObserverNode:
         b[1] += 1
         if b[2] < 1:
             b[2] = 1
+        self.lane_samples += 1
         stepper = self._stepper
         if stream == 0:
             stepper.y[:] = vals
@@ -813,6 +815,9 @@ def main(argv: Sequence[str] | None = None, preset: str = "dfim") -> int:
         node._flush()
         node.flush(5.0)
         node.log.info(node.summary())
+        received = node.app.core.guard.counts["received"]
+        node.log.info(f"fast lane: {node.lane_samples} of {received} samples"
+                      + ("" if node._lane is not None else " (not available for this configuration)"))
     except KeyboardInterrupt:
         pass
     except (runtime.RosArgsError, runtime.ParameterError, ValueError, FileNotFoundError) as exc:
