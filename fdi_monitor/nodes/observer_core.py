@@ -405,12 +405,7 @@ class ObserverCore:
         for j, ch in enumerate(self.channels):
             lvl = level[j]
             is_isolated = ch in isolated
-            if lvl >= ERROR:
-                msg = "fault detected and isolated" if is_isolated else "fault detected"
-            elif lvl == WARN:
-                msg = "evaluation above the warning level"
-            else:
-                msg = "OK"
+            msg = _status_message(lvl, is_isolated)
             keys = self._keys_res[j] if self._flat_res else self._keys_plain[j]
             fixed = (b"true" if detected[j] else b"false", b"true" if is_isolated else b"false")
             rows.append((lvl, msg, keys, fixed))
@@ -601,14 +596,7 @@ class ObserverCore:
                     keys = self._keys_res[j]
                 else:
                     keys = self._keys_plain[j]
-                # constant texts: the numbers are in `values`, and a message that changed with
-                # every sample would force a publication at every sample (see _book)
-                if lvl >= ERROR:
-                    msg = "fault detected and isolated" if is_isolated else "fault detected"
-                elif lvl == WARN:
-                    msg = "evaluation above the warning level"
-                else:
-                    msg = "OK"
+                msg = _status_message(lvl, is_isolated)
             w = self._warn[j]
             if w is not None and stamp <= w[0]:
                 lvl = max(lvl, WARN)
@@ -621,6 +609,18 @@ class ObserverCore:
                 self._warn[j] = None
             rows.append((lvl, msg, keys, texts))
         return StatusFrame(self._encoder, rows, _COUNTER_KEYS, counters)
+
+
+def _status_message(level: int, isolated: bool) -> str:
+    """The status message of a channel from its level (no input problem).
+
+    Constant texts: the numbers are in ``values``, and a message that changed with every
+    sample would force a publication at every sample (see ``ObserverCore._book``)."""
+    if level >= ERROR:
+        return "fault detected and isolated" if isolated else "fault detected"
+    if level == WARN:
+        return "evaluation above the warning level"
+    return "OK"
 
 
 def _isolated_names(step: Any, channels: Sequence[str]) -> list[str]:
