@@ -137,6 +137,21 @@ class InputGuard:
                            detail=f"gap of {missing} samples before {t_ns * 1e-9:.6f} s")
         return Verdict(t_ns, True)
 
+    def is_next(self, t_ns: int) -> bool:
+        """Whether :meth:`check` would give ``t_ns`` a plain accept without looking further:
+        exactly one sample time after the last accepted sample, and nothing received since
+        (no gap, no re-initialisation, no note)."""
+        prev = t_ns - self.ts_ns
+        return self._last_acc == prev and self._last_rx == prev
+
+    def accept_next(self, t_ns: int) -> None:
+        """The bookkeeping of :meth:`check` for a sample :meth:`is_next` holds for (counters
+        and stamps), without making the verdict (the observer node's fast lane)."""
+        c = self.counts
+        c["received"] += 1
+        c["accepted"] += 1
+        self._last_rx = self._last_acc = t_ns
+
 
 class Outcome:
     """Result of one received sample: the guard's verdict, the monitor step (accepted
@@ -335,10 +350,7 @@ class ObserverCore:
         after the last accepted one with nothing since (no gap, no rejected sample between,
         not the first), and no channel warning (the guard verdict is then a plain accept
         and the statuses have no input-problem part)."""
-        g = self.guard
-        prev = t_ns - g.ts_ns
-        return (self._flat is not None and g._last_acc == prev and g._last_rx == prev
-                and not self._warn_active)
+        return self._flat is not None and not self._warn_active and self.guard.is_next(t_ns)
 
     def offer_flat(self, t_ns: int) -> tuple[bytes | None, list]:
         """:meth:`offer` of a valid sample (values already in the stepper's ``u``, ``y``) for
@@ -351,10 +363,8 @@ class ObserverCore:
         formatted in one operation and encoded by ``StatusArrayEncoder.encode_plan``; the
         ``MonitorStep`` and the frame's records are made only if something reads them."""
         g = self.guard
+        g.accept_next(t_ns)
         c = g.counts
-        c["received"] += 1
-        c["accepted"] += 1
-        g._last_rx = g._last_acc = t_ns
         self._last_stamp = t_ns        # the guard's stamps only increase: t_ns is the latest
         fl = self._flat
         obs, rec, vals = fl.step()

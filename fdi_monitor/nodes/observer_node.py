@@ -214,6 +214,88 @@ class PairSync:
             evicted.append(old)
         return [("unpaired", e) for e in evicted]
 
+    # The two outcomes of add() that report nothing, for the observer node's fast lane: each
+    # either applies (and changes the state exactly as add() would) or changes nothing.
+    def store_alone(self, stream: int, t_ns: int, item: Any) -> bool:
+        """:meth:`add` when nothing waits on either stream and ``t_ns`` is in order on both:
+        ``item`` is kept for its partner.  False (nothing changed) in any other case."""
+        mine, theirs = self._pending[stream], self._pending[1 - stream]
+        latest, other = self._latest[stream], self._latest[1 - stream]
+        if mine or theirs or (latest is not None and t_ns <= latest) or (other is not None and t_ns < other):
+            return False
+        self._latest[stream] = t_ns
+        mine[t_ns] = item
+        return True
+
+    def sole_partner(self, stream: int, t_ns: int) -> Any | None:
+        """The partner waiting for a message stamped ``t_ns`` on ``stream`` when it is the only
+        message waiting and ``t_ns`` is in order on ``stream``, else None; changes nothing
+        (:meth:`take_partner` completes the pairing)."""
+        theirs = self._pending[1 - stream]
+        if self._pending[stream] or len(theirs) != 1:
+            return None
+        latest = self._latest[stream]
+        if latest is not None and t_ns <= latest:
+            return None
+        return theirs.get(t_ns)
+
+    def take_partner(self, stream: int, t_ns: int) -> Any:
+        """:meth:`add`'s pairing for a partner :meth:`sole_partner` found (nothing to evict)."""
+        self._latest[stream] = t_ns
+        return self._pending[1 - stream].pop(t_ns)
+
+
+class _LaneReader:
+    """The fast lane's reader of one input topic: one ``struct`` unpacks everything
+    :func:`fastcdr.decode_flat` checks and the mapped doubles, for the frame_id it learnt
+    from the topic's first valid message (a publisher's frame_id is fixed in practice)."""
+
+    __slots__ = ("type_name", "indices", "n_doubles", "scales", "struct", "slen", "frame", "selection")
+
+    def __init__(self, type_name: str, indices: tuple, scales: tuple | None):
+        self.type_name = type_name
+        self.indices = indices
+        self.n_doubles = fastcdr._NDOUBLES[type_name]
+        self.scales = scales
+        self.struct = None             # learnt from the first valid message
+        self.slen = -1
+        self.frame = b""
+        self.selection = None
+
+    def learn(self, data: bytes) -> None:
+        """Fit the reader to ``data`` if it is a valid message (else leave it as it is)."""
+        try:
+            fastcdr.decode_flat(self.type_name, data)
+            _, _, slen = fastcdr._STAMP.unpack_from(data, 4)
+        except (CdrDecodeError, struct.error):
+            return
+        self.struct, self.selection = fastcdr.flat_selector(slen, self.n_doubles, self.indices)
+        self.slen, self.frame = slen, bytes(data[16:16 + slen - 1])
+
+    def read(self, data: bytes) -> tuple[int, list] | None:
+        """``(stamp ns, mapped values in model units)``, or None when the message is not for
+        the lane: not of the learnt layout (it is learnt from then), or a value not finite."""
+        st = self.struct
+        try:
+            if st is None:
+                raise struct.error
+            r = st.unpack_from(data)
+        except struct.error:
+            self.learn(data)
+            return None
+        if r[0] != b"\x00\x01" or r[3] != self.slen or r[4] != self.frame:
+            self.learn(data)
+            return None
+        sel = self.selection
+        vals = list(r[5:]) if sel is None else [r[5 + i] for i in sel]
+        sc = self.scales
+        if sc is not None:
+            vals = [v * f for v, f in zip(vals, sc)]
+        total = sum(vals)
+        if total - total != 0.0:
+            return None            # a NaN or an infinity: the generic path words it
+        return r[1] * 1_000_000_000 + r[2], vals
+
 
 class ObserverApp:
     """Message handling without middleware: mapping, pairing, guard, monitor, statuses.
@@ -569,78 +651,32 @@ class ObserverNode:
             mon.reset(np.zeros(len(stepper.u)), np.zeros(len(stepper.y)))
         except Exception as exc:  # noqa: BLE001 - a warm-up failure must not hide the real one
             self.node.get_logger().warn(f"fast lane warm-up failed: {exc}")
-        self._dec = []
+        self._readers = []
         for stream in range(2):
-            type_name = _norm(self.app.expected_types[stream])
             (idx, scales), = self._plans[stream]
-            # [struct, frame_id length, frame_id bytes, selection, scales]; learnt from the
-            # first message (frame ids are fixed per publisher in practice)
-            self._dec.append([None, -1, b"", None, scales, type_name, tuple(idx),
-                              fastcdr._NDOUBLES[type_name]])
+            self._readers.append(_LaneReader(_norm(self.app.expected_types[stream]), tuple(idx), scales))
         self._vec_pubs = tuple(self.pub[k] for k in ObserverApp.OUTPUT_KEYS)
         self._lane = self._lane_raw
 
-    def _lane_learn(self, stream: int, data: bytes) -> bool:
-        # a message the lane's decoder does not fit (first one, another frame_id, malformed):
-        # learn its layout if it is valid, and let the generic path take this one
-        dec = self._dec[stream]
-        try:
-            fastcdr.decode_flat(dec[5], data)
-            _, _, slen = fastcdr._STAMP.unpack_from(data, 4)
-        except (CdrDecodeError, struct.error):
-            return False
-        st, sel = fastcdr.flat_selector(slen, dec[7], dec[6])
-        dec[0], dec[1], dec[2], dec[3] = st, slen, bytes(data[16:16 + slen - 1]), sel
-        return False
-
     def _lane_raw(self, stream: int, data: bytes) -> bool:
-        dec = self._dec[stream]
-        st = dec[0]
-        if st is None:
-            return self._lane_learn(stream, data)
-        try:
-            r = st.unpack_from(data)
-        except struct.error:
-            return self._lane_learn(stream, data)
-        if r[0] != b"\x00\x01" or r[3] != dec[1] or r[4] != dec[2]:
-            return self._lane_learn(stream, data)
-        sel = dec[3]
-        vals = list(r[5:]) if sel is None else [r[5 + i] for i in sel]
-        sc = dec[4]
-        if sc is not None:
-            vals = [v * f for v, f in zip(vals, sc)]
-        total = sum(vals)
-        if total - total != 0.0:
-            return False           # a NaN or an infinity: the generic path words it
-        t_ns = r[1] * 1_000_000_000 + r[2]
+        got = self._readers[stream].read(data)
+        if got is None or self._buf:
+            return False
+        t_ns, vals = got
         sync = self.app.sync
-        mine = sync._pending[stream]
-        if mine or self._buf:
-            return False
-        latest = sync._latest
-        last = latest[stream]
-        if last is not None and t_ns <= last:
-            return False
-        theirs = sync._pending[1 - stream]
-        if not theirs:
+        mate = sync.sole_partner(stream, t_ns)
+        if mate is None:
             # the first of the pair: PairSync.add keeps it for its partner
-            other = latest[1 - stream]
-            if other is not None and t_ns < other:
+            if not sync.store_alone(stream, t_ns, Extracted(vals)):
                 return False
-            latest[stream] = t_ns
-            mine[t_ns] = Extracted(vals)
             self.stale.note(t_ns)
             self._stale_published = False
             return True
-        if len(theirs) != 1 or t_ns not in theirs:
-            return False
-        mate = theirs[t_ns]
         core = self.app.core
         if mate.problem is not None or not core.can_offer_flat(t_ns):
             return False
         # the second of the pair: PairSync.add pairs them, _flush offers the sample
-        latest[stream] = t_ns
-        del theirs[t_ns]
+        sync.take_partner(stream, t_ns)
         self.stale.note(t_ns)
         self._stale_published = False
         b = self.batches
