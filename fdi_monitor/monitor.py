@@ -375,13 +375,10 @@ class FlatStepper:
         mon = self.monitor
         F, I, B = mon.evaluator._fused()
         est = mon.estimate
+        # the filter's arrays are read per call: a reset of the filter may replace them
+        a, y_state = (self._dummy, self._dummy) if est is None else (est._a, est._y)
         rec = np.empty(self.n_rec)
-        if est is None:
-            _kern.monitor_tail(obs, self.u, F, I, B, self._dummy, self._dummy, self.meta, self.scale,
-                               rec, self._vals)
-        else:
-            _kern.monitor_tail(obs, self.u, F, I, B, est._a, est._y, self.meta, self.scale, rec,
-                               self._vals)
+        _kern.monitor_tail(obs, self.u, F, I, B, a, y_state, self.meta, self.scale, rec, self._vals)
         return obs, rec, self._vals.tolist()
 
     def monitor_step(self, t: float, obs: np.ndarray, rec: np.ndarray) -> MonitorStep:
