@@ -1,6 +1,7 @@
 """Observer node benchmark, across processes over DDS on loopback (2-core machine).
 
-Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000] [--floor] [--realtime 20]``
+Run:  ``.venv/bin/python bench/bench_nodes.py [--plant dfim|satellite] [--samples 5000] [--floor] [--realtime 20]
+[--cpu-latency 0]``
 
 1. **Latency, sensor → /diagnostics at 1 kHz.**  This process publishes the observer's two
    input messages (input, then measurement) every millisecond; the observer node (its own
@@ -34,6 +35,8 @@ import sys
 import time
 
 import numpy as np
+
+from _machine import hold_cpu_latency, idle_summary   # bench/ is on sys.path when run as a script
 
 RELAY = """
 import gc
@@ -175,6 +178,10 @@ def main() -> int:
                     help="run this harness, the relay and the observer under SCHED_FIFO at PRIORITY "
                          "(1-99; the children inherit it, so both paths get the same scheduling; "
                          "needs CAP_SYS_NICE; default 0 = the normal scheduler)")
+    ap.add_argument("--cpu-latency", type=int, default=None, metavar="US",
+                    help="hold a PM QoS CPU latency request of US microseconds for the whole run "
+                         "(/dev/cpu_dma_latency, as cyclictest does; 0 = idle CPUs poll instead of "
+                         "halting, on the whole machine; needs root; default: the machine as configured)")
     ap.add_argument("--floor", action="store_true",
                     help="repeat the latency phase with a floor node (the observer's I/O, no work) "
                          "in place of the observer")
@@ -189,6 +196,12 @@ def main() -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.realtime))
         except PermissionError:
             ap.error(f"--realtime {args.realtime}: SCHED_FIFO not permitted here (needs CAP_SYS_NICE or root)")
+    qos_request = None   # held open until the process exits: the kernel drops it then
+    if args.cpu_latency is not None:
+        try:
+            qos_request = hold_cpu_latency(args.cpu_latency)
+        except (OSError, ValueError) as exc:
+            ap.error(f"--cpu-latency {args.cpu_latency}: {exc}")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     from fdi_monitor import runtime
@@ -201,6 +214,7 @@ def main() -> int:
     sched = f"SCHED_FIFO priority {args.realtime}" if args.realtime else "normal scheduler"
     print(f"plant preset: {plant} (topics {p['input_topic']} + {p['measurement_topic']}); "
           f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; {sched} (harness, relay, observer)", flush=True)
+    print(f"machine: {idle_summary()}" + ("" if qos_request is None else " (held by this run)"), flush=True)
 
     relay = subprocess.Popen([sys.executable, "-c", RELAY], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     _CHILDREN.append(relay)
