@@ -1,5 +1,6 @@
 """The machine the benchmarks run on: what they print about its CPU idle configuration, and
-an optional PM QoS request that keeps idle CPUs polling (Linux; both are no-ops elsewhere).
+an optional PM QoS request that keeps idle CPUs polling (Linux: the summary prints what it can
+read, the request fails with the OS's error where there is no PM QoS device).
 
 Why it matters (docs/nodes.md, "Waking from idle"): a node at 1 kHz idles between samples;
 where an idle CPU halts, the next sample finds the caches cold and costs several times more.
@@ -10,6 +11,7 @@ import os
 import struct
 
 _PM_QOS = "/dev/cpu_dma_latency"
+_PM_QOS_NONE_US = 2_000_000_000   # the kernel's default value: no constraint requested
 
 
 def _read(path: str) -> str | None:
@@ -46,7 +48,7 @@ def idle_summary() -> str:
         parts.append(f"guest_halt_poll_ns {window}")
     target = _pm_qos_target_us()
     if target is not None:
-        parts.append(f"PM QoS CPU latency {target} us" if target < 2_000_000_000 else "PM QoS CPU latency none")
+        parts.append(f"PM QoS CPU latency {target} us" if target < _PM_QOS_NONE_US else "PM QoS CPU latency none")
     return ", ".join(parts)
 
 
@@ -55,7 +57,8 @@ def hold_cpu_latency(max_us: int) -> int:
     long as the returned file descriptor stays open (the kernel drops the request when the
     process exits): the PM QoS interface that cyclictest and tuned's latency profiles use.
     0 leaves only the polling idle state: idle CPUs spin instead of halting, for every process
-    on the machine.  Raises ``PermissionError`` without root."""
+    on the machine.  Raises ``OSError``: ``PermissionError`` without root, ``FileNotFoundError``
+    without the device."""
     if max_us < 0:
         raise ValueError(f"cpu latency {max_us} us: expected >= 0")
     fd = os.open(_PM_QOS, os.O_WRONLY)

@@ -2,8 +2,8 @@
 and after the CPU idled for a while.
 
 At 1 kHz a node idles between two samples.  On a virtual machine whose idle vCPU halts
-(and hands the physical core back to the host), the code and data of the next sample are
-then out of the caches, and the same work takes several times longer than in a hot loop.
+(and hands the physical core back to the host), the same work then takes several times
+longer than in a hot loop (its code and data out of the caches, most likely).
 This benchmark measures that factor, in one run, for two workloads:
 
 * ``python op``: ``sum(range(50))``, a few hundred bytecodes of pure interpreter work;
