@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 
+from _records import simulated_record   # bench/ is on sys.path when run as a script
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -27,16 +29,7 @@ def main() -> None:
     from fdi_monitor.resources import config_path
 
     mon = load_monitor(config_path(f"{args.plant}_monitor.yaml"))
-    if args.plant == "dfim":
-        from dfim_fdi import monitor_design as md
-
-        run = md.simulate({"seed": 5, "duration": args.duration})
-        t, U, Y = run["t"], run["u"], run["y"]
-    else:
-        from satellite_fdi.reproduce import _simulate
-
-        rec = _simulate(args.duration, 1e-4, 5)
-        t, U, Y = rec.t, rec.u, rec.y
+    t, U, Y = simulated_record(args.plant, args.duration)
     K = len(t)
     # warm-up (numba compilation) on a few samples of both paths
     mon.reset(U[0], Y[0])

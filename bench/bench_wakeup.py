@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from _machine import hold_cpu_latency, idle_summary   # bench/ is on sys.path when run as a script
+from _records import simulated_record
 
 
 def _pause_sleep(seconds: float):
@@ -65,16 +66,7 @@ def _node_core(plant: str, samples: int):
     mon = load_monitor(config_path(f"{plant}_monitor.yaml"))
     # enough simulated samples for every phase: 6 phases + warm-up
     duration = (7 * samples + 100) * mon.sample_time
-    if plant == "dfim":
-        from dfim_fdi import monitor_design as md
-
-        run = md.simulate({"seed": 5, "duration": duration})
-        t, U, Y = run["t"], run["u"], run["y"]
-    else:
-        from satellite_fdi.reproduce import _simulate
-
-        rec = _simulate(duration, 1e-4, 5)
-        t, U, Y = rec.t, rec.u, rec.y
+    t, U, Y = simulated_record(plant, duration)
     mon.reset(U[0], Y[0])
     core = ObserverCore(mon, mon.channels, mon.sample_time)
     t_ns = np.round(np.asarray(t) * 1e9).astype(np.int64).tolist()
