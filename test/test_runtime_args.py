@@ -162,7 +162,7 @@ def test_remapping_node_name_and_namespace(rt):
     assert runtime.spin_until(
         lambda: ("/remapped/chatter", ["geometry_msgs/msg/Vector3"]) in listener.get_topic_names_and_types(),
         [talker, listener], 5.0)
-    assert "rt/remapped/chatter" in {t for t, *_ in talker.context.endpoints("pub")}
+    assert "rt/remapped/chatter" in {t for t, *_ in talker.context.graph.endpoints("pub")}
 
 
 def test_remap_is_used_for_messages(rt):

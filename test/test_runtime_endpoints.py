@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from fdi_monitor import runtime
-from fdi_monitor.runtime.dds_node import TopicEndpointTypeEnum
+from fdi_monitor.runtime.dds import TopicEndpointTypeEnum
 
 
 @pytest.fixture

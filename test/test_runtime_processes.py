@@ -87,9 +87,9 @@ def test_graph_and_sigterm_clean_shutdown(rt):
             # ros_discovery_info and DDS endpoint discovery arrive independently, so wait until
             # both have been seen before comparing them
             def announced_and_discovered():
-                infos = [n for p in node.context.graph_entities() for n in p.node_entities_info_seq
+                infos = [n for p in node.context.graph.participant_infos() for n in p.node_entities_info_seq
                          if n.node_name == "far_listener"]
-                readers = {bytes(k.bytes) for t, _ty, _q, k in node.context.endpoints("sub")
+                readers = {bytes(k.bytes) for t, _ty, _q, k in node.context.graph.endpoints("sub")
                            if t == "rt/smoke_ns/smoke/vector"}
                 return infos, readers
 
@@ -134,7 +134,7 @@ def test_several_nodes_in_one_process():
 
 
 def test_discovery_config_is_loopback_only():
-    from fdi_monitor.runtime.dds_node import discovery_config_xml
+    from fdi_monitor.runtime.dds import discovery_config_xml
 
     xml = discovery_config_xml("LOCALHOST")
     assert "<AllowMulticast>false</AllowMulticast>" in xml

@@ -84,7 +84,7 @@ def test_endpoint_qos_seen_in_discovery(node):
     deadline = time.monotonic() + 5.0
     eps = {}
     while time.monotonic() < deadline and len(eps) < 2:
-        eps = {t: (ty, q) for t, ty, q, _k in node.context.endpoints("both")
+        eps = {t: (ty, q) for t, ty, q, _k in node.context.graph.endpoints("both")
                if t in ("rt/diagnostics", "rt/sensed")}
         time.sleep(0.01)
     type_name, q = eps["rt/diagnostics"]

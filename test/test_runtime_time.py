@@ -32,7 +32,7 @@ def test_clock_now_is_system_time():
 
 
 def test_logger_format_and_level(capsys):
-    from fdi_monitor.runtime.dds_node import Logger
+    from fdi_monitor.runtime.dds import Logger
 
     log = Logger("ns.node")
     log.debug("hidden")

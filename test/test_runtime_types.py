@@ -78,7 +78,7 @@ def test_type_info_available_by_name():
 
 def test_numpy_and_tuple_values_are_serialised_like_lists():
     np = pytest.importorskip("numpy")
-    from fdi_monitor.runtime.dds_node import _serialize
+    from fdi_monitor.runtime.dds import serialize as _serialize
 
     a = dds_msgs.Float64MultiArray(data=np.array([1.0, 2.5, -3.0]))
     b = dds_msgs.Float64MultiArray(data=[1.0, 2.5, -3.0])

@@ -98,7 +98,7 @@ class _DdsBackend:
 
     def init(self, args):
         global _context
-        from fdi_monitor.runtime.dds_node import Context
+        from fdi_monitor.runtime.dds import Context
 
         if _context is not None and _context.ok():
             raise RuntimeError("runtime.init() called twice without runtime.shutdown()")
@@ -115,7 +115,7 @@ class _DdsBackend:
         return _context
 
     def create_node(self, name, namespace="", **kwargs):
-        from fdi_monitor.runtime.dds_node import Node
+        from fdi_monitor.runtime.dds import Node
 
         unknown = set(kwargs) - {"allow_undeclared_parameters",
                                  "automatically_declare_parameters_from_overrides"}
@@ -124,7 +124,7 @@ class _DdsBackend:
         return Node(name, namespace=namespace, context=self.context())
 
     def executor(self):
-        from fdi_monitor.runtime.dds_node import Executor
+        from fdi_monitor.runtime.dds import Executor
 
         if self._executor is None:
             self._executor = Executor(self.context())

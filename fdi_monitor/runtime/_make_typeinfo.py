@@ -21,6 +21,7 @@ ROS_TYPES = (
     "diagnostic_msgs/msg/DiagnosticArray",
     "rmw_dds_common/msg/Gid", "rmw_dds_common/msg/NodeEntitiesInfo",
     "rmw_dds_common/msg/ParticipantEntitiesInfo",
+    "rosgraph_msgs/msg/Clock",
 )
 
 

@@ -178,4 +178,10 @@ TYPE_INFO = {'builtin_interfaces/msg/Time': {'ros2msg': 'int32 sec\nuint32 nanos
                                                            'string<=256 node_name\n'
                                                            'rmw_dds_common/Gid[] reader_gid_seq\n'
                                                            'rmw_dds_common/Gid[] writer_gid_seq\n',
-                                                'hash': 'RIHS01_e725f4a506958c79f95dd693b965722c57b19cd18e7eff984f49561b93dc985d'}}
+                                                'hash': 'RIHS01_e725f4a506958c79f95dd693b965722c57b19cd18e7eff984f49561b93dc985d'},
+ 'rosgraph_msgs/msg/Clock': {'ros2msg': 'builtin_interfaces/Time clock\n'
+                                        '================================================================================\n'
+                                        'MSG: builtin_interfaces/Time\n'
+                                        'int32 sec\n'
+                                        'uint32 nanosec\n',
+                             'hash': 'RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564'}}

@@ -307,12 +307,20 @@ class ParticipantEntitiesInfo(IdlStruct,
     node_entities_info_seq: sequence[NodeEntitiesInfo] = field(default_factory=list)
 
 
+# ---------------------------------------------------------------- rosgraph_msgs
+@_ros("rosgraph_msgs/msg/Clock")
+@final
+@dataclass
+class Clock(IdlStruct, typename=_dds("rosgraph_msgs/msg/Clock")):
+    clock: Time = field(default_factory=Time)
+
+
 MESSAGE_TYPES: dict = {
     cls.__ros_type__: cls
     for cls in (Time, Duration, Header, String, Float64, MultiArrayDimension, MultiArrayLayout,
                 Float64MultiArray, Vector3, Vector3Stamped, Quaternion, Wrench, WrenchStamped,
                 Imu, KeyValue, DiagnosticStatus, DiagnosticArray, Gid, NodeEntitiesInfo,
-                ParticipantEntitiesInfo)
+                ParticipantEntitiesInfo, Clock)
 }
 
 

@@ -37,7 +37,7 @@ __all__ = ["QoSProfile", "DEFAULT", "SENSOR_DATA", "RELIABLE_KEEP_ALL", "SYSTEM_
 
 _RELIABILITY = ("reliable", "best_effort")
 _DURABILITY = ("volatile", "transient_local")
-_HISTORY = ("keep_last", "keep_all")
+_HISTORY = ("keep_last", "keep_all", "unknown")
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,11 @@ class QoSProfile:
     ----------
     reliability : {"reliable", "best_effort"}
     durability : {"volatile", "transient_local"}
-    history : {"keep_last", "keep_all"}
+    history : {"keep_last", "keep_all", "unknown"}
+        ``"unknown"`` only describes a discovered endpoint whose vendor does not announce
+        its history (rmw's ``RMW_QOS_POLICY_HISTORY_UNKNOWN``); it cannot create one.
     depth : int
-        History depth for ``keep_last`` (>= 1); ignored for ``keep_all``.
+        History depth for ``keep_last`` (>= 1); ignored (0 by convention) otherwise.
     deadline, lifespan, liveliness_lease : float or None
         Seconds; None means unspecified (DDS default: infinite).
     """
@@ -156,6 +158,9 @@ def to_dds_qos(qos: QoSProfile, type_hash: str | None = None):
 
     infinite = duration(infinite=True)
     qos = as_profile(qos)
+    if qos.history == "unknown":
+        raise ValueError("to_dds_qos: history='unknown' describes a discovered endpoint; "
+                         "a reader or writer needs keep_last or keep_all")
     history = Policy.History.KeepAll if qos.history == "keep_all" else Policy.History.KeepLast(qos.depth)
     policies = [
         Policy.WriterDataLifecycle(autodispose=False),

@@ -3,8 +3,8 @@
 Same names and semantics as ``rclpy.time.Time`` / ``rclpy.duration.Duration`` for the
 calls the package uses: ``Time(seconds=, nanoseconds=)``, ``.nanoseconds``,
 ``.seconds_nanoseconds()``, ``.to_msg()``, ``Time.from_msg(msg)``, ``Time - Time → Duration``,
-``Time ± Duration → Time``; and ``Clock().now()`` on the system clock (``RCL_SYSTEM_TIME``;
-``use_sim_time`` is not supported by the DDS backend).
+``Time ± Duration → Time``; and ``Clock().now()``.  A node's clock is a ``ROS_TIME`` clock:
+system time, or the last ``/clock`` sample when the node's ``use_sim_time`` is true.
 """
 from __future__ import annotations
 
@@ -126,12 +126,37 @@ class Time:
 
 
 class Clock:
-    """System clock (``RCL_SYSTEM_TIME``); ``now()`` reads ``time.time_ns()``."""
+    """A clock: ``now()`` as a :class:`Time`.
+
+    Parameters
+    ----------
+    clock_type : int
+        ``ClockType.SYSTEM_TIME`` (``time.time_ns()``), ``ClockType.STEADY_TIME``
+        (``time.monotonic_ns()``) or ``ClockType.ROS_TIME``: system time, or, once
+        :meth:`set_ros_time_override` was called (a node with ``use_sim_time``), the last
+        time given there, as rcl's ROS clock with a time source attached.
+    """
 
     def __init__(self, clock_type=ClockType.SYSTEM_TIME):
+        if clock_type not in (ClockType.ROS_TIME, ClockType.SYSTEM_TIME, ClockType.STEADY_TIME):
+            raise ValueError(f"Clock: clock_type={clock_type!r}, expected a ClockType value")
         self.clock_type = clock_type
+        self._override_ns = None
+
+    def set_ros_time_override(self, nanoseconds: int) -> None:
+        """Make ``now()`` return ``nanoseconds`` from now on (ROS_TIME clocks only)."""
+        if self.clock_type != ClockType.ROS_TIME:
+            raise ValueError("set_ros_time_override: only a ROS_TIME clock follows /clock")
+        self._override_ns = int(nanoseconds)
+
+    @property
+    def ros_time_is_active(self) -> bool:
+        """True while ``now()`` follows the override (simulated time)."""
+        return self._override_ns is not None
 
     def now(self) -> Time:
+        if self._override_ns is not None:
+            return Time(nanoseconds=self._override_ns, clock_type=self.clock_type)
         if self.clock_type == ClockType.STEADY_TIME:
             return Time(nanoseconds=_time.monotonic_ns(), clock_type=self.clock_type)
         return Time(nanoseconds=_time.time_ns(), clock_type=self.clock_type)
