@@ -142,7 +142,9 @@ def test_discovery_config_is_loopback_only():
     assert '<Peer address="127.0.0.1"/>' in xml
     assert discovery_config_xml("") == xml               # unset: loopback (stricter than Jazzy)
     assert discovery_config_xml("bogus") == xml          # unknown: LOCALHOST, as rcl
-    assert discovery_config_xml("SUBNET") == ""          # Cyclone default (multicast)
+    subnet = discovery_config_xml("SUBNET")              # Cyclone default discovery (multicast)
+    assert "Peer" not in subnet and "AllowMulticast" not in subnet
+    assert all("<LeaseDuration>1s</LeaseDuration>" in x for x in (xml, subnet, discovery_config_xml("OFF")))
     assert "ros_discovery_off_" in discovery_config_xml("OFF")
 
 

@@ -25,8 +25,13 @@ class RuntimeShutdown(RuntimeError):
     """Raised when using the runtime after :func:`fdi_monitor.runtime.shutdown`."""
 
 
-#: Cyclone settings added to every configuration (none yet).
-_COMMON_XML = ""
+#: Participant lease announced to every other participant (Cyclone's default is 10 s).
+#: A SIGKILLed process stops acknowledging; a reliable keep-all writer blocks once its
+#: history of unacknowledged samples is full and stays blocked until the dead reader's
+#: lease expires.  One second bounds that stall by the observer's default
+#: ``stale_timeout_s``; docs/runtime.md ("Dead subscribers") has the measurements.
+LEASE_DURATION_S = 1.0
+_LEASE_XML = f"<LeaseDuration>{LEASE_DURATION_S:g}s</LeaseDuration>"
 
 
 def discovery_config_xml(range_: str | None = None) -> str:
@@ -56,20 +61,20 @@ def discovery_config_xml(range_: str | None = None) -> str:
         # LOCALHOST on purpose so that nothing leaves the host unless asked for (SUBNET).
         value = "LOCALHOST"
     if value in ("SUBNET", "SYSTEM_DEFAULT"):
-        return f"<CycloneDDS><Domain id=\"any\">{_COMMON_XML}</Domain></CycloneDDS>" \
-            if _COMMON_XML else ""
+        return (f"<CycloneDDS><Domain id=\"any\"><Discovery>{_LEASE_XML}</Discovery>"
+                "</Domain></CycloneDDS>")
     if value == "OFF":
         return ("<CycloneDDS><Domain id=\"any\"><General><AllowMulticast>false</AllowMulticast>"
                 "<Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces></General>"
                 "<Discovery><ParticipantIndex>none</ParticipantIndex>"
-                f"<Tag>ros_discovery_off_{os.getpid()}</Tag></Discovery>{_COMMON_XML}"
+                f"<Tag>ros_discovery_off_{os.getpid()}</Tag>{_LEASE_XML}</Discovery>"
                 "</Domain></CycloneDDS>")
     return ("<CycloneDDS><Domain id=\"any\"><General>"
             "<Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces>"
             "<AllowMulticast>false</AllowMulticast></General>"
             "<Discovery><ParticipantIndex>auto</ParticipantIndex>"
             "<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex>"
-            f"<Peers><Peer address=\"127.0.0.1\"/></Peers></Discovery>{_COMMON_XML}"
+            f"<Peers><Peer address=\"127.0.0.1\"/></Peers>{_LEASE_XML}</Discovery>"
             "</Domain></CycloneDDS>")
 
 
@@ -155,8 +160,7 @@ class Context:
         user_uri = os.environ.get("CYCLONEDDS_URI", "").strip()
         # Our fragment goes last so that a user CYCLONEDDS_URI cannot widen the discovery
         # range beyond what ROS_AUTOMATIC_DISCOVERY_RANGE asks for.
-        if config:
-            self._domain = Domain(self.domain_id, (user_uri + "," if user_uri else "") + config)
+        self._domain = Domain(self.domain_id, (user_uri + "," if user_uri else "") + config)
         self._participant = DomainParticipant(
             self.domain_id, qos=Qos(Policy.Userdata(data=b"enclave=/;")))
         # the graph's readers exist from the start, so that the first query after start
