@@ -66,9 +66,13 @@ def _policy(q, cls):
         return None
 
 
-def unmatched_reason(sub, type_name: str, offered_qos, type_hash: str) -> tuple | None:
+def unmatched_reason(sub, type_name: str, offered_qos, type_hash: str, type_ids=(None, None)
+                     ) -> tuple | None:
     """``(kind, detail)`` explaining why a publisher's announcement cannot match ``sub``,
-    or None if nothing in it does (it may be matching right now)."""
+    or None if nothing in it does (it may be matching right now).
+
+    ``type_ids`` are the XTypes type identifiers of the publisher and of ``sub``'s reader
+    as discovery gives them (None where unknown)."""
     from cyclonedds.core import Policy
 
     from fdi_monitor.runtime.dds.graph import demangle_type, qos_profile_from_dds
@@ -80,6 +84,9 @@ def unmatched_reason(sub, type_name: str, offered_qos, type_hash: str) -> tuple 
     if type_hash and type_hash != ours.__type_hash__:
         return "incompatible_type", (f"type hash {type_hash} differs from {ours.__type_hash__} "
                                      f"({ours.__ros_type__} of another structure)")
+    if None not in type_ids and type_ids[0] != type_ids[1]:
+        return "incompatible_type", (f"type {ours.__ros_type__} of another structure (its "
+                                     "XTypes type identifier differs)")
     rep = _policy(offered_qos, Policy.DataRepresentation)
     if rep is not None and not rep.use_cdrv0_representation:
         return "incompatible_qos", "data representation XCDR2 only (a ROS 2 reader reads XCDR1)"
@@ -112,11 +119,17 @@ def check_readability(sub, graph) -> None:
         if data is not None:
             matched.add(bytes(data.key.bytes))
     problems.recheck = False
+    own_gid = bytes(sub.gid)
+    own_type_id = next((getattr(ep, "type_id", None) for ep in graph.endpoint_samples("sub")
+                        if bytes(ep.key.bytes) == own_gid), None)
+    type_ids = {bytes(ep.key.bytes): getattr(ep, "type_id", None) for ep in graph.endpoint_samples("pub")
+                if ep.topic_name == sub._dds_topic}
     for _topic, type_name, q, key in pubs:
         gid = bytes(key.bytes)
         if gid in matched or gid in problems.reported_gids:
             continue
-        reason = unmatched_reason(sub, type_name, q, type_hash_of(q))
+        reason = unmatched_reason(sub, type_name, q, type_hash_of(q),
+                                  (type_ids.get(gid), own_type_id))
         if reason is None:
             seen = problems.unexplained[gid] = problems.unexplained.get(gid, 0) + 1
             if seen < _UNEXPLAINED_CHECKS:

@@ -283,6 +283,12 @@ class Graph:
                                for ep in self._read(name, reader))
         return out
 
+    def endpoint_samples(self, kind: str) -> list:
+        """The alive ``DCPSPublication`` (``"pub"``) or ``DCPSSubscription`` (``"sub"``)
+        samples (cyclonedds ``DcpsEndpoint``: key, topic and type names, QoS, type id)."""
+        with self._lock:
+            return list(self._read(kind, self._pubs if kind == "pub" else self._subs))
+
     def participant_infos(self) -> list:
         """The latest ``ParticipantEntitiesInfo`` of every alive participant (this one too)."""
         with self._lock:
