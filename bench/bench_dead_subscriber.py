@@ -26,7 +26,7 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent
 TOPICS = ["/dfim/measurement", "/dfim/input", "/dfim/truth/output", "/dfim/truth/fault",
-          "/dfim/residual", "/diagnostics"]
+          "/dfim/observer/residual", "/diagnostics"]
 
 
 def _env():

@@ -137,3 +137,54 @@ def test_listener_process_sigint_after_burst_counts_everything(rt):
         out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out[-2000:]
     assert f"SMOKE OK: received {n}/-" in out, out[-2000:]
+
+
+def test_publish_after_shutdown_is_a_clear_error(rt):
+    """A publisher kept past ``runtime.shutdown()`` never writes on a deleted writer: it
+    raises ``RuntimeShutdown`` naming the topic."""
+    from fdi_monitor.runtime.dds import RuntimeShutdown
+
+    node = runtime.create_node("late_pub")
+    V = runtime.messages().geometry_msgs.Vector3Stamped
+    pub = node.create_publisher(V, "shutdown/late", runtime.qos.DEFAULT)
+    pub.publish(V())
+    runtime.shutdown()
+    with pytest.raises(RuntimeShutdown, match="/shutdown/late"):
+        pub.publish(V())
+
+
+def test_node_processes_end_cleanly_on_sigterm(rt):
+    """Simulator, observer and recorder processes on the DDS backend: SIGTERM while data
+    flows ends each with exit 0 and nothing on stderr but their own log lines."""
+    sig = signal.SIGTERM
+    import tempfile
+    from pathlib import Path
+
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, FDI_MONITOR_BACKEND="dds", PYTHONUNBUFFERED="1")
+    node = runtime.create_node("signal_watch")
+    got = []
+    node.create_subscription(runtime.messages().geometry_msgs.Vector3Stamped, "/dfim/observer/residual",
+                             got.append, runtime.qos.RELIABLE_KEEP_ALL)
+    with tempfile.TemporaryDirectory() as tmp:
+        cmds = {"observer": [str(bin_dir / "dfim_observer")],
+                "recorder": [str(bin_dir / "recorder"), "--ros-args", "-p", f"output:={tmp}/bag",
+                             "-p", "topics:=[/dfim/measurement]"],
+                "simulator": [str(bin_dir / "dfim_simulator"), "--ros-args",
+                              "-p", "start_delay_s:=0.5", "-p", "wait_for_subscribers:=2"]}
+        procs = {name: subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                        stderr=subprocess.PIPE, text=True)
+                 for name, cmd in cmds.items()}
+        try:
+            assert runtime.spin_until(lambda: len(got) >= 200, node, 60.0), len(got)
+        finally:
+            results = {}
+            for name in ("simulator", "observer", "recorder"):
+                procs[name].send_signal(sig)
+                out, err = procs[name].communicate(timeout=30)
+                results[name] = (procs[name].returncode, err)
+    for name, (code, err) in results.items():
+        assert code == 0, (name, err[-2000:])
+        assert "Traceback" not in err and "context" not in err, (name, err[-2000:])
+        assert all(line.startswith("[") for line in err.splitlines() if line.strip()), \
+            (name, err[-2000:])

@@ -47,3 +47,25 @@ def test_logger_format_and_level(capsys):
     log.set_level("debug")
     log.debug("now visible")
     assert "now visible" in capsys.readouterr().err
+
+
+def test_node_clock_follows_clock_topic_with_use_sim_time(dds_backend):
+    """``use_sim_time:=true``: the node clock is 0 until /clock arrives, then the last
+    /clock sample (rosgraph_msgs/Clock), as in ROS 2; without it, system time."""
+    runtime.init(["sim", "--ros-args", "-p", "sim_node:use_sim_time:=true"])
+    sim = runtime.create_node("sim_node")
+    wall = runtime.create_node("wall_node")
+    assert sim.get_parameter("use_sim_time").value is True
+    assert sim.get_clock().now().nanoseconds == 0
+    before = time.time_ns()
+    assert before <= wall.get_clock().now().nanoseconds <= time.time_ns()
+    Clock_ = runtime.messages().rosgraph_msgs.Clock
+    pub = wall.create_publisher(Clock_, "/clock", runtime.qos.DEFAULT)
+    assert runtime.spin_until(lambda: pub.get_subscription_count() == 1, [sim, wall], 10.0)
+    for sec, nanosec in ((41, 7), (42, 5)):
+        msg = Clock_()
+        msg.clock.sec, msg.clock.nanosec = sec, nanosec
+        pub.publish(msg)
+    assert runtime.spin_until(lambda: sim.get_clock().now().nanoseconds == 42_000_000_005,
+                              [sim, wall], 10.0), sim.get_clock().now()
+    assert wall.get_clock().now().nanoseconds > 1_000_000_000_000_000_000   # still wall time
