@@ -28,7 +28,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
+from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml, safe_load_yaml_text
 
 __all__ = ["RosArgsError", "NameError_", "ParameterError", "RosArgs", "parse_ros_args",
            "expand_topic_name", "validate_node_name", "normalize_namespace", "node_pattern_matches",
@@ -190,9 +190,9 @@ def coerce_parameter_value(name: str, node: str, value, expected_type: str):
 def parse_param_value(text: str):
     """YAML-typed value of ``-p name:=text`` (rcl parses it as a YAML scalar or sequence)."""
     try:
-        value = yaml.safe_load(text) if text != "" else ""
-    except yaml.YAMLError as exc:
-        raise RosArgsError(f"parameter value {text!r}: not valid YAML ({exc})") from None
+        value = safe_load_yaml_text(text, f"parameter value {text!r}") if text != "" else ""
+    except ConfigFileError as exc:
+        raise RosArgsError(str(exc)) from None
     if value is None:
         raise RosArgsError(f"parameter value {text!r}: null is not a parameter value")
     if isinstance(value, dict):
@@ -216,15 +216,25 @@ def flatten_parameters(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+#: Largest parameters file read (the shipped ones are about 6 kB).
+PARAMS_FILE_MAX_BYTES = 1024 * 1024
+
+
 def load_params_file(path) -> list:
-    """Entries ``[(node_key, {param: value})]`` of a ROS 2 parameter file, in file order."""
+    """Entries ``[(node_key, {param: value})]`` of a ROS 2 parameter file, in file order.
+
+    Raises
+    ------
+    RosArgsError
+        One line: missing file, larger than :data:`PARAMS_FILE_MAX_BYTES`, invalid YAML,
+        an alias bomb (:func:`fdi_monitor.yamlsafe.safe_load_yaml`), or not the layout
+        ``<node>: {ros__parameters: {...}}``.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise RosArgsError(f"--params-file {str(path)!r}: no such file")
     try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise RosArgsError(f"--params-file {str(path)!r}: not valid YAML ({exc})") from None
+        doc = safe_load_yaml(path, "--params-file", max_bytes=PARAMS_FILE_MAX_BYTES)
+    except ConfigFileError as exc:
+        raise RosArgsError(str(exc)) from None
     if not isinstance(doc, dict):
         raise RosArgsError(f"--params-file {str(path)!r}: expected a mapping "
                            "'<node name>: {ros__parameters: {...}}'")
