@@ -11,8 +11,9 @@ collected per subscription and reported once each with the reason
   Cyclone's requested-incompatible-QoS status triggers the check at once;
 * ``incompatible_type``: a publisher of the topic with another type name, another ROS type
   hash, or (neither announced differently) another XTypes type, so that DDS does not match;
-* ``lost``: samples Cyclone's sample-lost and sample-rejected statuses count, and payloads
-  that do not deserialise (counted by the subscription).
+* ``lost``: samples Cyclone's sample-lost status counts, samples a best-effort reader
+  rejected (a reliable reader's rejection is flow control: the writer sends them again),
+  and payloads that do not deserialise (counted by the subscription).
 
 The publishers of the reader's topic in discovery are compared with the reader's matched
 publications about once a second by the executor (:func:`check_readability`).
@@ -43,10 +44,12 @@ def reader_listener(sub):
             s._context.wake_all()
 
     def on_rejected(_reader, status):
+        # a reliable reader's rejection (its bounded history is full) is flow control: the
+        # writer keeps the sample and sends it again; only a best-effort reader loses it
         s = ref()
-        if s is not None:
+        if s is not None and s.qos_profile.reliability == "best_effort":
             s.problems.lost += int(status.total_count_change)
-            s.problems.add("lost", "samples rejected by the reader (resource limits)")
+            s.problems.add("lost", "samples rejected by the reader (its history is full)")
             s._context.wake_all()
 
     def on_incompatible(_reader, _status):
