@@ -48,11 +48,11 @@ def _rss_kib(pid: int) -> int | None:
     return None
 
 
-def _encoded(msgs, serialize, values) -> bytes:
+def _encoded(msgs, values) -> bytearray:
     m = msgs.geometry_msgs.Vector3Stamped()
     m.header.frame_id = "dfim"
     m.vector.x, m.vector.y, m.vector.z = values
-    return bytearray(serialize(m))
+    return bytearray(m.serialize(use_version_2=False))      # XCDR1, as the DDS backend writes
 
 
 def _stamp(buf: bytearray, t_ns: int) -> bytes:
@@ -78,7 +78,6 @@ def main(argv=None) -> int:
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from fdi_monitor import runtime
-    from fdi_monitor.runtime.dds import serialize
 
     runtime.select_backend("dds")
     runtime.init(["bench_soak"])
@@ -101,8 +100,8 @@ def main(argv=None) -> int:
         runtime.spin_until(lambda: pub_u.get_subscription_count() > 0
                            and pub_y.get_subscription_count() > 0, node, 60.0)
         runtime.spin_until(lambda: False, node, 2.0)
-        u_buf = _encoded(msgs, serialize, (45.0, 0.0, 0.0))
-        y_buf = _encoded(msgs, serialize, (10.0, 1.0, -12.0))
+        u_buf = _encoded(msgs, (45.0, 0.0, 0.0))
+        y_buf = _encoded(msgs, (10.0, 1.0, -12.0))
         sent = 0
         rss = []                       # (seconds since start, KiB)
         t0 = time.monotonic()

@@ -149,11 +149,6 @@ class Clock:
             raise ValueError("set_ros_time_override: only a ROS_TIME clock follows /clock")
         self._override_ns = int(nanoseconds)
 
-    @property
-    def ros_time_is_active(self) -> bool:
-        """True while ``now()`` follows the override (simulated time)."""
-        return self._override_ns is not None
-
     def now(self) -> Time:
         if self._override_ns is not None:
             return Time(nanoseconds=self._override_ns, clock_type=self.clock_type)

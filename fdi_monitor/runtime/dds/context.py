@@ -193,9 +193,6 @@ class Context:
                 self._nodes.remove(node)
                 self.publish_graph()
 
-    def nodes(self) -> list:
-        return list(self._nodes)
-
     def publish_graph(self) -> None:
         """Announce this process's nodes and their endpoints on ``ros_discovery_info``."""
         with self._lock:

@@ -286,9 +286,6 @@ class Timer:
     def cancel(self) -> None:
         self.canceled = True
 
-    def is_ready(self, now_ns: int) -> bool:
-        return not self.canceled and now_ns >= self.next_ns
-
     def advance(self, now_ns: int) -> None:
         """Schedule the next call (rcl_timer_call: next + period, skipping missed periods)."""
         self.next_ns += self.timer_period_ns
