@@ -97,8 +97,10 @@ def main(argv=None) -> int:
                            stdout=log, stderr=subprocess.STDOUT,
                            env=dict(os.environ, FDI_MONITOR_BACKEND="dds"))
     try:
-        runtime.spin_until(lambda: pub_u.get_subscription_count() > 0
-                           and pub_y.get_subscription_count() > 0, node, 60.0)
+        if not runtime.spin_until(lambda: pub_u.get_subscription_count() > 0
+                                  and pub_y.get_subscription_count() > 0, node, 60.0):
+            print("the observer's subscriptions did not match within 60 s", file=sys.stderr)
+            return 1
         runtime.spin_until(lambda: False, node, 2.0)
         u_buf = _encoded(msgs, (45.0, 0.0, 0.0))
         y_buf = _encoded(msgs, (10.0, 1.0, -12.0))
