@@ -188,3 +188,12 @@ def test_node_processes_end_cleanly_on_sigterm(rt):
         assert "Traceback" not in err and "context" not in err, (name, err[-2000:])
         assert all(line.startswith("[") for line in err.splitlines() if line.strip()), \
             (name, err[-2000:])
+
+
+def test_wait_for_all_acked_is_rclpys_name(rt):
+    """``Publisher.wait_for_all_acked(Duration)`` (rclpy's name) waits as
+    ``wait_for_acknowledgments(seconds)`` does."""
+    node = runtime.create_node("acked")
+    _sub, pub = _burst(node, f"shutdown/acked_{os.getpid()}", 50, lambda _m: None)
+    assert pub.wait_for_all_acked(runtime.Duration(seconds=5))
+    assert pub.wait_for_all_acked()
