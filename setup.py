@@ -49,6 +49,24 @@ setup(
         # ``pip install .[dds]`` in the documentation keeps working if that changes.
         "dds": ["cyclonedds>=0.10.5"],
         "test": ["pytest>=7", "rosbags>=0.10", "pytest-timeout>=2"],
+        # Real ROS 2 Jazzy from PyPI (manylinux x86_64 wheels, CPython 3.10-3.13): rclpy on
+        # Fast DDS (Jazzy's default RMW) and the message packages the nodes use. With these
+        # installed the runtime selects rclpy; ``make test`` runs the suite once with them.
+        "ros": [
+            "ros-jazzy-rclpy",
+            "ros-jazzy-rmw-fastrtps-cpp",
+            "ros-jazzy-rmw-dds-common",
+            "ros-jazzy-builtin-interfaces",
+            "ros-jazzy-std-msgs",
+            "ros-jazzy-geometry-msgs",
+            "ros-jazzy-sensor-msgs",
+            "ros-jazzy-diagnostic-msgs",
+            "ros-jazzy-rosgraph-msgs",
+            "ros-jazzy-rcl-interfaces",
+            "ros-jazzy-ament-index-python",
+        ],
+        # Building the package the ROS 2 way (``colcon build``) in the ROS test environment.
+        "colcon": ["colcon-common-extensions", "colcon-ros", "ros-jazzy-ament-package"],
     },
     zip_safe=True,
     maintainer="fdi_monitor developers",

@@ -32,7 +32,8 @@ from fdi_monitor.runtime.rosargs import ParameterError, RosArgsError
 __all__ = ["init", "ok", "backend", "select_backend", "create_node", "spin", "spin_once", "spin_all", "spin_until",
            "shutdown", "request_shutdown", "messages", "message_class", "ros_type_of", "type_info",
            "qos", "QoSProfile", "ParameterError", "RosArgsError", "RosNameError", "Time",
-           "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV"]
+           "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV", "describe_backend",
+           "wait_for_acknowledgments", "serialize_message", "deserialize_message"]
 
 BACKEND_ENV = "FDI_MONITOR_BACKEND"
 
@@ -169,6 +170,29 @@ class _DdsBackend:
         return dds_msgs.packages()
 
     @staticmethod
+    def describe():
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            release = " " + version("cyclonedds")
+        except PackageNotFoundError:
+            release = ""
+        return f"backend: Cyclone DDS{release} (no ROS)"
+
+    @staticmethod
+    def wait_for_acknowledgments(publisher, timeout_s):
+        return bool(publisher.wait_for_acknowledgments(timeout_s))
+
+    @staticmethod
+    def serialize_message(msg):
+        # XCDR1 (plain CDR): the encoding ROS 2's rmw implementations put on the wire
+        return bytes(msg.serialize(use_version_2=False))
+
+    @staticmethod
+    def deserialize_message(data, msg_type):
+        return msg_type.deserialize(bytes(data))
+
+    @staticmethod
     def time_types():
         from fdi_monitor.runtime.time import Duration, Time
 
@@ -242,6 +266,57 @@ def shutdown(drain_timeout_sec: float = SHUTDOWN_DRAIN_S) -> None:
                          "seconds >= 0")
     if _backend is not None:
         _backend.shutdown(float(drain_timeout_sec))
+
+
+def describe_backend() -> str:
+    """One line naming the backend this process uses, for the first line a node prints.
+
+    ``"backend: rclpy (rmw_fastrtps_cpp)"`` or ``"backend: Cyclone DDS 0.10.5 (no ROS)"``;
+    chooses the backend (as :func:`init` would) if none is chosen yet.
+    """
+    return _get_backend().describe()
+
+
+def wait_for_acknowledgments(publisher, timeout_s: float) -> bool:
+    """Block until every matched reliable subscription acknowledged what ``publisher`` wrote.
+
+    Parameters
+    ----------
+    publisher
+        A publisher of the active backend (from ``node.create_publisher``).
+    timeout_s
+        Upper bound of the wait in seconds (>= 0).
+
+    Returns
+    -------
+    bool
+        True if everything was acknowledged within ``timeout_s``.
+
+    Notes
+    -----
+    Short-lived publishers call this before exiting so that no sample is lost at shutdown.
+    DDS backend: the writer's ``wait_for_acks``; rclpy: ``Publisher.wait_for_all_acked``.
+    Best-effort subscriptions acknowledge nothing and do not delay the return.
+    """
+    if isinstance(timeout_s, bool) or not isinstance(timeout_s, (int, float)) \
+            or not timeout_s >= 0:
+        raise ValueError(f"wait_for_acknowledgments: timeout_s={timeout_s!r}, expected "
+                         "seconds >= 0")
+    return _get_backend().wait_for_acknowledgments(publisher, float(timeout_s))
+
+
+def serialize_message(msg) -> bytes:
+    """CDR bytes of a message of the active backend (what the middleware sends).
+
+    rclpy's serialiser leaves alignment padding uninitialised: compare decoded values, not
+    these bytes, across backends.
+    """
+    return _get_backend().serialize_message(msg)
+
+
+def deserialize_message(data, msg_type):
+    """The message of class ``msg_type`` (active backend) encoded in CDR ``data``."""
+    return _get_backend().deserialize_message(data, msg_type)
 
 
 def messages():

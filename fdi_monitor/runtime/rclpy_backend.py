@@ -1,12 +1,17 @@
 """The rclpy backend: rclpy itself, with the smallest adapter that keeps one node code base.
 
-Only three things are adapted, everything else is plain ``rclpy.node.Node``:
+Only these things are adapted, everything else is plain ``rclpy.node.Node``:
 
 * ``declare_parameter(name, value, description=...)`` also accepts the ``description`` /
   ``read_only`` keywords (turned into an ``rcl_interfaces`` ParameterDescriptor);
 * ``create_publisher`` / ``create_subscription`` accept :class:`fdi_monitor.runtime.qos.QoSProfile`
   (converted to ``rclpy.qos.QoSProfile``), a profile name or an int depth;
-* ``check_parameter_overrides`` reports overrides nobody declared (rclpy ignores them).
+* ``check_parameter_overrides`` reports overrides nobody declared (rclpy ignores them);
+* errors in ``--ros-args`` and parameter values raise the project's :class:`RosArgsError` /
+  :class:`ParameterError` (one line, as on the DDS backend) instead of rclpy's exceptions;
+* SIGINT/SIGTERM only *request* shutdown (as on the DDS backend): the context stays valid
+  until :func:`fdi_monitor.runtime.shutdown`, which destroys timers, then nodes, then the
+  context, so that nothing publishes or logs to ``/rosout`` on an invalid context.
 
 This module imports rclpy at import time; it is only imported when the backend is rclpy.
 It is exercised by ``test/test_runtime_rclpy.py``, which is skipped where rclpy is absent.
@@ -14,15 +19,27 @@ It is exercised by ``test/test_runtime_rclpy.py``, which is skipped where rclpy 
 from __future__ import annotations
 
 import importlib
+import signal
+import threading
+import time
 from types import SimpleNamespace
 
 import rclpy
 import rclpy.node
+import rclpy.parameter
 import rclpy.qos
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from fdi_monitor.runtime import qos as qos_mod
-from fdi_monitor.runtime.rosargs import ParameterError
+from fdi_monitor.runtime.rosargs import ParameterError, RosArgsError, parse_ros_args
+
+#: How often a spinning executor looks at the shutdown flag a signal handler set (seconds);
+#: Python runs signal handlers only between bytecodes, not inside rcl's wait.
+_SIGNAL_POLL_S = 0.1
 
 _PACKAGES = {
     "builtin_interfaces": ("Time", "Duration"),
@@ -48,8 +65,6 @@ def to_rclpy_qos(qos):
         else rclpy.qos.HistoryPolicy.KEEP_ALL,
         depth=p.depth if p.history == "keep_last" else 0,
     )
-    from rclpy.duration import Duration
-
     for name in ("deadline", "lifespan"):
         if getattr(p, name) is not None:
             kwargs[name] = Duration(nanoseconds=int(getattr(p, name) * 1e9))
@@ -67,9 +82,26 @@ class Node(rclpy.node.Node):
             from rcl_interfaces.msg import ParameterDescriptor
 
             descriptor = ParameterDescriptor(description=description, read_only=read_only)
-        if descriptor is None:
-            return super().declare_parameter(name, value, ignore_override=ignore_override)
-        return super().declare_parameter(name, value, descriptor, ignore_override)
+        try:
+            if descriptor is None:
+                return super().declare_parameter(name, value, ignore_override=ignore_override)
+            return super().declare_parameter(name, value, descriptor, ignore_override)
+        except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+            raise ParameterError(self._parameter_error_text(name, value, exc)) from None
+
+    def _parameter_error_text(self, name, default, exc) -> str:
+        """One line for a rejected parameter override (rclpy's static typing, as ROS 2)."""
+        node = self.get_fully_qualified_name()
+        override = getattr(self, "_parameter_overrides", {}).get(name)
+        if override is None or isinstance(exc, InvalidParameterValueException):
+            return f"parameter '{name}' of node '{node}': {exc}"
+        given = override.value
+        expected = rclpy.parameter.Parameter.Type.from_parameter_value(default).name
+        hint = ""
+        if isinstance(given, int) and not isinstance(given, bool) and expected == "DOUBLE":
+            hint = f" (write {given}.0 for a float)"
+        return (f"parameter '{name}' of node '{node}': value {given!r} has type "
+                f"{override.type_.name}, expected {expected}{hint}")
 
     def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
         return super().create_publisher(msg_type, topic, to_rclpy_qos(qos_profile), **kwargs)
@@ -86,20 +118,72 @@ class Node(rclpy.node.Node):
                                      f"{sorted(self._parameters)}")
 
 
+def _check_ros_args(args) -> None:
+    """Raise the DDS backend's one-line :class:`RosArgsError` for a malformed ``--ros-args``.
+
+    rcl would reject the same arguments with a multi-line ``RCLError`` (and log an error of
+    its own); options the project's parser does not know are left to rcl to judge.
+    """
+    try:
+        parse_ros_args(args)
+    except RosArgsError as exc:
+        if not str(exc).startswith("unknown ROS argument"):
+            raise
+
+
 class Backend:
     name = "rclpy"
 
     def __init__(self):
         self._executor = None
+        self._nodes = []                 # every node created since init, destroyed at shutdown
+        self._shutdown_requested = False
+        self._previous_handlers = {}
 
     def init(self, args):
-        rclpy.init(args=args)
+        if rclpy.ok():
+            raise RuntimeError("runtime.init() called twice without runtime.shutdown()")
+        _check_ros_args(args)
+        try:
+            # rclpy's own handlers would shut the context down inside the signal, while the
+            # node may still publish (a simulator's loop, acknowledgements at exit)
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as exc:  # rclpy's RCLError: rcl rejected the arguments
+            raise RosArgsError(f"invalid ROS arguments: {str(exc).splitlines()[0]}") from None
+        self._shutdown_requested = False
+        self._nodes = []
+        self._install_signal_handlers()
+
+    def _install_signal_handlers(self):
+        if threading.current_thread() is not threading.main_thread():
+            return
+
+        def handler(_signum, _frame):
+            self.request_shutdown()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous_handlers[sig] = signal.signal(sig, handler)
+            except (ValueError, OSError):
+                pass
+
+    def _restore_signal_handlers(self):
+        for sig, previous in self._previous_handlers.items():
+            try:
+                signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
+            except (ValueError, OSError, TypeError):
+                pass
+        self._previous_handlers.clear()
 
     def ok(self) -> bool:
-        return rclpy.ok()
+        return rclpy.ok() and not self._shutdown_requested
 
     def create_node(self, name, namespace="", **kwargs):
-        return Node(name, namespace=namespace or None, **kwargs)
+        if not rclpy.ok():
+            raise RuntimeError("fdi_monitor.runtime is not initialised: call runtime.init() first")
+        node = Node(name, namespace=namespace or None, **kwargs)
+        self._nodes.append(node)
+        return node
 
     def executor(self):
         if self._executor is None:
@@ -121,7 +205,8 @@ class Backend:
     def spin(self, nodes):
         ex = self._prepare(nodes)
         try:
-            ex.spin()
+            while self.ok():
+                ex.spin_once(timeout_sec=_SIGNAL_POLL_S)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
 
@@ -133,12 +218,10 @@ class Backend:
             pass
 
     def spin_until(self, predicate, nodes, timeout_sec):
-        import time
-
         ex = self._prepare(nodes)
         end = None if timeout_sec is None else time.monotonic() + timeout_sec
         try:
-            while not predicate() and rclpy.ok():
+            while not predicate() and self.ok():
                 if end is not None and time.monotonic() >= end:
                     break
                 ex.spin_once(timeout_sec=0.05)
@@ -147,20 +230,34 @@ class Backend:
         return bool(predicate())
 
     def request_shutdown(self):
-        if rclpy.ok():
-            rclpy.shutdown()
+        # only a flag and a wake-up (safe from callbacks and signal handlers): the context
+        # stays valid until shutdown(), so publishers can still flush what they wrote
+        self._shutdown_requested = True
+        if self._executor is not None:
+            try:
+                self._executor.wake()
+            except Exception:  # noqa: BLE001 (an executor already shut down needs no wake-up)
+                pass
 
     def shutdown(self, drain_timeout_sec=None):
         # rclpy's shutdown runs no callbacks; samples left in the readers are not delivered
-        # (drain_timeout_sec is the DDS backend's; accepted here so both have one signature)
-        if self._executor is not None:
-            self._executor.shutdown()
-            self._executor = None
+        # (drain_timeout_sec is the DDS backend's; accepted here so both have one signature).
+        # Order: timers (nothing fires any more), executor, nodes (their /rosout publishers go
+        # with them, so a later log line goes to the console only), then the context.
+        self._shutdown_requested = True
         try:
+            for node in self._nodes:
+                for timer in list(node.timers):
+                    node.destroy_timer(timer)
+            if self._executor is not None:
+                self._executor.shutdown()
+            for node in self._nodes:
+                node.destroy_node()
+        finally:
+            self._executor = None
+            self._nodes = []
             rclpy.try_shutdown()
-        except AttributeError:  # older rclpy
-            if rclpy.ok():
-                rclpy.shutdown()
+            self._restore_signal_handlers()
 
     def messages(self):
         pkgs = {}
@@ -170,6 +267,24 @@ class Backend:
         ns = SimpleNamespace(**pkgs)
         ns.get = get_message_class
         return ns
+
+    @staticmethod
+    def describe():
+        from rclpy.utilities import get_rmw_implementation_identifier
+
+        return f"backend: rclpy ({get_rmw_implementation_identifier()})"
+
+    @staticmethod
+    def wait_for_acknowledgments(publisher, timeout_s):
+        return bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+
+    @staticmethod
+    def serialize_message(msg):
+        return serialize_message(msg)
+
+    @staticmethod
+    def deserialize_message(data, msg_type):
+        return deserialize_message(bytes(data), msg_type)
 
     @staticmethod
     def time_types():
