@@ -95,7 +95,7 @@ def test_bad_input_and_stale_over_dds(observer_process):
         # decode it; an undecodable message has no usable stamp
         bad = _imu(msgs, 400, (0.0, 0.0, 0.0))
         bad.header.frame_id = "ab"
-        raw = bytearray(bad.serialize())
+        raw = bytearray(runtime.serialize_message(bad))
         i = raw.index(b"ab\x00")
         raw[i:i + 2] = b"\xff\xfe"
         pub_y.publish(bytes(raw))                          # malformed

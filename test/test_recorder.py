@@ -67,7 +67,7 @@ _PUB = textwrap.dedent("""
                 level=level, name="speed", message="fault" if i >= n // 2 else "ok")]))
     print("sent", n, flush=True)
     for p in pubs:
-        p.wait_for_acknowledgments(20.0)
+        runtime.wait_for_acknowledgments(p, 20.0)
     print("done", n, flush=True)
     runtime.shutdown()
 """)

@@ -13,6 +13,7 @@ from fdi_monitor.runtime import _make_typeinfo, dds_msgs
 
 rosbags_typesys = pytest.importorskip("rosbags.typesys")
 STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
+ROSIDL_HASHES = _make_typeinfo.rosidl_hash_store()   # rosbags hashes char as CHAR, rosidl as UINT8
 
 
 def test_precomputed_type_info_equals_rosbags():
@@ -21,7 +22,7 @@ def test_precomputed_type_info_equals_rosbags():
     assert TYPE_INFO == _make_typeinfo.compute()        # the committed file is up to date
     assert set(TYPE_INFO) == set(dds_msgs.MESSAGE_TYPES)
     for ros_type, info in TYPE_INFO.items():
-        assert info["hash"] == STORE.hash_rihs01(ros_type), ros_type
+        assert info["hash"] == ROSIDL_HASHES.hash_rihs01(ros_type), ros_type
         assert info["ros2msg"] == STORE.generate_msgdef(ros_type, ros_version=2)[0], ros_type
         assert info["hash"].startswith("RIHS01_") and len(info["hash"]) == 7 + 64
 
@@ -32,7 +33,7 @@ def test_class_names_fields_and_hash(ros_type):
     pkg, sub, name = ros_type.split("/")
     assert cls.__idl_typename__ == f"{pkg}::{sub}::dds_::{name}_"
     assert cls.__ros_type__ == ros_type
-    assert cls.__type_hash__ == STORE.hash_rihs01(ros_type)
+    assert cls.__type_hash__ == ROSIDL_HASHES.hash_rihs01(ros_type)
     assert cls.__ros2msg__ == STORE.generate_msgdef(ros_type, ros_version=2)[0]
     ours = [f.name for f in dataclasses.fields(cls)]
     theirs = [fname for fname, _ in STORE.fielddefs[ros_type][1]]
