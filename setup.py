@@ -40,6 +40,7 @@ setup(
         "numba>=0.58",      # compiled inner loops: plant RK4 and observer kernels
         "PyYAML>=6",
         "mcap>=1.1",        # bag writing/reading
+        "rosbags>=0.10",    # parses the message definitions stored in bags; codec of sequences
         "matplotlib>=3.6",  # figures written by reproduce/report
         "tqdm>=4.60",       # progress bars
         "cyclonedds>=0.10.5",  # the DDS backend used where rclpy is absent

@@ -21,9 +21,8 @@ from fdi_monitor.bag.cdr import (CdrError, decode_diagnostic_levels, deserialize
 from fdi_monitor.bag.qos import parse_qos_profiles, qos_profiles_yaml
 from fdi_monitor.bag.schema import jazzy_typestore, normalize_type_name, schema_from_typestore
 
-rosbags = pytest.importorskip("rosbags")
-from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
-from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcapReader  # noqa: E402
+from rosbags.rosbag2 import Reader as RosbagsReader
+from rosbags.rosbag2.storage_mcap import McapReader as RosbagsMcapReader
 
 TS = jazzy_typestore()
 T = TS.types
@@ -304,7 +303,7 @@ def test_truncated_file_readable_up_to_last_complete_chunk(tmp_path, compression
                 assert all(q[t] for t in q)
         (bag / "torn_0.mcap.truncated").unlink()
     # a missing file is an error naming the path
-    with pytest.raises(FileNotFoundError, match="expected a .mcap file"):
+    with pytest.raises(FileNotFoundError, match="no such file or directory"):
         BagReader(tmp_path / "nothing_here")
 
 
@@ -351,23 +350,33 @@ def test_sigkill_writer_leaves_readable_prefix(tmp_path):
     assert os.path.exists(tmp_path / "recovered" / "metadata.yaml")
 
 
-@pytest.mark.parametrize("compression", ["zstd", "none"])
-def test_fast_path_writes_the_same_bytes_as_mcap_add_message(tmp_path, compression):
-    files = []
-    for fast in (True, False):
-        rng = np.random.default_rng(7)
-        path = tmp_path / f"fast_{fast}" / "same_name.mcap"   # the name is in the metadata
-        w = BagWriter(path, compression=compression, chunk_size=2048, max_chunk_age_s=None,
-                      fast_path=fast)
-        assert (w._fast is not None) == fast
-        a = w.add_topic("/a", "geometry_msgs/msg/Vector3Stamped")
-        b = w.add_topic("/b", "std_msgs/msg/String")
-        for i in range(1500):
-            # out-of-order log times inside a chunk exercise the min/max bookkeeping
-            t = 10**18 + i * 1000 + (500 if i % 7 == 3 else 0)
-            w.write(a, t, _vector_stamped(i, rng), publish_time_ns=t - 5, sequence=i)
-            if i % 10 == 0:
-                w.write(b, t - 300, serialize(T["std_msgs/msg/String"](f"{i}")))
-        w.close()
-        files.append(path.read_bytes())
-    assert files[0] == files[1]
+_AGE_KILLED_WRITER = textwrap.dedent("""
+    import os, signal, sys
+    from fdi_monitor.bag import BagWriter
+    n, age = int(sys.argv[2]), float(sys.argv[3])
+    w = BagWriter(sys.argv[1], compression="zstd", max_chunk_age_s=age)
+    c = w.add_topic("/count", "std_msgs/msg/UInt32")
+    for i in range(n):                # 1 kHz of log time, chunks closed by age only
+        w.write(c, 1_000_000_000 + i * 1_000_000,
+                b"\\x00\\x01\\x00\\x00" + i.to_bytes(4, "little"))
+    os.kill(os.getpid(), signal.SIGKILL)
+""")
+
+
+@pytest.mark.parametrize("n", [1234, 2999])
+def test_sigkill_loses_at_most_max_chunk_age(tmp_path, n):
+    """Chunks are closed by age through mcap's public ``Writer.flush``: killed after n
+    messages at 1 kHz with a 0.25 s chunk age, the bag holds all but at most the last
+    0.25 s (plus the message that closes a chunk)."""
+    bag = tmp_path / "aged"
+    proc = subprocess.run([sys.executable, "-c", _AGE_KILLED_WRITER, str(bag), str(n), "0.25"],
+                          timeout=120)
+    assert proc.returncode == -9
+    r = BagReader(bag)
+    assert r.truncated
+    values = [int.from_bytes(m.data[4:], "little") for m in r.messages()]
+    assert values == list(range(len(values)))
+    lost = n - len(values)
+    assert 0 <= lost <= 251, f"lost {lost} messages of {n} (1 ms apart), more than 0.25 s"
+    assert "bag-recover" in r.truncation_message()
+    assert f"{len(values)} messages over" in r.truncation_message()

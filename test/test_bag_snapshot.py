@@ -8,7 +8,6 @@ from fdi_monitor.bag import BagReader, QosProfile, SnapshotBuffer, SnapshotConfi
 from fdi_monitor.bag.cdr import serialize
 from fdi_monitor.bag.schema import jazzy_typestore
 
-pytest.importorskip("rosbags")
 T = jazzy_typestore().types
 NS = 1_000_000_000
 T0 = 1_700_000_000 * NS

@@ -14,11 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from fdi_monitor.bag import BagReader, BagWriter, QosProfile
+from rosbags.rosbag2 import Reader as RosbagsReader
 
-pytest.importorskip("cyclonedds")
-rosbags = pytest.importorskip("rosbags")
-from rosbags.rosbag2 import Reader as RosbagsReader  # noqa: E402
+from fdi_monitor.bag import BagReader, BagWriter, QosProfile
 
 pytestmark = pytest.mark.timeout(90)
 

@@ -4,24 +4,26 @@ Bags store messages as the exact CDR bytes (XCDR1 with the 4-byte RTPS encapsula
 header) that went over the wire; the recorder never re-serialises them.  A few places need
 to look *into* those bytes without the runtime's message classes:
 
-* the snapshot trigger reads the level of every ``DiagnosticStatus`` inside a
-  ``diagnostic_msgs/msg/DiagnosticArray`` (:func:`decode_diagnostic_levels`);
 * the player and the tools read the ``std_msgs/Header`` stamp that starts every stamped
-  message (:func:`header_stamp_ns`).
+  message (:func:`header_stamp_ns`);
+* the snapshot trigger reads the level of every ``DiagnosticStatus`` inside a
+  ``diagnostic_msgs/msg/DiagnosticArray`` (:func:`decode_diagnostic_levels`).
 
-Both are small hand-written decoders of the OMG CDR rules (alignment relative to the end
-of the encapsulation header, strings as uint32 length including the NUL, sequences as a
-uint32 count).  Full (de)serialisation for tests goes through ``rosbags``
-(:func:`serialize`, :func:`deserialize`).
+Both go through the codec generated from the types' message definitions
+(:mod:`fdi_monitor.bag.codec`), the one the column reader uses; full (de)serialisation of
+message objects goes through ``rosbags`` (:func:`serialize`, :func:`deserialize`).
 """
 from __future__ import annotations
 
-import struct
+from functools import lru_cache
 from typing import Any, NamedTuple
+
+import numpy as np
+
+from .codec import CodecError, FixedLayout, codec_for_type
 
 __all__ = [
     "CdrError",
-    "CdrReader",
     "DiagnosticEntry",
     "decode_diagnostic_levels",
     "header_stamp_ns",
@@ -29,83 +31,37 @@ __all__ = [
     "deserialize",
 ]
 
-# Encapsulation identifiers (RTPS 9.4.2.12): CDR_BE / CDR_LE (XCDR1); PL_CDR variants are
-# not used by ROS 2 message payloads.
-_ENCAPS = {b"\x00\x00": ">", b"\x00\x01": "<"}
+#: Raised when CDR bytes are shorter than their content claims or are malformed.
+CdrError = CodecError
+
+_NS = 1_000_000_000
 
 
-class CdrError(ValueError):
-    """Raised when CDR bytes are shorter than their content claims or are malformed."""
-
-
-class CdrReader:
-    """Sequential reader over one CDR payload (encapsulation header included)."""
-
-    __slots__ = ("buf", "pos", "end", "fmt")
-
-    def __init__(self, data: bytes | memoryview):
-        buf = memoryview(data)
-        if len(buf) < 4:
-            raise CdrError(f"CDR payload of {len(buf)} bytes: shorter than the 4-byte "
-                           f"encapsulation header")
-        fmt = _ENCAPS.get(bytes(buf[:2]))
-        if fmt is None:
-            raise CdrError(f"CDR encapsulation {bytes(buf[:2]).hex()}: expected 0000 (CDR_BE) "
-                           f"or 0001 (CDR_LE)")
-        self.buf = buf[4:]
-        self.pos = 0
-        self.end = len(self.buf)
-        self.fmt = fmt
-
-    def _align(self, size: int) -> None:
-        self.pos += (-self.pos) % size
-
-    def _take(self, size: int) -> memoryview:
-        if self.pos + size > self.end:
-            raise CdrError(f"CDR payload truncated: need {size} bytes at offset {self.pos}, "
-                           f"{self.end - self.pos} left")
-        view = self.buf[self.pos:self.pos + size]
-        self.pos += size
-        return view
-
-    def scalar(self, code: str) -> Any:
-        size = struct.calcsize(code)
-        self._align(size)
-        return struct.unpack(self.fmt + code, self._take(size))[0]
-
-    def uint8(self) -> int:
-        return self._take(1)[0]
-
-    def int32(self) -> int:
-        return self.scalar("i")
-
-    def uint32(self) -> int:
-        return self.scalar("I")
-
-    def string(self) -> str:
-        n = self.uint32()
-        if n == 0:  # some writers emit length 0 for the empty string
-            return ""
-        raw = bytes(self._take(n))
-        if raw[-1:] != b"\x00":
-            raise CdrError(f"CDR string at offset {self.pos - n} is not NUL-terminated")
-        return raw[:-1].decode("utf-8", errors="replace")
-
-    def sequence_length(self, min_element_size: int = 1) -> int:
-        n = self.uint32()
-        # A count larger than the bytes left cannot be right: refuse before looping.
-        if n * min_element_size > self.end - self.pos:
-            raise CdrError(f"CDR sequence of {n} elements does not fit in the "
-                           f"{self.end - self.pos} bytes left")
-        return n
+@lru_cache(maxsize=2)
+def _time_layout(byte_order: str) -> FixedLayout:
+    # A stamped message starts with its std_msgs/Header, whose first field is the
+    # builtin_interfaces/Time stamp: the message's first bytes follow Time's layout.
+    return codec_for_type("builtin_interfaces/msg/Time").layout_for_strings(
+        byte_order=byte_order)
 
 
 def header_stamp_ns(data: bytes | memoryview) -> int:
-    """The ``header.stamp`` (ns) of a message whose first field is a ``std_msgs/Header``."""
-    r = CdrReader(data)
-    sec = r.int32()
-    nanosec = r.uint32()
-    return sec * 1_000_000_000 + nanosec
+    """The ``header.stamp`` (ns) of a message whose first field is a ``std_msgs/Header``.
+
+    Raises
+    ------
+    CdrError
+        When ``data`` is shorter than a stamp or has no CDR encapsulation header.
+    """
+    view = memoryview(data)
+    if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
+        raise CdrError(f"CDR payload of {len(view)} bytes without a CDR_LE/CDR_BE "
+                       f"encapsulation header")
+    lay = _time_layout("<" if view[1] == 1 else ">")
+    if len(view) < lay.size:
+        raise CdrError(f"CDR payload of {len(view)} bytes: shorter than a header stamp")
+    rec = np.frombuffer(view[:lay.size], dtype=lay.dtype)[0]
+    return int(rec["sec"]) * _NS + int(rec["nanosec"])
 
 
 class DiagnosticEntry(NamedTuple):
@@ -133,21 +89,10 @@ def decode_diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[Diagno
     CdrError
         On truncated or malformed bytes.
     """
-    r = CdrReader(data)
-    sec = r.int32()
-    nanosec = r.uint32()
-    r.string()  # frame_id
-    out: list[DiagnosticEntry] = []
-    for _ in range(r.sequence_length(17)):  # level + 4 string lengths at least
-        level = r.uint8()
-        name = r.string()
-        message = r.string()
-        hardware_id = r.string()
-        for _ in range(r.sequence_length(8)):
-            r.string()
-            r.string()
-        out.append(DiagnosticEntry(name, level, message, hardware_id))
-    return sec * 1_000_000_000 + nanosec, out
+    msg = codec_for_type("diagnostic_msgs/msg/DiagnosticArray").decode(data)
+    stamp = msg.header.stamp
+    return stamp.sec * _NS + stamp.nanosec, [
+        DiagnosticEntry(s.name, int(s.level), s.message, s.hardware_id) for s in msg.status]
 
 
 def serialize(msg: Any, typename: str | None = None, typestore: Any = None) -> bytes:

@@ -119,17 +119,23 @@ def load_metadata(path: Path) -> dict:
 
     Raises
     ------
-    ValueError
-        When the file is not a rosbag2 metadata file or its version is not 1..9.
+    BagError
+        When the file is not YAML, not a rosbag2 metadata file or its version is not 1..9.
     """
+    from .errors import BagError
+
     path = Path(path)
-    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BagError(f"{path}: not a YAML file ({first})") from None
     if not isinstance(data, dict) or "rosbag2_bagfile_information" not in data:
-        raise ValueError(f"{path}: expected a mapping with key `rosbag2_bagfile_information`")
+        raise BagError(f"{path}: expected a mapping with key `rosbag2_bagfile_information`")
     info = data["rosbag2_bagfile_information"]
-    version = info.get("version")
+    version = info.get("version") if isinstance(info, dict) else None
     if not isinstance(version, int) or not 1 <= version <= 9:
-        raise ValueError(f"{path}: `version` = {version!r}: expected an integer in 1..9")
+        raise BagError(f"{path}: `version` = {version!r}: expected an integer in 1..9")
     return info
 
 

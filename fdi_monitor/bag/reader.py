@@ -19,16 +19,18 @@ from __future__ import annotations
 import heapq
 import os
 import struct
+import warnings
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
 
+from .errors import BagError, BagNotFoundError, BagTruncatedWarning
 from .metadata import load_metadata, parse_topics
 from .qos import QosProfile, parse_qos_profiles
 
 __all__ = ["BagMessage", "BagRecord", "TopicInfo", "ScanResult", "BagReader", "read_messages",
-           "scan_mcap", "mcap_is_complete", "bag_files"]
+           "scan_mcap", "iter_mcap_records", "mcap_is_complete", "bag_files"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_LEN = 1 + 8 + 20  # opcode + length + (summary_start, summary_offset_start, crc)
@@ -184,50 +186,33 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
-def scan_mcap(path: Path, *, keep_records: bool = True) -> ScanResult:
-    """Read an MCAP file record by record, without its summary.
+def iter_mcap_records(path: Path, res: ScanResult | None = None
+                      ) -> Iterator[tuple[int, memoryview, int, int]]:
+    """Walk the records of an MCAP file from its start, without its summary.
 
-    Stops at the first record that is incomplete (truncated file), a chunk that does not
-    decompress to its declared size or fails its CRC, or the ``DataEnd`` record.
-    Messages in complete chunks (and unchunked messages) are returned in file order.
+    Yields ``(opcode, buffer, body_start, body_end)`` for every top-level record except
+    chunks, and for every record inside each chunk (``buffer`` is then the decompressed
+    chunk).  A chunk's records are yielded only after the whole chunk decompressed to its
+    declared size, passed its CRC and parsed into whole records.  The walk stops at the
+    first record that is incomplete (truncated file) or bad, or at ``DataEnd`` / the
+    footer; ``res`` (when given) receives the counts, the chunk compression, the MCAP
+    metadata records and where and why the walk stopped.
 
     Raises
     ------
-    ValueError
-        When the file does not start with the MCAP magic and a header record.
+    BagError
+        When the file does not start with the MCAP magic.
     """
     path = Path(path)
+    res = res if res is not None else ScanResult()
     with open(path, "rb") as f:
         raw = f.read()
     buf = memoryview(raw)
-    res = ScanResult()
     if len(buf) < 8 or bytes(buf[:8]) != MAGIC:
-        raise ValueError(f"{path}: not an MCAP file (bad magic)")
+        raise BagError(f"{path}: not an MCAP file (it does not start with the MCAP magic "
+                       f"bytes)")
     pos = 8
     end = len(buf)
-    channels: dict[int, _Channel] = res.channels
-    schemas: dict[int, _Schema] = res.schemas
-    records = res.records
-
-    def handle(op: int, body: memoryview) -> None:
-        if op == OP_MESSAGE:
-            cid, seq, log_time, pub_time = _MSG_HEAD.unpack_from(body, 0)
-            ch = channels.get(cid)
-            if ch is None:
-                raise ValueError(f"message on unknown channel {cid}")
-            if keep_records:
-                sch = schemas.get(ch.schema_id)
-                records.append(BagRecord(ch.topic, sch.name if sch else "", log_time,
-                                         pub_time, seq, bytes(body[22:])))
-            else:
-                records.append(None)
-        elif op == OP_SCHEMA:
-            s = _parse_schema(body)
-            schemas[s.id] = s
-        elif op == OP_CHANNEL:
-            c = _parse_channel(body)
-            channels[c.id] = c
-
     while True:
         if pos == end:
             res.stop_reason = "end of file before the DataEnd record"
@@ -241,7 +226,6 @@ def scan_mcap(path: Path, *, keep_records: bool = True) -> ScanResult:
             res.stop_reason = f"truncated record (opcode 0x{op:02x}, {length} bytes declared, " \
                               f"{end - body_start} present)"
             break
-        body = buf[body_start:body_start + length]
         if op == OP_DATA_END:
             res.complete = True
             pos = body_start + length
@@ -253,45 +237,103 @@ def scan_mcap(path: Path, *, keep_records: bool = True) -> ScanResult:
             break
         try:
             if op == OP_CHUNK:
-                _, _, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
-                compression, p = _string(body, 28)
-                (csize,) = _U64.unpack_from(body, p)
-                p += 8
-                if p + csize > len(body):
-                    raise ValueError("chunk data runs past its record")
-                data = _decompress(compression, bytes(body[p:p + csize]), usize)
-                if len(data) != usize:
-                    raise ValueError(f"chunk decompressed to {len(data)} bytes, {usize} declared")
-                if crc and zlib.crc32(data) != crc:
-                    raise ValueError("chunk CRC mismatch")
-                inner = memoryview(data)
-                q = 0
-                n_before = len(records)
-                # Parse into locals first: a chunk counts only if all of it is sound.
-                while q < usize:
-                    if q + 9 > usize:
-                        raise ValueError("record header runs past the chunk")
-                    iop, ilen = _REC_HEAD.unpack_from(inner, q)
-                    if q + 9 + ilen > usize:
-                        raise ValueError("record runs past the chunk")
-                    try:
-                        handle(iop, inner[q + 9:q + 9 + ilen])
-                    except Exception:
-                        del records[n_before:]
-                        raise
-                    q += 9 + ilen
+                inner, spans = _open_chunk(buf[body_start:body_start + length], res)
+                for iop, s, e in spans:
+                    yield iop, inner, s, e
                 res.chunks += 1
-                res.compression = compression or res.compression
             elif op == OP_METADATA:
-                name, meta = _parse_metadata(body)
+                name, meta = _parse_metadata(buf[body_start:body_start + length])
                 res.metadata[name] = meta
             else:
-                handle(op, body)
+                yield op, buf, body_start, body_start + length
+        except BagError:
+            raise
         except Exception as err:  # a torn or corrupt record: stop here, keep what is good
             res.stop_reason = f"bad record (opcode 0x{op:02x}) at offset {pos}: {err}"
             break
         pos = body_start + length
     res.stop_offset = pos
+
+
+def chunk_data(body: memoryview) -> tuple[bytes, str]:
+    """The records of one chunk (the body of a chunk record), decompressed and checked
+    against the declared size and CRC; and the chunk's compression name.
+
+    Raises
+    ------
+    ValueError
+        When the data runs past the record, decompresses to another size or fails its CRC.
+    """
+    _, _, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
+    compression, p = _string(body, 28)
+    (csize,) = _U64.unpack_from(body, p)
+    p += 8
+    if p + csize > len(body):
+        raise ValueError("chunk data runs past its record")
+    data = _decompress(compression, bytes(body[p:p + csize]), usize)
+    if len(data) != usize:
+        raise ValueError(f"chunk decompressed to {len(data)} bytes, {usize} declared")
+    if crc and zlib.crc32(data) != crc:
+        raise ValueError("chunk CRC mismatch")
+    return data, compression
+
+
+def _open_chunk(body: memoryview, res: ScanResult) -> tuple[memoryview, list]:
+    """Decompress and check one chunk; return its data and its records' spans."""
+    data, compression = chunk_data(body)
+    usize = len(data)
+    inner = memoryview(data)
+    spans = []
+    q = 0
+    unpack = _REC_HEAD.unpack_from
+    while q < usize:
+        if q + 9 > usize:
+            raise ValueError("record header runs past the chunk")
+        iop, ilen = unpack(inner, q)
+        if q + 9 + ilen > usize:
+            raise ValueError("record runs past the chunk")
+        spans.append((iop, q + 9, q + 9 + ilen))
+        q += 9 + ilen
+    res.compression = compression or res.compression
+    return inner, spans
+
+
+def scan_mcap(path: Path, *, keep_records: bool = True) -> ScanResult:
+    """Read an MCAP file record by record, without its summary.
+
+    Stops at the first record that is incomplete (truncated file), a chunk that does not
+    decompress to its declared size or fails its CRC, or the ``DataEnd`` record
+    (:func:`iter_mcap_records`).  Messages in complete chunks (and unchunked messages) are
+    returned in file order.
+
+    Raises
+    ------
+    BagError
+        When the file does not start with the MCAP magic.
+    """
+    res = ScanResult()
+    channels: dict[int, _Channel] = res.channels
+    schemas: dict[int, _Schema] = res.schemas
+    records = res.records
+    for op, buf, s, e in iter_mcap_records(path, res):
+        if op == OP_MESSAGE:
+            cid, seq, log_time, pub_time = _MSG_HEAD.unpack_from(buf, s)
+            ch = channels.get(cid)
+            if ch is None:
+                res.stop_reason = f"message on unknown channel {cid}"
+                break
+            if keep_records:
+                sch = schemas.get(ch.schema_id)
+                records.append(BagRecord(ch.topic, sch.name if sch else "", log_time,
+                                         pub_time, seq, bytes(buf[s + 22:e])))
+            else:
+                records.append(None)
+        elif op == OP_SCHEMA:
+            sch = _parse_schema(buf[s:e])
+            schemas[sch.id] = sch
+        elif op == OP_CHANNEL:
+            ch = _parse_channel(buf[s:e])
+            channels[ch.id] = ch
     return res
 
 
@@ -300,8 +342,11 @@ def bag_files(path: Path) -> tuple[list[Path], dict | None]:
 
     Raises
     ------
-    FileNotFoundError
-        When ``path`` is neither an ``.mcap`` file nor a directory with one.
+    BagNotFoundError
+        When ``path`` is neither an ``.mcap`` file nor a directory with one, or
+        ``metadata.yaml`` lists files that are missing.
+    BagError
+        When ``metadata.yaml`` names another storage than MCAP.
     """
     path = Path(path)
     if path.is_file():
@@ -313,19 +358,20 @@ def bag_files(path: Path) -> tuple[list[Path], dict | None]:
         if meta_path.exists():
             info = load_metadata(meta_path)
             if info.get("storage_identifier", "mcap") != "mcap":
-                raise ValueError(f"{path}: storage_identifier = "
-                                 f"{info.get('storage_identifier')!r}: only mcap bags are read")
+                raise BagError(f"bag {path}: storage_identifier = "
+                               f"{info.get('storage_identifier')!r}; only MCAP bags are read")
             files = [path / Path(p).name for p in info.get("relative_file_paths", [])]
-            missing = [f for f in files if not f.exists()]
+            missing = [f.name for f in files if not f.exists()]
             if missing:
-                raise FileNotFoundError(f"{path}: metadata.yaml lists missing files "
-                                        f"{[str(m) for m in missing]}")
+                raise BagNotFoundError(f"bag {path}: metadata.yaml lists files that are "
+                                       f"missing: {', '.join(missing)}")
             return files, info
         files = sorted(p for p in path.glob("*.mcap") if p.is_file())
         if files:
             return files, None
-    raise FileNotFoundError(f"bag `{path}`: expected a .mcap file or a bag directory "
-                            f"containing metadata.yaml and/or .mcap files")
+        raise BagNotFoundError(f"bag {path}: a directory without metadata.yaml or .mcap "
+                               f"files, not a bag")
+    raise BagNotFoundError(f"bag {path}: no such file or directory")
 
 
 class BagReader:
@@ -336,7 +382,7 @@ class BagReader:
     path : str or Path
         Bag directory, its ``metadata.yaml``, or an ``.mcap`` file.
     allow_truncated : bool
-        When ``False``, a file without footer raises ``ValueError`` instead of being
+        When ``False``, a file without footer raises ``BagError`` instead of being
         scanned.
 
     Attributes
@@ -349,6 +395,15 @@ class BagReader:
         ``True`` when at least one file had no valid footer and was scanned.
     scan_stop : dict of Path to str
         For scanned files: why the scan stopped.
+    start_ns, end_ns : int
+        Log time of the first and the last message (0 when the bag is empty).
+
+    Raises
+    ------
+    BagNotFoundError
+        When ``path`` is not a bag.
+    BagError
+        When a file is not MCAP, or is truncated and ``allow_truncated`` is false.
     """
 
     def __init__(self, path: str | os.PathLike, *, allow_truncated: bool = True):
@@ -357,16 +412,19 @@ class BagReader:
         self.truncated = False
         self.scan_stop: dict[Path, str] = {}
         self._scans: dict[Path, ScanResult] = {}
+        self._warned = False
         self.topics: dict[str, TopicInfo] = {}
         self.compression = ""
+        self.start_ns = 0
+        self.end_ns = 0
         counts: dict[str, int] = {}
         for f in self.files:
             if mcap_is_complete(f):
                 self._load_summary(f, counts)
             else:
                 if not allow_truncated:
-                    raise ValueError(f"{f}: MCAP file has no footer (truncated); open with "
-                                     f"allow_truncated=True or run `fdi-monitor bag-recover`")
+                    raise BagError(f"bag {self.path}: {f.name} has no footer (truncated "
+                                   f"recording); run `fdi-monitor bag-recover {self.path}`")
                 scan = scan_mcap(f)
                 self.truncated = True
                 self._scans[f] = scan
@@ -375,6 +433,7 @@ class BagReader:
                 self._add_topics(scan.schemas, scan.channels)
                 for r in scan.records:
                     counts[r.topic] = counts.get(r.topic, 0) + 1
+                self._span_of_records(scan.records)
         if self.metadata is not None:
             for t in parse_topics(self.metadata):
                 info = self.topics.get(t.name)
@@ -412,6 +471,7 @@ class BagReader:
             self._add_topics(scan.schemas, scan.channels)
             for r in scan.records:
                 counts[r.topic] = counts.get(r.topic, 0) + 1
+            self._span_of_records(scan.records)
             return
         schemas = {k: _Schema(s.id, s.name, s.encoding, bytes(s.data))
                    for k, s in summary.schemas.items()}
@@ -421,14 +481,51 @@ class BagReader:
         if summary.chunk_indexes and not self.compression:
             self.compression = summary.chunk_indexes[0].compression
         if summary.statistics is not None:
+            st = summary.statistics
+            if st.message_count:
+                self._extend_span(st.message_start_time, st.message_end_time)
             for cid, n in summary.statistics.channel_message_counts.items():
                 topic = channels[cid].topic
                 counts[topic] = counts.get(topic, 0) + n
 
-    # -- iteration -------------------------------------------------------------------
+    def _extend_span(self, first: int, last: int) -> None:
+        self.start_ns = first if not self.start_ns else min(self.start_ns, first)
+        self.end_ns = max(self.end_ns, last)
+
+    def _span_of_records(self, records: list) -> None:
+        if records:
+            times = [r.log_time for r in records]
+            self._extend_span(min(times), max(times))
+
+    # -- what is in it -----------------------------------------------------------------
     @property
     def message_count(self) -> int:
         return sum(t.message_count for t in self.topics.values())
+
+    @property
+    def duration_ns(self) -> int:
+        """Log time from the first to the last message."""
+        return self.end_ns - self.start_ns
+
+    def truncation_message(self) -> str:
+        """One line for a truncated bag (``""`` when the bag is complete): that it is
+        truncated, how much of it is readable and how to make it complete again."""
+        if not self.truncated:
+            return ""
+        return (f"bag {self.path} is truncated (a killed recording): {self.message_count} "
+                f"messages over {self.duration_ns / 1e9:.3f} s are readable, up to the last "
+                f"complete chunk; run `fdi-monitor bag-recover {self.path}` to make it a "
+                f"complete bag")
+
+    def warn_if_truncated(self, stacklevel: int = 2) -> None:
+        """Issue :class:`BagTruncatedWarning` with :meth:`truncation_message` (once per
+        reader)."""
+        if self.truncated and not self._warned:
+            self._warned = True
+            warnings.warn(self.truncation_message(), BagTruncatedWarning,
+                          stacklevel=stacklevel + 1)
+
+    # -- iteration -------------------------------------------------------------------
 
     def _iter_file(self, f: Path, topics: set[str] | None, start: int | None,
                    stop: int | None) -> Iterator[BagRecord]:

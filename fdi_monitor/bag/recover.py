@@ -16,6 +16,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .errors import BagError, BagExistsError
 from .metadata import FileEntry, build_metadata, dump_metadata, parse_topics
 from .qos import parse_qos_profiles
 from .reader import BagReader, bag_files, mcap_is_complete, scan_mcap
@@ -52,7 +53,7 @@ def rewrite_mcap(src: Path, dst: Path) -> tuple[dict, object]:
         for cid, ch in sorted(scan.channels.items()):
             sch = scan.schemas.get(ch.schema_id)
             if sch is None:
-                raise ValueError(f"{src}: channel {ch.topic} refers to missing schema "
+                raise BagError(f"{src}: channel {ch.topic} refers to missing schema "
                                  f"{ch.schema_id}")
             schema = MessageSchema(name=sch.name,
                                    definition=sch.data.decode("utf-8", errors="replace"),
@@ -96,7 +97,7 @@ def recover_bag(path: str | os.PathLike, output: str | os.PathLike | None = None
     if output is not None:
         out = Path(output)
         if out.exists():
-            raise FileExistsError(f"recover_bag `output` = {out}: exists, not overwriting")
+            raise BagExistsError(f"bag-recover output {out}: exists, not overwriting")
         if bare:
             meta, scan = rewrite_mcap(files[0], out if out.suffix == ".mcap"
                                       else out.with_suffix(".mcap"))

@@ -29,16 +29,14 @@ low message rates.
 from __future__ import annotations
 
 import os
-import struct
 import time
-from itertools import chain
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import yaml
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
-from mcap.writer import CompressionType, IndexType, Writer as McapWriter
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer as McapWriter
+
+from .errors import BagExistsError
 
 from .metadata import BAG_VERSION, FileEntry, TopicEntry, build_metadata, dump_metadata
 from .qos import QosProfile, qos_profiles_yaml
@@ -91,88 +89,6 @@ class _UnbufferedSink:
             self._fd = -1
 
 
-_MSG_RECORD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
-_INDEX_HEAD = struct.Struct("<HI")
-
-
-class _PackedMessageIndex(MessageIndex):
-    """``MessageIndex`` whose ``write`` packs all entries in one ``struct.pack`` call (the
-    record bytes are the same as ``MessageIndex.write``'s)."""
-
-    def write(self, stream) -> None:
-        recs = self.records
-        stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write(_INDEX_HEAD.pack(self.channel_id, len(recs) * 16))
-        if recs:
-            stream.write(struct.pack(f"<{2 * len(recs)}Q", *chain.from_iterable(recs)))
-        stream.finish_record()
-
-
-class _FastPath:
-    """Append message records straight into the ``mcap`` writer's open chunk.
-
-    ``mcap.Writer.add_message`` builds a ``Message`` dataclass and packs each field with a
-    separate call; at 1 kHz x several topics in Python that is most of the recorder's CPU.
-    This does the same bookkeeping (chunk time range, message index, statistics) and writes
-    the same bytes with one ``struct.pack``; chunk finalisation, indexes, summary and footer
-    stay the ``mcap`` writer's own.  It relies on that writer's private attributes, so it is
-    only used when they are all present (checked here); otherwise ``add_message`` is used.
-    ``test_bag.py`` checks that both paths produce byte-identical files.
-    """
-
-    __slots__ = ("builder", "stats", "finalize", "chunk_size")
-
-    def __init__(self, writer: McapWriter, chunk_size: int):
-        self.builder = writer._Writer__chunk_builder
-        self.stats = writer._Writer__statistics
-        self.finalize = writer._Writer__finalize_chunk
-        self.chunk_size = chunk_size
-        # Touch everything used per message so that a changed mcap fails here, not later.
-        _ = (self.builder.record_writer._buffer, self.builder.message_indices,
-             self.builder.num_messages, self.builder.message_start_time,
-             self.builder.message_end_time, self.stats.channel_message_counts,
-             self.stats.message_count, self.stats.message_start_time,
-             self.stats.message_end_time)
-
-    @classmethod
-    def attach(cls, writer: McapWriter, chunk_size: int) -> "_FastPath | None":
-        try:
-            return cls(writer, chunk_size)
-        except AttributeError:
-            return None
-
-    def add(self, cid: int, t: int, data, pub: int, seq: int) -> None:
-        b = self.builder
-        buf = b.record_writer._buffer
-        offset = buf.tell()
-        if b.num_messages == 0:
-            b.message_start_time = t
-            b.message_end_time = max(b.message_end_time, t)
-        else:
-            if t < b.message_start_time:
-                b.message_start_time = t
-            if t > b.message_end_time:
-                b.message_end_time = t
-        idx = b.message_indices.get(cid)
-        if idx is None:
-            idx = b.message_indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
-        idx.records.append((t, offset))
-        b.num_messages += 1
-        buf.write(_MSG_RECORD.pack(Opcode.MESSAGE, 22 + len(data), cid, seq, t, pub))
-        buf.write(data)
-        st = self.stats
-        if st.message_count == 0:
-            st.message_start_time = t
-        elif t < st.message_start_time:
-            st.message_start_time = t
-        if t > st.message_end_time:
-            st.message_end_time = t
-        st.channel_message_counts[cid] += 1
-        st.message_count += 1
-        if buf.tell() > self.chunk_size:
-            self.finalize()
-
-
 class BagWriter:
     """Write a rosbag2-compatible MCAP bag.
 
@@ -196,9 +112,20 @@ class BagWriter:
         ``custom_data`` of ``metadata.yaml``.
     library : str
         Free-form writer identification in the MCAP header.
-    fast_path : bool
-        Append messages with :class:`_FastPath` (same bytes, a few times faster) when the
-        installed ``mcap`` writer allows it.
+
+    Raises
+    ------
+    BagExistsError
+        When ``path`` exists (a file, or a directory that is not empty).
+    ValueError
+        On a bad ``compression``, ``chunk_size`` or ``max_chunk_age_s``.
+
+    Notes
+    -----
+    Everything goes through the public API of ``mcap.writer.Writer``
+    (``register_schema``, ``register_channel``, ``add_message``, ``add_metadata``,
+    ``flush``, ``finish``); the chunk closed by age is ``Writer.flush()``, which finishes
+    the chunk in progress and writes it out.
 
     Examples
     --------
@@ -211,7 +138,7 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike, *, compression: str = "zstd",
                  chunk_size: int = 1 << 20, max_chunk_age_s: float | None = 1.0,
                  ros_distro: str = "jazzy", custom_data: dict[str, str] | None = None,
-                 library: str = "fdi_monitor", fast_path: bool = True):
+                 library: str = "fdi_monitor"):
         if compression not in COMPRESSIONS:
             raise ValueError(f"BagWriter `compression` = {compression!r}: expected one of "
                              f"{sorted(COMPRESSIONS)}")
@@ -229,14 +156,13 @@ class BagWriter:
         self.bare = self.path.suffix == ".mcap"
         if self.bare:
             if self.path.exists():
-                raise FileExistsError(f"BagWriter `path` = {self.path}: file exists, not "
-                                      f"overwriting")
+                raise BagExistsError(f"bag output {self.path}: file exists, not overwriting")
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.mcap_path = self.path
         else:
             if self.path.exists() and (not self.path.is_dir() or any(self.path.iterdir())):
-                raise FileExistsError(f"BagWriter `path` = {self.path}: exists and is not an "
-                                      f"empty directory, not overwriting")
+                raise BagExistsError(f"bag output {self.path}: exists and is not an empty "
+                                     f"directory, not overwriting")
             self.path.mkdir(parents=True, exist_ok=True)
             self.mcap_path = self.path / f"{self.path.name}_0.mcap"
         self._sink = _UnbufferedSink(self.mcap_path)
@@ -245,9 +171,8 @@ class BagWriter:
                                 index_types=IndexType.ALL, repeat_channels=True,
                                 repeat_schemas=True, use_chunking=True, use_statistics=True,
                                 use_summary_offsets=True, enable_crcs=True)
-        from mcap.writer import LIBRARY_IDENTIFIER
         self._mcap.start(profile="ros2", library=f"{library}; {LIBRARY_IDENTIFIER}")
-        self._fast = _FastPath.attach(self._mcap, chunk_size) if fast_path else None
+        self._add_message = self._mcap.add_message
         self._schemas: dict[str, int] = {}
         self._schema_objs: dict[str, MessageSchema] = {}
         self._channels: dict[str, int] = {}          # topic -> channel id
@@ -346,10 +271,7 @@ class BagWriter:
                                  f"registered channel (1..{len(counts) - 1})")
         t = log_time_ns
         pub = t if publish_time_ns is None else publish_time_ns
-        if self._fast is not None:
-            self._fast.add(channel_id, t, data, pub, sequence)
-        else:
-            self._mcap.add_message(channel_id, t, data, pub, sequence)
+        self._add_message(channel_id, t, data, pub, sequence)
         counts[channel_id] += 1
         if t < self._tmin:
             self._tmin = t
@@ -361,14 +283,6 @@ class BagWriter:
                 self._chunk_t0 = t
             elif t - t0 > self._age_ns:
                 self.flush()
-
-    def write_many(self, channel_id: int, items: Iterable[tuple[int, bytes]]) -> int:
-        """Write ``(log_time_ns, data)`` pairs to one channel; returns how many."""
-        n = 0
-        for t, data in items:
-            self.write(channel_id, t, data)
-            n += 1
-        return n
 
     @property
     def message_count(self) -> int:

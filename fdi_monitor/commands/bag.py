@@ -1,34 +1,78 @@
 """``fdi-monitor bag-info BAG`` and ``fdi-monitor bag-recover BAG``.
 
-``bag-info`` prints the topics, types, QoS and message counts of a bag (directory or bare
-``.mcap``), saying whether the file was complete or had to be scanned (killed recording).
-``bag-recover`` rewrites a killed recording into a complete bag (summary, footer,
-``metadata.yaml``); see ``docs/recorder.md``.
+A mistake (a path that is not a bag, a file that is not MCAP, an output that exists) is
+reported in one line on stderr with exit code 2; ``FDI_MONITOR_DEBUG=1`` shows the
+traceback instead.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
+import time
+
+INFO_DESCRIPTION = """\
+Show what a bag holds: its files, whether it is complete (a killed recording is read up to
+its last complete chunk), chunk compression, start and end time, duration, and per topic
+the message count, type and offered QoS.  BAG is a bag directory (metadata.yaml and .mcap
+files) or a bare .mcap file.
+"""
+
+RECOVER_DESCRIPTION = """\
+Make a killed recording a complete bag again.  A recorder stopped by SIGKILL (or a crash)
+leaves an .mcap file without summary and footer, and no metadata.yaml.  bag-recover keeps
+every message of every complete chunk, rewrites the file with the same schemas, channels
+(QoS, type hash), time stamps and compression, adds the summary and footer, and writes
+metadata.yaml, so that ros2 bag, rosbags and the mcap tools read it.  In place by default
+(the torn file is kept as <file>.truncated), or into a new bag with --output.
+"""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("bag-info", help="topics, types, QoS and counts of a bag",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser("bag-info", help="topics, counts, times and QoS of a bag",
+                              description=INFO_DESCRIPTION)
     p.add_argument("bag", help="bag directory or .mcap file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=_info)
+    p.set_defaults(func=_guarded(_info))
 
     p = subparsers.add_parser("bag-recover",
                               help="make a killed recording a complete bag again",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+                              description=RECOVER_DESCRIPTION)
     p.add_argument("bag", help="bag directory or .mcap file (torn by SIGKILL)")
     p.add_argument("--output", "-o", default=None,
-                   help="write the recovered bag here instead of in place")
+                   help="write the recovered bag here (must not exist) instead of in place")
     p.add_argument("--no-backup", action="store_true",
                    help="in place: delete the torn file instead of keeping <file>.truncated")
-    p.set_defaults(func=_recover)
+    p.set_defaults(func=_guarded(_recover))
+
+
+def _guarded(func):
+    """Run a command; a bag problem is one line on stderr and exit 2, and a closed pipe
+    (``| head``) ends the output quietly."""
+    def run(args: argparse.Namespace) -> int:
+        from fdi_monitor.bag import BagError
+
+        try:
+            return func(args)
+        except BagError as err:
+            if os.environ.get("FDI_MONITOR_DEBUG"):
+                raise
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        except BrokenPipeError:
+            # The reader went away (``| head``): stop writing, and keep the interpreter
+            # from complaining when it flushes stdout at exit.
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            return 0
+    run.__name__ = func.__name__
+    return run
+
+
+def _utc(ns: int) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(ns // 1_000_000_000)) + \
+        f".{ns % 1_000_000_000 // 1_000_000:03d} UTC"
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -42,6 +86,9 @@ def _info(args: argparse.Namespace) -> int:
         "scan_stop": {str(k): v for k, v in r.scan_stop.items()},
         "compression": r.compression or "none",
         "message_count": r.message_count,
+        "start_ns": r.start_ns,
+        "end_ns": r.end_ns,
+        "duration_s": r.duration_ns / 1e9,
         "topics": {name: {"type": t.type, "count": t.message_count,
                           "serialization_format": t.serialization_format,
                           "type_description_hash": t.type_description_hash,
@@ -52,19 +99,27 @@ def _info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
-    print(f"bag:          {out['path']}")
-    print(f"files:        {', '.join(out['files'])}")
-    print(f"complete:     {'yes' if out['complete'] else 'no (scanned up to the last complete chunk; run fdi-monitor bag-recover)'}")
-    for f, why in out["scan_stop"].items():
-        print(f"  scan of {f} stopped: {why}")
-    print(f"compression:  {out['compression']} (per chunk)")
-    print(f"messages:     {out['message_count']}")
+    lines = [f"bag:          {out['path']}",
+             f"files:        {', '.join(out['files'])}"]
+    if out["complete"]:
+        lines.append("complete:     yes")
+    else:
+        lines.append("complete:     no: " + r.truncation_message())
+        lines += [f"  scan of {f} stopped: {why}" for f, why in out["scan_stop"].items()]
+    lines.append(f"compression:  {out['compression']} (per chunk)")
+    if r.message_count:
+        lines += [f"start:        {_utc(r.start_ns)}  ({r.start_ns} ns)",
+                  f"end:          {_utc(r.end_ns)}  ({r.end_ns} ns)",
+                  f"duration:     {out['duration_s']:.3f} s"]
+    lines.append(f"messages:     {out['message_count']}")
     width = max([len(n) for n in out["topics"]] + [5])
     for name, t in out["topics"].items():
         q = t["offered_qos_profiles"]
         qs = ", ".join(f"{p['reliability']}/{p['durability']}/{p['history']}:{p['depth']}"
                        for p in q) or "-"
-        print(f"  {name:<{width}}  {t['count']:>9}  {t['type']}  [{qs}]")
+        lines.append(f"  {name:<{width}}  {t['count']:>9}  {t['type']}  [{qs}]")
+    for line in lines:
+        print(line)
     return 0
 
 
