@@ -96,8 +96,9 @@ def _collect_indexed(path: Path, topics: set[str]):
             summary = make_reader(fh).get_summary()
         except Exception:  # noqa: BLE001 - an unreadable summary: walk the records instead
             return None
-        if summary is None or not summary.chunk_indexes:
-            return None
+        if summary is None or not summary.chunk_indexes or any(
+                not ci.message_index_offsets for ci in summary.chunk_indexes):
+            return None        # no message indexes: which chunk holds what is unknown
         fh.seek(0)
         raw_file = fh.read()
     wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
@@ -109,8 +110,6 @@ def _collect_indexed(path: Path, topics: set[str]):
         here = [cid for cid in ci.message_index_offsets if cid in wanted]
         if not here:
             continue
-        if ci.message_index_length == 0:
-            return None
         start = ci.chunk_start_offset + 9
         try:
             data, _ = chunk_data(view[start:ci.chunk_start_offset + ci.chunk_length])

@@ -101,11 +101,17 @@ def build_metadata(files: Sequence[FileEntry], topics: Sequence[TopicEntry], *,
     }
 
 
+def dump_yaml(data: Any) -> str:
+    """Block-style YAML text of ``data`` (libyaml's emitter when PyYAML has it: a bag with
+    a thousand topics otherwise takes seconds to close)."""
+    return yaml.dump(data, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                     default_flow_style=False, sort_keys=False)
+
+
 def dump_metadata(info: dict, path: Path | None = None) -> str:
     """YAML text of ``{rosbag2_bagfile_information: info}``; written atomically to
     ``path`` (temporary file + rename) when given, so a reader never sees half a file."""
-    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
-                          sort_keys=False)
+    text = dump_yaml({"rosbag2_bagfile_information": info})
     if path is not None:
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
@@ -126,7 +132,8 @@ def load_metadata(path: Path) -> dict:
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"),
+                         Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise BagError(f"{path}: not a YAML file ({first})") from None

@@ -13,7 +13,9 @@ This module is plain data: it imports no ROS and no DDS.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from typing import Any, Iterable, Sequence
 
 import yaml
@@ -160,10 +162,23 @@ def dump_qos_profiles(profiles: Iterable[QosProfile], version: int = 9) -> list[
 def qos_profiles_yaml(profiles: Sequence[QosProfile], version: int = 9) -> str:
     """The YAML string stored in MCAP channel metadata under ``offered_qos_profiles``
     (and, for version 8, in ``metadata.yaml``).  Empty list -> empty string, as rosbag2."""
+    return _dump_yaml(tuple(profiles), version)
+
+
+@lru_cache(maxsize=256)
+def _dump_yaml(profiles: tuple, version: int) -> str:
     items = dump_qos_profiles(profiles, version)
     if not items:
         return ""
-    return yaml.safe_dump(items, default_flow_style=False, sort_keys=False).strip()
+    return yaml.dump(items, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                     default_flow_style=False, sort_keys=False).strip()
+
+
+@lru_cache(maxsize=256)
+def _load_yaml(text: str | bytes) -> Any:
+    # Every topic of a bag carries its QoS as a YAML string, mostly the same one: parse
+    # each distinct text once, with libyaml when PyYAML has it.
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
 
 
 def parse_qos_profiles(value: Any) -> list[QosProfile]:
@@ -171,7 +186,7 @@ def parse_qos_profiles(value: Any) -> list[QosProfile]:
     if value is None or value == "" or value == []:
         return []
     if isinstance(value, (bytes, str)):
-        value = yaml.safe_load(value)
+        value = copy.deepcopy(_load_yaml(value))
         if value is None:
             return []
     if not isinstance(value, list):

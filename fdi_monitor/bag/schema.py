@@ -119,7 +119,18 @@ def schema_from_typestore(name: str, typestore: Any = None) -> MessageSchema:
         When the type store does not know the type.
     """
     name = normalize_type_name(name)
-    store = typestore if typestore is not None else jazzy_typestore()
+    if typestore is None:
+        return _jazzy_schema(name)
+    return _schema_of(name, typestore)
+
+
+@lru_cache(maxsize=512)
+def _jazzy_schema(name: str) -> MessageSchema:
+    # generating the definition text and its hash takes milliseconds: once per type
+    return _schema_of(name, jazzy_typestore())
+
+
+def _schema_of(name: str, store: Any) -> MessageSchema:
     if name not in store.types:
         raise KeyError(f"message type {name!r} is not in the rosbags type store")
     definition, _ = store.generate_msgdef(name, ros_version=2)

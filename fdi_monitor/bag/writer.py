@@ -33,12 +33,12 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-import yaml
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer as McapWriter
 
 from .errors import BagExistsError
 
-from .metadata import BAG_VERSION, FileEntry, TopicEntry, build_metadata, dump_metadata
+from .metadata import (BAG_VERSION, FileEntry, TopicEntry, build_metadata, dump_metadata,
+                       dump_yaml)
 from .qos import QosProfile, qos_profiles_yaml
 from .schema import MessageSchema, resolve_schema
 
@@ -328,8 +328,7 @@ class BagWriter:
             self._mcap.add_metadata("rosbag2", {
                 "ROS_DISTRO": self.ros_distro,
                 # rosbag2 (and rosbags) store the inner mapping, without the outer key.
-                "serialized_metadata": yaml.safe_dump(info, default_flow_style=False,
-                                                      sort_keys=False),
+                "serialized_metadata": dump_yaml(info),
             })
             self._mcap.finish()
         finally:
