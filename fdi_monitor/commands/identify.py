@@ -43,6 +43,7 @@ def register(subparsers) -> None:
     d.add_argument("--lam", type=float, default=1.0, help="RLS forgetting factor (1 = batch WLS)")
     d.add_argument("--rho-max", type=float, default=0.999, help="reject local models with rho >= this")
     d.set_defaults(func=_run_dfim, _parser=d)
+    _register_bag(plants)
     p.set_defaults(func=lambda a: (p.print_help(), 0)[1])
 
 
@@ -135,4 +136,115 @@ def _run_dfim(a) -> int:
         for which in ("multimodel", "global"):
             print(f"  NRMSE {kind:8s} {which:10s} " + "  ".join(f"{k}={_fmt(v)}" for k, v in n[kind][which].items()))
     print(f"report: {a.report}" + (f"; plots: {a.plots}" if paths else ""))
+    return 0
+
+
+# ------------------------------------------------------------------------------------------
+# identify bag: a multi-model from recorded fault-free bags (fdi_monitor.workflow.identify)
+# ------------------------------------------------------------------------------------------
+_BAG_HELP = """Identify a multi-model from fault-free rosbag2 bags.
+
+Signals are TOPIC.FIELD (e.g. /im/input.vector.x).  Inputs and outputs are aligned on the
+header stamps of the first output topic (other rates: inputs zero-order hold, outputs
+linear interpolation).  Validation data: --validation-bags, else the last bag, else (one
+bag) its last --validation-fraction.  A YAML --spec file may give every option:
+  bags: [...]            validation_bags: [...]      validation_fraction: 0.3
+  inputs: [/t.vector.x]  outputs: [{topic: /m, field: vector.x, name: speed, unit: rad/s}]
+  out: MODEL.yaml  report: REPORT.json  plots: DIR
+  options: {target_clusters: 8, coupling: aic, ...}   (IdentificationOptions)
+"""
+
+
+def _register_bag(plants) -> None:
+    b = plants.add_parser("bag", help="identify a multi-model from fault-free rosbag2 bags",
+                          description=_BAG_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    b.add_argument("bags", nargs="*", metavar="BAG", help="fault-free bags (directories or .mcap files)")
+    b.add_argument("--spec", default=None, help="YAML file with the settings (command-line flags override it)")
+    b.add_argument("--inputs", nargs="+", default=None, metavar="TOPIC.FIELD", help="model inputs u")
+    b.add_argument("--outputs", nargs="+", default=None, metavar="TOPIC.FIELD", help="model outputs y")
+    b.add_argument("--input-names", nargs="+", default=None, help="names of the inputs (default TOPIC.FIELD)")
+    b.add_argument("--output-names", nargs="+", default=None, help="names of the outputs (channels)")
+    b.add_argument("--input-units", nargs="+", default=None)
+    b.add_argument("--output-units", nargs="+", default=None)
+    b.add_argument("--validation-bags", nargs="+", default=None, metavar="BAG", help="held-out bags")
+    b.add_argument("--validation-fraction", type=float, default=None, help="time split of a single bag (0.3)")
+    b.add_argument("--out", default=None, help="model file to write (YAML)")
+    b.add_argument("--report", default=None, help="JSON report to write")
+    b.add_argument("--plots", default=None, help="directory for PNG figures")
+    b.add_argument("--radius", type=float, default=None, help="Chiu radius r_a (0.15)")
+    b.add_argument("--target-clusters", type=int, default=None, help="tune r_a to get this many clusters")
+    b.add_argument("--coupling", choices=("none", "aic"), default=None, help="cross-output terms (aic)")
+    b.add_argument("--order-method", choices=("rdi", "aic", "fixed"), default=None)
+    b.add_argument("--fixed-order", type=int, nargs="+", default=None)
+    b.add_argument("--m-max", type=int, default=None, help="largest order tested (4)")
+    b.add_argument("--skip", type=int, default=None, help="warm-up samples excluded from the fit (1000)")
+    b.add_argument("--eval-skip", type=float, default=None, help="seconds excluded at the start of validation (1)")
+    b.set_defaults(func=_run_bag)
+
+
+def _bag_settings(a) -> dict:
+    import yaml
+
+    cfg: dict = {}
+    if a.spec:
+        cfg = yaml.safe_load(open(a.spec)) or {}
+        if not isinstance(cfg, dict):
+            raise ValueError(f"--spec {a.spec}: expected a mapping")
+    flag = {"bags": a.bags or None, "inputs": a.inputs, "outputs": a.outputs, "input_names": a.input_names,
+            "output_names": a.output_names, "input_units": a.input_units, "output_units": a.output_units,
+            "validation_bags": a.validation_bags, "validation_fraction": a.validation_fraction,
+            "out": a.out, "report": a.report, "plots": a.plots, "eval_skip": a.eval_skip}
+    cfg.update({k: v for k, v in flag.items() if v is not None})
+    opts = dict(cfg.get("options") or {"coupling": "aic", "weight_radius": 2.0})
+    for k in ("radius", "target_clusters", "coupling", "order_method", "m_max", "skip"):
+        if getattr(a, k) is not None:
+            opts[k] = getattr(a, k)
+    if a.fixed_order:
+        opts["fixed_order"] = a.fixed_order[0] if len(a.fixed_order) == 1 else list(a.fixed_order)
+    cfg["options"] = opts
+    for key in ("bags", "inputs", "outputs", "out", "report"):
+        if not cfg.get(key):
+            raise ValueError(f"`{key}` is required (flag --{key.replace('_', '-')} or key in --spec)")
+    return cfg
+
+
+def _run_bag(a) -> int:
+    import sys
+
+    from fdi_monitor.identification import IdentificationOptions
+    from fdi_monitor.workflow.identify import WorkflowError, identify_from_bags, make_plots, write_report
+    from fdi_monitor.workflow.records import signals_from_spec
+
+    try:
+        cfg = _bag_settings(a)
+        inputs = signals_from_spec(cfg["inputs"], cfg.get("input_names") or (), cfg.get("input_units") or ())
+        outputs = signals_from_spec(cfg["outputs"], cfg.get("output_names") or (), cfg.get("output_units") or ())
+        opts = IdentificationOptions(**cfg["options"])
+    except (ValueError, TypeError, OSError) as exc:
+        print(f"fdi-monitor identify bag: {exc}", file=sys.stderr)
+        return 2
+    command = shlex.join(["fdi-monitor", *sys.argv[1:]]) if sys.argv and "identify" in sys.argv else ""
+    try:
+        out = identify_from_bags(cfg["bags"], inputs, outputs, opts, validation_bags=cfg.get("validation_bags") or (),
+                                 validation_fraction=float(cfg.get("validation_fraction", 0.3)),
+                                 eval_skip_s=float(cfg.get("eval_skip", 1.0)),
+                                 progress=lambda m: print(f"  {m}", file=sys.stderr))
+    except WorkflowError as exc:
+        print(f"fdi-monitor identify bag: {exc}", file=sys.stderr)
+        return 2
+    out.report["command"] = command
+    if cfg.get("plots"):
+        out.report["plots"] = [str(p) for p in make_plots(out, cfg["plots"])]
+    n = out.report["nrmse"]
+    header = (f"Multi-model identified from bags {', '.join(map(str, cfg['bags']))} by fdi-monitor identify bag.\n"
+              f"Command: {command}\nValidation NRMSE one-step {n['one_step']['multimodel']}, "
+              f"free run {n['free_run']['multimodel']}")
+    out.model.provenance["command"] = command
+    out.model.save(cfg["out"], header=header)
+    write_report(out.report, cfg["report"])
+    print(f"model: {cfg['out']} ({out.model.n_models} local models, state dims {out.model.state_dims})")
+    for kind in ("one_step", "free_run"):
+        for which in ("multimodel", "global"):
+            print(f"  NRMSE {kind:8s} {which:10s} " + "  ".join(f"{k}={_fmt(v)}" for k, v in n[kind][which].items()))
+    print(f"report: {cfg['report']}")
     return 0

@@ -1,0 +1,142 @@
+"""The own-plant workflow end to end on the induction motor, through bags only:
+record fault-free bags → identify bag → design pi → calibrate → validate (section 6 faults).
+
+Short bags (seconds) and few clusters keep it to about a minute; the full-size run and its
+figures are in docs/own_plant.md."""
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from dfim_fdi.im_bags import INPUTS, OUTPUTS, record_bags
+from fdi_monitor.cli import main
+from fdi_monitor.workflow.calibrate import count_alarms, poisson_interval, thresholds_for_rate
+from fdi_monitor.workflow.identify import WorkflowError, check_excitation
+from fdi_monitor.workflow.records import align, parse_signal, read_record, signals_from_spec
+from fdi_monitor.workflow.columns import TopicColumns
+from fdi_monitor.workflow.validate import Injection, parse_injection
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory):
+    d = tmp_path_factory.mktemp("im_bags")
+    return [str(p) for p in record_bags(d, [11, 12, 13], 24.0)]
+
+
+def _identify_args(bags, out, extra=()):
+    return ["identify", "bag", bags[0], bags[1], "--validation-bags", bags[2],
+            "--inputs", *INPUTS, "--outputs", *OUTPUTS, "--output-names", "speed", "i_s",
+            "--output-units", "rad/s", "A", "--input-names", "f", "--input-units", "Hz",
+            "--out", str(out / "model.yaml"), "--report", str(out / "id.json"), *extra]
+
+
+def test_pipeline_end_to_end(bags, tmp_path, capsys):
+    out = tmp_path
+    assert main(_identify_args(bags, out, ["--target-clusters", "2", "--skip", "500",
+                                           "--plots", str(out / "plots")])) == 0
+    rep = json.loads((out / "id.json").read_text())
+    assert rep["model"]["n_models"] == 2
+    assert rep["split"]["by"] == "bag" and rep["validation"]["bags"] == [bags[2]]
+    for kind in ("one_step", "free_run"):
+        for which in ("multimodel", "global"):
+            assert all(0 < v < 0.2 for v in rep["nrmse"][kind][which].values())
+    assert (out / "plots" / "identification_validation.png").stat().st_size > 10_000
+    assert main(["design", "pi", "--model", str(out / "model.yaml"), "--out", str(out / "gains.yaml")]) == 0
+    assert main(["calibrate", "--model", str(out / "model.yaml"), "--gains", str(out / "gains.yaml"),
+                 "--bags", *bags, "--far", "1", "--out", str(out / "monitor.yaml"), "--block", "2"]) == 0
+    cal = json.loads((out / "monitor.json").read_text())
+    folds = cal["cross_validation"]["folds"]
+    assert len(folds) == 3 and all(f["hours"] > 0 for f in folds)
+    lo, hi = cal["cross_validation"]["achieved"]["ci95_per_hour"]
+    assert lo <= cal["cross_validation"]["achieved"]["rate_per_hour"] <= hi
+    doc = yaml.safe_load((out / "monitor.yaml").read_text())
+    assert doc["channels"] == ["speed", "i_s"]
+    # section 6 scenario, compressed in time: current sensor then speed sensor
+    report = out / "val.json"
+    assert main(["validate", "--monitor", str(out / "monitor.yaml"), "--bags", bags[2],
+                 "--inject", "i_s:step:0.6:4:8", "speed:step:6:14:19", "--report", str(report),
+                 "--plots", str(out / "vplots")]) == 0
+    v = json.loads(report.read_text())
+    faults = v["per_bag"][0]["faults"]
+    assert [f["detected"] for f in faults] == [True, True]
+    assert all(f["isolated"] for f in faults)
+    assert all(f["delay_s"] < f["end"] - f["start"] for f in faults)   # detected inside the window
+    assert all(f["wrongly_isolated_fraction"] < 0.1 for f in faults)
+    mdf = v["minimal_detectable_step"]
+    assert 0 < mdf["speed"]["amplitude"] < 12 and 0 < mdf["i_s"]["amplitude"] < 0.6
+    assert "controller" in v["limitation"]
+    printed = capsys.readouterr().out
+    assert "detected 1/1, isolated 1/1" in printed
+
+
+def test_clear_errors(bags, tmp_path, capsys):
+    base = ["identify", "bag", bags[0], "--out", str(tmp_path / "m.yaml"), "--report", str(tmp_path / "r.json")]
+    assert main(base + ["--inputs", "/im/missing.vector.x", "--outputs", OUTPUTS[0]]) == 2
+    assert "no topic '/im/missing'" in capsys.readouterr().err
+    assert main(base + ["--inputs", "/im/input.header.frame_id", "--outputs", OUTPUTS[0]]) == 2
+    assert "is not numeric" in capsys.readouterr().err
+    assert main(base + ["--inputs", "/im/input.vector.z", "--outputs", OUTPUTS[0]]) == 2
+    assert "too little excitation: input /im/input.vector.z is constant" in capsys.readouterr().err
+    assert main(base + ["--inputs", INPUTS[0], "--outputs", OUTPUTS[0], "--skip", "20000"]) == 2
+    assert "too little data" in capsys.readouterr().err
+
+
+def test_alignment_hold_and_interpolation():
+    sig_u, sig_y = parse_signal("/u.vector.x"), parse_signal("/y.vector.x")
+    ns = 1_000_000
+    ys = np.arange(0, 20) * 2 * ns               # outputs every 2 ms
+    us = np.arange(0, 10) * 4 * ns + ns          # inputs every 4 ms, offset 1 ms
+    y = TopicColumns("/y", "t", ys, ys, (ys / ns)[:, None].astype(float))
+    u = TopicColumns("/u", "t", us, us, np.arange(10.0)[:, None])
+    r = align("b", [(sig_u, u)], [(sig_y, y)])
+    # base = output stamps from the first input on (1 ms) to the last input (37 ms): 2, 4, ..., 36
+    assert np.allclose(r.t, np.arange(0, 18) * 0.002)
+    assert np.allclose(r.u[:, 0], ((np.arange(2, 37, 2) - 1) // 4))     # zero-order hold
+    assert r.notes["resampled"] == {"/u.vector.x": "zero-order hold"}
+    y2 = TopicColumns("/y2", "t", us, us, (us / ns)[:, None].astype(float))
+    r2 = align("b", [(sig_u, u)], [(sig_y, y), (parse_signal("/y2.vector.x"), y2)])
+    assert np.allclose(r2.y[:, 1], r2.y[:, 0])                             # linear in time: exact
+
+
+def test_excitation_check_and_signal_parsing():
+    rng = np.random.default_rng(0)
+    y = rng.standard_normal((2000, 1))
+    square = np.repeat([0.0, 1.0] * 10, 100)[:, None]
+    check_excitation(np.repeat(rng.uniform(size=200), 10)[:, None], y, ["u"], ["y"], 4)
+    with pytest.raises(WorkflowError, match="constant"):
+        check_excitation(np.ones((2000, 1)), y, ["u"], ["y"], 4)
+    with pytest.raises(WorkflowError, match="not persistently exciting"):
+        check_excitation(np.sin(np.arange(2000) * 0.3)[:, None], y, ["u"], ["y"], 4)
+    check_excitation(square, y, ["u"], ["y"], 1)
+    with pytest.raises(ValueError, match="TOPIC.FIELD"):
+        parse_signal("/nodot")
+    s = signals_from_spec([{"topic": "/a", "field": "vector.y", "name": "i", "unit": "A"}])[0]
+    assert (s.topic, s.field, s.label, s.unit) == ("/a", "vector.y", "i", "A")
+    assert parse_injection("speed:ramp:0.5:1:3") == Injection("speed", "ramp", 0.5, 1.0, 3.0)
+    with pytest.raises(ValueError, match="kind"):
+        parse_injection("speed:square:1")
+
+
+def test_threshold_for_rate_extrapolates_and_counts():
+    rng = np.random.default_rng(1)
+    ts = 0.01
+    stats = [np.abs(rng.standard_normal((36_000, 2))) for _ in range(4)]   # 4 × 6 min
+    h_hi, _ = thresholds_for_rate(stats, ts, 10.0)
+    h_lo, _ = thresholds_for_rate(stats, ts, 0.1)
+    assert np.all(h_lo > h_hi)                    # a lower rate needs higher thresholds
+    total, per = count_alarms(np.array([[0, 0], [2, 0], [0, 0], [2, 2], [2, 0]], float), np.array([1.0, 1.0]))
+    assert total == 2 and per.tolist() == [2, 1]
+    lo, hi = poisson_interval(0, 1.0)
+    assert lo == 0 and 3.6 < hi < 3.8              # exact 95 % upper bound for 0 events: 3.69
+    with pytest.raises(WorkflowError, match="far"):
+        thresholds_for_rate(stats, ts, 0.0)
+
+
+def test_read_record_matches_simulation(bags):
+    rec = read_record(bags[0], signals_from_spec(INPUTS), signals_from_spec(OUTPUTS))
+    from dfim_fdi.induction_motor import ImSimulator
+
+    run = ImSimulator(seed=11).run(24.0)
+    assert rec.sample_time == pytest.approx(0.002)
+    assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)
