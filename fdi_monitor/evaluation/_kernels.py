@@ -134,21 +134,44 @@ def activity(U, idx, a_smooth, lam, inv_ts, us, up, act, started):
     return A
 
 
+# Rows of the per-channel integer decision state ``dstate`` (shape (DS_ROWS, p)) of
+# :func:`decide` and :func:`evaluate`: consecutive samples below the release level while
+# detected, ERROR episodes so far, length of the current (or last) episode, its length up to
+# its last sample with the raw flag on, samples of it with the raw flag on, raw bursts in it
+# (rising edges of the raw flag), the previous raw flag.
+DS_QUIET, DS_EPISODES, DS_EP_LEN, DS_EP_SPAN, DS_EP_ON, DS_BURSTS, DS_PREV_RAW, DS_ROWS = range(8)
+
+
 @njit(cache=True)
-def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, latched):
-    """Threshold test with hysteresis, k-of-n persistence and optional latching.
+def decide(S, T, k_req, release, latch, hold_n, warn_ratio, exceed, ring, rpos, counts, latched, dstate):
+    """Threshold test with hysteresis, k-of-n persistence, latching and episode bookkeeping.
 
     Per channel j and sample k:
 
     * exceedance with hysteresis: ``e = s > T`` if ``e(k−1)`` was false, else ``s > release·T``;
-    * persistence: ``c = (#{e over the last n samples} ≥ k_req)``, ``n = ring.shape[0]``;
-    * latching: ``d = c or (latch and d(k−1))`` (cleared only by a reset);
-    * level: 2 (ERROR) if d, 1 (WARN) if ``s > warn_ratio·T``, else 0 (OK).
+    * persistence (the raw flag): ``c = (#{e over the last n samples} ≥ k_req)``,
+      ``n = ring.shape[0]``;
+    * latching: without ``latch`` ``d = c``; with it ``d = c or d(k−1)``, cleared by a reset
+      when ``hold_n = 0``, or by itself once ``s ≤ release·T`` has held for ``hold_n``
+      consecutive samples with ``c`` false (a NaN statistic never counts as below);
+    * level: 2 (ERROR) if d, 1 (WARN) if ``s > warn_ratio·T``, else 0 (OK);
+    * episodes: a rising edge of ``d`` starts an ERROR episode (``dstate[DS_EPISODES]`` counts
+      them); within it ``DS_EP_LEN`` counts samples, ``DS_EP_SPAN`` is ``DS_EP_LEN`` at the
+      last sample with ``c`` on, ``DS_EP_ON`` counts the samples with ``c`` on and
+      ``DS_BURSTS`` the rising edges of ``c`` (1 for a persistent fault, one per pulse for an
+      intermittent one held by the latch).
+
+    Returns ``(D, L, R, N, Y)``: detection, level, raw flag ``c``, episode count and episode
+    duty ``DS_EP_ON / DS_EP_SPAN`` (the release hold does not count; 0 before the first
+    episode), all (K, p).
     """
     K, p = S.shape
     n = ring.shape[0]
     D = np.empty((K, p), dtype=np.bool_)
     L = np.empty((K, p), dtype=np.int8)
+    R = np.empty((K, p), dtype=np.bool_)
+    N = np.empty((K, p), dtype=np.int64)
+    Y = np.empty((K, p))
     for k in range(K):
         i = rpos[0]
         for j in range(p):
@@ -161,11 +184,38 @@ def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, 
             exceed[j] = e
             counts[j] += np.int64(e) - np.int64(ring[i, j])
             ring[i, j] = e
-            d = counts[j] >= k_req
-            if latch:
-                d = d or latched[j]
-                latched[j] = d
+            c = counts[j] >= k_req
+            d = c
+            if latch and latched[j] and not c:
+                d = True
+                if hold_n > 0:
+                    if s <= release[j] * t:
+                        dstate[DS_QUIET, j] += 1
+                    else:
+                        dstate[DS_QUIET, j] = 0
+                    if dstate[DS_QUIET, j] >= hold_n:
+                        d = False
+            if c or not d:
+                dstate[DS_QUIET, j] = 0
+            if d and not latched[j]:
+                dstate[DS_EPISODES, j] += 1
+                dstate[DS_EP_LEN, j] = 0
+                dstate[DS_EP_SPAN, j] = 0
+                dstate[DS_EP_ON, j] = 0
+                dstate[DS_BURSTS, j] = 0
+            if d:
+                dstate[DS_EP_LEN, j] += 1
+                if c:
+                    dstate[DS_EP_ON, j] += 1
+                    dstate[DS_EP_SPAN, j] = dstate[DS_EP_LEN, j]
+                    if dstate[DS_PREV_RAW, j] == 0:
+                        dstate[DS_BURSTS, j] += 1
+            dstate[DS_PREV_RAW, j] = np.int64(c)
+            latched[j] = d
             D[k, j] = d
+            R[k, j] = c
+            N[k, j] = dstate[DS_EPISODES, j]
+            Y[k, j] = dstate[DS_EP_ON, j] / dstate[DS_EP_SPAN, j] if dstate[DS_EP_SPAN, j] > 0 else 0.0
             if d:
                 L[k, j] = 2
             elif s > warn_ratio * t:
@@ -174,7 +224,7 @@ def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, 
                 L[k, j] = 0
         i += 1
         rpos[0] = 0 if i == n else i
-    return D, L
+    return D, L, R, N, Y
 
 
 # -- fused evaluator (signal → threshold → decision → pattern) ------------------------------
@@ -184,13 +234,35 @@ THR_FIXED, THR_ACTIVITY = 0, 1
 
 # Layout of the packed integer array ``I`` of :func:`evaluate`: header fields, then the
 # offsets (into ``F`` for floats, into ``I`` for integers) of every parameter/state vector.
-(I_USE_PRE, I_SIG, I_THR, I_KREQ, I_LATCH, I_NRMS, I_M, I_NRING,
+(I_USE_PRE, I_SIG, I_THR, I_KREQ, I_LATCH, I_NRMS, I_M, I_NRING, I_HOLD,
  O_PRE_A, O_PRE, O_S0, O_S1, O_S2, O_ST0, O_ST1, O_BUF, O_BASE, O_GAIN, O_LAM, O_US, O_UP, O_ACT,
- O_REL, O_SCAL, O_POS, O_STARTED, O_RPOS, O_COUNTS, O_IDX, I_HEADER) = range(30)
+ O_REL, O_SCAL, O_POS, O_STARTED, O_RPOS, O_COUNTS, O_IDX, O_DSTATE, I_HEADER) = range(32)
 
 
 @njit(cache=True)
 def evaluate(X, U, F, I, B):
+    """:func:`evaluate_detail` without the per-sample decision details: ``(S, T, D, L, P)``."""
+    K, p = X.shape
+    R = np.empty((0, 0), dtype=np.bool_)
+    N = np.empty((0, 0), dtype=np.int64)
+    Y = np.empty((0, 0))
+    return _evaluate(X, U, F, I, B, False, R, N, Y)
+
+
+@njit(cache=True)
+def evaluate_detail(X, U, F, I, B):
+    """:func:`evaluate` plus the decision details of :func:`decide`: ``(S, T, D, L, P, R, N, Y)``
+    with the raw flag ``R``, the episode count ``N`` and the episode duty ``Y``, all (K, p)."""
+    K, p = X.shape
+    R = np.empty((K, p), dtype=np.bool_)
+    N = np.empty((K, p), dtype=np.int64)
+    Y = np.empty((K, p))
+    S, T, D, L, P = _evaluate(X, U, F, I, B, True, R, N, Y)
+    return S, T, D, L, P, R, N, Y
+
+
+@njit(cache=True)
+def _evaluate(X, U, F, I, B, detail, R, N, Y):
     """The whole evaluation chain of one :class:`ResidualEvaluator` in one compiled loop.
 
     Performs, per sample and in the same order, exactly the floating-point operations of
@@ -203,7 +275,8 @@ def evaluate(X, U, F, I, B):
 
     All parameters and state live in three packed arrays (few arguments = cheap dispatch):
     ``F`` float64, ``I`` int64 (header and offsets ``I_*``/``O_*``, then the integer state),
-    ``B`` bool (exceedance ``p``, persistence ring ``n_ring·p``, latches ``p``).  Signal
+    ``B`` bool (exceedance ``p``, persistence ring ``n_ring·p``, latches ``p``); the
+    integer decision state ``dstate`` (``DS_ROWS·p``, rows ``DS_*``) is in ``I``.  Signal
     vectors by kind: lowpass ``s0 = a``, ``st0 = y``; moving_rms ``buf``, ``st0 = Σx²``,
     ``pos``; narendra ``s0, s1, s2 = α, β, γ``, ``st0 = re``; cusum ``s0, s1, s2 = bias,
     scale, drift``, ``st0, st1 = g⁺, g⁻``.  ``F[O_SCAL:+3]`` = smoother coefficient,
@@ -221,11 +294,13 @@ def evaluate(X, U, F, I, B):
     n_rms = I[I_NRMS]
     m = I[I_M]
     n_ring = I[I_NRING]
+    hold_n = I[I_HOLD]
     o_pa, o_pre, o_s0, o_s1, o_s2 = I[O_PRE_A], I[O_PRE], I[O_S0], I[O_S1], I[O_S2]
     o_st0, o_st1, o_buf = I[O_ST0], I[O_ST1], I[O_BUF]
     o_base, o_gain, o_lam, o_us, o_up, o_act = I[O_BASE], I[O_GAIN], I[O_LAM], I[O_US], I[O_UP], I[O_ACT]
     o_rel, o_sc = I[O_REL], I[O_SCAL]
     o_pos, o_started, o_rpos, o_counts, o_idx = I[O_POS], I[O_STARTED], I[O_RPOS], I[O_COUNTS], I[O_IDX]
+    o_ds = I[O_DSTATE]
     a_smooth = F[o_sc]
     inv_ts = F[o_sc + 1]
     warn_ratio = F[o_sc + 2]
@@ -325,11 +400,44 @@ def evaluate(X, U, F, I, B):
             B[j] = e
             I[o_counts + j] += np.int64(e) - np.int64(B[o_ring + i * p + j])
             B[o_ring + i * p + j] = e
-            dd = I[o_counts + j] >= k_req
-            if latch:
-                dd = dd or B[o_latched + j]
-                B[o_latched + j] = dd
+            c = I[o_counts + j] >= k_req
+            dd = c
+            o_q = o_ds + DS_QUIET * p + j
+            if latch and B[o_latched + j] and not c:
+                dd = True
+                if hold_n > 0:
+                    if s <= F[o_rel + j] * t:
+                        I[o_q] += 1
+                    else:
+                        I[o_q] = 0
+                    if I[o_q] >= hold_n:
+                        dd = False
+            if c or not dd:
+                I[o_q] = 0
+            o_len = o_ds + DS_EP_LEN * p + j
+            o_span = o_ds + DS_EP_SPAN * p + j
+            o_on = o_ds + DS_EP_ON * p + j
+            o_prev = o_ds + DS_PREV_RAW * p + j
+            if dd and not B[o_latched + j]:
+                I[o_ds + DS_EPISODES * p + j] += 1
+                I[o_len] = 0
+                I[o_span] = 0
+                I[o_on] = 0
+                I[o_ds + DS_BURSTS * p + j] = 0
+            if dd:
+                I[o_len] += 1
+                if c:
+                    I[o_on] += 1
+                    I[o_span] = I[o_len]
+                    if I[o_prev] == 0:
+                        I[o_ds + DS_BURSTS * p + j] += 1
+            I[o_prev] = np.int64(c)
+            B[o_latched + j] = dd
             D[k, j] = dd
+            if detail:
+                R[k, j] = c
+                N[k, j] = I[o_ds + DS_EPISODES * p + j]
+                Y[k, j] = I[o_on] / I[o_span] if I[o_span] > 0 else 0.0
             if dd:
                 L[k, j] = 2
                 if j < 63:

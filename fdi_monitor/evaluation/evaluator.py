@@ -16,13 +16,18 @@ __all__ = ["ResidualEvaluator", "EvaluationResult"]
 
 @dataclass
 class EvaluationResult:
-    """``evaluation`` (statistic), ``threshold``, ``detected`` (bool), ``level`` (0/1/2);
-    shaped (p,) for a step, (K, p) for a batch."""
+    """``evaluation`` (statistic), ``threshold``, ``detected`` (bool, latched if the decision
+    latches), ``level`` (0/1/2), ``raw`` (the per-sample flag before latching), ``episodes``
+    (ERROR episodes so far) and ``duty`` (fraction of the current or last episode with the
+    raw flag on; see :mod:`.decision`); shaped (p,) for a step, (K, p) for a batch."""
 
     evaluation: np.ndarray
     threshold: np.ndarray
     detected: np.ndarray
     level: np.ndarray
+    raw: np.ndarray
+    episodes: np.ndarray
+    duty: np.ndarray
 
 
 class ResidualEvaluator:
@@ -107,20 +112,21 @@ class ResidualEvaluator:
         sig, thr, dec = self.signal, self.threshold, self.decision
         (use_pre, pre_a, pre, sig_code, s0, s1, s2, st0, st1, buf, pos) = sig._fused_args()
         (thr_code, base, gain, idx, a_s, lam, inv_ts, us, up, act, started) = thr._fused_args()
-        (k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, latched) = dec._fused_args()
+        (k_req, release, latch, hold_n, warn_ratio, exceed, ring, rpos, counts, latched,
+         dstate) = dec._fused_args()
         p = self.n_channels
         f_vecs = [pre_a, pre, s0, s1, s2, st0, st1, buf, base, gain, lam, us, up, act, release,
                   np.array([a_s, inv_ts, warn_ratio], dtype=float)]
-        i_vecs = [pos, started, rpos, counts, idx]
+        i_vecs = [pos, started, rpos, counts, idx, dstate]
         f_off = np.cumsum([0] + [v.size for v in f_vecs])
         H = kern.I_HEADER
         i_off = H + np.cumsum([0] + [v.size for v in i_vecs])
         F = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in f_vecs])
         I = np.zeros(int(i_off[-1]), dtype=np.int64)
         I[:kern.O_PRE_A] = [int(use_pre), sig_code, thr_code, k_req, int(latch), buf.shape[0], idx.size,
-                            ring.shape[0]]
+                            ring.shape[0], hold_n]
         I[kern.O_PRE_A:kern.O_POS] = f_off[:16]      # pre_a .. release, then the scalars
-        I[kern.O_POS:kern.I_HEADER] = i_off[:5]
+        I[kern.O_POS:kern.I_HEADER] = i_off[:6]
         for v, o in zip(i_vecs, i_off):
             I[o:o + v.size] = v.reshape(-1)
         B = np.concatenate([exceed.reshape(-1), ring.reshape(-1), latched.reshape(-1)]).astype(np.bool_)
@@ -130,7 +136,7 @@ class ResidualEvaluator:
         moves = [(sig, pre, F, f_off[1]), (sig, st0, F, f_off[5]), (sig, st1, F, f_off[6]),
                  (sig, buf, F, f_off[7]), (thr, us, F, f_off[11]), (thr, up, F, f_off[12]),
                  (thr, act, F, f_off[13]), (sig, pos, I, i_off[0]), (thr, started, I, i_off[1]),
-                 (dec, rpos, I, i_off[2]), (dec, counts, I, i_off[3]),
+                 (dec, rpos, I, i_off[2]), (dec, counts, I, i_off[3]), (dec, dstate, I, i_off[5]),
                  (dec, exceed, B, 0), (dec, ring, B, p), (dec, latched, B, p + ring.size)]
         for obj, arr, dst, o in moves:
             _move_state(obj, arr, dst[int(o):int(o) + arr.size].reshape(arr.shape))
@@ -139,12 +145,16 @@ class ResidualEvaluator:
     def batch(self, X: np.ndarray, U: np.ndarray | None = None) -> EvaluationResult:
         """Evaluate a block: ``X`` (K, p) fault signals, ``U`` (K, m) inputs (needed only
         by an activity-adaptive threshold)."""
-        S, T, D, L, _ = self.batch_pattern(X, U)
-        return EvaluationResult(S, T, D, L)
+        S, T, D, L, _, R, N, Y = kern.evaluate_detail(*self._checked_block(X, U))
+        return EvaluationResult(S, T, D, L, R, N, Y)
 
     def batch_pattern(self, X: np.ndarray, U: np.ndarray | None = None) -> tuple:
         """:meth:`batch` as a tuple ``(S, T, D, L, P)`` where ``P`` (K,) is the detection bit
         pattern ``Σ_j D[:, j] 2^j`` (the index of :class:`SignatureIsolator`'s tables)."""
+        return kern.evaluate(*self._checked_block(X, U))
+
+    def _checked_block(self, X, U) -> tuple:
+        """The arguments of the fused kernel for a block (sizes checked: the kernel does not)."""
         F, I, B = self._fused()
         X = np.ascontiguousarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.n_channels:
@@ -158,17 +168,25 @@ class ResidualEvaluator:
                 raise ValueError(f"activity input `u`: shape {U.shape}, needs column {self._u_col}")
         else:
             U = X   # unused by a fixed threshold
-        return kern.evaluate(X, U, F, I, B)
+        return X, U, F, I, B
 
     def step(self, x: np.ndarray, u: np.ndarray | None = None) -> EvaluationResult:
         """Evaluate one sample ``x`` (p,) [with the observer input ``u`` (m,)]."""
-        S, T, D, L, _ = self.step_pattern(x, u)
-        return EvaluationResult(S, T, D, L)
+        x, u = self._checked_sample(x, u)
+        F, I, B = self._fused()
+        S, T, D, L, _, R, N, Y = kern.evaluate_detail(x.reshape(1, -1), u.reshape(1, -1), F, I, B)
+        return EvaluationResult(S[0], T[0], D[0], L[0], R[0], N[0], Y[0])
 
     def step_pattern(self, x: np.ndarray, u: np.ndarray | None = None) -> tuple:
         """:meth:`step` as a tuple ``(s, τ, d, level, pattern)`` (``pattern`` an int, see
         :meth:`batch_pattern`): the same compiled loop as the batch, on one sample."""
+        x, u = self._checked_sample(x, u)
         F, I, B = self._fused()
+        return kern.evaluate_one(x, u, F, I, B)
+
+    def _checked_sample(self, x, u) -> tuple:
+        """``(x, u)`` of one sample as contiguous float vectors, sizes checked (``u`` is ``x``
+        when the threshold reads no input)."""
         x = np.ascontiguousarray(x, dtype=float).reshape(-1)
         if x.shape[0] != self.n_channels:
             raise ValueError(f"`x`: {x.shape[0]} values, expected {self.n_channels} channels")
@@ -180,7 +198,7 @@ class ResidualEvaluator:
                 raise ValueError(f"activity input `u`: {u.shape[0]} values, needs index {self._u_col}")
         else:
             u = x
-        return kern.evaluate_one(x, u, F, I, B)
+        return x, u
 
     def statistic(self, X: np.ndarray) -> np.ndarray:
         """Statistic only, from a fresh signal state (for calibration); state is restored."""
@@ -203,7 +221,7 @@ class ResidualEvaluator:
             raise ValueError(f"`evaluation`: expected a mapping, got {type(cfg).__name__}")
         signal = signal_from_config(cfg, n_channels, sample_time)
         threshold = threshold_from_config(cfg, n_channels, sample_time)
-        decision = DecisionLogic.from_config(cfg, n_channels)
+        decision = DecisionLogic.from_config(cfg, n_channels, sample_time)
         return cls(signal, threshold, decision, channels)
 
 
