@@ -41,6 +41,11 @@ evaluation:
     decay_tau: [0.2, 0.1, 0.1]
     gain: [0.004587491606888111, 0.002088996498573733, 0.0010865024225007994]
   thresholds: [0.5839650975070158, 0.7289924825569125, 0.24466591421983166]
+  # latch: holds an ERROR across the gaps of a fault near the detection limit, clears by itself
+  # after release_after_s at or below hysteresis x threshold (dfim_fdi.monitor_design.DECISION)
+  hysteresis: 0.5
+  latch: true
+  release_after_s: 1.0
 isolation:
   signature:
   - [1, 0, 0]

@@ -11,4 +11,10 @@ evaluation:
   tau: 1.0
   thresholds: [0.011237832508670284, 0.009293990177492968, 0.007709806178685662]
   persistence: {k: 3, n: 5}
+  # latch that clears by itself after release_after_s at or below hysteresis x threshold; the
+  # smallest release time giving one ERROR episode per persistent fault on the design seeds
+  # 620, 621 (satellite_fdi.robustness, docs/detection.md)
+  hysteresis: 0.5
+  latch: true
+  release_after_s: 0.1
 isolation: {signature: diagonal, mode: strong}

@@ -59,6 +59,14 @@ B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
 ONSET = 5.0
 SCENARIO = "monitoring"
 
+# Decision defaults written into every monitor file (evaluation keys, docs/detection.md): a
+# latch that clears by itself after 1 s at or below half the threshold.  Chosen by
+# dfim_fdi.robustness.choose_release_after on the design seeds dfim_fdi.robustness.DESIGN_SEEDS
+# (610, 611): the smallest release time for which every detected persistent design fault gave one
+# ERROR episode (raw flag: up to 16); the latch only merges episodes, so the false alarms of the
+# calibration and the first-detection delays are unchanged.
+DECISION = {"hysteresis": 0.5, "latch": True, "release_after_s": 1.0}
+
 _FACTORS = [1.2, 1.3, 1.5, 2.0]   # safety factors tried per channel, smallest first (leave-one-out)
 
 # Evaluation templates (thresholds are calibrated).  "calibration" says how:
@@ -391,7 +399,7 @@ def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any],
 
     doc = {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
            "observer": _plain(dict(observer_cfg)),
-           "evaluation": _plain({"source": "fault_signal", **dict(ev_cfg)}),
+           "evaluation": _plain({"source": "fault_signal", **DECISION, **dict(ev_cfg)}),
            "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"}}
     if estimate_tau is not None:
         doc["estimate"] = {"lowpass_tau": _plain(np.broadcast_to(np.asarray(estimate_tau, float), (3,)).tolist())}

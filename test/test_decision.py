@@ -4,12 +4,17 @@ Oracles are hand-written Python loops of the documented semantics (fdi_monitor/e
 decision.py), the fused evaluator must equal the stage-by-stage decision bit for bit, and a
 streamed run equals a batch run, also across a state round trip.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from fdi_monitor.evaluation import (DecisionLogic, FixedThreshold, LowPass, ResidualEvaluator)
+from fdi_monitor.monitor import load_monitor
 
 TS = 1e-3
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _oracle(S, T, k, n, release, hold_n):
@@ -155,3 +160,12 @@ def test_config_round_trip_and_errors():
         DecisionLogic(3, latch=True, release_after_s=-1.0, sample_time=TS)
     with pytest.raises(ValueError, match="sample_time"):
         DecisionLogic(3, latch=True, release_after_s=0.2)
+
+
+@pytest.mark.parametrize("name", ["dfim_monitor.yaml", "satellite_monitor.yaml"])
+def test_shipped_monitors_latch_and_release_by_themselves(name):
+    cfg = yaml.safe_load((ROOT / "config" / name).read_text())["evaluation"]
+    assert cfg.get("latch") is True and cfg.get("release_after_s", 0) > 0
+    mon = load_monitor(ROOT / "config" / name)
+    dec = mon.evaluator.decision
+    assert dec.latch and dec.hold_n >= 1 and np.all(dec.release < 1.0)
