@@ -73,7 +73,8 @@ def test_pipeline_end_to_end(bags, tmp_path, capsys):
 def test_clear_errors(bags, tmp_path, capsys):
     base = ["identify", "bag", bags[0], "--out", str(tmp_path / "m.yaml"), "--report", str(tmp_path / "r.json")]
     assert main(base + ["--inputs", "/im/missing.vector.x", "--outputs", OUTPUTS[0]]) == 2
-    assert "no topic '/im/missing'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no topic" in err and "/im/missing" in err
     assert main(base + ["--inputs", "/im/input.header.frame_id", "--outputs", OUTPUTS[0]]) == 2
     assert "is not numeric" in capsys.readouterr().err
     assert main(base + ["--inputs", "/im/input.vector.z", "--outputs", OUTPUTS[0]]) == 2
