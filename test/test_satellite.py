@@ -1,13 +1,13 @@
 """Satellite plant, quasi-LPV T-S model, designs and the quick seed-001 reproduction
-(SPEC C.1-C.9, D.2)."""
+(paper [SAT]; docs/method.md §5)."""
 import json
 
 import numpy as np
 import pytest
 
 from fdi_monitor.faults import scenario_from_spec
-from fdi_monitor.observers.descriptor import DescriptorObserver
-from fdi_monitor.synthesis.descriptor_lmi import design_descriptor_observer
+from fdi_monitor.observers.descriptor import DescriptorObserver, build_augmented
+from fdi_monitor.synthesis.descriptor_lmi import certify_descriptor_gains, design_descriptor_observer
 from fdi_monitor.ts_model import TSDescriptorModel
 from satellite_fdi.faults import eq31_scenario
 from satellite_fdi.model import build_ts_model, quasi_lpv_A, skew
@@ -95,15 +95,29 @@ def designs():
                for name, (s, q) in {"q1": ("pmid", 1), "q2": ("pmid", 2), "pd": ("pd", 1)}.items()}
 
 
-def test_designs_match_spec_d2(designs):
-    _, d = designs
-    # SPEC D.2: γ = 1.033 (q = 1), 1.455 (q = 2), 0.707 (PD); all certificates checked
-    for name, gamma in (("q1", 1.033), ("q2", 1.455), ("pd", 0.707)):
-        gains, cert = d[name]
-        assert cert.feasible and max(cert.vertex_max_eig) < 0
-        assert cert.gamma == pytest.approx(gamma, abs=2e-3)
+#: γ reached by the shipped designs (config/satellite_*.yaml, each certified): a fresh solve
+#: must do at least as well.  The PMID minima are not pinned to three digits by the solver: the
+#: infimum is approached with growing gains and an ill-conditioned P, so Clarabel's answer
+#: moves with its version and settings (docs/method.md §5.6); the PD optimum 1/√2 is sharp.
+SHIPPED_GAMMA = {"q1": 1.033, "q2": 1.455, "pd": 0.707}
+
+
+def test_designs_are_certified_and_reach_the_shipped_gamma(designs):
+    m, d = designs
+    for name, gains_cert in d.items():
+        gains, cert = gains_cert
+        # the certificate is rebuilt with numpy from the returned gains, not the solver's word
+        assert cert.feasible and max(cert.vertex_max_eig) < 0, name
+        assert max(cert.extra["disk_max_eig"]) <= cert.extra["disk_tolerance"], name
+        assert 0 < cert.gamma <= SHIPPED_GAMMA[name] + 2e-3, (name, cert.gamma)
         assert cert.extra["max_abs_pole"] <= 20.0 * (1 + 1e-6)
         assert cert.extra["max_real_pole"] < 0
+        # and an independent re-check of the same gains agrees
+        aug = build_augmented(m, gains.structure, gains.q)
+        again = certify_descriptor_gains(aug, gains, radius=20.0)
+        assert again.feasible and again.vertex_max_eig == pytest.approx(cert.vertex_max_eig)
+    # the corrected PD's optimum is sharp (γ = 1/√2 for z = e); it does not move with the solver
+    assert d["pd"][1].gamma == pytest.approx(2 ** -0.5, abs=1e-4)
 
 
 def test_satellite_observer_step_equals_batch(designs):
@@ -161,6 +175,9 @@ def test_shipped_config_files():
                         ("satellite_pd.yaml", 0.707)):
         g = DescriptorGains.load(cfg / name)
         assert g.gamma == pytest.approx(gamma, abs=2e-3) and g.design["feasible"]
+        # the shipped gains hold LMI (21) + disk, checked here with numpy
+        aug = build_augmented(shipped, g.structure, g.q)
+        assert certify_descriptor_gains(aug, g, radius=g.design["radius"]).feasible, name
     mon = load_monitor(cfg / "satellite_monitor.yaml")
     rec = SatellitePlant(SatelliteParameters(gyro_noise_std=1e-4, seed=8), eq31_scenario()).run(45.0)
     mon.reset(rec.u[0], rec.y[0])
