@@ -40,6 +40,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from dfim_fdi import monitor_design as md
+from fdi_monitor.plaindata import json_safe
 
 # the first-order low pass the monitor design uses for its signed pre-filter
 _lowpass = md._signed_prefilter
@@ -195,10 +196,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"held-out alarmed {r['heldout_alarmed_runs']}/{r['heldout_runs']}, delays "
                   f"{[None if x is None else round(x, 3) for x in r['delay_s']]} (max {d} s)")
     if a.out:
-        from dfim_fdi.reproduce import _clean
-
         with open(a.out, "w") as fh:
-            json.dump(_clean(res), fh, indent=1)
+            json.dump(json_safe(res), fh, indent=1)
     return 0
 
 

@@ -18,8 +18,9 @@ Protocol (SPEC B.11, kept so the numbers compare with B.11/B.12):
 Evaluation *variants* (``VARIANTS``) are evaluation-section templates without thresholds;
 :func:`calibrate_variant` fills the thresholds from fault-free fault signals.
 
-Command line: ``python -m dfim_fdi.monitor_design [--out config/dfim_monitor.yaml]``
-(the reproduction, :mod:`dfim_fdi.reproduce`, calls the same functions).
+Command line: ``python -m dfim_fdi.monitor_design --from DIR [--out config/dfim_monitor.yaml]``
+writes the monitor chosen by ``fdi-monitor reproduce seed000 --out DIR``; the reproduction
+(:mod:`dfim_fdi.reproduce`, which sits above this module) runs the study with these functions.
 """
 from __future__ import annotations
 
@@ -434,26 +435,22 @@ def export_monitor(source: str | Path, target: str | Path) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the DFIM study and write the chosen monitor file (``--from DIR`` reuses the
-    monitor chosen by an earlier ``fdi-monitor reproduce seed000 --out DIR``)."""
+    """Write the monitor chosen by an earlier ``fdi-monitor reproduce seed000 --out DIR``
+    (``--from DIR``) to the shipped monitor file, with its paths made relative to it.
+
+    The study itself is :func:`dfim_fdi.reproduce.design_monitor` (it sits above this module)."""
     parser = argparse.ArgumentParser(prog="python -m dfim_fdi.monitor_design",
-                                     description="Calibrate the DFIM fault monitor and write its monitor file.")
+                                     description="Write the DFIM fault monitor chosen by "
+                                                 "`fdi-monitor reproduce seed000 --out DIR`.")
     parser.add_argument("--out", default=None, help="monitor file to write (default: config/dfim_monitor.yaml)")
-    parser.add_argument("--from", dest="source", default=None, metavar="DIR",
-                        help="reuse DIR/dfim_monitor.yaml from `fdi-monitor reproduce seed000 --out DIR`")
-    parser.add_argument("--quick", action="store_true", help="short runs (for tests)")
+    parser.add_argument("--from", dest="source", required=True, metavar="DIR",
+                        help="the DIR of `fdi-monitor reproduce seed000 --out DIR` (its dfim_monitor.yaml)")
     args = parser.parse_args(argv)
     from fdi_monitor.resources import config_path
 
     target = Path(args.out) if args.out else config_path("dfim_multimodel.yaml").parent / "dfim_monitor.yaml"
-    if args.source:
-        path = export_monitor(Path(args.source) / "dfim_monitor.yaml", target)
-        print(f"wrote {path}")
-        return 0
-    from dfim_fdi import reproduce
-
-    res = reproduce.design_monitor(quick=args.quick, monitor_out=target)
-    print(f"wrote {res['monitor_file']} (variant {res['variant']})")
+    path = export_monitor(Path(args.source) / "dfim_monitor.yaml", target)
+    print(f"wrote {path}")
     return 0
 
 

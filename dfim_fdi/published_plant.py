@@ -82,7 +82,7 @@ def published_models(validity: bool = True, u_range: tuple[float, float] = (16.5
 
 def published_gains():
     """Gains (36) as :class:`~fdi_monitor.observers.pi_multiobserver.PIGains`."""
-    from fdi_monitor.observers.pi_multiobserver import PIGains
+    from fdi_monitor.gains import PIGains
 
     return PIGains.diagonal(PUBLISHED_KP, PUBLISHED_KI, method="published",
                             provenance={"source": "seed 000 eq. (36), SPEC B.9"})
@@ -123,7 +123,7 @@ def d1_faults(t: np.ndarray, kind: str = "sinusoid", amplitudes=(20.0, 5.0, 10.0
 
 
 def _zero_gains(model: DecoupledMultiModel):
-    from fdi_monitor.observers.pi_multiobserver import PIGains
+    from fdi_monitor.gains import PIGains
 
     return PIGains(K_P=[np.zeros((lm.n, model.n_outputs)) for lm in model.models],
                    K_I=np.zeros((model.n_faults, model.n_outputs)))
@@ -164,7 +164,7 @@ def plant_validities(model: DecoupledMultiModel, u: np.ndarray, switching: bool 
 
 def deadbeat_gains(model: DecoupledMultiModel):
     """``K_P = 0``, ``K_I = M⁻¹`` (the degenerate H∞ optimum of SPEC B.5)."""
-    from fdi_monitor.observers.pi_multiobserver import PIGains
+    from fdi_monitor.gains import PIGains
 
     g = _zero_gains(model)
     return PIGains(K_P=g.K_P, K_I=np.linalg.inv(model.M), method="deadbeat")

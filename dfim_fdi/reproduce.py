@@ -30,6 +30,7 @@ import numpy as np
 
 from fdi_monitor import metrics
 from fdi_monitor.evaluation import FaultEstimateFilter
+from fdi_monitor.plaindata import json_safe
 
 from . import monitor_design as md
 
@@ -59,23 +60,6 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _clean(o):
-    """NaN/Inf → None so the JSON is standard."""
-    if isinstance(o, Mapping):
-        return {str(k): _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (float, np.floating)):
-        return float(o) if math.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
-
-
 def _r(values, nd: int = 3) -> list:
     """Round a list that may contain None/NaN (for log lines)."""
     out = []
@@ -86,7 +70,7 @@ def _r(values, nd: int = 3) -> list:
 
 def _write_json(out: Path, name: str, data: Any) -> Path:
     path = out / name
-    path.write_text(json.dumps(_clean(data), indent=2, default=_json_default) + "\n")
+    path.write_text(json.dumps(json_safe(data), indent=2, default=_json_default) + "\n")
     return path
 
 

@@ -7,6 +7,8 @@ comment header.
 """
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 from typing import Any, Callable, Mapping, TypeVar
 
@@ -76,6 +78,19 @@ def to_plain(obj: Any) -> Any:
     if isinstance(obj, complex):
         return [obj.real, obj.imag]
     return obj
+
+
+def json_safe(obj: Any) -> Any:
+    """:func:`to_plain`, with every non-finite float (NaN, ±inf) turned into ``None``:
+    standard JSON has no NaN or Infinity, and a missing value reads as ``null``."""
+    plain = to_plain(obj)
+    if isinstance(plain, Mapping):
+        return {k: json_safe(v) for k, v in plain.items()}
+    if isinstance(plain, list):
+        return [json_safe(v) for v in plain]
+    if isinstance(plain, float) and not math.isfinite(plain):
+        return None
+    return plain
 
 
 def write_yaml(path: str | Path, data: Mapping[str, Any], header: str = "", *,

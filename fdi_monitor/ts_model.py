@@ -31,14 +31,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+from numba import njit  # compiled weights: the streaming step calls them once per sample
 
 from fdi_monitor.plaindata import as_matrix, check_header, load_yaml, to_plain, write_yaml
 
-try:  # compiled weights: the observer's streaming step calls them once per sample
-    from numba import njit
-except ImportError:  # pragma: no cover
-    def njit(*a, **k):
-        return a[0] if a and callable(a[0]) else (lambda f: f)
 
 __all__ = ["TSModelError", "BoxMemberships", "SingleRule", "TSDescriptorModel",
            "memberships_from_dict"]

@@ -22,16 +22,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from fdi_monitor.faults import FaultScenario
 from satellite_fdi.model import CHANNELS
 from satellite_fdi.params import SatelliteParameters
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover
-    def njit(*a, **k):
-        return a[0] if a and callable(a[0]) else (lambda f: f)
 
 __all__ = ["SatellitePlant", "SatelliteSample", "SatelliteRecord"]
 

@@ -102,7 +102,7 @@ def _run_pi(args) -> int:
 
 def _run_check(args) -> int:
     from fdi_monitor.multimodel import DecoupledMultiModel
-    from fdi_monitor.observers.pi_multiobserver import PIGains
+    from fdi_monitor.gains import PIGains
     from fdi_monitor.synthesis.pi_lmi import check_gains
 
     model = DecoupledMultiModel.load(args.model)

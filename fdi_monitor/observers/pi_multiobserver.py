@@ -39,14 +39,15 @@ and ``run_batch`` give the same numbers):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from fdi_monitor.plaindata import check_header, load_yaml, to_plain, write_yaml
-
+from fdi_monitor.gains import PI_GAINS_FORMAT as GAINS_FORMAT
+from fdi_monitor.gains import PI_GAINS_FORMAT_VERSION as GAINS_FORMAT_VERSION
+from fdi_monitor.gains import PIGains, is_decoupled
 from fdi_monitor.multimodel import DecoupledMultiModel
 from fdi_monitor.observers import _pi_kernels as _k
 from fdi_monitor.observers import ObserverBatch, ObserverStep, register
@@ -54,82 +55,11 @@ from fdi_monitor.observers import ObserverBatch, ObserverStep, register
 __all__ = ["PIGains", "AdaptiveValidityOptions", "PIMultiObserver", "reference_step",
            "adaptive_validities_reference", "is_decoupled", "GAINS_FORMAT"]
 
-GAINS_FORMAT = "fdi_monitor/pi_gains"
-GAINS_FORMAT_VERSION = 1
 
 VALIDITY_MODES = ("given", "membership", "adaptive")
 ADAPTIVE_FORMS = ("exponential", "simple", "reinforced")
 WARM_STARTS = ("steady_state", "output", "zero")
 BACKENDS = ("auto", "decoupled", "general", "reference")
-
-
-# ----------------------------------------------------------------------------------------
-# Gains
-# ----------------------------------------------------------------------------------------
-@dataclass
-class PIGains:
-    """PI multiobserver gains ``K_Pi`` (n_i × p, one per local model) and ``K_I`` (l × p).
-
-    ``certificate`` is the plain-data form of the synthesis
-    :class:`~fdi_monitor.synthesis.certificate.Certificate` (or ``None`` for hand-set gains);
-    ``method`` says where the gains come from (``"h2"``, ``"decay"``, ``"published"`` ...).
-    """
-
-    K_P: list[np.ndarray]
-    K_I: np.ndarray
-    method: str = ""
-    certificate: dict | None = None
-    provenance: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        if not isinstance(self.K_P, (list, tuple)) or not self.K_P:
-            raise ValueError("`K_P`: expected a non-empty list of (n_i × p) matrices, one per local model")
-        self.K_P = [np.atleast_2d(np.asarray(k, dtype=float)) for k in self.K_P]
-        self.K_I = np.atleast_2d(np.asarray(self.K_I, dtype=float))
-        p = self.K_I.shape[1]
-        for i, k in enumerate(self.K_P):
-            if k.ndim != 2 or k.shape[1] != p:
-                raise ValueError(f"`K_P[{i}]`: shape {k.shape}, expected (n_{i}, {p}) to match K_I's {p} columns")
-        for name, arr in [("K_I", self.K_I)] + [(f"K_P[{i}]", k) for i, k in enumerate(self.K_P)]:
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"`{name}`: contains NaN or Inf")
-
-    def check(self, model: DecoupledMultiModel) -> None:
-        """Raise ``ValueError`` naming the gain whose shape does not fit ``model``."""
-        p, l = model.n_outputs, model.n_faults
-        if len(self.K_P) != model.n_models:
-            raise ValueError(f"`K_P`: {len(self.K_P)} matrices for a model with {model.n_models} local models")
-        for i, (k, lm) in enumerate(zip(self.K_P, model.models)):
-            if k.shape != (lm.n, p):
-                raise ValueError(f"`K_P[{i}]`: shape {k.shape}, expected ({lm.n}, {p}) for local model {i}")
-        if self.K_I.shape != (l, p):
-            raise ValueError(f"`K_I`: shape {self.K_I.shape}, expected ({l}, {p}) (faults × outputs)")
-
-    def to_dict(self) -> dict:
-        return {"format": GAINS_FORMAT, "format_version": GAINS_FORMAT_VERSION,
-                "method": self.method,
-                "K_P": [k.tolist() for k in self.K_P], "K_I": self.K_I.tolist(),
-                "certificate": to_plain(self.certificate) if self.certificate is not None else None,
-                "provenance": to_plain(self.provenance)}
-
-    def save(self, path: str | Path, header: str = "") -> None:
-        write_yaml(path, self.to_dict(), header)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> "PIGains":
-        check_header(d, "gains file", GAINS_FORMAT, GAINS_FORMAT_VERSION, ("K_P", "K_I"))
-        return cls(K_P=list(d["K_P"]), K_I=d["K_I"], method=str(d.get("method") or ""),
-                   certificate=d.get("certificate"), provenance=dict(d.get("provenance") or {}))
-
-    @classmethod
-    def load(cls, path: str | Path) -> "PIGains":
-        return load_yaml(path, cls.from_dict)
-
-    @classmethod
-    def diagonal(cls, kp: Sequence[Sequence[float]], ki: Sequence[float], **kw) -> "PIGains":
-        """Gains ``K_Pi = diag(kp[i])``, ``K_I = diag(ki)`` (the form of eq. 36)."""
-        return cls(K_P=[np.diag(np.asarray(k, dtype=float)) for k in kp],
-                   K_I=np.diag(np.asarray(ki, dtype=float)), **kw)
 
 
 # ----------------------------------------------------------------------------------------
@@ -295,28 +225,6 @@ def reference_step(model: DecoupledMultiModel, gains: PIGains, state: Mapping[st
     new_state = {"x": x_next, "f": f_next, "v_prev": np.array(V, dtype=float), "n_held": n_held,
                  "k": int(state["k"]) + 1}
     return out, new_state
-
-
-# ----------------------------------------------------------------------------------------
-# Structure
-# ----------------------------------------------------------------------------------------
-def _is_diag(a: np.ndarray) -> bool:
-    return a.ndim == 2 and a.shape[0] == a.shape[1] and np.count_nonzero(a - np.diag(np.diag(a))) == 0
-
-
-def is_decoupled(model: DecoupledMultiModel, gains: PIGains | None = None) -> bool:
-    """True when the per-channel decoupling of SPEC B.5 applies: every ``A_i``, ``C_i``,
-    ``E_i`` and ``M`` square diagonal of the output dimension (and the gains diagonal)."""
-    p = model.n_outputs
-    if model.n_faults != p or not _is_diag(model.M):
-        return False
-    for lm in model.models:
-        if lm.n != p or not (_is_diag(lm.A) and _is_diag(lm.C) and _is_diag(lm.E)):
-            return False
-    if gains is not None:
-        if not all(_is_diag(k) for k in gains.K_P) or not _is_diag(gains.K_I):
-            return False
-    return True
 
 
 # ----------------------------------------------------------------------------------------

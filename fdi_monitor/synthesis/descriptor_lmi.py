@@ -31,8 +31,9 @@ import time
 
 import numpy as np
 
-from fdi_monitor.observers.descriptor import (AugmentedDescriptor, DescriptorGains, build_augmented,
-                                              check_augmented, check_rank_conditions, derivative_gain)
+from fdi_monitor.augmented import (AugmentedDescriptor, build_augmented, check_augmented, check_rank_conditions,
+                                   derivative_gain)
+from fdi_monitor.gains import DescriptorGains
 from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_max_eig
 from fdi_monitor.ts_model import TSDescriptorModel
 
@@ -115,7 +116,7 @@ def design_descriptor_observer(model: TSDescriptorModel, structure: str = "pmid"
     ----------
     model : TSDescriptorModel
     structure : {"pmid", "pd"}
-        ``"pd_literal"`` raises the explanation of :func:`~fdi_monitor.observers.descriptor.literal_pd_check`.
+        ``"pd_literal"`` raises the explanation of :func:`~fdi_monitor.augmented.literal_pd_check`.
     q : int
         Integral actions (PMID only).
     rho_d : float

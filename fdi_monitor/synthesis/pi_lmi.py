@@ -48,8 +48,8 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.linalg
 
+from fdi_monitor.gains import PIGains, is_decoupled
 from fdi_monitor.multimodel import DecoupledMultiModel
-from fdi_monitor.observers.pi_multiobserver import PIGains, is_decoupled
 from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_max_eig
 
 __all__ = ["necessary_alpha_bound", "augmented_system", "channel_systems", "design_decay",
