@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -456,5 +456,3 @@ def scenario_from_spec(spec: Mapping[str, Any] | None, channels: Sequence[str], 
         profiles[name] = profile_from_spec(prof, where=f"{where}.{name}")
     return FaultScenario(channels, profiles)
 
-
-ProfileLike = Callable[[np.ndarray], np.ndarray]

@@ -49,10 +49,3 @@ def config_path(name: str) -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"shipped config file {name!r} not found at {path}")
     return path
-
-
-def launch_path(name: str) -> Path:
-    path = share_dir() / "launch" / name
-    if not path.is_file():
-        raise FileNotFoundError(f"shipped launch file {name!r} not found at {path}")
-    return path

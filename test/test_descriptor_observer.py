@@ -238,3 +238,19 @@ def test_fused_step_equals_batch_with_box_memberships():
     for name in ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities"):
         np.testing.assert_array_equal(np.stack([getattr(s, name) for s in steps]), getattr(ref, name))
     assert np.ptp(ref.validities, axis=0).max() > 0.1   # the weights did move
+
+
+def test_shipped_observers_satisfy_the_observer_protocol():
+    from pathlib import Path
+
+    from fdi_monitor.monitor import load_monitor
+    from fdi_monitor.observers import Observer, registered_kinds
+
+    cfg = Path(__file__).resolve().parent.parent / "config"
+    kinds = set()
+    for name in ("satellite_monitor.yaml", "dfim_monitor.yaml"):
+        obs = load_monitor(cfg / name).observer
+        assert isinstance(obs, Observer), name
+        kinds.add(obs.kind)
+    assert kinds == set(registered_kinds()) == {"descriptor", "pi_multiobserver"}
+    assert not isinstance(object(), Observer)

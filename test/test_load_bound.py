@@ -6,9 +6,7 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("dfim_fdi.plant")
-
-from dfim_fdi import load_bound as lb  # noqa: E402
+from dfim_fdi import load_bound as lb
 
 
 def test_analytic_bound_formula_and_errors():

@@ -315,10 +315,7 @@ def test_identified_coupled_model_general_path_matches_reference():
     runs on the general kernel; membership and adaptive validities equal the oracle."""
     from fdi_monitor.resources import config_path
 
-    try:
-        model = DecoupledMultiModel.load(config_path("dfim_multimodel.yaml"))
-    except FileNotFoundError:
-        pytest.skip("config/dfim_multimodel.yaml not shipped yet")
+    model = DecoupledMultiModel.load(config_path("dfim_multimodel.yaml"))
     gains = PIGains(K_P=[np.zeros((lm.n, 3)) for lm in model.models], K_I=0.1 * np.eye(3))
     rng = np.random.default_rng(0)
     K = 1000

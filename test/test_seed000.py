@@ -7,25 +7,13 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
-pytest.importorskip("dfim_fdi.plant")
-
-from fdi_monitor import cli  # noqa: E402
-from fdi_monitor.resources import config_path  # noqa: E402
-
-
-def _have_model() -> bool:
-    try:
-        config_path("dfim_multimodel.yaml")
-        return True
-    except FileNotFoundError:
-        return False
+from fdi_monitor import cli
+from fdi_monitor.resources import config_path
 
 
 @pytest.fixture(scope="module")
 def quick_dir(tmp_path_factory):
-    if not _have_model():
-        pytest.skip("config/dfim_multimodel.yaml (issue 3) not shipped yet")
+    config_path("dfim_multimodel.yaml")    # shipped: a missing file fails here, naming it
     out = tmp_path_factory.mktemp("seed000")
     rc = cli.main(["reproduce", "seed000", "--out", str(out), "--quick", "--processes", "2"])
     assert rc == 0
@@ -98,10 +86,7 @@ def test_shipped_dfim_monitor_is_current_and_works():
     from dfim_fdi import monitor_design as md
     from fdi_monitor.monitor import load_monitor
 
-    try:
-        path = config_path("dfim_monitor.yaml")
-    except FileNotFoundError:
-        pytest.skip("config/dfim_monitor.yaml not shipped")
+    path = config_path("dfim_monitor.yaml")
     doc = yaml.safe_load(path.read_text())
     if isinstance(doc["observer"]["model"], str):
         model = path.parent / doc["observer"]["model"]

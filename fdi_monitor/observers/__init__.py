@@ -21,11 +21,11 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-__all__ = ["ObserverStep", "ObserverBatch", "register", "create", "registered_kinds", "get_class"]
+__all__ = ["Observer", "ObserverStep", "ObserverBatch", "register", "create", "registered_kinds", "get_class"]
 
 
 def _empty() -> np.ndarray:
@@ -61,9 +61,6 @@ class ObserverStep:
     fault_signal: np.ndarray
     validities: np.ndarray = field(default_factory=_empty)
 
-    def as_dict(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
 
 @dataclass
 class ObserverBatch:
@@ -85,9 +82,6 @@ class ObserverBatch:
         return ObserverStep(self.x_hat[k], self.y_hat[k], self.f_hat[k], self.residual[k],
                             self.fault_signal[k], v)
 
-    def as_dict(self) -> dict[str, np.ndarray]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
     @classmethod
     def from_steps(cls, steps: list[ObserverStep]) -> "ObserverBatch":
         """Stack a list of steps (used by the generic step-loop fallback and by tests)."""
@@ -95,6 +89,48 @@ class ObserverBatch:
             raise ValueError("`steps`: at least one ObserverStep is required")
         return cls(**{f.name: np.stack([np.asarray(getattr(s, f.name)) for s in steps])
                       for f in fields(ObserverStep)})
+
+
+@runtime_checkable
+class Observer(Protocol):
+    """What every observer offers (docs/CONTRACTS.md "Observers").
+
+    ``isinstance(obj, Observer)`` checks that the members exist (not their signatures):
+    use it at a boundary that accepts any observer, e.g. ``FaultMonitor``.
+
+    Attributes
+    ----------
+    kind : str
+        The registry key (``"pi_multiobserver"``, ``"descriptor"``, …).
+    output_names, fault_names : sequence of str
+        Names of the p outputs and the l fault channels.
+    sample_time : float
+        Sample period in seconds.
+    """
+
+    kind: str
+    output_names: Sequence[str]
+    fault_names: Sequence[str]
+    sample_time: float
+
+    def reset(self, u0: np.ndarray | None = None, y0: np.ndarray | None = None) -> None:
+        """Restart; with ``u0``/``y0`` warm-start from the first sample."""
+
+    def step(self, u: np.ndarray, y: np.ndarray) -> ObserverStep:
+        """One sample: estimates and residual at sample ``k``, state moved to ``k + 1``."""
+
+    def run_batch(self, U: np.ndarray, Y: np.ndarray) -> ObserverBatch:
+        """Samples ``0..K−1`` from the current state: the same numbers as a step loop."""
+
+    def get_state(self) -> dict:
+        """The state as plain data (lists and floats)."""
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], base_dir: str | Path = ".") -> "Observer":
+        """Build one from its config mapping (paths relative to ``base_dir``)."""
 
 
 _REGISTRY: dict[str, type] = {}
@@ -135,7 +171,7 @@ def registered_kinds() -> list[str]:
     return sorted(set(_REGISTRY) | set(_BUILTIN))
 
 
-def create(cfg: Mapping[str, Any], base_dir: str | Path = ".") -> Any:
+def create(cfg: Mapping[str, Any], base_dir: str | Path = ".") -> Observer:
     """Build an observer from ``cfg`` (a mapping with ``kind``); relative paths inside it are
     relative to ``base_dir`` (e.g. the monitor file's directory)."""
     if not isinstance(cfg, Mapping):

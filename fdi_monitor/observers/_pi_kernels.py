@@ -99,8 +99,110 @@ def _out_offsets(ip):
 
 
 # ----------------------------------------------------------------------------------------
-# validity parameters
+# validities (shared by both structures)
 # ----------------------------------------------------------------------------------------
+@numba.njit(cache=True, inline="always")
+def _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
+                o_zmin, o_zmax, floor, lam, galpha):
+    """V(k) into ``OUT[k·W + o_v :]`` for both model structures: given, normalised Chiu
+    memberships, or adaptive (eqs. (29)-(31), docs/method.md §4.6) from the local outputs
+    ``C_i x̂_i`` in ``ws[i·p + j]`` and ``M f̂`` in ``ws[o_mf + j]``.  Inlined into the
+    per-sample loops, so it costs no call (a real call taking many arrays would cost
+    reference-count updates per sample)."""
+    kk = k
+    d = ip[_ux(H_D)]
+    mode = ip[_ux(H_MODE)]
+    form = ip[_ux(H_FORM)]
+    comp = ip[_ux(H_COMP)] == 1
+    filt = ip[_ux(H_FILT)] == 1
+    gbase = HEADER + 2 * N + 1
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    if mode == 0:
+        for i in range(N):
+            OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
+    elif mode == 1:
+        # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
+        best = -np.inf
+        for i in range(N):
+            sg = 0.0
+            for j in range(d):
+                idx = ip[_ux(gbase + d + j)]
+                raw = Y[_ux(k * p + idx)] if ip[_ux(gbase + j)] == 1 else U[_ux(k * m + idx)]
+                z = (raw - fp[_ux(o_zmin + j)]) / (fp[_ux(o_zmax + j)] - fp[_ux(o_zmin + j)])
+                diff = z - fp[_ux(o_cent + i * d + j)]
+                sg += diff * diff
+            v = -galpha * sg
+            OUT[_ux(kk * W + o_v + i)] = v
+            if v > best:
+                best = v
+        tot = 0.0
+        for i in range(N):
+            v = math.exp(OUT[_ux(kk * W + o_v + i)] - best)
+            OUT[_ux(kk * W + o_v + i)] = v
+            tot += v
+        for i in range(N):
+            OUT[_ux(kk * W + o_v + i)] = OUT[_ux(kk * W + o_v + i)] / tot
+    elif N == 1:
+        OUT[_ux(kk * W + o_v)] = 1.0
+    else:
+        # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
+        for i in range(N):
+            sr = 0.0
+            for j in range(p):
+                yl_ij = ws[_ux(i * p + j)] + ws[_ux(o_mf + j)] if comp else ws[_ux(i * p + j)]
+                t = (Y[_ux(k * p + j)] - yl_ij) * fp[_ux(o_isig + j)]      # isig = 1/σ (packed)
+                sr += t * t
+            ws[_ux(o_rho + i)] = sr
+        den = 0.0
+        held = False
+        if form == 0:        # eq. (31) reconstructed
+            for i in range(N):
+                ws[_ux(o_q + i)] = -math.expm1(-ws[_ux(o_rho + i)])
+            # Π_{j≠i} q_j = (q_0⋯q_{i−1})·(q_{i+1}⋯q_{N−1}): suffix products in ws[o_num],
+            # prefix carried along — O(N) instead of O(N²)
+            suf = 1.0
+            for i in range(N - 1, -1, -1):
+                ws[_ux(o_num + i)] = suf
+                suf *= ws[_ux(o_q + i)]
+            pre = 1.0
+            for i in range(N):
+                pr = pre * ws[_ux(o_num + i)]
+                pre *= ws[_ux(o_q + i)]
+                ws[_ux(o_num + i)] = pr
+                den += pr
+        elif form == 1:      # eq. (30) normalised
+            for i in range(N):
+                den += math.sqrt(ws[_ux(o_rho + i)])
+            for i in range(N):
+                ws[_ux(o_num + i)] = (den - math.sqrt(ws[_ux(o_rho + i)])) / (N - 1)
+        else:                # reinforced (Ksouri-Lahmari)
+            sr = 0.0
+            for i in range(N):
+                sr += math.sqrt(ws[_ux(o_rho + i)])
+            if sr < floor:
+                held = True
+            else:
+                for i in range(N):
+                    ws[_ux(o_q + i)] = (1.0 - math.sqrt(ws[_ux(o_rho + i)]) / sr) / (N - 1)
+                for i in range(N):
+                    pr = ws[_ux(o_q + i)]
+                    for j in range(N):
+                        if j != i:
+                            pr *= 1.0 - ws[_ux(o_q + j)]
+                    ws[_ux(o_num + i)] = pr
+                    den += pr
+        if held or not den >= floor or den == 0.0:
+            # safeguard 2: hold the previous V̂ and count it
+            for i in range(N):
+                OUT[_ux(kk * W + o_v + i)] = st[_ux(o_prev + i)]
+            st[_ux(o_prev + N)] += 1.0
+        else:
+            for i in range(N):
+                raw = ws[_ux(o_num + i)] / den
+                vp = st[_ux(o_prev + i)]
+                OUT[_ux(kk * W + o_v + i)] = vp + lam * (raw - vp) if filt else raw
+
+
 # ----------------------------------------------------------------------------------------
 # decoupled (diagonal) models
 # ----------------------------------------------------------------------------------------
@@ -139,15 +241,10 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
     # updates, which dominate a one-sample call)
     (o_a, o_b, o_c, o_dd, o_e, o_kp, o_ki, o_mm, o_isig, o_cent, o_zmin, o_zmax,
      floor, lam, galpha) = params_diag(fp, ip)
-    d = ip[_ux(H_D)]
     ntot = N * p
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
     mode = ip[_ux(H_MODE)]
-    form = ip[_ux(H_FORM)]
-    comp = ip[_ux(H_COMP)] == 1
-    filt = ip[_ux(H_FILT)] == 1
-    gbase = HEADER + 2 * N + 1
     o_prev = ntot + p
     W = out_width(ip)
     K = Y.shape[0] // p
@@ -156,96 +253,14 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
         kv = k if nv > 1 else 0
         kk = k
         if mode == 2:
-            # M f̂ for the fault-compensated local residuals of the adaptive validities
+            # C_i x̂_i and M f̂ for the (fault-compensated) local residuals of the adaptive validities
             for j in range(p):
                 ws[_ux(o_mf + j)] = fp[_ux(o_mm + j)] * st[_ux(ntot + j)]
-        # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
-        # arrays cost reference-count updates per sample) ----
-        if mode == 0:
-            for i in range(N):
-                OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
-        elif mode == 1:
-            # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
-            best = -np.inf
-            for i in range(N):
-                sg = 0.0
-                for j in range(d):
-                    idx = ip[_ux(gbase + d + j)]
-                    raw = Y[_ux(k * p + idx)] if ip[_ux(gbase + j)] == 1 else U[_ux(k * m + idx)]
-                    z = (raw - fp[_ux(o_zmin + j)]) / (fp[_ux(o_zmax + j)] - fp[_ux(o_zmin + j)])
-                    diff = z - fp[_ux(o_cent + i * d + j)]
-                    sg += diff * diff
-                v = -galpha * sg
-                OUT[_ux(kk * W + o_v + i)] = v
-                if v > best:
-                    best = v
-            tot = 0.0
-            for i in range(N):
-                v = math.exp(OUT[_ux(kk * W + o_v + i)] - best)
-                OUT[_ux(kk * W + o_v + i)] = v
-                tot += v
-            for i in range(N):
-                OUT[_ux(kk * W + o_v + i)] = OUT[_ux(kk * W + o_v + i)] / tot
-        elif N == 1:
-            OUT[_ux(kk * W + o_v)] = 1.0
-        else:
-            # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
-            for i in range(N):
-                sr = 0.0
-                for j in range(p):
-                    cx = fp[_ux(o_c + i * p + j)] * st[_ux(i * p + j)]
-                    yl_ij = cx + ws[_ux(o_mf + j)] if comp else cx
-                    t = (Y[_ux(k * p + j)] - yl_ij) * fp[_ux(o_isig + j)]      # isig = 1/σ (packed)
-                    sr += t * t
-                ws[_ux(o_rho + i)] = sr
-            den = 0.0
-            held = False
-            if form == 0:        # eq. (31) reconstructed
                 for i in range(N):
-                    ws[_ux(o_q + i)] = -math.expm1(-ws[_ux(o_rho + i)])
-                # Π_{j≠i} q_j = (q_0⋯q_{i−1})·(q_{i+1}⋯q_{N−1}): suffix products in ws[o_num],
-                # prefix carried along — O(N) instead of O(N²)
-                suf = 1.0
-                for i in range(N - 1, -1, -1):
-                    ws[_ux(o_num + i)] = suf
-                    suf *= ws[_ux(o_q + i)]
-                pre = 1.0
-                for i in range(N):
-                    pr = pre * ws[_ux(o_num + i)]
-                    pre *= ws[_ux(o_q + i)]
-                    ws[_ux(o_num + i)] = pr
-                    den += pr
-            elif form == 1:      # eq. (30) normalised
-                for i in range(N):
-                    den += math.sqrt(ws[_ux(o_rho + i)])
-                for i in range(N):
-                    ws[_ux(o_num + i)] = (den - math.sqrt(ws[_ux(o_rho + i)])) / (N - 1)
-            else:                # reinforced (Ksouri-Lahmari)
-                sr = 0.0
-                for i in range(N):
-                    sr += math.sqrt(ws[_ux(o_rho + i)])
-                if sr < floor:
-                    held = True
-                else:
-                    for i in range(N):
-                        ws[_ux(o_q + i)] = (1.0 - math.sqrt(ws[_ux(o_rho + i)]) / sr) / (N - 1)
-                    for i in range(N):
-                        pr = ws[_ux(o_q + i)]
-                        for j in range(N):
-                            if j != i:
-                                pr *= 1.0 - ws[_ux(o_q + j)]
-                        ws[_ux(o_num + i)] = pr
-                        den += pr
-            if held or not den >= floor or den == 0.0:
-                # safeguard 2: hold the previous V̂ and count it
-                for i in range(N):
-                    OUT[_ux(kk * W + o_v + i)] = st[_ux(o_prev + i)]
-                st[_ux(o_prev + N)] += 1.0
-            else:
-                for i in range(N):
-                    raw = ws[_ux(o_num + i)] / den
-                    vp = st[_ux(o_prev + i)]
-                    OUT[_ux(kk * W + o_v + i)] = vp + lam * (raw - vp) if filt else raw
+                    ws[_ux(i * p + j)] = fp[_ux(o_c + i * p + j)] * st[_ux(i * p + j)]
+        # ---- validities V(k) → OUT[k, o_v:] ----
+        _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
+                    o_zmin, o_zmax, floor, lam, galpha)
         # ---- outputs and update, one pass per channel (the channels are independent once
         # V(k) is known; fusing the loops is 1.3–1.6× faster than separate passes) ----
         for j in range(p):
@@ -328,14 +343,8 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     m = ip[_ux(H_M)]
     l = ip[_ux(H_L)]
     ntot = ip[_ux(H_NTOT)]
-    d = ip[_ux(H_D)]
     o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
     o_y, o_f, o_r, o_s, o_v = _out_offsets(ip)
-    mode = ip[_ux(H_MODE)]
-    form = ip[_ux(H_FORM)]
-    comp = ip[_ux(H_COMP)] == 1
-    filt = ip[_ux(H_FILT)] == 1
-    gbase = HEADER + 2 * N + 1
     o_prev = ntot + l
     W = out_width(ip)
     nm = ip[_ux(H_NMAX)]
@@ -357,92 +366,9 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             for r in range(l):
                 s += fp[_ux(o_Mm + j * l + r)] * st[_ux(ntot + r)]
             ws[_ux(o_mf + j)] = s
-        # ---- validities V(k) → OUT[k, o_v:] (written inline: helper calls taking many
-        # arrays cost reference-count updates per sample) ----
-        if mode == 0:
-            for i in range(N):
-                OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
-        elif mode == 1:
-            # normalised Chiu memberships, same arithmetic as GaussianValidity.validities
-            best = -np.inf
-            for i in range(N):
-                sg = 0.0
-                for j in range(d):
-                    idx = ip[_ux(gbase + d + j)]
-                    raw = Y[_ux(k * p + idx)] if ip[_ux(gbase + j)] == 1 else U[_ux(k * m + idx)]
-                    z = (raw - fp[_ux(o_zmin + j)]) / (fp[_ux(o_zmax + j)] - fp[_ux(o_zmin + j)])
-                    diff = z - fp[_ux(o_cent + i * d + j)]
-                    sg += diff * diff
-                v = -galpha * sg
-                OUT[_ux(kk * W + o_v + i)] = v
-                if v > best:
-                    best = v
-            tot = 0.0
-            for i in range(N):
-                v = math.exp(OUT[_ux(kk * W + o_v + i)] - best)
-                OUT[_ux(kk * W + o_v + i)] = v
-                tot += v
-            for i in range(N):
-                OUT[_ux(kk * W + o_v + i)] = OUT[_ux(kk * W + o_v + i)] / tot
-        elif N == 1:
-            OUT[_ux(kk * W + o_v)] = 1.0
-        else:
-            # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
-            for i in range(N):
-                sr = 0.0
-                for j in range(p):
-                    yl_ij = ws[_ux(i * p + j)] + ws[_ux(o_mf + j)] if comp else ws[_ux(i * p + j)]
-                    t = (Y[_ux(k * p + j)] - yl_ij) * fp[_ux(o_isig + j)]      # isig = 1/σ (packed)
-                    sr += t * t
-                ws[_ux(o_rho + i)] = sr
-            den = 0.0
-            held = False
-            if form == 0:        # eq. (31) reconstructed
-                for i in range(N):
-                    ws[_ux(o_q + i)] = -math.expm1(-ws[_ux(o_rho + i)])
-                # Π_{j≠i} q_j = (q_0⋯q_{i−1})·(q_{i+1}⋯q_{N−1}): suffix products in ws[o_num],
-                # prefix carried along — O(N) instead of O(N²)
-                suf = 1.0
-                for i in range(N - 1, -1, -1):
-                    ws[_ux(o_num + i)] = suf
-                    suf *= ws[_ux(o_q + i)]
-                pre = 1.0
-                for i in range(N):
-                    pr = pre * ws[_ux(o_num + i)]
-                    pre *= ws[_ux(o_q + i)]
-                    ws[_ux(o_num + i)] = pr
-                    den += pr
-            elif form == 1:      # eq. (30) normalised
-                for i in range(N):
-                    den += math.sqrt(ws[_ux(o_rho + i)])
-                for i in range(N):
-                    ws[_ux(o_num + i)] = (den - math.sqrt(ws[_ux(o_rho + i)])) / (N - 1)
-            else:                # reinforced (Ksouri-Lahmari)
-                sr = 0.0
-                for i in range(N):
-                    sr += math.sqrt(ws[_ux(o_rho + i)])
-                if sr < floor:
-                    held = True
-                else:
-                    for i in range(N):
-                        ws[_ux(o_q + i)] = (1.0 - math.sqrt(ws[_ux(o_rho + i)]) / sr) / (N - 1)
-                    for i in range(N):
-                        pr = ws[_ux(o_q + i)]
-                        for j in range(N):
-                            if j != i:
-                                pr *= 1.0 - ws[_ux(o_q + j)]
-                        ws[_ux(o_num + i)] = pr
-                        den += pr
-            if held or not den >= floor or den == 0.0:
-                # safeguard 2: hold the previous V̂ and count it
-                for i in range(N):
-                    OUT[_ux(kk * W + o_v + i)] = st[_ux(o_prev + i)]
-                st[_ux(o_prev + N)] += 1.0
-            else:
-                for i in range(N):
-                    raw = ws[_ux(o_num + i)] / den
-                    vp = st[_ux(o_prev + i)]
-                    OUT[_ux(kk * W + o_v + i)] = vp + lam * (raw - vp) if filt else raw
+        # ---- validities V(k) → OUT[k, o_v:] ----
+        _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
+                    o_zmin, o_zmax, floor, lam, galpha)
         for j in range(p):
             yh = 0.0
             rs = 0.0
@@ -571,12 +497,6 @@ def step_general_v(mem, u, y, vg, buf):
 
 
 @numba.njit(_BATCH_SIG, cache=True)
-def batch_diag(fp, ip, st, U, Y, VG, OUT, ws):
-    _run_diag(fp, ip, st, U.reshape(U.size), Y.reshape(Y.size), VG.reshape(VG.size), OUT.reshape(OUT.size), ws)
-    return 0
-
-
-@numba.njit(_BATCH_SIG, cache=True)
 def batch_general(fp, ip, st, U, Y, VG, OUT, ws):
     _run_general(fp, ip, st, U.reshape(U.size), Y.reshape(Y.size), VG.reshape(VG.size), OUT.reshape(OUT.size),
                  ws)
@@ -593,7 +513,7 @@ _BATCH_DIAG_SIZED: dict = {}
 
 
 def batch_diag_sized(N: int, p: int, m: int):
-    """Batch kernel (same signature and numbers as :func:`batch_diag`) compiled for N local
+    """Batch kernel (same signature as :func:`batch_general`; the numbers of :func:`_run_diag`) compiled for N local
     models, p outputs and m inputs; created on first use and memoised."""
     key = (int(N), int(p), int(m))
     fn = _BATCH_DIAG_SIZED.get(key)

@@ -275,10 +275,6 @@ class DescriptorObserver:
     def n_bar(self) -> int:
         return self.aug.n_bar
 
-    def error_matrices(self) -> np.ndarray:
-        """``S⁻¹(Ā_i − L_p^i C̄)`` per rule (the error dynamics of SPEC C.5)."""
-        return np.stack([self._Sinv @ (Ai - Li @ self.aug.C) for Ai, Li in zip(self.aug.A, self.gains.L_p)])
-
     def reset(self, u0=None, y0=None) -> None:
         """Restart.  With ``y0`` the state part starts at ``C⁺ y0`` (warm start), faults at 0;
         otherwise ``x̂_0`` is the constructor's ``x0`` (default 0).  ``ξ`` is set from the first

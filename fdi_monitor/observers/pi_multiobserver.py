@@ -573,7 +573,8 @@ class PIMultiObserver:
         # one interleaved row per sample (sequential writes); the fields are column views
         OUT = np.empty((K, self._width))
         if self._kbatch is None:
-            # decoupled: same numbers as _k.batch_diag, ≈ 1.5× faster (sizes known to LLVM)
+            # decoupled: the streaming kernel compiled with the model sizes as constants (same
+            # numbers, ≈ 1.5× faster: LLVM unrolls the per-model and per-channel loops)
             ip = self._ip
             self._kbatch = _k.batch_diag_sized(ip[_k.H_N], ip[_k.H_P], ip[_k.H_M])
         self._kbatch(self._fp, self._ip, self._st, U, Y, VG, OUT, np.zeros(self._nwork))
