@@ -11,10 +11,12 @@ package_name = "fdi_monitor"
 
 # Executables: ``ros2 run fdi_monitor <name>`` and console scripts of the same name.
 NODE_SCRIPTS = {
-    "dfim_simulator": "fdi_monitor.nodes.entry:dfim_simulator",
-    "dfim_observer": "fdi_monitor.nodes.entry:dfim_observer",
-    "satellite_simulator": "fdi_monitor.nodes.entry:satellite_simulator",
-    "satellite_observer": "fdi_monitor.nodes.entry:satellite_observer",
+    "observer": "fdi_monitor.nodes.entry:observer",
+    "simulator": "fdi_monitor.nodes.entry:simulator",
+    "dfim_simulator": "dfim_fdi.registration:simulator_main",
+    "dfim_observer": "dfim_fdi.registration:observer_main",
+    "satellite_simulator": "satellite_fdi.registration:simulator_main",
+    "satellite_observer": "satellite_fdi.registration:observer_main",
     "recorder": "fdi_monitor.nodes.entry:recorder",
     "bag_player": "fdi_monitor.nodes.entry:bag_player",
     "smoke_talker": "fdi_monitor.nodes.smoke:talker_main",
@@ -58,5 +60,7 @@ setup(
     entry_points={
         "console_scripts": ["fdi-monitor = fdi_monitor.cli:main"]
         + [f"{name} = {target}" for name, target in NODE_SCRIPTS.items()],
+        # plant packages: each module registers its plant (fdi_monitor.plants)
+        "fdi_monitor.plants": ["dfim = dfim_fdi.registration", "satellite = satellite_fdi.registration"],
     },
 )

@@ -54,7 +54,7 @@ def main() -> None:
         obs.step(U[k], Y[k])
     to = time.perf_counter() - t0
     # the observer node's per-sample path without middleware: guard, monitor step, bookkeeping
-    from fdi_monitor.nodes.observer_core import ObserverCore
+    from fdi_monitor.pipeline.core import ObserverCore
 
     core = ObserverCore(mon, mon.channels, mon.sample_time)
     t_ns = np.round(np.asarray(t) * 1e9).astype(np.int64).tolist()

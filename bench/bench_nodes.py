@@ -114,15 +114,21 @@ def _stop(p: subprocess.Popen) -> None:
         p.wait()
 
 
+def _vector3_cdr(msgs, sec: int, ns: int, frame: str, x: float, y: float, z: float) -> bytes:
+    """A Vector3Stamped as CDR bytes, encoded by the DDS backend's message class."""
+    m = msgs.geometry_msgs.Vector3Stamped()
+    m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, ns, frame
+    m.vector.x, m.vector.y, m.vector.z = x, y, z
+    return m.serialize()
+
+
 class Feeder:
     """Builds the observer's input messages as CDR bytes for a plant preset."""
 
     def __init__(self, plant: str, msgs):
-        from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
-
         self.plant = plant
         self.msgs = msgs
-        self.enc = encode_vector3_stamped
+        self.enc = lambda sec, ns, frame, x, y, z: _vector3_cdr(msgs, sec, ns, frame, x, y, z)
         if plant == "satellite":
             self.imu = msgs.sensor_msgs.Imu()
             self.wr = msgs.geometry_msgs.WrenchStamped()
@@ -206,7 +212,7 @@ def main() -> int:
     os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
     from fdi_monitor import runtime
     from fdi_monitor.bag.cdr import header_stamp_ns
-    from fdi_monitor.nodes.observer_node import preset_parameters
+    from fdi_monitor.pipeline import preset_parameters
     from fdi_monitor.resources import share_dir
 
     plant = args.plant or ("dfim" if (share_dir() / "config" / "dfim_monitor.yaml").is_file() else "satellite")
@@ -349,10 +355,8 @@ def main() -> int:
     if args.floor:
         # the floor node publishes what the observer published: its last status array and
         # an output vector of the observer's frame (sizes as in phase 1)
-        from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
-
         status = last_diag[0] or b""
-        vec = encode_vector3_stamped(0, 0, p["plant"], 0.0, 0.0, 0.0)
+        vec = _vector3_cdr(runtime.messages(), 0, 0, p["plant"], 0.0, 0.0, 0.0)
         outs = ",".join(p[k + "_topic"] for k in ("estimate", "residual", "fault", "evaluation"))
         floor = subprocess.Popen([sys.executable, "-c", FLOOR, p["measurement_topic"], p["measurement_type"],
                                   p["input_topic"], p["input_type"], p["diagnostics_topic"],
@@ -396,10 +400,10 @@ def main() -> int:
     runtime.shutdown()
     dt = (last_out[0] - t_start[0]) * 1e-9
     if outs[0] < N and last_diag[0] is not None:
-        from fdi_monitor.nodes import diagnostics as dg
+        from fdi_monitor.pipeline.status import from_msg
         from fdi_monitor.replay import decode
 
-        st, recs = dg.from_msg(decode("diagnostic_msgs/msg/DiagnosticArray", last_diag[0]))
+        st, recs = from_msg(decode("diagnostic_msgs/msg/DiagnosticArray", last_diag[0]))
         print("last observer status:", recs[0].message, dict(recs[0].values))
     print(f"\nloss-free input rate: {N} samples ({2 * N} input messages) -> {outs[0]} outputs in {dt:.2f} s"
           f" (waited {(t_wait - t_start[0]) * 1e-9:.1f} s)")

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Speed of the DFIM adaptive PI multiobserver (6 local models, 3 outputs; SPEC B.7).
+"""Speed of the DFIM adaptive PI multiobserver (6 local models, 3 outputs; paper [DFIM] eq. (32)).
 
 Measures, in one run and on one core:
 
@@ -7,7 +7,7 @@ Measures, in one run and on one core:
 * the streaming ``step`` (one Python call per sample, fresh result arrays every call);
 * ``run_batch`` over a whole record (allocation of the outputs included);
 
-for the channel-decoupled kernel (SPEC B.5 structure of the published models) and the general
+for the channel-decoupled kernel (the channel-decoupled structure of the published models) and the general
 kernel, with adaptive validities (eq. 31, σ = 30·[20, 5, 10]) and with membership validities.
 Every figure is printed with its ratio to the reference measured in the same run, and the fast
 paths are checked against the reference (max |difference| on the first samples).

@@ -60,7 +60,7 @@ def _times_ns(work, pause, samples: int) -> np.ndarray:
 def _node_core(plant: str, samples: int):
     """``ObserverCore.offer`` of the shipped monitor over a simulated record, one sample per call."""
     from fdi_monitor.monitor import load_monitor
-    from fdi_monitor.nodes.observer_core import ObserverCore
+    from fdi_monitor.pipeline.core import ObserverCore
     from fdi_monitor.resources import config_path
 
     mon = load_monitor(config_path(f"{plant}_monitor.yaml"))

@@ -1,4 +1,4 @@
-"""FaultMonitor: observer → residual evaluation → isolation, one object (CONTRACTS.md "Monitor").
+"""FaultMonitor: observer → residual evaluation → isolation, one object.
 
 ``FaultMonitor(observer, evaluator, isolator)`` runs any observer that follows the streaming
 protocol of :mod:`fdi_monitor.observers`, evaluates one of its outputs (``fault_signal`` by
@@ -40,11 +40,9 @@ import numpy as np
 import yaml
 
 from fdi_monitor.evaluation import FaultEstimateFilter, ResidualEvaluator, SignatureIsolator
-from fdi_monitor.evaluation import _kernels as _kern
-from fdi_monitor.evaluation._kernels import evaluate_one, lowpass
 from fdi_monitor.plaindata import check_header
 
-__all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "FlatStepper", "load_monitor",
+__all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor",
            "monitor_from_config", "MonitorFileError", "FORMAT", "FORMAT_VERSION", "SOURCES"]
 
 FORMAT = "fdi_monitor/monitor"
@@ -140,7 +138,7 @@ class FaultMonitor:
         Names of the evaluated channels (default: the evaluator's).
     estimate : FaultEstimateFilter, optional
         Filter of the observer's ``fault_signal`` giving the reported ``fault_estimate``
-        (SPEC B.11's signed ``LPF_τ(M f̂)``); ``None`` (default): ``fault_estimate`` is
+        (the signed ``LPF_τ(M f̂)`` of paper [DFIM], docs/seed000.md); ``None`` (default): ``fault_estimate`` is
         ``fault_signal``.  Its channel count must equal the evaluator's.
     """
 
@@ -150,7 +148,7 @@ class FaultMonitor:
         for attr in ("step", "run_batch", "reset", "sample_time"):
             if not hasattr(observer, attr):
                 raise TypeError(f"`observer`: {type(observer).__name__} lacks `{attr}` (observer protocol, "
-                                f"CONTRACTS.md)")
+                                f"fdi_monitor.observers)")
         if not isinstance(evaluator, ResidualEvaluator):
             raise TypeError(f"`evaluator`: expected a ResidualEvaluator, got {type(evaluator).__name__}")
         if source not in SOURCES:
@@ -170,7 +168,6 @@ class FaultMonitor:
             if estimate.n_channels != p:
                 raise ValueError(f"`estimate`: {estimate.n_channels} channels, the evaluator has {p}")
         self.estimate = estimate
-        self._p = p
         self.sample_time = float(observer.sample_time)
         if estimate is not None and estimate.sample_time != self.sample_time:
             raise ValueError(f"`estimate`: sample time {estimate.sample_time} s, the observer's is "
@@ -214,40 +211,33 @@ class FaultMonitor:
     def step(self, t: float, u: np.ndarray, y: np.ndarray) -> MonitorStep:
         """One sample: observer step, evaluation of its ``source`` output, isolation.
 
-        The evaluation chain is one compiled call (``ResidualEvaluator.step_pattern``) and
-        the isolation a table lookup by the detection pattern it returns: the per-sample
-        cost is dominated by the observer (docs/nodes.md, benchmarks)."""
+        Parameters
+        ----------
+        t : float
+            Stamp of the sample (s); carried into the result, not used by the recursions.
+        u, y : array_like
+            Input (m,) and measured output (p_y,) in model units.
+
+        Returns
+        -------
+        MonitorStep
+
+        Notes
+        -----
+        Per sample: ``obs = observer.step(u, y)``; ``(s, τ, d, level, pattern) =
+        evaluator.step_pattern(obs.<source>, u)``; ``fault_estimate = estimate.step(
+        obs.fault_signal)``; ``isolator.lookup(pattern)``.  :meth:`run_batch` runs the
+        same kernels over a block and gives the same numbers.
+        """
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
         obs = self.observer.step(u, np.ascontiguousarray(y, dtype=float).reshape(-1))
-        asarray = np.asarray
-        x = np.ascontiguousarray(getattr(obs, self.source), dtype=float)
-        ev = self.evaluator
-        if x.shape != (self._p,) or u.shape[0] <= ev._u_col:
-            # the slow path raises the evaluator's error naming the bad size
-            s, thr, d, lv, pat = ev.step_pattern(self._signal(obs), u)
-        else:
-            # inlined ResidualEvaluator.step_pattern (sizes checked just above)
-            F, I, B = ev._fused()
-            s, thr, d, lv, pat = evaluate_one(x, u if ev._u_col >= 0 else x, F, I, B)
-        fs = asarray(obs.fault_signal)
-        est = self.estimate
-        if est is None:
-            fe = fs
-        elif fs.shape == (self._p,):
-            # inlined FaultEstimateFilter.step: the batch kernel on a block of one sample
-            fe = lowpass(np.ascontiguousarray(fs, dtype=float).reshape(1, -1), est._a, est._y)[0]
-        else:
-            fe = est.step(fs)   # raises naming the size
-        iso = self.isolator
-        return MonitorStep(float(t), asarray(obs.x_hat), asarray(obs.y_hat), asarray(obs.f_hat),
-                           asarray(obs.residual), fs, fe, asarray(obs.validities),
-                           s, thr, d, lv, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
-                           iso._unexpl_list[pat])
-
-    def flat_stepper(self, products: Sequence[tuple[str | None, int, float]]) -> "FlatStepper | None":
-        """A :class:`FlatStepper` of this monitor returning ``products`` (see there), or None
-        when the observer has no ``step_into`` (then :meth:`step` is the only path)."""
-        return FlatStepper.create(self, products)
+        s, thr, d, lv, pattern = self.evaluator.step_pattern(self._signal(obs), u)
+        fs = np.asarray(obs.fault_signal)
+        fe = fs if self.estimate is None else self.estimate.step(fs)
+        isolated, candidates, unexplained = self.isolator.lookup(int(pattern))
+        return MonitorStep(float(t), np.asarray(obs.x_hat), np.asarray(obs.y_hat), np.asarray(obs.f_hat),
+                           np.asarray(obs.residual), fs, fe, np.asarray(obs.validities),
+                           s, thr, d, lv, isolated, candidates, unexplained)
 
     def run_batch(self, t: np.ndarray, U: np.ndarray, Y: np.ndarray) -> MonitorBatch:
         """A whole record: ``t`` (K,), ``U`` (K, m), ``Y`` (K, p); continues from the
@@ -260,9 +250,9 @@ class FaultMonitor:
         S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
         x_hat, y_hat, f_hat, residual, fs, validities = (np.asarray(getattr(obs, f)) for f in _OBS_FIELDS)
         fe = fs if self.estimate is None else self.estimate.batch(fs)
-        iso = self.isolator
+        isolated, candidates, unexplained = self.isolator.lookup_batch(P)
         return MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
-                            iso._iso_table[P], iso._cand_table[P], iso._unexpl_table[P])
+                            isolated, candidates, unexplained)
 
     def to_config(self) -> dict:
         """The ``channels``/``evaluation``/``isolation`` sections, and ``estimate`` if the
@@ -274,128 +264,6 @@ class FaultMonitor:
         if self.estimate is not None:
             cfg["estimate"] = self.estimate.to_config()
         return cfg
-
-
-_FLAT_FIELDS = ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities")
-
-
-class FlatStepper:
-    """:meth:`FaultMonitor.step` for a caller that wants a few numbers per sample.
-
-    Two compiled calls (the observer's ``step_into`` and
-    :func:`~fdi_monitor.evaluation._kernels.monitor_tail`) with the very kernels of
-    :meth:`FaultMonitor.step`, so the monitor state advances exactly as there and the numbers
-    are the same bit for bit; what it saves is the result objects (``ObserverStep``,
-    ``MonitorStep``, about twenty arrays per sample) that a per-sample caller mostly does not
-    read.  :meth:`monitor_step` makes the :class:`MonitorStep` of a sample afterwards, for the
-    callers that do.
-
-    Parameters
-    ----------
-    monitor : FaultMonitor
-    products : sequence of (field, index, factor)
-        The numbers :meth:`step` returns: ``factor · field[index]`` with ``field`` one of
-        ``x_hat, y_hat, f_hat, residual, fault_signal, validities, evaluation, threshold,
-        fault_estimate``; ``field`` None gives exactly 0.0.
-
-    Notes
-    -----
-    The caller writes the sample into :attr:`u` and :attr:`y` (reused buffers, model units)
-    and calls :meth:`step`; checks on sizes and values are the caller's (this is the
-    per-sample path of a caller that has validated its input, e.g. the observer node's fast
-    lane).
-    """
-
-    def __init__(self, monitor: "FaultMonitor", layout: tuple, products, n_inputs: int, n_outputs: int):
-        self.monitor = monitor
-        obs = monitor.observer
-        self.observer = obs
-        self._step_into = obs.step_into
-        self.n_obs, sl = layout
-        self._slices = dict(zip(_FLAT_FIELDS, sl))
-        p = monitor._p
-        self.u = np.zeros(n_inputs)
-        self.y = np.zeros(n_outputs)
-        ev = monitor.evaluator
-        src = self._slices[monitor.source]
-        fs = self._slices["fault_signal"]
-        offs = {name: sl.start for name, sl in self._slices.items()}
-        n_obs = self.n_obs
-        offs.update(evaluation=n_obs, threshold=n_obs + p, fault_estimate=n_obs + 2 * p)
-        idx, scale = [], []
-        for name, i, factor in products:
-            if name is None:
-                idx.append(-1)
-                scale.append(0.0)
-                continue
-            if name not in offs:
-                raise ValueError(f"FlatStepper: unknown field {name!r}")
-            size = (self._slices[name].stop - self._slices[name].start) if name in self._slices else p
-            if not 0 <= int(i) < size:
-                raise ValueError(f"FlatStepper: {name}[{i}] out of range ({size} values)")
-            idx.append(offs[name] + int(i))
-            scale.append(float(factor))
-        K = _kern
-        self.meta = np.zeros(K.T_HEADER + len(idx), dtype=np.int64)
-        self.meta[[K.T_P, K.T_SRC, K.T_FS, K.T_USE_U, K.T_EST, K.T_NPROD]] = [
-            p, src.start, fs.start, int(ev._u_col >= 0), int(monitor.estimate is not None), len(idx)]
-        self.meta[K.T_HEADER:] = idx
-        self.scale = np.array(scale, dtype=float)
-        self.n_rec = 4 * p + 1
-        self._vals = np.zeros(len(idx) + 1)
-        self._dummy = np.zeros(p)
-
-    @classmethod
-    def create(cls, monitor: "FaultMonitor", products) -> "FlatStepper | None":
-        """The stepper, or None when the observer or the monitor's layout do not allow it."""
-        obs = monitor.observer
-        layout = getattr(obs, "flat_layout", None)
-        if layout is None or not hasattr(obs, "step_into"):
-            return None
-        p = monitor._p
-        sl = dict(zip(_FLAT_FIELDS, layout[1]))
-        for name in (monitor.source, "fault_signal"):
-            if sl[name].stop - sl[name].start != p:
-                return None   # the monitor's step raises its size error there
-        if monitor.estimate is not None and monitor.estimate.n_channels != p:
-            return None
-        model = getattr(obs, "model", None)
-        m = getattr(model, "n_inputs", None)
-        n_out = getattr(model, "n_outputs", None)
-        if m is None or n_out is None or m <= monitor.evaluator._u_col:
-            return None
-        return cls(monitor, layout, products, int(m), int(n_out))
-
-    def step(self) -> tuple[np.ndarray, np.ndarray, list]:
-        """One sample (from :attr:`u`, :attr:`y`) → ``(obs, rec, values)``: the observer's
-        flat outputs, the evaluation record (see ``monitor_tail``) and the products as
-        Python floats followed by the level code (a float, ``Σ_j level_j 3^j``)."""
-        obs = np.empty(self.n_obs)
-        self._step_into(self.u, self.y, obs)
-        mon = self.monitor
-        F, I, B = mon.evaluator._fused()
-        est = mon.estimate
-        # the filter's arrays are read per call: a reset of the filter may replace them
-        a, y_state = (self._dummy, self._dummy) if est is None else (est._a, est._y)
-        rec = np.empty(self.n_rec)
-        _kern.monitor_tail(obs, self.u, F, I, B, a, y_state, self.meta, self.scale, rec, self._vals)
-        return obs, rec, self._vals.tolist()
-
-    def monitor_step(self, t: float, obs: np.ndarray, rec: np.ndarray) -> MonitorStep:
-        """The :class:`MonitorStep` :meth:`FaultMonitor.step` returned for this sample."""
-        sl = self._slices
-        p = self.monitor._p
-        level = rec[3 * p:4 * p].astype(np.int8)
-        pat = int(rec[4 * p])
-        iso = self.monitor.isolator
-        fs = obs[sl["fault_signal"]]
-        if sl["fault_signal"] == sl["f_hat"]:
-            fs = fs.copy()   # as the observer's step: its own array
-        fe = fs if self.monitor.estimate is None else rec[2 * p:3 * p]
-        return MonitorStep(float(t), obs[sl["x_hat"]], obs[sl["y_hat"]], obs[sl["f_hat"]],
-                           obs[sl["residual"]], fs, fe, obs[sl["validities"]], rec[0:p], rec[p:2 * p],
-                           level == 2, level, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
-                           iso._unexpl_list[pat])
 
 
 def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", observer: Any = None) -> FaultMonitor:

@@ -30,16 +30,18 @@ from typing import Any
 
 import numpy as np
 
-from fdi_monitor.nodes.diagnostics import STALE
-from fdi_monitor.nodes.io_mapping import compile_path
+from fdi_monitor.pipeline.status import STALE
 
 __all__ = ["evaluate_bag", "write_report", "load_run", "summary_table", "RunData"]
 
 
-def _presets(plant: str) -> tuple[dict, dict]:
-    from fdi_monitor.nodes import observer_node, simulator
+def _presets(plant: str) -> tuple[dict, dict, Any]:
+    """Simulator and observer parameters of a registered plant, and its spec."""
+    from fdi_monitor.pipeline.simulation import preset_parameters as simulator_parameters
+    from fdi_monitor.pipeline import preset_parameters
+    from fdi_monitor.plants import get_plant
 
-    return simulator.preset_parameters(plant), observer_node.preset_parameters(plant)
+    return simulator_parameters(plant), preset_parameters(plant), get_plant(plant)
 
 
 class RunData:
@@ -52,18 +54,14 @@ class RunData:
     """
 
 
-def _read(data: dict, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Stamps (ns) and the fields ``paths`` of every message of ``topic``."""
-    from fdi_monitor.replay import decode
+def _read(bag, topics: set, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (ns) and the fields ``paths`` of every message of ``topic`` (none if absent)."""
+    from fdi_monitor.replay import read_columns
 
-    getters = [compile_path(p) for p in paths]
-    ts, vals = [], []
-    type_name, items = data.get(topic, ("", []))
-    for raw in items:
-        msg = decode(type_name, raw)
-        ts.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-        vals.append([float(g(msg)) for g in getters])
-    return np.array(ts, dtype=np.int64), np.array(vals, dtype=float).reshape(len(ts), len(paths))
+    if topic not in topics:
+        return np.zeros(0, np.int64), np.zeros((0, len(paths)))
+    c = read_columns(bag, topic, paths)
+    return c.stamp_ns, c.values
 
 
 def _align(t_ref: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -80,37 +78,38 @@ def _align(t_ref: np.ndarray, t: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
-def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | None = None,
+def load_run(bag: str | Path, plant: str, outputs_bag: str | Path | None = None,
              observer_params: dict | None = None) -> RunData:
     """Read truth, measurements and observer outputs of a run (see the module docstring)."""
-    from fdi_monitor.nodes import diagnostics as dg
-    from fdi_monitor.replay import decode, read_topics
+    from fdi_monitor.bag import BagReader
+    from fdi_monitor.pipeline.status import from_msg
+    from fdi_monitor.replay import decode
 
-    sim, obs = _presets(plant)
+    sim, obs, spec = _presets(plant)
     obs.update(observer_params or {})
     vec = ["vector.x", "vector.y", "vector.z"]
-    rec = read_topics(bag)
-    for topic in (sim["truth_fault_topic"],):
-        if topic not in rec:
-            raise ValueError(f"evaluate: bag {bag} has no truth topic {topic} "
-                             f"(topics: {sorted(rec)})")
-    t_ns, F = _read(rec, sim["truth_fault_topic"], vec)
-    _, Yt = (_read(rec, sim["truth_output_topic"], vec) if sim["truth_output_topic"] in rec
+    rec = set(BagReader(bag).topics)
+    if sim["truth_fault_topic"] not in rec:
+        raise ValueError(f"evaluate: bag {bag} has no truth topic {sim['truth_fault_topic']} "
+                         f"(topics: {sorted(rec)})")
+    t_ns, F = _read(bag, rec, sim["truth_fault_topic"], vec)
+    _, Yt = (_read(bag, rec, sim["truth_output_topic"], vec) if sim["truth_output_topic"] in rec
              else (t_ns, np.full((t_ns.size, 3), np.nan)))
-    ty, Y = (_read(rec, obs["measurement_topic"], list(obs["measurement_fields"]))
+    ty, Y = (_read(bag, rec, obs["measurement_topic"], list(obs["measurement_fields"]))
              if obs["measurement_topic"] in rec else (t_ns, np.full((t_ns.size, 3), np.nan)))
-    out = read_topics(outputs_bag) if outputs_bag is not None else rec
+    out_bag = outputs_bag if outputs_bag is not None else bag
+    out_reader = BagReader(out_bag)
+    out = set(out_reader.topics)
     for key in ("fault_topic", "diagnostics_topic"):
         if obs[key] not in out:
-            raise ValueError(f"evaluate: bag {outputs_bag or bag} has no observer topic {obs[key]} "
+            raise ValueError(f"evaluate: bag {out_bag} has no observer topic {obs[key]} "
                              f"(topics: {sorted(out)})")
-    tf, Fh = _read(out, obs["fault_topic"], vec)
-    te, Ev = _read(out, obs["evaluation_topic"], vec) if obs["evaluation_topic"] in out \
+    tf, Fh = _read(out_bag, out, obs["fault_topic"], vec)
+    te, Ev = _read(out_bag, out, obs["evaluation_topic"], vec) if obs["evaluation_topic"] in out \
         else (tf, np.full_like(Fh, np.nan))
-    th, Yh = _read(out, obs["estimate_topic"], vec) if obs["estimate_topic"] in out \
+    th, Yh = _read(out_bag, out, obs["estimate_topic"], vec) if obs["estimate_topic"] in out \
         else (tf, np.full_like(Fh, np.nan))
-    dtype, ditems = out[obs["diagnostics_topic"]]
-    diags = [dg.from_msg(decode(dtype, d)) for d in ditems]
+    diags = [from_msg(decode(r.type, r.data)) for r in out_reader.records([obs["diagnostics_topic"]])]
     # keep only this observer's statuses, in stamp order; STALE ones describe silence, not data
     n_ch = len(obs["fault_units"])
     chan_names: list[str] = []
@@ -138,8 +137,7 @@ def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | Non
     run = RunData()
     run.t_ns = t_ns
     run.t = t_ns * 1e-9
-    run.channels = tuple(chan_names) if chan_names else tuple(
-        ("speed", "i_rd", "i_rq") if plant == "dfim" else ("x", "y", "z"))
+    run.channels = tuple(chan_names) if chan_names else tuple(spec.channels)
     l = len(run.channels)
     run.fault_true = F[:, :l]
     run.fault_est = _align(t_ns, tf, Fh)[:, :l]
@@ -164,6 +162,8 @@ def load_run(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | Non
     run.has_output = ~np.isnan(run.fault_est).any(axis=1)
     run.diag_counts = last_counts
     run.plant = plant
+    run.fault_units = list(spec.fault_units)
+    run.output_units = list(spec.output_units)
     return run
 
 
@@ -215,7 +215,7 @@ def evaluate_run(run: RunData, grace_s: float = 5.0, active_eps: float = 1e-12) 
     return out
 
 
-def evaluate_bag(bag: str | Path, plant: str = "dfim", outputs_bag: str | Path | None = None,
+def evaluate_bag(bag: str | Path, plant: str, outputs_bag: str | Path | None = None,
                  grace_s: float = 5.0, observer_params: dict | None = None) -> dict:
     """``{"channels": {name: metrics}, "plant", "bag", "samples", "duration_s", ...}``."""
     run = load_run(bag, plant, outputs_bag, observer_params)
@@ -260,10 +260,6 @@ def summary_table(summary: dict, markdown: bool = True) -> str:
     return "\n".join("  ".join(str(x).ljust(w) for x, w in zip(r, widths)) for r in [head] + rows)
 
 
-def _units(plant: str) -> list[str]:
-    return ["rad/s", "A", "A"] if plant == "dfim" else ["N·m", "N·m", "N·m"]
-
-
 def _save(plt, fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
@@ -291,8 +287,8 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     step = decimate or max(1, K // 5000)
     t = run.t[::step]
     l = len(run.channels)
-    units = _units(run.plant)
-    y_units = ["rad/s", "A", "A"] if run.plant == "dfim" else ["rad/s"] * 3
+    units = run.fault_units
+    y_units = run.output_units
     files = []
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
@@ -345,7 +341,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     return files
 
 
-def write_report(bag: str | Path, out_dir: str | Path, plant: str = "dfim",
+def write_report(bag: str | Path, out_dir: str | Path, plant: str,
                  outputs_bag: str | Path | None = None, summary: dict | None = None,
                  grace_s: float = 5.0, extra: str = "") -> Path:
     """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``."""

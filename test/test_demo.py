@@ -18,8 +18,7 @@ METRICS = {"detection_delay_s", "false_alarms", "missed_detections", "isolation_
 
 
 def _demo(plant, out):
-    if not (share_dir() / "config" / f"{plant}_monitor.yaml").is_file():
-        pytest.skip(f"config/{plant}_monitor.yaml not written yet (monitor design)")
+    assert (share_dir() / "config" / f"{plant}_monitor.yaml").is_file(), f"config/{plant}_monitor.yaml is not shipped"
     proc = subprocess.run([sys.executable, "-m", "fdi_monitor.cli", "demo", plant, "--out", str(out)]
                           + RUNS[plant], capture_output=True, text=True, timeout=300)
     return proc

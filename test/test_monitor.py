@@ -11,7 +11,7 @@ from fdi_monitor.evaluation import (ActivityThreshold, DecisionLogic, FaultEstim
 from fdi_monitor.monitor import FaultMonitor, MonitorFileError, load_monitor
 from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
 
-pi = pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+from fdi_monitor.observers import pi_multiobserver as pi  # noqa: E402
 
 TS = 1e-3
 

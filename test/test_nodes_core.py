@@ -1,15 +1,17 @@
-"""Pure-Python parts of the nodes: field mapping with units, the input guard, diagnostics
-records and the STALE tracker (no middleware involved)."""
+"""The backend-free pipeline: field mapping with units, the input guard, status records,
+the STALE tracker and the observer core (no middleware involved)."""
 import math
 from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
 
-from fdi_monitor.nodes import diagnostics as dg
-from fdi_monitor.nodes.io_mapping import (RPM_PER_RAD_S, FieldError, StreamMapping, compile_path,
+from fdi_monitor.pipeline import status as dg
+from fdi_monitor.pipeline.core import ObserverCore
+from fdi_monitor.pipeline.guard import InputGuard
+from fdi_monitor.pipeline.mapping import (RPM_PER_RAD_S, FieldError, StreamMapping, compile_path,
                                           set_path, unit_factor)
-from fdi_monitor.nodes.observer_core import InputGuard
+from fdi_monitor.pipeline.stale import StaleTracker
 
 
 def _vec(x, y, z):
@@ -99,7 +101,7 @@ def test_guard_rejects_bad_arguments():
 
 def test_stale_tracker_with_injected_clock():
     now = [100.0]
-    st = dg.StaleTracker(0.5, clock=lambda: now[0])
+    st = StaleTracker(0.5, clock=lambda: now[0])
     assert not st.is_stale() and not st.ever_received
     now[0] += 0.6
     assert st.is_stale()
@@ -115,25 +117,24 @@ def test_stale_tracker_with_injected_clock():
     assert recs[0].level == dg.STALE and "no input for 0.750" in recs[0].message
     assert recs[0].value("a") == "1" and recs[0].value("silent_for_s") == "0.75"
     with pytest.raises(ValueError, match="timeout_s"):
-        dg.StaleTracker(0)
+        StaleTracker(0)
 
 
 def test_diagnostic_records_roundtrip_through_runtime_messages():
-    runtime = pytest.importorskip("fdi_monitor.runtime")
+    from fdi_monitor import runtime
+
     msgs = runtime.messages()
     recs = [dg.StatusRecord("obs: speed", "dfim", dg.ERROR, "fault detected",
                             [("threshold [rad/s]", dg.format_value(0.25)), ("detected", "true")]),
             dg.StatusRecord("obs: i_rd", "dfim", dg.OK, "OK", [])]
-    arr = dg.to_msg(recs, (12, 500), msgs)
-    stamp, back = dg.from_msg(arr)
-    assert dg.to_cdr(recs, 12_000_000_500) == arr.serialize()   # the fast encoder, byte for byte
+    arr = dg.to_msg(recs, 12_000_000_500, msgs)
+    stamp, back = dg.from_msg(type(arr).deserialize(arr.serialize()))
     assert stamp == 12_000_000_500
     assert [(r.name, r.level, r.message, r.values) for r in back] == \
         [(r.name, r.level, r.message, r.values) for r in recs]
 
 
 # ---------------------------------------------------------------- core with a real monitor
-from fdi_monitor.nodes.observer_core import ObserverCore  # noqa: E402
 
 TS = 1e-3
 MS = 1_000_000
@@ -141,7 +142,7 @@ MS = 1_000_000
 
 def _small_monitor():
     """The real PI multiobserver + evaluation on a small 2-output multi-model."""
-    pi = pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+    from fdi_monitor.observers import pi_multiobserver as pi
     from fdi_monitor.evaluation import (DecisionLogic, FixedThreshold, LowPass, ResidualEvaluator,
                                         SignatureIsolator)
     from fdi_monitor.monitor import FaultMonitor
@@ -231,34 +232,8 @@ def test_core_live_path_equals_batch_path_with_bad_input():
     assert detected[:, 0].any() and not detected[:, 1].any()
 
 
-def test_status_frames_encode_like_the_generic_serialiser():
-    """The observer publishes StatusFrame bytes (cached heads, shared counter block); they
-    must be what the generic serialiser makes of the same records, in every state met on a
-    run with faults and every kind of bad input (warnings add a value, change the message)."""
-    runtime = pytest.importorskip("fdi_monitor.runtime")
-    msgs = runtime.messages()
-    u, y = _stream()
-    core = _core(_small_monitor()[0])
-    frames = [(o.stamp_ns, o.frame) for o in (core.offer(*s) for s in _bad_sequence(u, y))
-              if o.frame is not None]
-    frames.append((5, core._compose(5)))          # and before any valid sample
-    fresh = _core(_small_monitor()[0])
-    frames.append((7, fresh._compose(7)))
-    kinds = set()
-    for stamp, frame in frames:
-        recs = frame.records()
-        kinds.update((r.level, r.message) for r in recs)
-        data = frame.to_cdr(stamp)
-        assert data == dg.to_cdr(recs, stamp)
-        assert data == dg.to_msg(recs, divmod(stamp, 1_000_000_000), msgs).serialize()
-    assert {lv for lv, _ in kinds} >= {dg.OK, dg.WARN, dg.ERROR}
-    assert (dg.WARN, "waiting for valid input") in kinds
-    assert any("input problem: reinitialised" in m for _, m in kinds)
-
-
-def test_output_messages_carry_the_outputs_of_each_sample():
-    from fdi_monitor.nodes import fastcdr
-    from fdi_monitor.nodes.observer_node import ObserverApp, ObserverConfig, preset_parameters
+def test_output_values_are_the_monitor_outputs_in_topic_units():
+    from fdi_monitor.pipeline import ObserverApp, ObserverConfig, preset_parameters
 
     p = preset_parameters("satellite")
     app = ObserverApp(ObserverConfig.from_params(p), node_name="sat")
@@ -266,18 +241,13 @@ def test_output_messages_carry_the_outputs_of_each_sample():
     n_out = 0
     for k in range(1, 400):
         o = app.core.offer(k * 2 * MS, rng.normal(size=3) * 0.01, rng.normal(size=3) * 1e-3)
-        enc = app.output_cdr(o)
-        arrays = app.outputs_of(o)
-        assert (enc is None) == (arrays is None)
-        if enc is None:
+        values = app.outputs_of(o)
+        if values is None:
             continue
         n_out += 1
-        assert [k for k, _ in enc] == list(ObserverApp.OUTPUT_KEYS)
-        for key, data in enc:
-            sec, ns, frame, d = fastcdr.decode_flat("geometry_msgs/msg/Vector3Stamped", data)
-            assert (sec * 1_000_000_000 + ns, frame) == (o.stamp_ns, p["plant"])
-            want = list(arrays[key]) + [0.0] * (3 - len(arrays[key]))
-            assert list(d) == want          # the same products, bit for bit
+        assert list(values) == ["estimate", "residual", "fault", "evaluation"]
+        np.testing.assert_array_equal(values["fault"], np.asarray(o.step.fault_estimate) * app.fault_to_topic)
+        np.testing.assert_array_equal(values["estimate"], np.asarray(o.step.y_hat) * app.y_to_topic)
     assert n_out == 399
 
 
@@ -303,12 +273,3 @@ def test_core_reports_each_problem_as_warn_with_reason():
     # a long gap re-initialises and says so
     o = core.offer(900 * MS, u[900], y[900])
     assert o.verdict.reset and all("reinitialised" in s.message for s in o.statuses)
-
-
-def test_status_number_texts_are_format_value():
-    """The core formats status numbers with b"%.9g" (bytes for the encoder): the same texts as
-    diagnostics.format_value, which the records and the replay's readers rely on."""
-    rng = np.random.default_rng(11)
-    values = list(rng.normal(size=5000) * 10.0 ** rng.integers(-12, 12, size=5000))
-    values += [0.0, -0.0, 1.0, 0.1, 1e-300, 123456789.123, float("nan"), float("inf"), -float("inf")]
-    assert [(b"%.9g" % v).decode() for v in values] == [dg.format_value(float(v)) for v in values]

@@ -8,10 +8,9 @@ import time
 
 import pytest
 
-from fdi_monitor.nodes import diagnostics as dg
-from fdi_monitor.nodes.fastcdr import decode
-
-runtime = pytest.importorskip("fdi_monitor.runtime")
+from fdi_monitor import runtime
+from fdi_monitor.pipeline import status as dg
+from fdi_monitor.replay import decode
 
 TS_NS = 2_000_000  # satellite: 500 Hz
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from fdi_monitor.bag import BagWriter
-from fdi_monitor.nodes import diagnostics as dg
-from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
-from fdi_monitor.nodes.observer_node import ObserverApp, ObserverConfig, preset_parameters
+from fdi_monitor.bag import BagReader
+from fdi_monitor.pipeline import ObserverApp, ObserverConfig, preset_parameters
+from fdi_monitor.pipeline import status as dg
 from fdi_monitor.replay import decode, read_observer_outputs, replay_bag
 from fdi_monitor.runtime import dds_msgs
 
@@ -64,22 +64,21 @@ def test_replay_counts_bad_input_like_the_live_path(tmp_path):
     assert c["duplicate"] == 2 and c["out_of_order"] == 2   # one each per topic
     assert c["missing_samples"] == 400   # 500..899
     assert res.t_ns.size == c["accepted"] == 799
-    # the same messages through the live code path (step by step) give the same statuses
+    # the same messages, in the order they were received, through the live node's path
+    # (message → decode → app → the monitor's step, one sample at a time) give the same
+    # outputs and statuses
     app = ObserverApp(ObserverConfig.from_params(preset_parameters("satellite")), node_name="satellite_observer")
-    from fdi_monitor.replay import read_topics
-
-    data = read_topics(tmp_path / "in")
+    streams = {"/satellite/imu": 0, "/satellite/torque_command": 1}
     live = []
-    (ty, ys), (tu, us) = data["/satellite/imu"], data["/satellite/torque_command"]
-    for i in range(max(len(ys), len(us))):
-        for stream, (tn, items) in ((0, (ty, ys)), (1, (tu, us))):
-            if i < len(items):
-                try:
-                    msg = decode(tn, items[i])
-                except ValueError as exc:
-                    live.append(app.malformed(stream, tn, exc))
-                    continue
-                live += app.handle(stream, msg, tn)
+    for rec in BagReader(tmp_path / "in").records():
+        stream = streams[rec.topic]
+        try:
+            msg = decode(rec.type, rec.data)
+        except Exception as exc:  # noqa: BLE001 - as the node: any decoding failure
+            samples = [app.malformed(stream, app.expected_types[stream], exc)]
+        else:
+            samples = app.samples_from_message(stream, msg)
+        live += [app.core.offer(*smp) for smp in samples]
     live_diag = [(o.stamp_ns, [(r.name, r.level, r.message, r.values) for r in o.statuses])
                  for o in live if o.statuses is not None]
     out = read_observer_outputs(tmp_path / "out", "satellite")
@@ -102,7 +101,8 @@ def test_replay_rejects_a_wrong_type_topic(tmp_path):
 def test_replay_names_a_missing_topic(tmp_path):
     w = BagWriter(tmp_path / "in")
     cid = w.add_topic("/other", "geometry_msgs/msg/Vector3Stamped")
-    w.write(cid, 1, encode_vector3_stamped(0, 0, "", 1.0, 2.0, 3.0))
+    m = dds_msgs.get_message_class("geometry_msgs/msg/Vector3Stamped")()
+    w.write(cid, 1, m.serialize())
     w.close()
     with pytest.raises(ValueError, match="/satellite/imu"):
         replay_bag(tmp_path / "in", None, preset="satellite")

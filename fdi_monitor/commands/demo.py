@@ -1,9 +1,10 @@
-"""``fdi-monitor demo dfim|satellite --out DIR [--duration S]``: the whole job, one command.
+"""``fdi-monitor demo PLANT --out DIR [--duration S]``: the whole job, one command.
 
 1. starts the recorder, the observer and the simulator as three OS processes talking over
-   DDS on loopback (``fdi-monitor launch`` machinery, shipped ``config/<plant>_nodes.yaml``);
-2. runs a sensor-fault (DFIM) or actuator-fault (satellite) scenario for ``--duration``
-   simulated seconds, then stops every node cleanly (SIGINT; the recorder closes its bag);
+   DDS on loopback (``fdi-monitor launch`` machinery, the plant's shipped parameters file);
+2. runs the plant's demo fault scenario (its registration's ``demo.fault_spec``) for
+   ``--duration`` simulated seconds, then stops every node cleanly (SIGINT; the recorder
+   closes its bag);
 3. replays the recorded bag offline through the observer core (batch path) and checks that
    the replay reproduces the live outputs and flags sample for sample;
 4. evaluates the run (detection delay, false alarms, missed detections, isolation accuracy,
@@ -11,12 +12,6 @@
 
 Leaves in DIR: ``recorded_bag/`` (rosbag2 MCAP directory), ``replay_bag/`` (the replay's
 output bag), ``summary.json``, ``report.md``, ``*.png`` and ``logs/<node>.log``.
-
-DFIM faults (plant units, SPEC B.11 magnitudes well above the τe = 1 s thresholds): a
-speed-sensor bias of 10 rpm, then an i_rd bias of 3 A, then an i_rq bias of 1 A, each over
-a sixth of the run, one after the other (so isolation is unambiguous).  Satellite: the
-eq. (31) actuator faults of seed 001 over 120 s; a shorter ``--duration`` uses bias, ramp
-and sinusoid faults of the same size at the same fractions of the run.
 """
 from __future__ import annotations
 
@@ -26,19 +21,17 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULTS = {"dfim": {"duration": 60.0, "realtime_factor": 1.0},
-            "satellite": {"duration": 120.0, "realtime_factor": 2.0}}
-
-
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="simulate, monitor, record, replay, evaluate, report",
                               description=__doc__)
-    p.add_argument("plant", choices=["dfim", "satellite"])
+    from fdi_monitor.plants import plant_names
+
+    p.add_argument("plant", choices=plant_names())
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--duration", type=float, default=None,
-                   help="simulated seconds (default 60 for dfim, 120 for satellite)")
+                   help="simulated seconds (default: the plant's demo duration)")
     p.add_argument("--realtime-factor", type=float, default=None,
-                   help="simulated seconds per wall second (default 1 dfim, 2 satellite)")
+                   help="simulated seconds per wall second (default: the plant's demo setting)")
     p.add_argument("--seed", type=int, default=None, help="plant seed (default: parameters file)")
     p.add_argument("--monitor", default=None,
                    help="monitor file for the observer (default: the parameters file's, i.e. the "
@@ -49,18 +42,10 @@ def register(subparsers) -> None:
 
 
 def fault_spec(plant: str, duration: float) -> str:
-    """The demo's fault scenario as the simulator's ``faults`` parameter (YAML text)."""
-    D = float(duration)
-    if plant == "dfim":
-        w = [(D * a, D * b) for a, b in ((0.25, 0.4167), (0.5, 0.6667), (0.75, 0.9167))]
-        return ("{" + f"speed: {{type: step, amplitude: 10.0, start: {w[0][0]:.6g}, end: {w[0][1]:.6g}}}, "
-                f"i_rd: {{type: step, amplitude: 3.0, start: {w[1][0]:.6g}, end: {w[1][1]:.6g}}}, "
-                f"i_rq: {{type: step, amplitude: 1.0, start: {w[2][0]:.6g}, end: {w[2][1]:.6g}}}" + "}")
-    if abs(D - 120.0) < 1e-9:
-        return "seed001"
-    return ("{" + f"x: {{type: step, amplitude: 0.6, start: {0.5 * D:.6g}}}, "
-            f"y: {{type: ramp, slope: {0.6 / (0.4 * D):.6g}, start: {0.25 * D:.6g}, end: {0.6667 * D:.6g}}}, "
-            f"z: {{type: sinusoid, amplitude: 0.2, angular_frequency: 0.523, start: {0.3333 * D:.6g}}}" + "}")
+    """The demo's fault scenario of a registered plant as the simulator's ``faults`` parameter."""
+    from fdi_monitor.plants import get_plant
+
+    return get_plant(plant).demo["fault_spec"](float(duration))
 
 
 def run(args) -> int:
@@ -68,10 +53,13 @@ def run(args) -> int:
     from fdi_monitor.replay import compare_outputs, replay_bag
     from fdi_monitor.report import summary_of, load_run, summary_table, write_figures
 
+    from fdi_monitor.plants import get_plant
+
     plant = args.plant
-    duration = float(args.duration if args.duration is not None else DEFAULTS[plant]["duration"])
+    demo = get_plant(plant).demo
+    duration = float(args.duration if args.duration is not None else demo.get("duration", 60.0))
     rtf = float(args.realtime_factor if args.realtime_factor is not None
-                else DEFAULTS[plant]["realtime_factor"])
+                else demo.get("realtime_factor", 1.0))
     if not duration > 0:
         print("error: --duration must be > 0", file=sys.stderr)
         return 2

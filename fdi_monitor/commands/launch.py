@@ -1,8 +1,8 @@
-"""``fdi-monitor launch dfim|satellite``: the launch file's nodes as processes on the DDS backend.
+"""``fdi-monitor launch PLANT``: the launch file's nodes as processes on the DDS backend.
 
-What ``ros2 launch fdi_monitor dfim_monitor.launch.py`` starts under ROS 2 — simulator,
-observer and (optionally) recorder, each its own OS process, with the shipped parameters
-file ``config/<plant>_nodes.yaml`` — without ROS 2 installed: every node runs
+What ``ros2 launch fdi_monitor <plant>_monitor.launch.py`` starts under ROS 2 — simulator,
+observer and (optionally) recorder, each its own OS process, with the plant's shipped
+parameters file (``config/<plant>_nodes.yaml``) — without ROS 2 installed: every node runs
 ``python -m fdi_monitor.nodes.entry <name> --ros-args --params-file …``, discovery on
 loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless set otherwise).
 
@@ -52,11 +52,12 @@ def node_command(executable: str, params_file: str | Path | None = None,
 
 
 def plant_topics(plant: str) -> list[str]:
-    """Every topic of a plant's simulator and observer, plus /diagnostics."""
-    from fdi_monitor.nodes import observer_node, simulator
+    """Every topic of a registered plant's simulator and observer, plus /diagnostics."""
+    from fdi_monitor.pipeline import preset_parameters
+    from fdi_monitor.pipeline.simulation import preset_parameters as simulator_parameters
 
-    s = simulator.preset_parameters(plant)
-    o = observer_node.preset_parameters(plant)
+    s = simulator_parameters(plant)
+    o = preset_parameters(plant)
     topics = [s["measurement_topic"], s["input_topic"], s["truth_output_topic"], s["truth_fault_topic"],
               o["estimate_topic"], o["residual_topic"], o["fault_topic"], o["evaluation_topic"],
               o["diagnostics_topic"]]
@@ -126,9 +127,10 @@ class Stack:
 
     Parameters
     ----------
-    plant : {"dfim", "satellite"}
+    plant : str
+        A registered plant (:func:`fdi_monitor.plants.get_plant`).
     params_file : path, optional
-        ROS 2 parameters file for all nodes (default: shipped ``config/<plant>_nodes.yaml``).
+        ROS 2 parameters file for all nodes (default: the plant's shipped ``nodes`` file).
     sim_params, obs_params, rec_params : dict
         ``-p`` overrides per node.
     record : path, optional
@@ -149,12 +151,16 @@ class Stack:
     nodes: list[NodeProcess] = field(default_factory=list)
 
     def __post_init__(self):
-        if self.plant not in ("dfim", "satellite"):
-            raise ValueError(f"plant {self.plant!r}: expected 'dfim' or 'satellite'")
-        if self.params_file is None:
+        from fdi_monitor.plants import get_plant
+
+        try:
+            spec = get_plant(self.plant)
+        except KeyError as exc:
+            raise ValueError(str(exc).strip("'\"")) from None
+        if self.params_file is None and "nodes" in spec.config_files:
             from fdi_monitor.resources import config_path
 
-            self.params_file = config_path(f"{self.plant}_nodes.yaml")
+            self.params_file = config_path(spec.config_files["nodes"])
         self.env = loopback_env(self.domain_id)
 
     def _log(self, name: str) -> Path | None:
@@ -222,9 +228,11 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "launch", help="run simulator + observer (+ recorder) as processes over DDS",
         description=__doc__)
-    p.add_argument("plant", choices=["dfim", "satellite"])
+    from fdi_monitor.plants import plant_names
+
+    p.add_argument("plant", choices=plant_names())
     p.add_argument("--params-file", default=None,
-                   help="ROS 2 parameters file (default: shipped config/<plant>_nodes.yaml)")
+                   help="ROS 2 parameters file (default: the plant's shipped config/<plant>_nodes.yaml)")
     p.add_argument("--duration", type=float, default=0.0,
                    help="simulated seconds (default 0: until Ctrl-C)")
     p.add_argument("--realtime-factor", type=float, default=None,

@@ -12,8 +12,11 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("replay", help="replay a bag offline through the observer core",
                               description=__doc__)
     p.add_argument("bag", help="recorded bag (directory or .mcap) with the observer's input topics")
-    p.add_argument("--plant", choices=["dfim", "satellite"], default="dfim",
-                   help="observer preset: topics, fields, units (default dfim)")
+    from fdi_monitor.plants import plant_names
+
+    p.add_argument("--plant", choices=plant_names(), default=None,
+                   help="registered plant whose observer preset gives topics, fields, units "
+                        "(default: the generic parameters, e.g. from --params-file)")
     p.add_argument("--config", default=None,
                    help="monitor file (default: the preset's monitor_file parameter)")
     p.add_argument("--params-file", default=None,

@@ -7,7 +7,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("report", help="figures and a markdown summary of a bag",
                               description=__doc__)
     p.add_argument("bag", help="recorded bag with the simulator's truth topics")
-    p.add_argument("--plant", choices=["dfim", "satellite"], default="dfim")
+    from fdi_monitor.plants import plant_names
+
+    p.add_argument("--plant", choices=plant_names(), required=True, help="registered plant")
     p.add_argument("--outputs", default=None, help="bag with the observer outputs (default: BAG)")
     p.add_argument("--out", required=True, help="directory for report.md, summary.json, *.png")
     p.add_argument("--grace", type=float, default=5.0, help="see `fdi-monitor evaluate` (default 5)")

@@ -1,4 +1,4 @@
-"""Residual evaluation and isolation (generic core, SPEC B.8, B.11, B.12).
+"""Residual evaluation and isolation (generic core; paper [DFIM], docs/seed000.md).
 
 Pipeline per sample: fault signal (observer output, ``p`` channels)
 → :mod:`signals` (abs, moving RMS, low pass, Narendra index, CUSUM; optional pre-filter)

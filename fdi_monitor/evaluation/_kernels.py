@@ -154,10 +154,11 @@ def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, 
         for j in range(p):
             s = S[k, j]
             t = T[k, j]
+            # written as "not below" so that a NaN statistic or threshold counts as exceeding
             if exceed[j]:
-                e = s > release[j] * t
+                e = not (s <= release[j] * t)
             else:
-                e = s > t
+                e = not (s <= t)
             exceed[j] = e
             counts[j] += np.int64(e) - np.int64(ring[i, j])
             ring[i, j] = e
@@ -168,7 +169,7 @@ def decide(S, T, k_req, release, latch, warn_ratio, exceed, ring, rpos, counts, 
             D[k, j] = d
             if d:
                 L[k, j] = 2
-            elif s > warn_ratio * t:
+            elif not (s <= warn_ratio * t):
                 L[k, j] = 1
             else:
                 L[k, j] = 0
@@ -318,10 +319,11 @@ def evaluate(X, U, F, I, B):
         for j in range(p):
             s = S[k, j]
             t = T[k, j]
+            # "not below": a NaN statistic or threshold exceeds (a non-finite test is never OK)
             if B[j]:
-                e = s > F[o_rel + j] * t
+                e = not (s <= F[o_rel + j] * t)
             else:
-                e = s > t
+                e = not (s <= t)
             B[j] = e
             I[o_counts + j] += np.int64(e) - np.int64(B[o_ring + i * p + j])
             B[o_ring + i * p + j] = e
@@ -334,7 +336,7 @@ def evaluate(X, U, F, I, B):
                 L[k, j] = 2
                 if j < 63:
                     pat |= np.int64(1) << j
-            elif s > warn_ratio * t:
+            elif not (s <= warn_ratio * t):
                 L[k, j] = 1
             else:
                 L[k, j] = 0
@@ -350,65 +352,3 @@ def evaluate_one(x, u, F, I, B):
     (the streaming step: the same loop as the batch, on a block of one)."""
     S, T, D, L, P = evaluate(x.reshape((1, x.shape[0])), u.reshape((1, u.shape[0])), F, I, B)
     return S[0], T[0], D[0], L[0], P[0]
-
-
-# Layout of the integer array ``meta`` of :func:`monitor_tail`.
-(T_P, T_SRC, T_FS, T_USE_U, T_EST, T_NPROD, T_HEADER) = range(7)
-
-
-@njit(cache=True)
-def monitor_tail(obs, u, F, I, B, a, ystate, meta, scale, rec, vals):
-    """The part of a monitor step after the observer, in one compiled call.
-
-    ``obs`` holds the observer's outputs of the sample (its flat layout); the evaluated
-    signal is ``obs[src:src + p]`` and the fault signal ``obs[fs:fs + p]``.  Runs
-    :func:`evaluate` on the signal (with ``u`` as the activity input when ``meta[T_USE_U]``,
-    else the signal itself, as ``ResidualEvaluator.step_pattern``) and, when
-    ``meta[T_EST]``, :func:`lowpass` with ``a`` and state ``ystate`` on the fault signal
-    (the reported fault estimate; else the fault signal itself): the same kernels on a
-    block of one sample as the monitor's ``step``, hence the same numbers bit for bit.
-
-    Writes ``rec = [s (p) | τ (p) | estimate (p) | level (p) | pattern]`` and
-    ``vals = [products | level code]``: product ``k`` is ``scale[k]`` times entry
-    ``meta[T_HEADER + k]`` of ``[obs | rec]`` (index < 0: exactly 0.0), the numbers a
-    caller wants as Python floats of one ``tolist``; the level code is
-    ``Σ_j level_j 3^j``, which determines the detections and so the isolation.
-    """
-    p = meta[T_P]
-    src = meta[T_SRC]
-    fso = meta[T_FS]
-    X = np.empty((1, p))
-    for j in range(p):
-        X[0, j] = obs[src + j]
-    if meta[T_USE_U] != 0:
-        S, T, D, L, P = evaluate(X, u.reshape((1, u.shape[0])), F, I, B)
-    else:
-        S, T, D, L, P = evaluate(X, X, F, I, B)
-    FS = np.empty((1, p))
-    for j in range(p):
-        FS[0, j] = obs[fso + j]
-    if meta[T_EST] != 0:
-        FE = lowpass(FS, a, ystate)
-    else:
-        FE = FS
-    code = 0
-    w = 1
-    for j in range(p):
-        rec[j] = S[0, j]
-        rec[p + j] = T[0, j]
-        rec[2 * p + j] = FE[0, j]
-        rec[3 * p + j] = L[0, j]
-        code += w * L[0, j]
-        w *= 3
-    rec[4 * p] = P[0]
-    n_obs = obs.shape[0]
-    n = meta[T_NPROD]
-    for k in range(n):
-        i = meta[T_HEADER + k]
-        if i < 0:
-            vals[k] = 0.0
-        elif i < n_obs:
-            vals[k] = obs[i] * scale[k]
-        else:
-            vals[k] = rec[i - n_obs] * scale[k]
-    vals[n] = code

@@ -1,8 +1,8 @@
-"""The reported fault estimate: a signed low pass of the observer's fault signal (SPEC B.8, B.11).
+"""The reported fault estimate: a signed low pass of the observer's fault signal (paper [DFIM], docs/seed000.md).
 
 The observer's fault signal (DFIM: ``M f̂`` in sensor units) is what the evaluation tests, and
 it is the raw estimate of the sensor fault.  On the nonlinear plant its model-mismatch
-transients (SPEC B.11: raw residuals spike at every reference step) make it a poor *estimate*
+transients (raw residuals spike at every reference step, docs/seed000.md) make it a poor *estimate*
 even where detection works, while a short signed low pass ``LPF_τ(M f̂)`` tracks slow faults
 with a small lag and much less noise.  :class:`FaultEstimateFilter` is that filter, kept apart
 from the detection source so a monitor can report a smoothed estimate without changing what it
@@ -43,7 +43,7 @@ class FaultEstimateFilter:
 
     Notes
     -----
-    SPEC B.11 evaluates ``LPF_τe(M f̂)``; this is the same filter, signed, used as the reported
+    Paper [DFIM] evaluates ``LPF_τe(M f̂)``; this is the same filter, signed, used as the reported
     fault estimate (monitor-file section ``estimate: {lowpass_tau: ...}``, docs/seed000.md §2).
     """
 

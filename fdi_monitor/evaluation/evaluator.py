@@ -26,7 +26,7 @@ class EvaluationResult:
 
 
 class ResidualEvaluator:
-    """Streaming and batch residual evaluation (SPEC B.8/B.11 generalised).
+    """Streaming and batch residual evaluation (the evaluation of paper [DFIM], generalised; docs/seed000.md).
 
     Parameters
     ----------

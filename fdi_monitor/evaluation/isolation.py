@@ -1,4 +1,4 @@
-"""Fault isolation by a fault-signature (structure) matrix (SPEC B.8, Table 3).
+"""Fault isolation by a fault-signature (structure) matrix (paper [DFIM] Table 3).
 
 ``signature[j][i] = 1`` when fault ``i`` affects residual (evaluated channel) ``j``.  A
 detection pattern ``d ∈ {0,1}^p`` is mapped to fault indices:
@@ -140,6 +140,23 @@ class SignatureIsolator:
         :meth:`~fdi_monitor.evaluation.ResidualEvaluator.step_pattern`)."""
         return {"isolated": list(self._iso_lists[pattern]), "candidates": list(self._cand_lists[pattern]),
                 "unexplained": self._unexpl_list[pattern]}
+
+    def lookup(self, pattern: int) -> tuple[list[int], list[int], bool]:
+        """``(isolated, candidates, unexplained)`` for one detection bit pattern
+        ``Σ_j d_j 2^j`` (e.g. from :meth:`ResidualEvaluator.step_pattern`): a table lookup.
+
+        Raises
+        ------
+        IndexError
+            ``pattern`` is not in ``[0, 2^p)``.
+        """
+        return list(self._iso_lists[pattern]), list(self._cand_lists[pattern]), self._unexpl_list[pattern]
+
+    def lookup_batch(self, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`lookup` for a block of patterns (K,) → ``isolated`` (K, l), ``candidates``
+        (K, l) booleans and ``unexplained`` (K,)."""
+        P = np.asarray(patterns, dtype=np.int64)
+        return self._iso_table[P], self._cand_table[P], self._unexpl_table[P]
 
     def to_config(self) -> dict:
         return {"signature": self.signature.tolist(), "mode": self.mode, "nearest": self.nearest}

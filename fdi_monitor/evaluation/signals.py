@@ -9,11 +9,11 @@ which run the same compiled kernel (:mod:`fdi_monitor.evaluation._kernels`), so 
 and one batch call give bit-identical results.  ``reset()`` returns to the initial state;
 ``get_state``/``set_state`` expose it as plain lists.
 
-Signals (SPEC B.8, B.11; Narendra & Balakrishnan 1994 for the index; Page 1954 for CUSUM):
+Signals (paper [DFIM], docs/seed000.md; Narendra & Balakrishnan 1994 for the index; Page 1954 for CUSUM):
 
 ``abs``         ``|r|``
 ``moving_rms``  ``sqrt(mean of r² over the last n samples)``
-``lowpass``     ``|LPF_τ(r)|`` (SPEC B.11: τ = 1 s on ``M f̂``)
+``lowpass``     ``|LPF_τ(r)|`` (paper [DFIM]: τ = 1 s on ``M f̂``)
 ``narendra``    ``α|r| + β re``, ``re ← γ re + |r|``
 ``cusum``       two-sided CUSUM on ``(r − bias)/scale`` with drift ν
 
@@ -147,7 +147,7 @@ class EvaluationSignal:
 
 
 class Absolute(EvaluationSignal):
-    """``s = |r|`` (the paper's direct residual test, SPEC B.8)."""
+    """``s = |r|`` (the paper's direct residual test)."""
 
     kind = "abs"
     _FUSED_CODE = kern.SIG_ABS
@@ -190,7 +190,7 @@ class MovingRMS(EvaluationSignal):
 
 
 class LowPass(EvaluationSignal):
-    """``s = |y|`` with ``y ← a y + (1 − a) r``, ``a = exp(−T_s/τ)`` (SPEC B.11, τ_e)."""
+    """``s = |y|`` with ``y ← a y + (1 − a) r``, ``a = exp(−T_s/τ)`` (paper [DFIM], τ_e)."""
 
     kind = "lowpass"
     _FUSED_CODE = kern.SIG_LOWPASS

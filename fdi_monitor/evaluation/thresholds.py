@@ -6,13 +6,13 @@ Thresholds (streaming ``step(u) -> τ (p,)`` and ``batch(U) -> τ (K, p)``, same
 * :class:`ActivityThreshold`: ``τ_j(k) = base_j + gain_j · a_j(k)``, where ``a_j(k)`` is an
   envelope of recent input activity (:func:`_kernels.activity`): the smoothed input's
   rate of change, peak-held with exponential decay ``τ_d,j`` (per channel).  Reference steps and load
-  changes drive model-mismatch transients into the residuals (SPEC B.11: raw residuals
+  changes drive model-mismatch transients into the residuals (docs/seed000.md: raw residuals
   spike at every reference step); this threshold rises with them and falls back to the
-  noise floor in steady state (SPEC B.12's "threshold that rises with recent input activity").
+  noise floor in steady state (a threshold that rises with recent input activity, docs/seed000.md).
 
 Calibration (all from fault-free statistics, per channel):
 
-* :func:`calibrate_kmax`: ``factor × max`` (SPEC B.11: 1.5 × the fault-free maximum);
+* :func:`calibrate_kmax`: ``factor × max`` (paper [DFIM]: 1.5 × the fault-free maximum);
 * :func:`calibrate_quantile`: the empirical ``1 − rate`` quantile (target per-sample
   false-alarm probability), optionally times a safety factor;
 * :func:`calibrate_activity`: the smallest affine envelope ``base + gain·a`` lying above the
@@ -180,7 +180,7 @@ def _factor(factor, p: int) -> np.ndarray:
 
 
 def calibrate_kmax(stats, factor=1.5) -> np.ndarray:
-    """``factor × max_k s_j(k)`` per channel over all fault-free records (SPEC B.11);
+    """``factor × max_k s_j(k)`` per channel over all fault-free records (paper [DFIM]);
     ``factor`` is a number or one per channel."""
     S = _stack(stats)
     factor = _factor(factor, S.shape[1])

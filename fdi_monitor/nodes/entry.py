@@ -3,41 +3,46 @@
 Each function takes ``argv`` (default ``sys.argv``, so ``--ros-args -p ...`` and
 ``--params-file`` work as under ROS 2) and returns the process exit code.  Imports are
 local so that one node's dependencies (plant, monitor, bag) do not load for another.
+``observer`` and ``simulator`` are the generic nodes (everything from parameters); the
+``<plant>_…`` ones start them with a registered plant's preset.
 """
 from __future__ import annotations
 
 import sys
 
-__all__ = ["dfim_simulator", "dfim_observer", "satellite_simulator", "satellite_observer",
-           "recorder", "bag_player"]
+__all__ = ["observer", "simulator", "plant_observer", "plant_simulator", "recorder", "bag_player"]
 
 
 def _exit(code) -> int:
     return int(code or 0)
 
 
-def dfim_simulator(argv=None) -> int:
-    from fdi_monitor.nodes.simulator import main
-
-    return _exit(main(argv, preset="dfim"))
-
-
-def satellite_simulator(argv=None) -> int:
-    from fdi_monitor.nodes.simulator import main
-
-    return _exit(main(argv, preset="satellite"))
-
-
-def dfim_observer(argv=None) -> int:
+def observer(argv=None) -> int:
+    """The generic observer: a monitor from parameters only (``monitor_file``, topics, fields, units)."""
     from fdi_monitor.nodes.observer_node import main
 
-    return _exit(main(argv, preset="dfim"))
+    return _exit(main(argv))
 
 
-def satellite_observer(argv=None) -> int:
+def simulator(argv=None) -> int:
+    """The generic simulator: parameter ``plant`` names a registered plant."""
+    from fdi_monitor.nodes.simulator import main
+
+    return _exit(main(argv))
+
+
+def plant_observer(plant: str, argv=None) -> int:
+    """The observer with the registered ``plant``'s preset (``<plant>_observer``)."""
     from fdi_monitor.nodes.observer_node import main
 
-    return _exit(main(argv, preset="satellite"))
+    return _exit(main(argv, preset=plant))
+
+
+def plant_simulator(plant: str, argv=None) -> int:
+    """The simulator of the registered ``plant`` (``<plant>_simulator``)."""
+    from fdi_monitor.nodes.simulator import main
+
+    return _exit(main(argv, preset=plant))
 
 
 def recorder(argv=None) -> int:
@@ -52,9 +57,25 @@ def bag_player(argv=None) -> int:
     return _exit(main(argv) if argv is not None else main())
 
 
+def _by_name(name: str):
+    """The entry function of an executable name: one of :data:`__all__`, or
+    ``<plant>_observer`` / ``<plant>_simulator`` for a registered plant."""
+    if name in ("observer", "simulator", "recorder", "bag_player"):
+        return globals()[name]
+    for suffix, fn in (("_observer", plant_observer), ("_simulator", plant_simulator)):
+        if name.endswith(suffix) and len(name) > len(suffix):
+            from fdi_monitor.plants import plant_names
+
+            plant = name[:-len(suffix)]
+            if plant in plant_names():
+                return lambda argv=None: fn(plant, argv)
+    return None
+
+
 if __name__ == "__main__":  # python -m fdi_monitor.nodes.entry <name> [args]
     name = sys.argv[1] if len(sys.argv) > 1 else ""
-    fn = globals().get(name)
-    if name not in __all__ or fn is None:
-        sys.exit(f"usage: python -m fdi_monitor.nodes.entry {{{'|'.join(__all__)}}} [--ros-args ...]")
+    fn = _by_name(name)
+    if fn is None:
+        sys.exit(f"usage: python -m fdi_monitor.nodes.entry "
+                 f"{{observer|simulator|recorder|bag_player|<plant>_observer|<plant>_simulator}} [--ros-args ...]")
     sys.exit(fn([sys.argv[0]] + sys.argv[2:]))

@@ -1,4 +1,4 @@
-"""Message ↔ channel mapping for the observer and simulator nodes (ROS plumbing, layer 3).
+"""Message ↔ vector mapping: field paths, unit conversion, the checks on one message.
 
 A node sees messages; the monitor sees ``(t, u, y)`` vectors in the *model's* units.  This
 module is the one place that turns one into the other:
@@ -7,10 +7,10 @@ module is the one place that turns one into the other:
   float inside a message; :func:`compile_path` turns it into a fast getter and
   :func:`set_path` writes through the same syntax (used by the simulators);
 * a **unit conversion** from the topic's unit (SI, REP 103) to the model's unit
-  (CONTRACTS.md "Units": DFIM speed is rad/s on topics and rpm in the model, factor 60/2π);
+  (e.g. a speed that is rad/s on the topic and rpm in the model, factor 60/2π);
 * a :class:`StreamMapping` extracts the mapped fields of one message into a vector, and
   reports *why* it could not (missing field, short array, not a number) instead of raising,
-  so the observer node can count and report bad input (issue 6, "bad input").
+  so the observer can count and report bad input (docs/reliability.md).
 
 Stamps are kept as integer nanoseconds (``sec·10⁹ + nanosec``) so that ordering, duplicate
 and gap checks are exact; they become float seconds only at the monitor's door.
@@ -19,6 +19,7 @@ No ROS or DDS import here: messages are duck-typed objects with attributes.
 """
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -41,7 +42,8 @@ class FieldError(ValueError):
     """A field path is malformed, or a message lacks the field it names."""
 
 
-def _parse(path: str) -> list[tuple[str, int | str]]:
+@functools.lru_cache(maxsize=256)
+def _parse(path: str) -> tuple[tuple[str, int | str], ...]:
     if not isinstance(path, str) or not path.strip():
         raise FieldError(f"field path {path!r}: expected a non-empty string like 'position[0]'")
     steps: list[tuple[str, int | str]] = []
@@ -53,7 +55,7 @@ def _parse(path: str) -> list[tuple[str, int | str]]:
         steps.append(("attr", m.group(1)))
         for idx in re.findall(r"\[(\d+)\]", m.group(2)):
             steps.append(("index", int(idx)))
-    return steps
+    return tuple(steps)
 
 
 def compile_path(path: str) -> Callable[[Any], Any]:
@@ -232,6 +234,26 @@ class StreamMapping:
                 out[i] = float(v)
             except (TypeError, ValueError):
                 return Extracted(None, "not_a_number", f"field {self.fields[i]!r} = {v!r} is not a number")
+        return self.convert(out)
+
+    def convert(self, topic_values: Any) -> Extracted:
+        """Values already read from a message (topic units, one per field) → model units,
+        with the finiteness check of :meth:`extract` (the replay reads columns of a bag).
+
+        Parameters
+        ----------
+        topic_values : array_like
+            ``len(self)`` numbers in topic units.
+
+        Returns
+        -------
+        Extracted
+            ``problem`` is ``"non_finite"`` (values kept, ``bad_channels`` set) when an entry
+            is NaN or infinite after the conversion.
+        """
+        out = np.array(topic_values, dtype=float).reshape(-1)
+        if out.shape[0] != len(self._getters):
+            return Extracted(None, "wrong_length", f"{out.shape[0]} values for {len(self._getters)} fields")
         if not self._identity:
             out *= self.scales
         finite = np.isfinite(out)

@@ -1,0 +1,128 @@
+"""Pairing of the two input streams (measurement, input) by exact header stamp."""
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["PairSync"]
+
+
+class PairSync:
+    """Pair two streams by exact header stamp, with a queue bounded by stamp time.
+
+    Each stream arrives in stamp order (one reliable publisher), but the two streams may be
+    delivered in runs of one and then the other (an executor draining a backlog), so a
+    message waits for its partner however many messages of its own stream come in between,
+    as long as it is not older than ``window_ns`` behind its stream's newest stamp.  It is
+    given up — reported, never silently dropped — when
+
+    * the *other* stream has already delivered a later stamp (its partner cannot come):
+      ``unpaired``;
+    * it is older than ``window_ns`` behind the newest stamp of its own stream (a silent
+      partner stream): ``unpaired``;
+    * more than ``max_pending`` messages wait (memory bound under overload): ``overload``.
+
+    A step back on a stream is ``duplicate`` or ``out_of_order``, judged on the stream's own
+    sequence only so that the verdict does not depend on how the two streams interleave
+    (live and replay agree) — unless it is a new time base on that stream (a restarted
+    publisher, a bag played in a loop): a step back of more than ``jump_ns``, or
+    ``resync`` consecutive steps back that are consistent among themselves.  The stream
+    then starts afresh from that message; what still waits from the old base is given up.
+
+    Parameters
+    ----------
+    window_ns : int
+        Longest wait of a message for its partner, in stamp time (ns), ``> 0``.
+    max_pending : int
+        Most messages kept waiting per stream, ``≥ 1``.
+    jump_ns : int
+        A step back larger than this is a new time base, ``> 0``.
+    resync : int
+        Consecutive consistent steps back that make a new time base, ``≥ 1``.
+
+    Raises
+    ------
+    ValueError
+        A parameter is out of range (the message names it).
+    """
+
+    def __init__(self, window_ns: int, max_pending: int = 100_000, jump_ns: int = 10_000_000_000,
+                 resync: int = 3):
+        if not int(window_ns) > 0:
+            raise ValueError(f"PairSync: `window_ns` = {window_ns!r}: must be > 0")
+        if not int(max_pending) >= 1:
+            raise ValueError(f"PairSync: `max_pending` = {max_pending!r}: must be ≥ 1")
+        if not int(jump_ns) > 0:
+            raise ValueError(f"PairSync: `jump_ns` = {jump_ns!r}: must be > 0")
+        self.window_ns = int(window_ns)
+        self.max_pending = int(max_pending)
+        self.jump_ns = int(jump_ns)
+        self.resync = max(1, int(resync))
+        self._back: list[list[int]] = [[], []]    # consecutive steps back, per stream
+        self._pending: list[dict[int, Any]] = [{}, {}]
+        self._latest: list[int | None] = [None, None]
+
+    def waiting(self, stream: int) -> int:
+        """How many messages of ``stream`` wait for their partner."""
+        return len(self._pending[stream])
+
+    def add(self, stream: int, t_ns: int, item: Any) -> list[tuple[str, Any]]:
+        """One message of ``stream`` (0 or 1) stamped ``t_ns``.
+
+        Returns
+        -------
+        list of (kind, payload)
+            ``("pair", (item_0, item_1))`` when its partner was waiting; ``("unpaired", t)``
+            / ``("overload", t)`` for every message given up (see the class notes);
+            ``("duplicate", t)`` / ``("out_of_order", t)`` when ``t_ns`` repeats or goes
+            back on its own stream.  Empty when the message now waits for its partner.
+        """
+        other = 1 - stream
+        mine, theirs = self._pending[stream], self._pending[other]
+        latest = self._latest[stream]
+        out: list[tuple[str, Any]] = []
+        back = self._back[stream]
+        if latest is not None and t_ns <= latest:
+            if not (back and 0 < t_ns - back[-1] <= self.jump_ns):
+                back.clear()
+            back.append(t_ns)
+            if latest - t_ns <= self.jump_ns and len(back) < self.resync:
+                return [("duplicate" if t_ns == latest else "out_of_order", t_ns)]
+            back.clear()
+            # a new time base on this stream: its waiting messages are from the old one, and
+            # so are the other stream's that are far ahead of the new base
+            out += [("unpaired", t) for t in mine]
+            mine.clear()
+            for t in [t for t in theirs if t - t_ns > self.jump_ns]:
+                theirs.pop(t)
+                out.append(("unpaired", t))
+        else:
+            back.clear()
+        # the other stream's messages older than this stamp lost their partner for good
+        # (pending dicts are in stamp order: each stream's stamps increase)
+        while theirs:
+            old = next(iter(theirs))
+            if old >= t_ns:
+                break
+            theirs.pop(old)
+            out.append(("unpaired", old))
+        self._latest[stream] = t_ns
+        if t_ns in theirs:
+            mate = theirs.pop(t_ns)
+            return [("pair", (item, mate) if stream == 0 else (mate, item))] + out
+        partner_latest = self._latest[other]
+        if partner_latest is not None and 0 < partner_latest - t_ns <= self.jump_ns:
+            out.append(("unpaired", t_ns))   # the partner stream is past this stamp already
+            return out
+        mine[t_ns] = item
+        horizon = t_ns - self.window_ns
+        while mine:
+            old = next(iter(mine))
+            if old >= horizon:
+                break
+            mine.pop(old)
+            out.append(("unpaired", old))
+        while len(mine) > self.max_pending:
+            old = next(iter(mine))
+            mine.pop(old)
+            out.append(("overload", old))
+        return out
