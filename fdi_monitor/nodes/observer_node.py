@@ -227,10 +227,10 @@ class ObserverNode:
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until reliable subscribers acknowledged every output (before exiting)."""
+        from fdi_monitor import runtime
+
         for pub in list(self.pub.values()) + [self.diag_pub]:
-            wait = getattr(pub, "wait_for_acknowledgments", None)
-            if wait is not None:
-                wait(timeout_s)
+            runtime.wait_for_acknowledgments(pub, timeout_s)
 
 
 def main(argv: Sequence[str] | None = None, preset: str | None = None) -> int:

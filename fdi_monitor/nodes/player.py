@@ -171,9 +171,10 @@ class BagPlayer:
 
     def finish(self) -> None:
         timeout = float(self.params["ack_timeout"])
+        from fdi_monitor import runtime
+
         for name, pub in self.publishers.items():
-            wait = getattr(pub, "wait_for_acknowledgments", None)
-            if wait is not None and not wait(timeout):
+            if not runtime.wait_for_acknowledgments(pub, timeout):
                 self.logger.warning(f"{name}: not every reliable reader acknowledged within "
                                     f"{timeout} s")
 

@@ -145,10 +145,10 @@ class SimulatorNode:
                 self.publish_block(k + i, {key: v[i:i + 1] for key, v in block.items()})
             k += n
         # reliable keep-all: make sure every subscriber has every sample before exiting
+        from fdi_monitor import runtime
+
         for pub in (self.pub_meas, self.pub_in, self.pub_true, self.pub_fault):
-            wait = getattr(pub, "wait_for_acknowledgments", None)
-            if wait is not None:
-                wait(float(p["wait_timeout_s"]))
+            runtime.wait_for_acknowledgments(pub, float(p["wait_timeout_s"]))
         time.sleep(float(p["linger_s"]))
         self.log.info(f"published {self.published} samples")
         return 0
