@@ -56,5 +56,5 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [400, 401, 402]
-  model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
+  model_sha256: 011befbfffce8d7c9dbaec23d39efff59ba175a37b1d56c61c329d0d2d2a6d39
   exported_with: python -m dfim_fdi.monitor_design --from DIR

@@ -83,6 +83,15 @@ class MonitorStep:
     isolated: list[int] = field(default_factory=list)
     candidates: list[int] = field(default_factory=list)
     unexplained: bool = False
+    # validity (monitor file section ``validity``, docs/validity.md): ``valid`` False while
+    # outside the model's envelope or in its release hold (levels ERROR lowered to WARN then,
+    # ``detected`` raw); ``validity_score`` (1 = edge); ``validity_variable`` the one that left
+    valid: bool = True
+    validity_score: float = 0.0
+    validity_variable: str | None = None
+    plausible: bool = True
+    implausible_detail: str = ""
+    implausible_channels: list[int] = field(default_factory=list)
 
 
 @dataclass
@@ -105,18 +114,32 @@ class MonitorBatch:
     isolated: np.ndarray
     candidates: np.ndarray
     unexplained: np.ndarray
+    # validity fields of MonitorStep stacked (None without a ``validity`` section);
+    # ``implausible_channels`` is (K, p) bool here
+    valid: np.ndarray | None = None
+    validity_score: np.ndarray | None = None
+    validity_variable: np.ndarray | None = None
+    plausible: np.ndarray | None = None
+    implausible_detail: np.ndarray | None = None
+    implausible_channels: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
     def __getitem__(self, k: int) -> MonitorStep:
         v = self.validities[k] if self.validities.size else np.zeros(0)
-        return MonitorStep(float(self.t[k]), self.x_hat[k], self.y_hat[k], self.f_hat[k],
+        ms = MonitorStep(float(self.t[k]), self.x_hat[k], self.y_hat[k], self.f_hat[k],
                            self.residual[k], self.fault_signal[k], self.fault_estimate[k], v,
                            self.evaluation[k],
                            self.threshold[k], self.detected[k], self.level[k],
                            np.flatnonzero(self.isolated[k]).tolist(),
                            np.flatnonzero(self.candidates[k]).tolist(), bool(self.unexplained[k]))
+        if self.valid is not None:
+            ms.valid, ms.validity_score = bool(self.valid[k]), float(self.validity_score[k])
+            ms.validity_variable, ms.plausible = self.validity_variable[k], bool(self.plausible[k])
+            ms.implausible_detail = str(self.implausible_detail[k])
+            ms.implausible_channels = np.flatnonzero(self.implausible_channels[k]).tolist()
+        return ms
 
     def as_dict(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -142,11 +165,14 @@ class FaultMonitor:
         Filter of the observer's ``fault_signal`` giving the reported ``fault_estimate``
         (SPEC B.11's signed ``LPF_τ(M f̂)``); ``None`` (default): ``fault_estimate`` is
         ``fault_signal``.  Its channel count must equal the evaluator's.
+    validity : fdi_monitor.envelope.ValidityGuard, optional
+        Plausibility check and operating envelope applied to every sample (docs/validity.md).
     """
 
     def __init__(self, observer: Any, evaluator: ResidualEvaluator,
                  isolator: SignatureIsolator | None = None, source: str = "fault_signal",
-                 channels: Sequence[str] | None = None, estimate: FaultEstimateFilter | None = None):
+                 channels: Sequence[str] | None = None, estimate: FaultEstimateFilter | None = None,
+                 validity: Any = None):
         for attr in ("step", "run_batch", "reset", "sample_time"):
             if not hasattr(observer, attr):
                 raise TypeError(f"`observer`: {type(observer).__name__} lacks `{attr}` (observer protocol, "
@@ -176,6 +202,7 @@ class FaultMonitor:
             raise ValueError(f"`estimate`: sample time {estimate.sample_time} s, the observer's is "
                              f"{self.sample_time} s")
         self.fault_names = self.isolator.fault_names
+        self.validity = validity
 
     # -- state -------------------------------------------------------------------------
     def reset(self, u0=None, y0=None) -> None:
@@ -185,6 +212,8 @@ class FaultMonitor:
         self.evaluator.reset()
         if self.estimate is not None:
             self.estimate.reset()
+        if self.validity is not None:
+            self.validity.reset()
 
     def reset_latches(self, channel: int | None = None) -> None:
         self.evaluator.reset_latches(channel)
@@ -193,6 +222,8 @@ class FaultMonitor:
         state = {"observer": self.observer.get_state(), "evaluator": self.evaluator.get_state()}
         if self.estimate is not None:
             state["estimate"] = self.estimate.get_state()
+        if self.validity is not None:
+            state["validity"] = self.validity.get_state()
         return state
 
     def set_state(self, state: Mapping[str, Any]) -> None:
@@ -202,6 +233,8 @@ class FaultMonitor:
         self.evaluator.set_state(state["evaluator"])
         if self.estimate is not None:
             self.estimate.set_state(state["estimate"])
+        if self.validity is not None and "validity" in state:
+            self.validity.set_state(state["validity"])
 
     # -- processing ----------------------------------------------------------------------
     def _signal(self, obs) -> np.ndarray:
@@ -218,7 +251,11 @@ class FaultMonitor:
         the isolation a table lookup by the detection pattern it returns: the per-sample
         cost is dominated by the observer (docs/nodes.md, benchmarks)."""
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
-        obs = self.observer.step(u, np.ascontiguousarray(y, dtype=float).reshape(-1))
+        y = np.ascontiguousarray(y, dtype=float).reshape(-1)
+        guard = self.validity
+        if guard is not None:
+            u, y, token = guard.step_input(u, y)
+        obs = self.observer.step(u, y)
         asarray = np.asarray
         x = np.ascontiguousarray(getattr(obs, self.source), dtype=float)
         ev = self.evaluator
@@ -239,10 +276,11 @@ class FaultMonitor:
         else:
             fe = est.step(fs)   # raises naming the size
         iso = self.isolator
-        return MonitorStep(float(t), asarray(obs.x_hat), asarray(obs.y_hat), asarray(obs.f_hat),
-                           asarray(obs.residual), fs, fe, asarray(obs.validities),
-                           s, thr, d, lv, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
-                           iso._unexpl_list[pat])
+        ms = MonitorStep(float(t), asarray(obs.x_hat), asarray(obs.y_hat), asarray(obs.f_hat),
+                         asarray(obs.residual), fs, fe, asarray(obs.validities),
+                         s, thr, d, lv, list(iso._iso_lists[pat]), list(iso._cand_lists[pat]),
+                         iso._unexpl_list[pat])
+        return ms if guard is None else guard.step_output(ms, token, iso)
 
     def flat_stepper(self, products: Sequence[tuple[str | None, int, float]]) -> "FlatStepper | None":
         """A :class:`FlatStepper` of this monitor returning ``products`` (see there), or None
@@ -256,13 +294,17 @@ class FaultMonitor:
         U = np.asarray(U, dtype=float)
         U = U.reshape(t.size, -1)
         Y = np.asarray(Y, dtype=float).reshape(t.size, -1)
+        guard = self.validity
+        if guard is not None:
+            U, Y, info = guard.batch_input(U, Y)
         obs = self.observer.run_batch(U, Y)
         S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
         x_hat, y_hat, f_hat, residual, fs, validities = (np.asarray(getattr(obs, f)) for f in _OBS_FIELDS)
         fe = fs if self.estimate is None else self.estimate.batch(fs)
         iso = self.isolator
-        return MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
-                            iso._iso_table[P], iso._cand_table[P], iso._unexpl_table[P])
+        mb = MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
+                          iso._iso_table[P], iso._cand_table[P], iso._unexpl_table[P])
+        return mb if guard is None else guard.batch_output(mb, info, iso)
 
     def to_config(self) -> dict:
         """The ``channels``/``evaluation``/``isolation`` sections, and ``estimate`` if the
@@ -350,6 +392,8 @@ class FlatStepper:
         """The stepper, or None when the observer or the monitor's layout do not allow it."""
         obs = monitor.observer
         layout = getattr(obs, "flat_layout", None)
+        if monitor.validity is not None:
+            return None   # the validity rule runs in FaultMonitor.step only
         if layout is None or not hasattr(obs, "step_into"):
             return None
         p = monitor._p
@@ -424,7 +468,11 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
                                                  fault_names=getattr(observer, "fault_names", None))
         estimate = (None if cfg.get("estimate") is None else
                     FaultEstimateFilter.from_config(cfg["estimate"], len(channels), float(observer.sample_time)))
-        return FaultMonitor(observer, evaluator, isolator, source=source, channels=channels, estimate=estimate)
+        from fdi_monitor.envelope import guard_from_config
+
+        validity = guard_from_config(cfg.get("validity"), observer, base_dir, len(channels), MonitorFileError)
+        return FaultMonitor(observer, evaluator, isolator, source=source, channels=channels, estimate=estimate,
+                            validity=validity)
     except (ValueError, TypeError) as exc:
         raise MonitorFileError(f"monitor file: {exc}") from None
 

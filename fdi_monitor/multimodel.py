@@ -165,6 +165,8 @@ class DecoupledMultiModel:
     output_units: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     provenance: dict = field(default_factory=dict)
+    # optional ``envelope`` section: plain data of fdi_monitor.envelope.OperatingEnvelope
+    envelope: dict | None = None
 
     def __post_init__(self):
         self.validate()
@@ -293,6 +295,7 @@ class DecoupledMultiModel:
                         "D": lm.D.tolist(), "E": lm.E.tolist()} for lm in self.models],
             "validity": self.validity.to_dict() if self.validity is not None else None,
             "provenance": to_plain(self.provenance),
+            **({"envelope": to_plain(self.envelope)} if self.envelope is not None else {}),
         }
 
     def save(self, path: str | Path, header: str = "") -> None:
@@ -322,7 +325,8 @@ class DecoupledMultiModel:
                    output_names=tuple(d.get("output_names") or ()),
                    output_units=tuple(d.get("output_units") or ()),
                    input_names=tuple(d.get("input_names") or ()),
-                   provenance=dict(d.get("provenance") or {}))
+                   provenance=dict(d.get("provenance") or {}),
+                   envelope=dict(d["envelope"]) if d.get("envelope") is not None else None)
 
     @classmethod
     def load(cls, path: str | Path) -> "DecoupledMultiModel":

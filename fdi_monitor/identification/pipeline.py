@@ -378,10 +378,16 @@ def identify_multimodel(u: np.ndarray, y: np.ndarray, sample_time: float,
         "structures": [[s.to_dict() for s in row] for row in structures],
         "order_tests": tests, "rejected": notes,
     }
+    # where the data were: ranges, clusters and novelty scale (fdi_monitor.envelope)
+    from fdi_monitor.envelope import OperatingEnvelope
+
+    names = tuple(input_names or (f"u{q}" for q in range(m))) + tuple(output_names or (f"y{j}" for j in range(p)))
+    envelope = OperatingEnvelope.from_data(u[opts.skip:], y[opts.skip:], centres, radius, names, signals,
+                                           low=cl.z_min, high=cl.z_max).to_dict()
     model = DecoupledMultiModel(models=models, M=opts.fault_gain * np.eye(p), sample_time=float(sample_time),
                                 validity=validity, output_names=tuple(output_names),
                                 output_units=tuple(output_units), input_names=tuple(input_names),
-                                provenance=prov)
+                                provenance=prov, envelope=envelope)
     cl_used = replace(cl, centres=centres.copy(), centres_raw=cl.z_min + centres * (cl.z_max - cl.z_min))
     return IdentificationResult(model=model, clustering=cl_used, structures=structures, order_tests=tests,
                                 rejected=notes, fit_mse=mses)

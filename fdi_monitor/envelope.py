@@ -1,0 +1,765 @@
+"""Operating envelope of an identified model: where its data were, and how far a sample is.
+
+A data-driven model is only known to be right near the data it was identified on.  The
+:class:`OperatingEnvelope` summarises the identification data in the scheduling space
+``x = [u, y]`` (the space of the multi-model's Gaussian validities,
+:class:`~fdi_monitor.multimodel.GaussianValidity`) by
+
+* per-variable **ranges** ``[low_j, high_j]`` of every input and output, widened by a
+  ``margin`` (a fraction of the span on each side);
+* the **cluster support** ``s = max_i μ_i``, ``μ_i = exp(−α ‖z − c_i‖²)``: the largest
+  Gaussian validity *before* normalisation (1 at a cluster centre, → 0 far from every centre;
+  reported, not used in the decision: the identification data themselves reach
+  ``s < 10⁻¹²`` on fast transients);
+* a **novelty score**: the Mahalanobis distance to the nearest cluster,
+  ``d_i = √((z − m_i)ᵀ S_i⁻¹ (z − m_i))`` with ``m_i``, ``S_i`` the mean and covariance of the
+  identification samples nearest to centre ``i``, divided by the ``quantile`` (0.999) of the
+  cluster's own distances: ``n = min_i d_i / e_i`` is 1 at the edge of the data.
+
+The per-sample **score** is ``max(max_j r_j, n) / 1`` with the range ratio
+``r_j = |x_j − (low_j + high_j)/2| / (span_j/2 + margin·span_j)`` and the novelty divided by
+``1 + margin``: ``score ≤ 1`` is *inside*.  The variable that left (the largest ``r_j``, or for
+the novelty the coordinate with the largest standardised deviation from the nearest cluster)
+is named in the :class:`Assessment` (a variable beyond its range first).
+
+Per sample the envelope is a pure function of ``(u, y)``; the time logic (enter at once,
+release after ``hold_s`` inside, with a release level below 1) is the separate
+:class:`ValidityGate`.  :meth:`OperatingEnvelope.assess` and
+:meth:`OperatingEnvelope.assess_batch` give the same numbers (one vectorised path), and so do
+:meth:`ValidityGate.step` and :meth:`ValidityGate.batch` (one compiled kernel).
+
+The envelope is plain data: :meth:`OperatingEnvelope.to_dict` is the optional ``envelope``
+section of a multi-model file (docs/validity.md).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numba import njit
+
+from fdi_monitor.plaindata import as_matrix, as_vector
+
+__all__ = ["Assessment", "AssessmentBatch", "OperatingEnvelope", "ValidityGate", "EnvelopeError",
+           "ENVELOPE_KIND"]
+
+ENVELOPE_KIND = "data_envelope"
+ENVELOPE_VERSION = 1
+
+
+class EnvelopeError(ValueError):
+    """An envelope section or argument is malformed; the message names the bad entry."""
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """One sample against the envelope.
+
+    inside : bool
+        ``score <= 1``.
+    score : float
+        ``max(range ratio, novelty)``; 1 = edge of the identification data plus margin.
+    variable : str or None
+        Outside: the variable that left its range (``"i_rq"``) or, when only the novelty is
+        beyond 1, the coordinate furthest from the nearest cluster (``"i_rq (novelty)"``).
+        Inside: None.
+    support : float
+        Largest Gaussian membership before normalisation (1 at a cluster centre).
+    """
+
+    inside: bool
+    score: float
+    variable: str | None
+    support: float
+
+
+@dataclass(frozen=True)
+class AssessmentBatch:
+    """:class:`Assessment` fields stacked over K samples; ``variable_index`` codes the variable
+    (−1 inside, ``j`` range of variable j, ``d + j`` novelty along variable j)."""
+
+    inside: np.ndarray
+    score: np.ndarray
+    variable_index: np.ndarray
+    support: np.ndarray
+    labels: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return int(self.score.shape[0])
+
+    @property
+    def variable(self) -> np.ndarray:
+        """Variable names (object array, None inside)."""
+        names = np.array(list(self.labels) + [None], dtype=object)
+        return names[self.variable_index]
+
+    def __getitem__(self, k: int) -> Assessment:
+        i = int(self.variable_index[k])
+        return Assessment(bool(self.inside[k]), float(self.score[k]), None if i < 0 else self.labels[i],
+                          float(self.support[k]))
+
+
+def _err(msg: str) -> EnvelopeError:
+    return EnvelopeError(msg)
+
+
+class OperatingEnvelope:
+    """Ranges, cluster support and novelty of identification data (module docstring).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Variable names, inputs first then outputs (``["f_r", "speed", "i_rd", "i_rq"]``).
+    signals : sequence of str
+        The same variables as ``"u0"``, ``"y2"`` ... (indices into the input / output vectors).
+    low, high : array_like (d,)
+        Range of every variable on the identification data (``high > low``); also the min-max
+        normalisation of the validity space ``z``.
+    centres : array_like (N, d)
+        Cluster centres in normalised coordinates (the multi-model's validity centres).
+    radius : float
+        Chiu radius ``r_a`` of the memberships (``α = 4 / r_a²``).
+    means, covariances : array_like (N, d), (N, d, d)
+        Mean and covariance (normalised coordinates) of the identification samples nearest
+        to each centre.
+    edges : array_like (N,)
+        ``quantile`` of every cluster's own Mahalanobis distances: 1 on the novelty scale.
+    margin : float
+        Widening of ranges and novelty edge, fraction (≥ 0) of the span (0.1 = 10 %).
+    quantile : float
+        Quantile that defined ``edges`` (recorded only).
+    n_samples : int
+        Number of identification samples summarised (recorded only).
+    max_step : array_like (d,), optional
+        Largest one-sample change of every variable in the data (the default rate bound of
+        :class:`~fdi_monitor.plausibility.PlausibilityCheck` builds on it).
+
+    Raises
+    ------
+    EnvelopeError
+        On an inconsistent size, non-positive span or radius, a negative margin, or a
+        covariance that is not positive definite; the message names the entry.
+    """
+
+    def __init__(self, names: Sequence[str], signals: Sequence[str], low, high, centres, radius: float,
+                 means, covariances, edges, margin: float = 0.1, quantile: float = 0.999,
+                 n_samples: int = 0, max_step=None):
+        self.names = tuple(str(n) for n in names)
+        self.signals = tuple(str(s) for s in signals)
+        d = len(self.names)
+        if d == 0 or len(self.signals) != d:
+            raise _err(f"`signals`: {len(self.signals)} entries for {d} variable names")
+        for s in self.signals:
+            if len(s) < 2 or s[0] not in "uy" or not s[1:].isdigit():
+                raise _err(f"`signals`: entry {s!r} must look like 'u0' or 'y2'")
+        self.low = as_vector(low, "envelope.low", d, error=EnvelopeError)
+        self.high = as_vector(high, "envelope.high", d, error=EnvelopeError)
+        if np.any(self.high <= self.low):
+            bad = self.names[int(np.argmax(self.high <= self.low))]
+            raise _err(f"`envelope.high` must exceed `envelope.low` for every variable ({bad!r} does not)")
+        self.centres = as_matrix(centres, "envelope.centres", (None, d), error=EnvelopeError)
+        n_clusters = self.centres.shape[0]
+        if not (float(radius) > 0 and math.isfinite(float(radius))):
+            raise _err(f"`envelope.radius` = {radius!r}: must be a positive number")
+        self.radius = float(radius)
+        self.means = as_matrix(means, "envelope.means", (n_clusters, d), error=EnvelopeError)
+        cov = np.asarray(covariances, dtype=float)
+        if cov.shape != (n_clusters, d, d) or not np.all(np.isfinite(cov)):
+            raise _err(f"`envelope.covariances`: shape {cov.shape}, expected ({n_clusters}, {d}, {d}) finite")
+        self.covariances = cov
+        try:
+            chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise _err("`envelope.covariances`: every covariance must be positive definite") from None
+        self._inv_chol = np.linalg.inv(chol)             # L⁻¹: d² = ‖L⁻¹ (z − m)‖²
+        self._std = np.sqrt(np.einsum("nii->ni", cov))   # per-cluster standard deviations
+        self.edges = as_vector(edges, "envelope.edges", n_clusters, error=EnvelopeError)
+        if np.any(self.edges <= 0):
+            raise _err("`envelope.edges`: must be positive")
+        margin = float(margin)
+        if not (margin >= 0 and math.isfinite(margin)):
+            raise _err(f"`margin` = {margin!r}: must be a number >= 0")
+        self.margin = margin
+        self.quantile = float(quantile)
+        self.n_samples = int(n_samples)
+        # largest one-sample change of every variable in the data (for plausibility bounds)
+        self.max_step = None if max_step is None else as_vector(max_step, "envelope.max_step", d,
+                                                                error=EnvelopeError)
+        is_y = np.array([s[0] == "y" for s in self.signals])
+        self._is_y = is_y
+        self._index = np.array([int(s[1:]) for s in self.signals])
+        self._span = self.high - self.low
+        self._mid = 0.5 * (self.low + self.high)
+        self._half = 0.5 * self._span + margin * self._span
+        self.labels = self.names + tuple(f"{n} (novelty)" for n in self.names)
+        self._m_need = int(self._index[~is_y].max()) + 1 if np.any(~is_y) else 0
+        self._p_need = int(self._index[is_y].max()) + 1 if np.any(is_y) else 0
+        self._row = np.empty((1, d))
+        self._row_out = (np.empty(1), np.empty(1, dtype=np.int64), np.empty(1))
+        self._alpha = 4.0 / self.radius ** 2
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def from_data(cls, u: np.ndarray, y: np.ndarray, centres: np.ndarray, radius: float,
+                  names: Sequence[str], signals: Sequence[str] | None = None, margin: float = 0.1,
+                  quantile: float = 0.999, low: np.ndarray | None = None,
+                  high: np.ndarray | None = None) -> "OperatingEnvelope":
+        """Summarise identification data.
+
+        Parameters
+        ----------
+        u, y : array_like (K, m), (K, p)
+            Identification inputs and outputs (finite).
+        centres : array_like (N, d)
+            Cluster centres in coordinates normalised by ``low``/``high``.
+        radius : float
+            Membership radius ``r_a``.
+        names : sequence of str
+            Variable names of the ``d`` coordinates.
+        signals : sequence of str, optional
+            Coordinates as ``"u0"``/``"y1"``; default all inputs then all outputs.
+        margin, quantile : float
+            See the class.  ``quantile`` in (0, 1].
+        low, high : array_like (d,), optional
+            Normalisation (default: the data's min and max, as the clustering uses).
+
+        Returns
+        -------
+        OperatingEnvelope
+
+        Notes
+        -----
+        Every sample is assigned to its nearest centre (Euclidean, normalised z, as the hard
+        labels of the identification); the covariance of a cluster with fewer than ``2 d``
+        samples is the pooled covariance.  A ridge of ``10⁻⁹ + 10⁻⁶ · trace/d`` keeps it
+        positive definite.
+        """
+        u = np.asarray(u, dtype=float)
+        y = np.asarray(y, dtype=float)
+        u = u.reshape(u.shape[0], -1)
+        y = y.reshape(y.shape[0], -1)
+        if u.shape[0] != y.shape[0] or u.shape[0] < 2:
+            raise _err(f"`u`, `y`: {u.shape[0]} and {y.shape[0]} samples (need the same number, >= 2)")
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+            raise _err("`u`, `y`: identification data must be finite")
+        if not 0 < float(quantile) <= 1:
+            raise _err(f"`quantile` = {quantile!r}: must be in (0, 1]")
+        if signals is None:
+            signals = [f"u{q}" for q in range(u.shape[1])] + [f"y{j}" for j in range(y.shape[1])]
+        X = _raw(u, y, signals)
+        lo = X.min(axis=0) if low is None else np.asarray(low, dtype=float)
+        hi = X.max(axis=0) if high is None else np.asarray(high, dtype=float)
+        Z = (X - lo) / (hi - lo)
+        C = np.asarray(centres, dtype=float)
+        d = Z.shape[1]
+        lab = np.argmin(((Z[:, None, :] - C[None, :, :]) ** 2).sum(axis=2), axis=1)
+        pooled = np.cov(Z.T).reshape(d, d)
+        means, covs = [], []
+        for i in range(C.shape[0]):
+            Zi = Z[lab == i]
+            if Zi.shape[0] >= 2 * d:
+                m, S = Zi.mean(axis=0), np.cov(Zi.T).reshape(d, d)
+            else:
+                m, S = (Zi.mean(axis=0) if Zi.size else C[i]), pooled
+            S = S + (1e-9 + 1e-6 * np.trace(S) / d) * np.eye(d)
+            means.append(m)
+            covs.append(S)
+        env = cls(names, signals, lo, hi, C, radius, np.array(means), np.array(covs), np.ones(C.shape[0]),
+                  margin=margin, quantile=quantile, n_samples=Z.shape[0],
+                  max_step=np.abs(np.diff(X, axis=0)).max(axis=0))
+        dist = env._mahalanobis(Z)
+        edges = np.array([np.quantile(dist[lab == i, i], quantile) if np.any(lab == i) else 1.0
+                          for i in range(C.shape[0])])
+        env.edges = np.maximum(edges, 1e-12)
+        return env
+
+    def with_margin(self, margin: float) -> "OperatingEnvelope":
+        """A copy with another ``margin`` (the monitor file may override the model's)."""
+        return OperatingEnvelope(self.names, self.signals, self.low, self.high, self.centres, self.radius,
+                                 self.means, self.covariances, self.edges, margin, self.quantile,
+                                 self.n_samples, self.max_step)
+
+    # -- evaluation --------------------------------------------------------------------
+    def _mahalanobis(self, Z: np.ndarray) -> np.ndarray:
+        D = Z[:, None, :] - self.means[None, :, :]                  # (K, N, d)
+        W = np.einsum("nij,knj->kni", self._inv_chol, D)
+        return np.sqrt((W ** 2).sum(axis=2))                        # (K, N)
+
+    def assess_batch(self, u: np.ndarray, y: np.ndarray) -> AssessmentBatch:
+        """Assess K samples: ``u`` (K, m), ``y`` (K, p) → :class:`AssessmentBatch`.
+
+        Non-finite samples are outside with score ``inf`` (the variable is the first
+        non-finite one)."""
+        u = np.asarray(u, dtype=float)
+        y = np.asarray(y, dtype=float)
+        K = y.shape[0] if y.ndim == 2 else 1
+        u = u.reshape(K, -1)
+        y = y.reshape(K, -1)
+        m_need, p_need = self._m_need, self._p_need
+        if u.shape[1] < m_need:
+            raise _err(f"`u`: {u.shape[1]} inputs, the envelope reads {m_need}")
+        if y.shape[1] < p_need:
+            raise _err(f"`y`: {y.shape[1]} outputs, the envelope reads {p_need}")
+        X = np.ascontiguousarray(_raw(u, y, self.signals))
+        score = np.empty(K)
+        var = np.empty(K, dtype=np.int64)
+        support = np.empty(K)
+        _assess(X, self._mid, self._half, self.low, self._span, self.means, self._inv_chol, self.edges,
+                self._std, self.centres, self._alpha, self.margin, score, var, support)
+        return AssessmentBatch(score <= 1.0, score, var, support, self.labels)
+
+    def assess_row(self, u: np.ndarray, y: np.ndarray) -> tuple[float, int, float]:
+        """``(score, variable code, support)`` of one sample: the kernel of
+        :meth:`assess_batch` on a block of one, without building result objects (the
+        per-sample path of the monitor)."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        if u.shape[0] < self._m_need:
+            raise _err(f"`u`: {u.shape[0]} inputs, the envelope reads {self._m_need}")
+        if y.shape[0] < self._p_need:
+            raise _err(f"`y`: {y.shape[0]} outputs, the envelope reads {self._p_need}")
+        row = self._row[0]
+        for j in range(row.shape[0]):
+            row[j] = y[self._index[j]] if self._is_y[j] else u[self._index[j]]
+        score, var, support = self._row_out
+        _assess(self._row, self._mid, self._half, self.low, self._span, self.means, self._inv_chol, self.edges,
+                self._std, self.centres, self._alpha, self.margin, score, var, support)
+        return float(score[0]), int(var[0]), float(support[0])
+
+    def assess(self, u: np.ndarray, y: np.ndarray) -> Assessment:
+        """One sample ``u`` (m,), ``y`` (p,) → :class:`Assessment` (the batch path on one row)."""
+        return self.assess_batch(np.reshape(np.asarray(u, dtype=float), (1, -1)),
+                                 np.reshape(np.asarray(y, dtype=float), (1, -1)))[0]
+
+
+    # -- plain data --------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The ``envelope`` section of a multi-model file (plain lists and numbers)."""
+        return {"kind": ENVELOPE_KIND, "version": ENVELOPE_VERSION, "names": list(self.names),
+                "signals": list(self.signals), "low": self.low.tolist(), "high": self.high.tolist(),
+                "margin": self.margin, "quantile": self.quantile, "n_samples": self.n_samples,
+                "radius": self.radius, "centres": self.centres.tolist(),
+                "clusters": {"means": self.means.tolist(), "covariances": self.covariances.tolist(),
+                             "edges": self.edges.tolist()},
+                "max_step": None if self.max_step is None else self.max_step.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "OperatingEnvelope":
+        """Inverse of :meth:`to_dict`; raises :class:`EnvelopeError` naming a missing key."""
+        if not isinstance(d, Mapping):
+            raise _err(f"`envelope`: expected a mapping, got {type(d).__name__}")
+        if d.get("kind") != ENVELOPE_KIND:
+            raise _err(f"`envelope.kind` = {d.get('kind')!r}: expected {ENVELOPE_KIND!r}")
+        if d.get("version") != ENVELOPE_VERSION:
+            raise _err(f"`envelope.version` = {d.get('version')!r}: expected {ENVELOPE_VERSION}")
+        for key in ("names", "signals", "low", "high", "radius", "centres", "clusters"):
+            if key not in d:
+                raise _err(f"`envelope.{key}` is missing")
+        cl = d["clusters"]
+        if not isinstance(cl, Mapping) or any(k not in cl for k in ("means", "covariances", "edges")):
+            raise _err("`envelope.clusters`: expected a mapping with means, covariances, edges")
+        return cls(d["names"], d["signals"], d["low"], d["high"], d["centres"], d["radius"], cl["means"],
+                   cl["covariances"], cl["edges"], margin=d.get("margin", 0.1),
+                   quantile=d.get("quantile", 0.999), n_samples=d.get("n_samples", 0),
+                   max_step=d.get("max_step"))
+
+    def __repr__(self) -> str:
+        return (f"OperatingEnvelope({list(self.names)}, {self.centres.shape[0]} clusters, "
+                f"margin={self.margin})")
+
+
+@njit(cache=True)
+def _assess(X, mid, half, low, span, means, inv_chol, edges, std, centres, alpha, margin, score, var, support):
+    """Per-sample kernel of :meth:`OperatingEnvelope.assess_batch` (module docstring for the
+    quantities); ``inv_chol`` holds the lower-triangular ``L_i⁻¹`` of ``S_i = L_i L_iᵀ``."""
+    K, d = X.shape
+    N = means.shape[0]
+    z = np.empty(d)
+    for k in range(K):
+        bad = -1
+        for j in range(d):
+            if not np.isfinite(X[k, j]):
+                bad = j
+                break
+        if bad >= 0:
+            score[k] = np.inf
+            var[k] = bad
+            support[k] = 0.0
+            continue
+        r_max = -1.0
+        r_arg = 0
+        for j in range(d):
+            r = abs(X[k, j] - mid[j]) / half[j]
+            if r > r_max:
+                r_max = r
+                r_arg = j
+            z[j] = (X[k, j] - low[j]) / span[j]
+        best = np.inf
+        near = 0
+        e_min = np.inf
+        for i in range(N):
+            s2 = 0.0
+            e2 = 0.0
+            for a in range(d):
+                acc = 0.0
+                for b in range(a + 1):
+                    acc += inv_chol[i, a, b] * (z[b] - means[i, b])
+                s2 += acc * acc
+                e2 += (z[a] - centres[i, a]) ** 2
+            di = math.sqrt(s2) / edges[i]
+            if di < best:
+                best = di
+                near = i
+            if e2 < e_min:
+                e_min = e2
+        nov = best / (1.0 + margin)
+        n_arg = 0
+        dev_max = -1.0
+        for j in range(d):
+            dev = abs(z[j] - means[near, j]) / std[near, j]
+            if dev > dev_max:
+                dev_max = dev
+                n_arg = j
+        support[k] = math.exp(-alpha * e_min)
+        sc = max(r_max, nov)
+        score[k] = sc
+        if sc <= 1.0:
+            var[k] = -1
+        elif r_max > 1.0 or r_max >= nov:
+            # a variable beyond its range is named first; otherwise the novelty's coordinate
+            var[k] = r_arg
+        else:
+            var[k] = d + n_arg
+
+
+def _raw(u: np.ndarray, y: np.ndarray, signals: Sequence[str]) -> np.ndarray:
+    cols = [(y if s[0] == "y" else u)[:, int(s[1:])] for s in signals]
+    return np.column_stack(cols)
+
+
+# ------------------------------------------------------------------------------------------
+# time logic
+# ------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _gate(score, var, release, hold, state, out_valid, out_var):
+    """Shared kernel of :meth:`ValidityGate.step` and :meth:`ValidityGate.batch`.
+
+    ``state`` = [valid (0/1), samples inside since the last exit, last variable index]."""
+    valid = state[0] != 0
+    count = state[1]
+    last = state[2]
+    for k in range(score.shape[0]):
+        s = score[k]
+        if not (s <= 1.0):                   # outside (NaN counts as outside)
+            valid = False
+            count = 0
+            last = var[k]
+        elif not valid:
+            if s <= release:
+                count += 1
+                if count >= hold:
+                    valid = True
+                    last = -1
+            else:
+                count = 0
+        out_valid[k] = valid
+        out_var[k] = last
+    state[0] = 1 if valid else 0
+    state[1] = count
+    state[2] = last
+
+
+class ValidityGate:
+    """Hysteresis and hold time on the envelope score.
+
+    The monitor is *valid* until a sample has ``score > 1``; it becomes valid again once the
+    score has stayed ``≤ release`` for ``hold_s`` seconds without interruption.  While not
+    valid the gate keeps the variable of the last exit, so the warning can name it during the
+    hold.
+
+    Parameters
+    ----------
+    sample_time : float
+        Sample time (s).
+    hold_s : float
+        Release hold time (s), ≥ 0 (0: valid again at the first sample at or below
+        ``release``).
+    release : float
+        Release level in (0, 1].
+
+    Raises
+    ------
+    ValueError
+        Naming the bad argument.
+    """
+
+    def __init__(self, sample_time: float, hold_s: float = 1.0, release: float = 0.9):
+        if not (float(sample_time) > 0 and math.isfinite(float(sample_time))):
+            raise ValueError(f"`sample_time` = {sample_time!r}: must be a positive number of seconds")
+        if not (float(hold_s) >= 0 and math.isfinite(float(hold_s))):
+            raise ValueError(f"`hold_s` = {hold_s!r}: must be a number of seconds >= 0")
+        if not 0 < float(release) <= 1:
+            raise ValueError(f"`release` = {release!r}: must be in (0, 1]")
+        self.sample_time = float(sample_time)
+        self.hold_s = float(hold_s)
+        self.release = float(release)
+        self.hold_samples = max(1, int(round(self.hold_s / self.sample_time)))
+        self._state = np.zeros(3, dtype=np.int64)
+        self._in = (np.empty(1), np.empty(1, dtype=np.int64))
+        self._out = (np.empty(1, dtype=np.bool_), np.empty(1, dtype=np.int64))
+        self.reset()
+
+    def reset(self) -> None:
+        """Valid, no variable."""
+        self._state[:] = (1, 0, -1)
+
+    @property
+    def valid(self) -> bool:
+        return bool(self._state[0])
+
+    def get_state(self) -> list[int]:
+        return [int(v) for v in self._state]
+
+    def set_state(self, state: Sequence[int]) -> None:
+        if len(state) != 3:
+            raise ValueError(f"`state`: {len(state)} entries, expected 3 (valid, count, variable)")
+        self._state[:] = [int(v) for v in state]
+
+    def batch(self, score: np.ndarray, variable_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scores (K,) and variable codes (K,) → ``valid`` (K,) bool and the reported variable
+        code (K,) (−1 while valid); continues from the current state."""
+        score = np.ascontiguousarray(score, dtype=float).reshape(-1)
+        var = np.ascontiguousarray(variable_index, dtype=np.int64).reshape(-1)
+        if var.shape != score.shape:
+            raise ValueError(f"`variable_index`: shape {var.shape}, `score` has {score.shape}")
+        valid = np.empty(score.shape[0], dtype=np.bool_)
+        out_var = np.empty(score.shape[0], dtype=np.int64)
+        _gate(score, var, self.release, self.hold_samples, self._state, valid, out_var)
+        return valid, out_var
+
+    def step(self, score: float, variable_index: int) -> tuple[bool, int]:
+        """One sample (the batch kernel on a block of one)."""
+        s_in, v_in = self._in
+        s_in[0] = score
+        v_in[0] = variable_index
+        valid, var = self._out
+        _gate(s_in, v_in, self.release, self.hold_samples, self._state, valid, var)
+        return bool(valid[0]), int(var[0])
+
+
+# ------------------------------------------------------------------------------------------
+# the monitor's use of both: one object, the same rule in step and batch
+# ------------------------------------------------------------------------------------------
+OUTSIDE_MESSAGE = "outside model validity"
+IMPLAUSIBLE_MESSAGE = "implausible measurement"
+
+
+class ValidityGuard:
+    """What :class:`~fdi_monitor.monitor.FaultMonitor` does with an envelope and a
+    plausibility check, per sample and per record alike.
+
+    Before the observer: the :class:`~fdi_monitor.plausibility.PlausibilityCheck` replaces
+    rejected channels by their last accepted value; the envelope assesses the sample the
+    observer will see.  After the evaluation:
+
+    * while the :class:`ValidityGate` says *not valid* (outside, or inside for less than
+      ``hold_s``), every channel's level ERROR (2) is lowered to WARN (1): a sensor-fault
+      alarm there is not trusted, the condition is reported instead ("outside model
+      validity", with score and variable).  ``detected`` (and the isolation derived from it)
+      is kept raw;
+    * an output channel whose range violation has persisted is detected, ERROR, whatever
+      the validity ("implausible measurement": the sensor is faulty), and the isolation is
+      recomputed from the detections.
+
+    Parameters
+    ----------
+    envelope : OperatingEnvelope or None
+    gate : ValidityGate or None
+        Required with ``envelope``.
+    plausibility : PlausibilityCheck or None
+    n_channels : int
+        Evaluated channels; implausible output ``j`` is evaluated channel ``j`` (only when
+        the monitor evaluates one channel per output, as both shipped monitors do).
+    """
+
+    def __init__(self, envelope: OperatingEnvelope | None, gate: ValidityGate | None,
+                 plausibility: Any = None, n_channels: int = 0):
+        if envelope is not None and gate is None:
+            raise ValueError("`gate`: required with an envelope")
+        self.envelope, self.gate, self.plausibility = envelope, gate, plausibility
+        self.n_channels = int(n_channels)
+        self._map_faulty = plausibility is not None and plausibility.p == self.n_channels
+
+    def reset(self) -> None:
+        if self.gate is not None:
+            self.gate.reset()
+        if self.plausibility is not None:
+            self.plausibility.reset()
+
+    def get_state(self) -> dict:
+        return {"gate": None if self.gate is None else self.gate.get_state(),
+                "plausibility": None if self.plausibility is None else self.plausibility.get_state()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        if self.gate is not None:
+            self.gate.set_state(state["gate"])
+        if self.plausibility is not None:
+            self.plausibility.set_state(state["plausibility"])
+
+    # -- step ----------------------------------------------------------------------------
+    def step_input(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """``(u, y)`` → the sample to observe and a token for :meth:`step_output`."""
+        detail, faulty = "", ()
+        if self.plausibility is not None:
+            v = self.plausibility.check(u, y)
+            u, y, detail, faulty = v.u, v.y, v.detail, v.faulty
+        valid, score, var = True, 0.0, None
+        if self.envelope is not None:
+            score, code, _ = self.envelope.assess_row(u, y)
+            valid, code = self.gate.step(score, code)
+            var = None if code < 0 else self.envelope.labels[code]
+        return u, y, (valid, score, var, detail, faulty)
+
+    def step_output(self, ms: Any, token: tuple, isolator: Any) -> Any:
+        """Apply the rule to a :class:`~fdi_monitor.monitor.MonitorStep` (in place) and return it."""
+        valid, score, var, detail, faulty = token
+        ms.valid, ms.validity_score, ms.validity_variable = valid, score, var
+        ms.plausible, ms.implausible_detail = not detail, detail
+        if not valid and np.any(ms.level == 2):
+            ms.level = np.where(ms.level == 2, 1, ms.level).astype(ms.level.dtype)
+        if faulty and self._map_faulty:
+            ms.implausible_channels = list(faulty)
+            det = np.array(ms.detected, dtype=bool)
+            det[list(faulty)] = True
+            lv = np.array(ms.level)
+            lv[list(faulty)] = 2
+            ms.detected, ms.level = det, lv
+            iso = isolator.explain(det)
+            ms.isolated, ms.candidates, ms.unexplained = iso["isolated"], iso["candidates"], iso["unexplained"]
+        return ms
+
+    # -- batch ---------------------------------------------------------------------------
+    def batch_input(self, U: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+        """:meth:`step_input` for a record: ``U`` (K, m), ``Y`` (K, p)."""
+        K = Y.shape[0]
+        info: dict[str, Any] = {"detail": np.full(K, "", dtype=object),
+                                "faulty": np.zeros((K, self.n_channels), dtype=bool)}
+        if self.plausibility is not None:
+            pb = self.plausibility.batch(U, Y)
+            U, Y = pb.u, pb.y
+            info["detail"] = pb.detail
+            if self._map_faulty:
+                info["faulty"] = pb.faulty
+        if self.envelope is not None:
+            a = self.envelope.assess_batch(U, Y)
+            valid, code = self.gate.batch(a.score, a.variable_index)
+            names = np.array(list(a.labels) + [None], dtype=object)
+            info.update(valid=valid, score=a.score, variable=names[code])
+        else:
+            info.update(valid=np.ones(K, dtype=bool), score=np.zeros(K),
+                        variable=np.full(K, None, dtype=object))
+        return U, Y, info
+
+    def batch_output(self, mb: Any, info: Mapping[str, Any], isolator: Any) -> Any:
+        """Apply the rule to a :class:`~fdi_monitor.monitor.MonitorBatch` (in place)."""
+        valid = info["valid"]
+        mb.valid, mb.validity_score, mb.validity_variable = valid, info["score"], info["variable"]
+        mb.implausible_detail = info["detail"]
+        mb.plausible = mb.implausible_detail == ""
+        L = np.where((~valid[:, None]) & (mb.level == 2), 1, mb.level).astype(mb.level.dtype)
+        F = info["faulty"]
+        mb.implausible_channels = F
+        if F.any():
+            D = np.asarray(mb.detected, dtype=bool) | F
+            L = np.where(F, 2, L).astype(L.dtype)
+            iso = isolator.batch(D)
+            mb.detected, mb.isolated, mb.candidates, mb.unexplained = (D, iso["isolated"], iso["candidates"],
+                                                                       iso["unexplained"])
+        mb.level = L
+        return mb
+
+
+def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: Any, n_channels: int,
+                      error: type[Exception] = ValueError) -> ValidityGuard | None:
+    """The :class:`ValidityGuard` of a monitor file's ``validity`` section (None if absent).
+
+    ``{envelope: from_model | <model or envelope file> | null, margin: 0.1, hold_s: 1.0,
+    release: 0.9, plausibility: {span_factor: 10, rate_factor: 10, persist: 20,
+    channels: {<name>: {range: [lo, hi], max_rate: r}}} | null}``.  ``from_model`` reads the
+    ``envelope`` section of the observer's model; a path (relative to ``base_dir``) a YAML file
+    that is a model file with such a section or an envelope section itself.  The plausibility
+    limits come from the same envelope's data (docs/validity.md)."""
+    if cfg is None:
+        return None
+    if not isinstance(cfg, Mapping):
+        raise error(f"`validity`: expected a mapping, got {type(cfg).__name__}")
+    unknown = set(cfg) - {"envelope", "margin", "hold_s", "release", "plausibility"}
+    if unknown:
+        raise error(f"`validity`: unknown key(s) {sorted(unknown)}")
+    src = cfg.get("envelope", "from_model")
+    model = getattr(observer, "model", None)
+    if src is None:
+        section = None
+    elif src == "from_model":
+        section = getattr(model, "envelope", None)
+        if section is None:
+            raise error("`validity.envelope` = from_model: the observer's model has no `envelope` section "
+                        "(run `python -m dfim_fdi.validity_study backfill` or identify again)")
+    else:
+        import yaml
+        from pathlib import Path
+
+        path = Path(base_dir) / str(src)
+        try:
+            doc = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise error(f"`validity.envelope`: cannot read {path} ({exc})") from None
+        section = doc.get("envelope", doc) if isinstance(doc, Mapping) else doc
+    try:
+        env = None if section is None else OperatingEnvelope.from_dict(section)
+        if env is not None and "margin" in cfg:
+            env = env.with_margin(float(cfg["margin"]))
+        ts = float(observer.sample_time)
+        gate = None if env is None else ValidityGate(ts, float(cfg.get("hold_s", 1.0)),
+                                                     float(cfg.get("release", 0.9)))
+        plaus = _plausibility_from_config(cfg.get("plausibility", {}), env, model, ts)
+    except (EnvelopeError, ValueError, TypeError) as exc:
+        raise error(f"`validity`: {exc}") from None
+    return ValidityGuard(env, gate, plaus, n_channels)
+
+
+def _plausibility_from_config(cfg: Any, env: OperatingEnvelope | None, model: Any, sample_time: float):
+    from fdi_monitor.plausibility import PlausibilityCheck
+
+    if cfg is None or cfg is False:
+        return None
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"`plausibility`: expected a mapping or null, got {type(cfg).__name__}")
+    unknown = set(cfg) - {"span_factor", "rate_factor", "persist", "channels"}
+    if unknown:
+        raise ValueError(f"`plausibility`: unknown key(s) {sorted(unknown)}")
+    in_names = tuple(getattr(model, "input_names", ()) or ())
+    out_names = tuple(getattr(model, "output_names", ()) or ())
+    if not out_names:
+        raise ValueError("`plausibility`: the observer's model names no outputs")
+    names = in_names + out_names
+    span_factor = float(cfg.get("span_factor", 10.0))
+    rate_factor = float(cfg.get("rate_factor", 10.0))
+    if not span_factor >= 1 or not rate_factor >= 1:
+        raise ValueError("`plausibility.span_factor`, `rate_factor`: must be >= 1")
+    low = np.full(len(names), -np.inf)
+    high = np.full(len(names), np.inf)
+    rate = np.full(len(names), np.inf)
+    if env is not None:
+        for k, s in enumerate(env.signals):
+            j = int(s[1:]) + (len(in_names) if s[0] == "y" else 0)
+            if j >= len(names):
+                continue
+            mid, span = env._mid[k], env._span[k]
+            low[j], high[j] = mid - 0.5 * span_factor * span, mid + 0.5 * span_factor * span
+            if env.max_step is not None:
+                rate[j] = rate_factor * max(env.max_step[k], 1e-9 * span) / sample_time
+    check = PlausibilityCheck(in_names, out_names, low, high, rate, sample_time, int(cfg.get("persist", 20)))
+    return check.with_overrides(cfg["channels"]) if cfg.get("channels") else check

@@ -1,0 +1,250 @@
+"""OperatingEnvelope (ranges, cluster support, novelty), ValidityGate (hold, hysteresis), the
+monitor's validity rule (ERROR → WARN outside, raw detection kept; step == batch), the
+envelope written by the identification pipeline and shipped in the DFIM model."""
+import numpy as np
+import pytest
+import yaml
+
+from fdi_monitor.envelope import EnvelopeError, OperatingEnvelope, ValidityGate, ValidityGuard
+from fdi_monitor.evaluation import DecisionLogic, FixedThreshold, LowPass, ResidualEvaluator, SignatureIsolator
+from fdi_monitor.monitor import FaultMonitor, MonitorFileError, load_monitor
+from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
+from fdi_monitor.resources import config_path
+
+pi = pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+
+TS = 1e-3
+
+
+def _blobs(K=4000, seed=0):
+    """Two elongated clusters in (u, y): y follows u with a regime-dependent offset."""
+    rng = np.random.default_rng(seed)
+    u = np.concatenate([rng.uniform(0.0, 1.0, K // 2), rng.uniform(2.0, 3.0, K // 2)])
+    y = np.column_stack([2.0 * u + np.where(u > 1.5, 1.0, 0.0) + 0.05 * rng.standard_normal(K)])
+    return u[:, None], y
+
+
+def _envelope(margin=0.1):
+    u, y = _blobs()
+    lo, hi = np.array([u.min(), y.min()]), np.array([u.max(), y.max()])
+    centres = (np.array([[0.5, 1.0], [2.5, 6.0]]) - lo) / (hi - lo)
+    return OperatingEnvelope.from_data(u, y, centres, 0.3, ("u", "y"), margin=margin)
+
+
+def test_identification_data_are_inside_and_far_points_are_outside_with_their_variable():
+    env = _envelope()
+    u, y = _blobs(seed=1)                      # another realisation of the same class
+    a = env.assess_batch(u, y)
+    assert a.inside.mean() > 0.995
+    # beyond the range of u: outside, named by the range test
+    out = env.assess([5.0], [10.0])
+    assert not out.inside and out.variable == "u" and out.score > 1
+    # inside both ranges but between the clusters, off the data: only the novelty sees it
+    gap = env.assess([1.5], [0.0])
+    assert not gap.inside and gap.variable.endswith("(novelty)")
+    assert gap.support < env.assess([0.5], [1.0]).support
+    # at a cluster's mean: deep inside, support near 1
+    core = env.assess([0.5], [1.0])
+    assert core.inside and core.variable is None and core.support > 0.5
+
+
+def test_margin_widens_the_ranges():
+    tight, wide = _envelope(margin=0.0), _envelope(margin=0.5)
+    u_edge = [3.2]                             # 0.2 beyond the data's max of u (span 3)
+    assert not tight.assess(u_edge, [7.4]).inside
+    assert wide.assess(u_edge, [7.4]).variable is None or wide.assess(u_edge, [7.4]).variable != "u"
+    assert wide.assess([3.0 + 0.49 * 3], [7.0]).score < tight.assess([3.0 + 0.49 * 3], [7.0]).score
+
+
+def test_step_equals_batch_and_non_finite_is_outside():
+    env = _envelope()
+    rng = np.random.default_rng(3)
+    U = rng.uniform(-1, 4, (300, 1))
+    Y = rng.uniform(-2, 9, (300, 1))
+    Y[7] = np.nan
+    U[9] = np.inf
+    b = env.assess_batch(U, Y)
+    for k in range(300):
+        a = env.assess(U[k], Y[k])
+        assert (a.inside, a.score, a.variable, a.support) == (b[k].inside, b[k].score, b[k].variable,
+                                                              b[k].support)
+    assert b[7].score == np.inf and b[7].variable == "y" and not b[7].inside
+    assert b[9].variable == "u"
+
+
+def test_plain_data_round_trip_and_errors_name_the_entry():
+    env = _envelope()
+    back = OperatingEnvelope.from_dict(yaml.safe_load(yaml.safe_dump(env.to_dict())))
+    U, Y = _blobs(seed=2)
+    assert np.array_equal(back.assess_batch(U, Y).score, env.assess_batch(U, Y).score)
+    d = env.to_dict()
+    with pytest.raises(EnvelopeError, match="envelope.kind"):
+        OperatingEnvelope.from_dict({**d, "kind": "other"})
+    with pytest.raises(EnvelopeError, match="envelope.centres"):
+        OperatingEnvelope.from_dict({k: v for k, v in d.items() if k != "centres"})
+    bad = dict(d, clusters=dict(d["clusters"], covariances=(-np.array(d["clusters"]["covariances"])).tolist()))
+    with pytest.raises(EnvelopeError, match="positive definite"):
+        OperatingEnvelope.from_dict(bad)
+    with pytest.raises(EnvelopeError, match="envelope.high"):
+        OperatingEnvelope.from_dict({**d, "high": d["low"]})
+    with pytest.raises(EnvelopeError, match="margin"):
+        env.with_margin(-1)
+
+
+def test_gate_enters_at_once_and_releases_after_the_hold():
+    gate = ValidityGate(TS, hold_s=0.005, release=0.9)
+    score = np.array([0.5, 1.5, 0.95, 0.8, 0.8, 0.8, 0.8, 1.2, 0.8, 0.8, 0.8, 0.8, 0.8, 0.5])
+    var = np.where(score > 1, 3, -1)
+    valid, code = gate.batch(score, var)
+    # 0.95 is inside but above the release level: the hold does not start
+    assert valid.tolist() == [True, False, False, False, False, False, False, False, False, False, False,
+                              False, True, True]
+    assert code[1:12].tolist() == [3] * 11 and code[12] == -1
+    gate.reset()
+    steps = [gate.step(s, v) for s, v in zip(score, var)]
+    assert [s[0] for s in steps] == valid.tolist() and [s[1] for s in steps] == code.tolist()
+    with pytest.raises(ValueError, match="hold_s"):
+        ValidityGate(TS, hold_s=-1)
+    with pytest.raises(ValueError, match="release"):
+        ValidityGate(TS, release=1.5)
+
+
+# -- in the monitor ------------------------------------------------------------------------
+def _model():
+    m1 = LocalModel(np.diag([0.95, 0.9]), [[0.5], [0.2]], np.eye(2), [0.1, 0.0], [])
+    m2 = LocalModel(np.diag([0.96, 0.92]), [[0.4], [0.25]], np.eye(2), [0.3, -0.1], [])
+    val = GaussianValidity(centres=np.array([[0.25], [0.75]]), radius=0.6, z_min=np.array([0.0]),
+                           z_max=np.array([4.0]), signals=("u0",))
+    return DecoupledMultiModel([m1, m2], M=0.2 * np.eye(2), sample_time=TS, validity=val,
+                               output_names=("a", "b"), input_names=("u",))
+
+
+def _record(seed, K=8000, high=3.5):
+    rng = np.random.default_rng(seed)
+    mm = _model()
+    u = np.repeat(rng.uniform(0.5, high, size=K // 500), 500)[:, None]
+    y, _ = mm.simulate(u, mm.validity.validities(u, np.zeros((K, 2))))
+    return np.arange(K) * TS, u, y + 0.02 * rng.normal(size=y.shape)
+
+
+def _model_envelope(margin=0.1):
+    _, u, y = _record(0, K=40000)
+    mm = _model()
+    return OperatingEnvelope.from_data(u, y, mm.validity.centres, mm.validity.radius, ("u",), ("u0",),
+                                       margin=margin, low=mm.validity.z_min, high=mm.validity.z_max)
+
+
+def _monitor(guard):
+    obs = pi.PIMultiObserver(_model(), pi.PIGains.diagonal([[0.0, 0.0], [0.0, 0.0]], [0.1, 0.1]),
+                             validity="membership")
+    ev = ResidualEvaluator(LowPass(2, TS, tau=0.01), FixedThreshold([0.3, 0.3]), DecisionLogic(2, k=3, n=5),
+                           channels=("a", "b"))
+    return FaultMonitor(obs, ev, SignatureIsolator.diagonal(2), validity=guard)
+
+
+def _excursion_record():
+    """Inside at first, then the input jumps beyond the identified range (u = 7 against
+    0.5–3.5) with a sensor-fault-like step on y_a while outside, then back inside."""
+    t, u, y = _record(5, K=6000)
+    u[2000:3500] = 7.0
+    y[2500:3000, 0] += 2.0
+    return t, u, y
+
+
+def test_monitor_lowers_error_to_warn_outside_and_step_equals_batch():
+    env = _model_envelope()
+    t, u, y = _excursion_record()
+    plain = _monitor(None)
+    plain.reset(u[0], y[0])
+    ref = plain.run_batch(t, u, y)
+    mon = _monitor(ValidityGuard(env, ValidityGate(TS, hold_s=0.2), None, 2))
+    mon.reset(u[0], y[0])
+    b = mon.run_batch(t, u, y)
+    outside = (t >= 2.0) & (t < 3.5)
+    assert not b.valid[outside].any() and b.valid[t < 2.0].all()
+    assert (b.validity_variable[outside] == "u").all()
+    assert not b.valid[(t >= 3.5) & (t < 3.69)].any() and b.valid[t >= 3.71].all()   # hold 0.2 s
+    # the raw detection is kept; no ERROR while not valid, WARN instead
+    assert np.array_equal(b.detected, ref.detected) and ref.detected[outside].any()
+    assert not (b.level[~b.valid] == 2).any() and (b.level[~b.valid] == 1).any()
+    assert np.array_equal(b.level[b.valid], ref.level[b.valid])
+    mon.reset(u[0], y[0])
+    for k in range(len(t)):
+        s = mon.step(t[k], u[k], y[k])
+        assert (s.valid, s.validity_score, s.validity_variable) == (bool(b.valid[k]), float(b.validity_score[k]),
+                                                                    b.validity_variable[k])
+        assert np.array_equal(s.level, b.level[k]) and np.array_equal(s.detected, b.detected[k])
+        assert s.isolated == b[k].isolated
+    assert mon.flat_stepper([("f_hat", 0, 1.0)]) is None    # the fast lane would skip the rule
+
+
+def test_monitor_file_validity_section(tmp_path):
+    mm = _model()
+    mm.envelope = _model_envelope().to_dict()
+    mm.save(tmp_path / "model.yaml")
+    pi.PIGains.diagonal([[0.0, 0.0], [0.0, 0.0]], [0.1, 0.1]).save(tmp_path / "gains.yaml")
+    cfg = {"format": "fdi_monitor/monitor", "format_version": 1, "channels": ["a", "b"],
+           "observer": {"kind": "pi_multiobserver", "model": "model.yaml", "gains": "gains.yaml",
+                        "validity": "membership"},
+           "evaluation": {"signal": "lowpass", "tau": 0.01, "thresholds": [0.3, 0.3],
+                          "persistence": {"k": 3, "n": 5}},
+           "validity": {"envelope": "from_model", "margin": 0.2, "hold_s": 0.2}}
+    path = tmp_path / "monitor.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    mon = load_monitor(path)
+    assert mon.validity.envelope.margin == 0.2 and mon.validity.gate.hold_s == 0.2
+    assert mon.validity.plausibility is not None          # default: on, from the envelope's data
+    t, u, y = _excursion_record()
+    mon.reset(u[0], y[0])
+    b = mon.run_batch(t, u, y)
+    assert not b.valid[(t >= 2.0) & (t < 3.5)].any()
+    for bad, match in (({"envelope": "from_model", "hold": 1}, "unknown key"),
+                       ({"envelope": "missing.yaml"}, "cannot read"),
+                       ({"hold_s": -1}, "hold_s")):
+        path.write_text(yaml.safe_dump({**cfg, "validity": bad}))
+        with pytest.raises(MonitorFileError, match=match):
+            load_monitor(path)
+    mm.envelope = None
+    mm.save(tmp_path / "model.yaml")
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(MonitorFileError, match="no `envelope` section"):
+        load_monitor(path)
+
+
+def test_identification_pipeline_writes_the_envelope(tmp_path):
+    from fdi_monitor.identification import IdentificationOptions, identify_multimodel
+
+    rng = np.random.default_rng(0)
+    K = 12000
+    u = np.repeat(rng.uniform(-1, 1, K // 200), 200) + 0.05 * rng.standard_normal(K)
+    y = np.zeros((K, 1))
+    for k in range(1, K):
+        y[k, 0] = 0.9 * y[k - 1, 0] + 0.2 * u[k - 1] + 0.01 * rng.standard_normal()
+    res = identify_multimodel(u, y, 0.01, IdentificationOptions(radius=0.4, skip=10, order_method="fixed",
+                                                                fixed_order=1))
+    mm = res.model
+    assert mm.envelope is not None
+    env = OperatingEnvelope.from_dict(mm.envelope)
+    assert env.names == ("u0", "y0") and env.centres.shape[0] == mm.n_models
+    assert np.allclose(env.low, mm.validity.z_min) and np.allclose(env.high, mm.validity.z_max)
+    assert env.assess_batch(u[10:, None], y[10:]).inside.mean() > 0.99
+    mm.save(tmp_path / "m.yaml")
+    assert DecoupledMultiModel.load(tmp_path / "m.yaml").envelope == mm.to_dict()["envelope"]
+
+
+def test_shipped_dfim_model_has_an_envelope_of_its_identification_data():
+    from dfim_fdi import validity_study as vs
+
+    mm = DecoupledMultiModel.load(config_path("dfim_multimodel.yaml"))
+    assert mm.envelope is not None, "run `python -m dfim_fdi.validity_study backfill`"
+    env = OperatingEnvelope.from_dict(mm.envelope)
+    assert env.names == ("f_r", "speed", "i_rd", "i_rq")
+    assert np.allclose(env.centres, mm.validity.centres) and np.allclose(env.low, mm.validity.z_min)
+    inside = vs.simulate_condition("nominal", 700, 5.0)
+    a = env.with_margin(0.3).assess_batch(inside["u"][1000:], inside["y"][1000:])
+    assert a.inside.all()
+    from dfim_fdi.plant import DfimSimulator
+
+    fast = DfimSimulator(seed=700, scenario="monitoring", speed_ref={"kind": "constant", "value": 420.0}).run(3.0)
+    b = env.with_margin(0.3).assess_batch(fast.u[1000:, None], fast.y[1000:])
+    assert not b.inside.any() and set(b.variable) == {"speed"}
