@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import math
 import sys
 import time
 from pathlib import Path
@@ -47,8 +48,9 @@ CONDITIONS: dict[str, dict[str, Any]] = {
     "load_1_3": {"load": {"kind": "prbs9", "offset": 1.0, "amplitude": 2.0, "clock": 0.2}},
     "speed_300": {"speed_ref": {"kind": "aprbs", "low": 0.0, "high": 300.0, "hold_min": 0.1, "hold_max": 0.5}},
 }
-# faults of the measurement: steps at 5 x the README's minimal detectable sizes (rpm, A, A)
-FAULTS = {"speed": 2.4, "i_rd": 0.5, "i_rq": 0.25}
+# faults of the measurement: steps at 5 x the shipped monitor's minimal detectable sizes
+# (0.48 rpm, 0.22 A, 0.11 A; README), in rpm, A, A
+FAULTS = {"speed": 2.4, "i_rd": 1.1, "i_rq": 0.55}
 CHANNELS = ("speed", "i_rd", "i_rq")
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -123,6 +125,14 @@ def score_run(batch, t: np.ndarray, warmup: float = 1.0, fault: int | None = Non
     res["error_episodes"] = sum(episodes(err[clean, j]) for j in range(err.shape[1]))
     res["error_s"] = float(err[clean].any(axis=1).sum() * (t[1] - t[0]))
     res["invalid_s"] = 0.0 if batch.valid is None else float((~batch.valid[after]).sum() * (t[1] - t[0]))
+    res["implausible_samples"] = 0 if batch.plausible is None else int((~batch.plausible).sum())
+    if batch.validity_score is not None:
+        # of the raw fault-free detections, the share the envelope scores outside (score > 1)
+        raw = batch.detected[clean].any(axis=1)
+        res["raw_flags"] = int(raw.sum())
+        res["raw_flags_outside"] = int((raw & (batch.validity_score[clean] > 1.0)).sum())
+        res["score_median"] = float(np.median(batch.validity_score[clean]))
+        res["score_median_at_flags"] = float(np.median(batch.validity_score[clean][raw])) if raw.any() else None
     if fault is not None:
         hit = np.flatnonzero(err[:, fault] & (t >= onset))
         res["delay_s"] = float(t[hit[0]] - onset) if hit.size else float("inf")
@@ -175,6 +185,15 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict]:
         free = [r for r in rs if r["fault"] is None]
         row = {"variant": var, "condition": cond, "runs": len(free)}
         row["errors_fault_free"] = int(sum(r["error_episodes"] for r in free))
+        row["errors_per_10min"] = round(600.0 * row["errors_fault_free"] /
+                                        max(1e-9, sum(r.get("_dur", 1.0) for r in free)), 1)
+        row["implausible_samples"] = int(sum(r["implausible_samples"] for r in rs))
+        if "raw_flags" in free[0]:
+            row["raw_flags"] = int(sum(r["raw_flags"] for r in free))
+            row["raw_flags_outside"] = int(sum(r["raw_flags_outside"] for r in free))
+            row["score_median"] = round(float(np.median([r["score_median"] for r in free])), 3)
+            at = [r["score_median_at_flags"] for r in free if r["score_median_at_flags"] is not None]
+            row["score_median_at_flags"] = round(float(np.median(at)), 3) if at else None
         row["invalid_fraction"] = round(float(np.mean([r["invalid_s"] for r in free])) /
                                         max(1e-9, float(np.mean([r.get("_dur", 1.0) for r in free]))), 4)
         for c in CHANNELS:
@@ -186,6 +205,74 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict]:
                 row[f"{c}_pre_fault_errors"] = int(sum(r["error_episodes"] for r in fr))
         out.append(row)
     return out
+
+
+def absurd_value_case(seed: int, validity: Mapping[str, Any], duration: float = 30.0,
+                      value: float = 1e200) -> dict[str, dict]:
+    """One measurement of ``value`` on the speed sensor at 5 s, then a speed step fault
+    (:data:`FAULTS` size) at 15 s: for the monitor without and with ``validity``, whether the
+    state stays finite, the level at 10 s, and the delay of the fault's first ERROR."""
+    run = simulate_condition("nominal", seed, duration, "speed", 15.0)
+    k = int(round(5.0 / (run["t"][1] - run["t"][0])))
+    run["y"][k, 0] = value
+    out = {}
+    for name, v in (("plain", None), ("validity", validity)):
+        mon = _monitor(v)
+        mon.reset(run["u"][0], run["y"][0])
+        with np.errstate(all="ignore"):
+            b = mon.run_batch(run["t"], run["u"], run["y"])
+        r = score_run(b, run["t"], fault=0, onset=15.0)
+        out[name] = {"state_finite_after": bool(np.isfinite(b.x_hat[k:]).all() and np.abs(b.x_hat[k:]).max() < 1e6),
+                     "level_at_10s": b.level[2 * k].tolist(), "delay_s": r["delay_s"],
+                     "detail": None if b.implausible_detail is None else b.implausible_detail[k]}
+    return out
+
+
+def smoothed_envelope_variants(seed: int = DESIGN_SEEDS[0], taus: Sequence[float] = (0.0, 0.1, 0.3, 1.0),
+                               duration: float = 40.0, margins: Sequence[float] = (0.0, 0.3),
+                               say=print) -> list[dict]:
+    """The envelope built on low-passed ``[u, y]`` (first order, time constant τ, the same
+    filter on identification and monitored data): the share of samples outside on the 3 N·m
+    phases of a ``load_x1.5`` run and after an i_rd sensor fault (:data:`FAULTS` size, 20 s)
+    on an identification-class run.  The study that shows why the shipped envelope is the
+    unfiltered one (docs/validity.md)."""
+    from scipy.signal import lfilter
+
+    from dfim_fdi.identify import DfimIdentificationConfig
+    from dfim_fdi.plant import DfimSimulator
+    from fdi_monitor.multimodel import DecoupledMultiModel
+
+    model = DecoupledMultiModel.load(ROOT / "config" / "dfim_multimodel.yaml")
+    cfg = DfimIdentificationConfig()
+    ident = DfimSimulator(seed=cfg.seed, scenario=cfg.scenario).run(cfg.duration)
+    load = simulate_condition("load_x1.5", seed, duration)
+    fault = simulate_condition("nominal", seed, duration, "i_rd", 20.0)
+    v = model.validity
+    names = tuple(model.input_names) + tuple(model.output_names)
+
+    def smooth(u, y, tau):
+        X = np.column_stack([u.reshape(len(u), -1), y])
+        if tau > 0:
+            a = math.exp(-model.sample_time / tau)
+            X = lfilter([1 - a], [1, -a], X - X[0], axis=0) + X[0]
+        return X[:, :1], X[:, 1:]
+
+    rows = []
+    for tau, margin in ((t, m) for t in taus for m in margins):
+        ui, yi = smooth(ident.u, ident.y, tau)
+        env = OperatingEnvelope.from_data(ui[1000:], yi[1000:], v.centres, v.radius, names, v.signals,
+                                          margin=margin, low=v.z_min, high=v.z_max)
+        a_load = env.assess_batch(*smooth(load["u"], load["y"], tau))
+        a_fault = env.assess_batch(*smooth(fault["u"], fault["y"], tau))
+        high = load["load"] > 2.01
+        nominal_phase = (load["t"] >= 1.0) & ~high
+        row = {"tau_s": tau, "margin": margin, "outside_at_3Nm": round(float((~a_load.inside[high]).mean()), 4),
+               "outside_at_0Nm": round(float((~a_load.inside[nominal_phase]).mean()), 4),
+               "outside_after_i_rd_fault": round(float((~a_fault.inside[fault["t"] >= 20.5]).mean()), 4),
+               "outside_before_it": round(float((~a_fault.inside[(fault["t"] >= 1.0) & (fault["t"] < 20.0)]).mean()), 4)}
+        rows.append(row)
+        say(row)
+    return rows
 
 
 MARGIN_GRID = (0.1, 0.2, 0.3, 0.4, 0.5)
@@ -229,6 +316,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("backfill", help="write the envelope section of the shipped DFIM model")
     b.add_argument("--model", default=str(ROOT / "config" / "dfim_multimodel.yaml"))
+    sub.add_parser("smoothed", help="why the envelope is not built on low-passed signals (design seed)")
+    a = sub.add_parser("absurd", help="one 1e200 speed measurement, then a speed fault")
+    a.add_argument("--seeds", type=int, nargs="+", default=list(SCORING_SEEDS))
     d = sub.add_parser("design", help="choose margin and hold time on the design seeds")
     d.add_argument("--seeds", type=int, nargs="+", default=list(DESIGN_SEEDS))
     d.add_argument("--duration", type=float, default=60.0)
@@ -243,6 +333,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.cmd == "backfill":
         env = backfill(args.model)
         print(f"{args.model}: envelope of {env.n_samples} identification samples, {env.centres.shape[0]} clusters")
+        return 0
+    if args.cmd == "smoothed":
+        smoothed_envelope_variants()
+        return 0
+    if args.cmd == "absurd":
+        for seed in args.seeds:
+            print(seed, absurd_value_case(seed, {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}))
         return 0
     if args.cmd == "design":
         print(design(args.seeds, args.duration))

@@ -320,9 +320,7 @@ class OperatingEnvelope:
             raise _err(f"`u`: {u.shape[0]} inputs, the envelope reads {self._m_need}")
         if y.shape[0] < self._p_need:
             raise _err(f"`y`: {y.shape[0]} outputs, the envelope reads {self._p_need}")
-        row = self._row[0]
-        for j in range(row.shape[0]):
-            row[j] = y[self._index[j]] if self._is_y[j] else u[self._index[j]]
+        _gather(u, y, self._is_y, self._index, self._row[0])
         score, var, support = self._row_out
         _assess(self._row, self._mid, self._half, self.low, self._span, self.means, self._inv_chol, self.edges,
                 self._std, self.centres, self._alpha, self.margin, score, var, support)
@@ -368,6 +366,12 @@ class OperatingEnvelope:
     def __repr__(self) -> str:
         return (f"OperatingEnvelope({list(self.names)}, {self.centres.shape[0]} clusters, "
                 f"margin={self.margin})")
+
+
+@njit(cache=True)
+def _gather(u, y, is_y, index, row):
+    for j in range(row.shape[0]):
+        row[j] = y[index[j]] if is_y[j] else u[index[j]]
 
 
 @njit(cache=True)
@@ -613,8 +617,7 @@ class ValidityGuard:
         """``(u, y)`` → the sample to observe and a token for :meth:`step_output`."""
         detail, faulty = "", ()
         if self.plausibility is not None:
-            v = self.plausibility.check(u, y)
-            u, y, detail, faulty = v.u, v.y, v.detail, v.faulty
+            u, y, detail, faulty = self.plausibility.filter(u, y)
         valid, score, var = True, 0.0, None
         if self.envelope is not None:
             score, code, _ = self.envelope.assess_row(u, y)

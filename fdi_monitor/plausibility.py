@@ -264,22 +264,34 @@ class PlausibilityCheck:
             raise ValueError(f"sample: {u.shape[0]} inputs and {y.shape[0]} outputs, expected {self.m} and {self.p}")
         return np.concatenate([u, y])
 
+    def filter(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, str, tuple[int, ...]]:
+        """One sample → ``(u, y, detail, faulty)`` of :meth:`check` without the verdict object
+        (the monitor's per-sample path); ``u``, ``y`` are the inputs themselves when nothing
+        was rejected."""
+        X1, out, code, ages, faulty = self._one
+        row = X1[0]
+        m = self.m
+        u_in = u if isinstance(u, np.ndarray) and u.dtype == np.float64 else np.asarray(u, dtype=float)
+        y_in = y if isinstance(y, np.ndarray) and y.dtype == np.float64 else np.asarray(y, dtype=float)
+        if u_in.size != m or y_in.size != self.p:
+            self._stack(u_in, y_in)   # raises naming the sizes
+        _put(row, u_in.reshape(-1), y_in.reshape(-1))
+        if not _plausible(X1, self.low, self.high, self._step, self._hold_default, self.persist, m, self._last,
+                          self._age, self._prev, self._range_run, self._jump_run, out, code, ages, faulty):
+            return u_in, y_in, "", ()
+        o = out[0].copy()
+        detail = "; ".join(self._reasons(row, o, code[0], ages[0]))
+        return o[:m], o[m:], detail, tuple(int(j) for j in np.flatnonzero(faulty[0, m:]))
+
     def check(self, u: np.ndarray, y: np.ndarray) -> PlausibilityVerdict:
         """One sample → :class:`PlausibilityVerdict` (updates the state; the batch kernel on a
         block of one sample)."""
         x = self._stack(u, y)
-        X1, out, code, ages, faulty = self._one
-        X1[0] = x
-        _plausible(X1, self.low, self.high, self._step, self._hold_default, self.persist, self.m, self._last,
-                   self._age, self._prev, self._range_run, self._jump_run, out, code, ages, faulty)
-        out = out[0].copy()
-        if not code.any():
-            return PlausibilityVerdict(True, None, "", out[:self.m], out[self.m:])
-        faulty = faulty[:, self.m:]
-        reasons = self._reasons(x, out, code[0], ages[0])
-        rejected = tuple(self._labels[j] for j in np.flatnonzero(code[0]))
-        return PlausibilityVerdict(False, IMPLAUSIBLE, "; ".join(reasons), out[:self.m], out[self.m:], rejected,
-                                   tuple(int(j) for j in np.flatnonzero(faulty[0])))
+        uo, yo, detail, faulty = self.filter(x[:self.m], x[self.m:])
+        if not detail:
+            return PlausibilityVerdict(True, None, "", uo.copy(), yo.copy())
+        rejected = tuple(r.split(" = ", 1)[0] for r in detail.split("; "))
+        return PlausibilityVerdict(False, IMPLAUSIBLE, detail, uo, yo, rejected, faulty)
 
     def batch(self, U: np.ndarray, Y: np.ndarray) -> PlausibilityBatch:
         """K samples, ``U`` (K, m), ``Y`` (K, p) → :class:`PlausibilityBatch`; the same results
@@ -298,14 +310,25 @@ class PlausibilityCheck:
 
 
 @njit(cache=True)
+def _put(row, u, y):
+    m = u.shape[0]
+    for j in range(m):
+        row[j] = u[j]
+    for j in range(y.shape[0]):
+        row[m + j] = y[j]
+
+
+@njit(cache=True)
 def _plausible(X, low, high, step, hold_default, persist, m, last, age, prev, range_run, jump_run,
                out, code, ages, faulty):
     """Per-sample rule of :class:`PlausibilityCheck` (module docstring) over K samples.
 
     ``code``: 0 accepted, 1 outside the range (or non-finite), 2 rate violation; ``out`` the
     value passed on (the last accepted one where rejected); ``ages`` the samples since the
-    last accepted value; ``faulty`` persistent range violations of outputs (``j >= m``)."""
+    last accepted value; ``faulty`` persistent range violations of outputs (``j >= m``).
+    Returns the number of rejected values."""
     K, n = X.shape
+    rejected = 0
     for k in range(K):
         for j in range(n):
             x = X[k, j]
@@ -329,6 +352,8 @@ def _plausible(X, low, high, step, hold_default, persist, m, last, age, prev, ra
                 c = 0
             code[k, j] = c
             ages[k, j] = a
+            if c != 0:
+                rejected += 1
             if c == 0:
                 last[j] = x
                 age[j] = 0.0
@@ -338,3 +363,4 @@ def _plausible(X, low, high, step, hold_default, persist, m, last, age, prev, ra
                 age[j] = a
                 out[k, j] = hold_default[j] if first else last[j]
             prev[j] = x
+    return rejected
