@@ -16,7 +16,7 @@ A data-driven model is only known to be right near the data it was identified on
   identification samples nearest to centre ``i``, divided by the ``quantile`` (0.999) of the
   cluster's own distances: ``n = min_i d_i / e_i`` is 1 at the edge of the data.
 
-The per-sample **score** is ``max(max_j r_j, n) / 1`` with the range ratio
+The per-sample **score** is ``max(max_j r_j, n)`` with the range ratio
 ``r_j = |x_j − (low_j + high_j)/2| / (span_j/2 + margin·span_j)`` and the novelty divided by
 ``1 + margin``: ``score ≤ 1`` is *inside*.  The variable that left (the largest ``r_j``, or for
 the novelty the coordinate with the largest standardised deviation from the nearest cluster)
@@ -141,6 +141,17 @@ class OperatingEnvelope:
     EnvelopeError
         On an inconsistent size, non-positive span or radius, a negative margin, or a
         covariance that is not positive definite; the message names the entry.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.uniform(0, 1, (2000, 1)); y = 2 * u + 0.01 * rng.standard_normal((2000, 1))
+    >>> env = OperatingEnvelope.from_data(u, y, [[0.5, 0.5]], 0.5, ("u", "y"))
+    >>> env.assess([0.5], [1.0]).inside, env.assess([3.0], [6.0]).variable
+    (True, 'u')
+    >>> env.assess([0.5], [1.6]).variable       # in both ranges, off the data
+    'y (novelty)'
     """
 
     def __init__(self, names: Sequence[str], signals: Sequence[str], low, high, centres, radius: float,
@@ -709,7 +720,7 @@ def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: An
         section = getattr(model, "envelope", None)
         if section is None:
             raise error("`validity.envelope` = from_model: the observer's model has no `envelope` section "
-                        "(run `python -m dfim_fdi.validity_study backfill` or identify again)")
+                        "(identify it again, or backfill the section: docs/validity.md)")
     else:
         import yaml
         from pathlib import Path

@@ -195,9 +195,20 @@ def test_monitor_file_validity_section(tmp_path):
     assert mon.validity.envelope.margin == 0.2 and mon.validity.gate.hold_s == 0.2
     assert mon.validity.plausibility is not None          # default: on, from the envelope's data
     t, u, y = _excursion_record()
+    u[1000, 0] = 1e200          # and one absurd value (the envelope, so the plausibility, knows u only)
     mon.reset(u[0], y[0])
     b = mon.run_batch(t, u, y)
     assert not b.valid[(t >= 2.0) & (t < 3.5)].any()
+    assert not b.plausible[1000] and b.plausible[:1000].all() and np.isfinite(b.x_hat).all()
+    # both rules together: step == batch, field for field
+    mon.reset(u[0], y[0])
+    for k in range(0, len(t)):
+        s = mon.step(t[k], u[k], y[k])
+        bk = b[k]
+        for name in ("valid", "validity_score", "validity_variable", "plausible", "implausible_detail",
+                     "implausible_channels", "isolated"):
+            assert getattr(s, name) == getattr(bk, name), (k, name)
+        assert np.array_equal(s.level, bk.level) and np.array_equal(s.evaluation, bk.evaluation)
     for bad, match in (({"envelope": "from_model", "hold": 1}, "unknown key"),
                        ({"envelope": "missing.yaml"}, "cannot read"),
                        ({"hold_s": -1}, "hold_s")):
