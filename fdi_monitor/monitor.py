@@ -27,6 +27,7 @@ Monitor file (YAML, relative paths relative to the file)::
                  persistence: {k: 1, n: 1}, hysteresis: 1.0, latch: false, warn_ratio: 0.8}
     isolation: {signature: [[1,0,0],[0,1,0],[0,0,1]], mode: strong}
     estimate: {lowpass_tau: [0.2, 0.2, 0.1]}   # optional: reported fault estimate (s)
+    validity: {envelope: from_model, margin: 0.3, hold_s: 1.0}   # optional: docs/validity.md
 
 See docs/seed000.md for every key.
 """
@@ -129,11 +130,11 @@ class MonitorBatch:
     def __getitem__(self, k: int) -> MonitorStep:
         v = self.validities[k] if self.validities.size else np.zeros(0)
         ms = MonitorStep(float(self.t[k]), self.x_hat[k], self.y_hat[k], self.f_hat[k],
-                           self.residual[k], self.fault_signal[k], self.fault_estimate[k], v,
-                           self.evaluation[k],
-                           self.threshold[k], self.detected[k], self.level[k],
-                           np.flatnonzero(self.isolated[k]).tolist(),
-                           np.flatnonzero(self.candidates[k]).tolist(), bool(self.unexplained[k]))
+                         self.residual[k], self.fault_signal[k], self.fault_estimate[k], v,
+                         self.evaluation[k],
+                         self.threshold[k], self.detected[k], self.level[k],
+                         np.flatnonzero(self.isolated[k]).tolist(),
+                         np.flatnonzero(self.candidates[k]).tolist(), bool(self.unexplained[k]))
         if self.valid is not None:
             ms.valid, ms.validity_score = bool(self.valid[k]), float(self.validity_score[k])
             ms.validity_variable, ms.plausible = self.validity_variable[k], bool(self.plausible[k])
