@@ -42,8 +42,8 @@ from numba import njit
 
 from fdi_monitor.plaindata import as_matrix, as_vector
 
-__all__ = ["Assessment", "AssessmentBatch", "OperatingEnvelope", "ValidityGate", "EnvelopeError",
-           "ENVELOPE_KIND"]
+__all__ = ["Assessment", "AssessmentBatch", "OperatingEnvelope", "ValidityGate", "ValidityGuard",
+           "guard_from_config", "EnvelopeError", "ENVELOPE_KIND", "OUTSIDE_MESSAGE", "IMPLAUSIBLE_MESSAGE"]
 
 ENVELOPE_KIND = "data_envelope"
 ENVELOPE_VERSION = 1
@@ -567,6 +567,7 @@ class ValidityGate:
 # ------------------------------------------------------------------------------------------
 # the monitor's use of both: one object, the same rule in step and batch
 # ------------------------------------------------------------------------------------------
+# the status messages of the two conditions (for the diagnostics of a node)
 OUTSIDE_MESSAGE = "outside model validity"
 IMPLAUSIBLE_MESSAGE = "implausible measurement"
 

@@ -259,3 +259,27 @@ def test_shipped_dfim_model_has_an_envelope_of_its_identification_data():
     fast = DfimSimulator(seed=700, scenario="monitoring", speed_ref={"kind": "constant", "value": 420.0}).run(3.0)
     b = env.with_margin(0.3).assess_batch(fast.u[1000:, None], fast.y[1000:])
     assert not b.inside.any() and set(b.variable) == {"speed"}
+
+
+def test_shipped_dfim_monitor_with_validity_step_equals_batch_outside_and_on_absurd_values():
+    """The shipped DFIM monitor with the designed `validity` section (docs/validity.md):
+    above the identified speeds it is not valid and names speed; a 1e200 sample is held;
+    step and batch agree sample for sample."""
+    from dfim_fdi import validity_study as vs
+    from dfim_fdi.plant import DfimSimulator
+
+    mon = vs._monitor({"envelope": "from_model", "margin": 0.3, "hold_s": 1.0})
+    run = DfimSimulator(seed=700, scenario="monitoring", speed_ref={"kind": "constant", "value": 420.0}).run(1.5)
+    t, U, Y = run.t, run.u[:, None], run.y.copy()
+    Y[700, 2] = 1e200
+    mon.reset(U[0], Y[0])
+    b = mon.run_batch(t, U, Y)
+    assert not b.valid[500:].any() and set(b.validity_variable[500:]) == {"speed"}
+    assert b.implausible_detail[700].startswith("y[i_rq] = 1e+200 outside") and np.isfinite(b.x_hat).all()
+    assert not (b.level[~b.valid] == 2).any()
+    mon.reset(U[0], Y[0])
+    for k in range(len(t)):
+        s = mon.step(t[k], U[k], Y[k])
+        assert (s.valid, s.validity_score, s.validity_variable, s.implausible_detail) == \
+            (b[k].valid, b[k].validity_score, b[k].validity_variable, b[k].implausible_detail)
+        assert np.array_equal(s.level, b.level[k]) and np.array_equal(s.x_hat, b.x_hat[k])
