@@ -1,9 +1,12 @@
 """Recorder throughput, as ratios measured in the same run.
 
 Part A (in process, no DDS): the recorder's write path — the callback the recorder node
-gives each raw subscription (``RecorderCore``: clock read, ``BagWriter.write`` on the
-``mcap`` writer, counter) — fed pre-serialised CDR bytes, against the ``rosbags`` MCAP
-writer (``rosbags.rosbag2.Writer``, version 9) fed the same bytes.  Target: ratio >= 0.5.
+gives each raw subscription (``RecorderCore``: clock read, ``BagWriter.write``, counter) —
+fed pre-serialised CDR bytes, against the ``rosbags`` MCAP writer (``rosbags.rosbag2.Writer``,
+version 9) fed the same bytes.  Target: ratio >= 0.5.  ``BagWriter`` writes through the
+public API of ``mcap.writer.Writer`` only (``add_message`` per message); the column "mcap
+Writer alone" is that API called directly with the same bytes and chunk settings, i.e. the
+ceiling of any writer built on it, so the recorder's own cost is the gap between the two.
 
 Part B (``--dds``, across processes on loopback): a publisher process sends N messages
 as fast as it can (reliable, keep-all) to (1) a process that only takes the raw samples and
@@ -93,13 +96,36 @@ def run_ours(path: Path, msgtype: str, data: list[bytes], compression: str,
     return len(data) / (time.perf_counter() - t0)
 
 
+def run_mcap_writer(path: Path, msgtype: str, data: list[bytes], compression: str) -> float:
+    """``mcap.writer.Writer`` alone: register one schema and channel, ``add_message`` each
+    message, ``finish`` (the ceiling of a writer on mcap's public API)."""
+    from mcap.writer import CompressionType, Writer
+    from fdi_monitor.bag import schema_from_typestore
+
+    schema = schema_from_typestore(msgtype)
+    t0 = time.perf_counter()
+    with open(path, "wb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD if compression == "zstd"
+                   else CompressionType.NONE)
+        w.start(profile="ros2")
+        sid = w.register_schema(schema.name, "ros2msg", schema.definition.encode())
+        cid = w.register_channel("/bench", "cdr", sid)
+        add = w.add_message
+        base = 1_700_000_000_000_000_000
+        for i, d in enumerate(data):
+            t = base + i * 1000
+            add(cid, t, d, t)
+        w.finish()
+    return len(data) / (time.perf_counter() - t0)
+
+
 def part_a(n: int, repeat: int) -> list[tuple]:
     data = payloads(n)
     rows = []
     for msgtype, items in data.items():
         size = len(items[0])
         for comp in ("none", "zstd"):
-            ref, ours, snap = [], [], []
+            ref, ours, snap, floor = [], [], [], []
             for r in range(repeat):
                 d = Path(tempfile.mkdtemp(prefix="bench_rec_"))
                 try:
@@ -107,15 +133,17 @@ def part_a(n: int, repeat: int) -> list[tuple]:
                     ref.append(run_rosbags(d / "rosbags", msgtype, items, comp))
                     ours.append(run_ours(d / "ours", msgtype, items, comp))
                     snap.append(run_ours(d / "ours_snap", msgtype, items, comp, snapshot=True))
+                    floor.append(run_mcap_writer(d / "mcap.mcap", msgtype, items, comp))
                 finally:
                     shutil.rmtree(d, ignore_errors=True)
-            rr, ro, rs = (statistics.median(x) for x in (ref, ours, snap))
-            rows.append((msgtype.split("/")[-1], size, comp, rr, ro, ro / rr, rs / rr))
+            rr, ro, rs, rf = (statistics.median(x) for x in (ref, ours, snap, floor))
+            rows.append((msgtype.split("/")[-1], size, comp, rr, ro, ro / rr, rs / rr, rf / rr))
     print(f"\nPart A: write path, {n} pre-serialised messages, median of {repeat} runs")
     print(f"{'type':<16}{'bytes':>6} {'chunks':<6}{'rosbags msg/s':>15}{'recorder msg/s':>16}"
-          f"{'ratio':>7}{'ratio w/ snapshot ring':>24}")
-    for t, size, comp, rr, ro, ratio, rsr in rows:
-        print(f"{t:<16}{size:>6} {comp:<6}{rr:>15,.0f}{ro:>16,.0f}{ratio:>7.2f}{rsr:>24.2f}")
+          f"{'ratio':>7}{'ratio w/ snapshot ring':>24}{'mcap Writer alone':>19}")
+    for t, size, comp, rr, ro, ratio, rsr, rfr in rows:
+        print(f"{t:<16}{size:>6} {comp:<6}{rr:>15,.0f}{ro:>16,.0f}{ratio:>7.2f}{rsr:>24.2f}"
+              f"{rfr:>19.2f}")
     return rows
 
 
@@ -225,7 +253,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = part_a(args.n, args.repeat)
     worst = min(r[5] for r in rows)
-    print(f"worst recorder/rosbags ratio: {worst:.2f} (target >= 0.5)")
+    verdict = "met" if worst >= 0.5 else f"missed by {0.5 - worst:.2f}"
+    print(f"worst recorder/rosbags ratio: {worst:.2f} (target >= 0.5: {verdict}; mcap's public "
+          f"Writer API alone reaches {min(r[7] for r in rows):.2f} at worst)")
     if args.dds:
         ref = next(r[3] for r in rows if r[0] == "Vector3Stamped" and r[2] == "none")
         part_b(args.dds_n, args.repeat, ref)

@@ -251,6 +251,20 @@ def test_bad_parameters_exit_2(tmp_path):
     rec = _recorder(tmp_path, "topic_regex:=([")
     log = _finish(rec, timeout=30)
     assert rec.returncode == 2 and "topic_regex" in log
+    # an existing output is never overwritten: one line naming it, exit 2
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "keep.txt").write_text("mine")
+    rec = _recorder(tmp_path, "output:=taken")
+    log = _finish(rec, timeout=30)
+    assert rec.returncode == 2 and "taken" in log and "exists" in log, log
+    assert "Traceback" not in log and (tmp_path / "taken" / "keep.txt").read_text() == "mine"
+    # the player: a file that is not MCAP
+    (tmp_path / "notes.mcap").write_text("hello")
+    play = subprocess.run([sys.executable, "-m", "fdi_monitor.nodes.player",
+                           str(tmp_path / "notes.mcap")], env=_env(), capture_output=True,
+                          text=True, timeout=60)
+    assert play.returncode == 2, play.stdout + play.stderr
+    assert "not an MCAP file" in play.stderr and "Traceback" not in play.stderr
 
 
 def test_player_schedule_and_topic_selection():

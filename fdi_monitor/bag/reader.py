@@ -19,13 +19,12 @@ from __future__ import annotations
 import heapq
 import os
 import struct
-import warnings
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Iterator, NamedTuple
 
-from .errors import BagError, BagNotFoundError, BagTruncatedWarning
+from .errors import BagError, BagNotFoundError
 from .metadata import load_metadata, parse_topics
 from .qos import QosProfile, parse_qos_profiles
 
@@ -412,7 +411,6 @@ class BagReader:
         self.truncated = False
         self.scan_stop: dict[Path, str] = {}
         self._scans: dict[Path, ScanResult] = {}
-        self._warned = False
         self.topics: dict[str, TopicInfo] = {}
         self.compression = ""
         self.start_ns = 0
@@ -516,14 +514,6 @@ class BagReader:
                 f"messages over {self.duration_ns / 1e9:.3f} s are readable, up to the last "
                 f"complete chunk; run `fdi-monitor bag-recover {self.path}` to make it a "
                 f"complete bag")
-
-    def warn_if_truncated(self, stacklevel: int = 2) -> None:
-        """Issue :class:`BagTruncatedWarning` with :meth:`truncation_message` (once per
-        reader)."""
-        if self.truncated and not self._warned:
-            self._warned = True
-            warnings.warn(self.truncation_message(), BagTruncatedWarning,
-                          stacklevel=stacklevel + 1)
 
     # -- iteration -------------------------------------------------------------------
 

@@ -100,13 +100,10 @@ class MessageSchema:
 
 @lru_cache(maxsize=1)
 def jazzy_typestore():
-    """The ``rosbags`` type store for ROS 2 Jazzy (``rosbags`` is an optional dependency:
-    it is in the ``test`` extra)."""
-    try:
-        from rosbags.typesys import Stores, get_typestore
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError("the rosbags package is needed for message definitions that the "
-                          "runtime does not provide: pip install rosbags") from err
+    """The ``rosbags`` type store for ROS 2 Jazzy: definitions of the types the runtime
+    does not provide."""
+    from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 

@@ -19,12 +19,18 @@ and ``ros2 bag`` / ``rosbags`` / ``mcap`` read):
   summary (schemas, channels, statistics, chunk indexes) and the footer; then, for a bag
   directory, ``metadata.yaml`` (:mod:`fdi_monitor.bag.metadata`).
 
+Everything goes through the public API of ``mcap.writer.Writer`` (``register_schema``,
+``register_channel``, ``add_message``, ``add_metadata``, ``flush``, ``finish``) with its
+``chunk_size`` and ``compression`` options.
+
 Crash behaviour: the file is written through an unbuffered sink, so every finished chunk
 is handed to the kernel as soon as it is complete: after SIGKILL the file is readable up to
 its last complete chunk (:class:`fdi_monitor.bag.reader.BagReader` scans such files, and
 :func:`fdi_monitor.bag.recover.recover_bag` rewrites them with a summary).  Chunks are also
-closed when they get older than ``max_chunk_age_s`` of log time, which bounds the loss at
-low message rates.
+closed once they span more than ``max_chunk_age_s`` of log time (``Writer.flush()``, which
+finishes the chunk in progress), and the recorder's timer does the same for quiet topics
+(:meth:`BagWriter.maybe_flush`), so a SIGKILL loses at most the last ``max_chunk_age_s``
+of messages (test_bag.py kills a writer at 1 kHz with 0.25 s: at most 251 messages lost).
 """
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from fdi_monitor.bag import BagReader
+from fdi_monitor.bag import BagError, BagReader
 
 __all__ = ["BagPlayer", "main", "player_main", "schedule"]
 
@@ -84,12 +84,10 @@ class BagPlayer:
                                          "path (bag_player BAG or -p bag:=BAG)")
         try:
             self.reader = BagReader(p["bag"])
-        except (FileNotFoundError, ValueError) as err:
-            raise runtime.ParameterError(f"bag_player parameter `bag` = {p['bag']!r}: {err}") \
-                from None
+        except BagError as err:
+            raise runtime.ParameterError(f"bag_player parameter `bag`: {err}") from None
         if self.reader.truncated:
-            self.logger.warning(f"bag {p['bag']} is incomplete (killed recording): playing up "
-                                f"to its last complete chunk")
+            self.logger.warning(f"{self.reader.truncation_message()}; playing what is readable")
         wanted = {t for t in p["topics"] if t}
         regex = re.compile(p["topic_regex"]) if p["topic_regex"] else None
         self.topics = []
