@@ -260,3 +260,18 @@ def test_no_warning_for_complete_bags(sample_bag):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         read_columns(bag, "/vec", ["vector.x"])
+
+
+def test_many_layouts_fall_back_to_per_message_decoding(tmp_path):
+    """More distinct frame_id lengths than layouts decoded in bulk: the rest are decoded
+    one by one, and every value is still right."""
+    rng = np.random.default_rng(11)
+    msgs = [(T0 + k * 1000, _vec(k, "f" * (k % 90), rng)) for k in range(400)]
+    with BagWriter(tmp_path / "many") as w:
+        c = w.add_topic("/v", "geometry_msgs/msg/Vector3Stamped")
+        for t, d in msgs:
+            w.write(c, t, d)
+    cols = read_columns(tmp_path / "many", "/v", ["vector.y"])
+    values, stamps = _ref(msgs, "geometry_msgs/msg/Vector3Stamped", ["vector.y"])
+    np.testing.assert_array_equal(cols.values, values)
+    np.testing.assert_array_equal(cols.stamp_ns, stamps)

@@ -116,7 +116,6 @@ class MessageCodec:
                              f"({err})") from None
         if self.type_name not in self.fielddefs:
             raise CodecError(f"message definition of {self.type_name}: does not define it")
-        self._layouts: dict[tuple, FixedLayout] = {}
         self._typestore = None
 
     # -- what the type holds -----------------------------------------------------------
@@ -232,7 +231,6 @@ class MessageCodec:
             raise CodecError(f"{self.type_name}: CDR payload of {len(data)} bytes without a "
                              f"CDR_LE/CDR_BE encapsulation header")
         order = _ENCAPSULATION[data[1]]
-        lengths: list[int] = []
 
         def string_length(path: str, offset: int) -> int:
             if offset + 4 > len(data):
@@ -242,12 +240,9 @@ class MessageCodec:
             if offset + 4 + n > len(data):
                 raise CodecError(f"{self.type_name}: string {path} of {n} bytes runs past "
                                  f"the {len(data)}-byte payload")
-            lengths.append(n)
             return n
 
-        lay = self.layout(string_length, order)
-        key = (order, tuple(lengths))
-        return self._layouts.setdefault(key, lay)
+        return self.layout(string_length, order)
 
     def layout_for_strings(self, strings: dict[str, str] | None = None,
                            byte_order: str = "<") -> FixedLayout:

@@ -192,16 +192,19 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
                  lengths: np.ndarray, paths: Sequence[str]) -> tuple[dict, np.ndarray]:
     """Decode ``paths`` of the messages at ``starts`` layout by layout.
 
+    Each round takes the first message not decoded yet, generates the layout it follows
+    and decodes every message that follows the same layout (the first one always does).
     Returns the columns (NaN where not decoded) and a mask of the messages left for the
-    per-message decoder (none in the common case)."""
+    per-message decoder: none in the common case; all when a field lies behind a sequence;
+    the rest after ``_MAX_LAYOUTS`` layouts.
+    """
     k = len(starts)
     out = {p: np.full(k, np.nan) for p in paths}
-    todo = np.ones(k, dtype=bool)          # not decoded in bulk yet
-    single = np.zeros(k, dtype=bool)       # left to the per-message decoder
+    todo = np.ones(k, dtype=bool)          # not decoded yet
     for _ in range(_MAX_LAYOUTS):
         left = np.flatnonzero(todo)
         if not len(left):
-            return out, single
+            break
         first = int(left[0])
         s0 = int(starts[first])
         try:
@@ -210,7 +213,7 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
             raise BagError(f"{codec.type_name}: message {first} does not decode ({err})") \
                 from None
         if any(p not in lay.dtype.names for p in paths):
-            return out, single | todo      # a field lies beyond a sequence: per message
+            break                          # a field lies behind a sequence: per message
         if lengths[first] < lay.size:
             raise BagError(f"{codec.type_name}: message {first} has {lengths[first]} bytes, "
                            f"its fields need {lay.size}")
@@ -222,7 +225,7 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
         for p in paths:
             out[p][rows] = records[p]
         todo[rows] = False
-    return out, single | todo
+    return out, todo
 
 
 def read_topic_columns(bag: str | os.PathLike, fields: Mapping[str, Sequence[str]]
