@@ -49,6 +49,7 @@ class TopicColumns:
     log_time_ns : numpy.ndarray of int64, shape (K,)
         Receive time recorded in the bag.
     values : numpy.ndarray of float64, shape (K, len(fields))
+        Every field cast to float64 (exact for all but 64-bit integers beyond 2**53).
     truncated : bool
         ``True`` when the bag was read up to the end of its last complete chunk.
 
