@@ -199,3 +199,47 @@ def test_signal_lets_the_process_finish_and_exit_0(signum):
     assert proc.returncode == 0, out
     assert "acknowledged True" in out and "after shutdown" in out, out
     assert "Traceback" not in out and "context is invalid" not in out, out
+
+
+_SLOW_READER = textwrap.dedent("""
+    import sys, time
+    from fdi_monitor import runtime
+
+    runtime.init(sys.argv)
+    node = runtime.create_node("slow_reader")
+    V = runtime.messages().geometry_msgs.Vector3Stamped
+    got = []
+    node.create_subscription(V, sys.argv[1], lambda m: got.append(m.vector.x),
+                             runtime.qos.RELIABLE_KEEP_ALL)
+    print("ready", flush=True)
+    time.sleep(float(sys.argv[3]))          # not reading: the publisher's history fills up
+    runtime.spin_until(lambda: len(got) >= int(sys.argv[2]), node, 120.0)
+    print("received", len(got), "in order", got == [float(k) for k in range(len(got))], flush=True)
+    runtime.shutdown()
+""")
+
+
+def test_reliable_publish_blocks_while_a_reader_is_slow(rclpy_backend):
+    """A keep-all reliable publisher faster than its reader: publish waits (the runtime's
+    reliable profiles have max_blocking_time = infinity) instead of rclpy's "Failed to
+    publish: cannot publish data" after Fast DDS's 100 ms, and nothing is lost."""
+    n, topic = 30_000, f"slow_reader_{os.getpid()}"
+    runtime.init(["probe"])
+    node = runtime.create_node("fast_writer")
+    V = runtime.messages().geometry_msgs.Vector3Stamped
+    pub = node.create_publisher(V, topic, runtime.qos.RELIABLE_KEEP_ALL)
+    reader = subprocess.Popen([sys.executable, "-c", _SLOW_READER, topic, str(n), "3.0"],
+                              env=dict(os.environ, FDI_MONITOR_BACKEND="rclpy"), text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        assert reader.stdout.readline().strip() == "ready"
+        assert runtime.spin_until(lambda: pub.get_subscription_count() == 1, node, 30.0)
+        m = V()
+        for k in range(n):
+            m.vector.x = float(k)
+            pub.publish(m)
+        assert runtime.wait_for_acknowledgments(pub, 60.0)
+        out, _ = reader.communicate(timeout=120)
+    finally:
+        reader.kill()
+    assert f"received {n} in order True" in out, out

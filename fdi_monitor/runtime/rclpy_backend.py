@@ -5,7 +5,8 @@ Only these things are adapted, everything else is plain ``rclpy.node.Node``:
 * ``declare_parameter(name, value, description=...)`` also accepts the ``description`` /
   ``read_only`` keywords (turned into an ``rcl_interfaces`` ParameterDescriptor);
 * ``create_publisher`` / ``create_subscription`` accept :class:`fdi_monitor.runtime.qos.QoSProfile`
-  (converted to ``rclpy.qos.QoSProfile``), a profile name or an int depth;
+  (converted to ``rclpy.qos.QoSProfile``), a profile name or an int depth; a reliable
+  publisher blocks while its history is full instead of raising (see :class:`Publisher`);
 * ``check_parameter_overrides`` reports overrides nobody declared (rclpy ignores them);
 * errors in ``--ros-args`` and parameter values raise the project's :class:`RosArgsError` /
   :class:`ParameterError` (one line, as on the DDS backend) instead of rclpy's exceptions;
@@ -27,6 +28,7 @@ from types import SimpleNamespace
 import rclpy
 import rclpy.node
 import rclpy.parameter
+import rclpy.publisher
 import rclpy.qos
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -73,6 +75,34 @@ def to_rclpy_qos(qos):
     return rclpy.qos.QoSProfile(**kwargs)
 
 
+class Publisher(rclpy.publisher.Publisher):
+    """``rclpy.publisher.Publisher`` whose reliable ``publish`` blocks while the history is full.
+
+    The runtime's reliable profiles promise ``max_blocking_time`` = infinity (a slow
+    subscriber slows a keep-all publisher down instead of losing samples), which the DDS
+    backend sets on its writers.  rclpy cannot set it: Fast DDS blocks for its default
+    (100 ms) and rclpy then raises ``RCLError: Failed to publish: cannot publish data``.
+    Here the write is retried until it succeeds or the context is shut down.
+    """
+
+    def publish(self, msg) -> None:
+        try:
+            super().publish(msg)
+        except RuntimeError as exc:       # rclpy's RCLError
+            if "cannot publish data" not in str(exc) or \
+                    self.qos_profile.reliability != rclpy.qos.ReliabilityPolicy.RELIABLE:
+                raise
+            while True:                   # each attempt blocks up to Fast DDS's 100 ms
+                if not rclpy.ok():
+                    raise
+                try:
+                    super().publish(msg)
+                    return
+                except RuntimeError as again:
+                    if "cannot publish data" not in str(again):
+                        raise
+
+
 class Node(rclpy.node.Node):
     """``rclpy.node.Node`` plus the keyword adapters listed in the module docstring."""
 
@@ -104,6 +134,7 @@ class Node(rclpy.node.Node):
                 f"{override.type_.name}, expected {expected}{hint}")
 
     def create_publisher(self, msg_type, topic, qos_profile, **kwargs):
+        kwargs.setdefault("publisher_class", Publisher)
         return super().create_publisher(msg_type, topic, to_rclpy_qos(qos_profile), **kwargs)
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
