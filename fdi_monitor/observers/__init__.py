@@ -103,6 +103,8 @@ _REGISTRY: dict[str, type] = {}
 _BUILTIN: dict[str, str] = {
     "pi_multiobserver": "fdi_monitor.observers.pi_multiobserver",
     "descriptor": "fdi_monitor.observers.descriptor",
+    "kalman_bias": "fdi_monitor.observers.kalman_bias",
+    "channel_mix": "fdi_monitor.observers.channel_mix",
 }
 
 

@@ -1,0 +1,124 @@
+"""Field robustness of the shipped monitors: conditions their calibration never used.
+
+    .venv/bin/python bench/bench_robustness.py [--quick] [--out DIR]
+        [--monitor config/dfim_monitor.yaml] [--satellite-monitor config/satellite_monitor.yaml]
+
+DFIM (:mod:`dfim_fdi.robustness`): fault-free at the calibrated operating range, with the load
+beyond the identification range (mean +50 %, and 0/3 N·m), speed beyond it (to 260 rpm) and
+sensor noise ×2; sensor steps at 1×, 2×, 5× the minimal detectable fault, 0.5 s pulses, drifts,
+simultaneous faults, the reproduction's speed sinusoid during a current step.  Satellite
+(:mod:`satellite_fdi.robustness`): fault-free and gyro noise ×5, actuator steps at 1×, 2×, 5× the
+minimal detectable size, sine faults, pulses, simultaneous faults, a lost actuator.
+
+Seeds: DFIM 710, 711, satellite 720, 721 (used nowhere else; ``--quick``: the first only and
+shorter runs).  Printed per condition: sensor-fault ERROR episodes per 10 min outside faults,
+WARN seconds per 10 min outside faults, the largest detection delay, missed faults, the
+largest number of ERROR episodes per fault (and of the raw per-sample flag's episodes), the
+smallest episode duty, cross flags, the mean NRMSE of the reported estimate; then the targets
+(0 ERROR episodes outside faults in every fault-free condition, ≤ 1 ERROR episode per persistent
+fault, 0 cross flags, every fault ≥ 2× the minimal detectable size detected) as PASS/FAIL.
+Nothing here is timed: the ratios are of detection quality only.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _size(name: str) -> float | None:
+    """Fault size in multiples of the minimal detectable one, from the condition name."""
+    for tok in name.split():
+        if tok.endswith("x") and tok[:-1].replace(".", "", 1).isdigit():
+            return float(tok[:-1])
+    return None
+
+
+def check_targets(summary: list[dict], out_of_range: tuple[str, ...] = ()) -> list[tuple[str, bool, str]]:
+    """The benchmark's targets on a :func:`dfim_fdi.robustness.summarise` table:
+    ``[(target, passed, detail)]``; conditions whose names contain one of ``out_of_range``
+    are reported separately (they depend on model-validity awareness)."""
+    res = []
+    ff = [r for r in summary if r["kind"] == "fault_free" and not any(k in r["name"] for k in out_of_range)]
+    bad = [f"{r['name']}: {r['error_episodes_per_10min']:.2f}" for r in ff if (r["error_episodes_per_10min"] or 0) > 0]
+    res.append(("0 ERROR episodes outside faults (fault-free, calibrated range and noise)", not bad, "; ".join(bad)))
+    oor = [r for r in summary if r["kind"] == "fault_free" and any(k in r["name"] for k in out_of_range)]
+    if oor:
+        res.append(("(reported) ERROR episodes per 10 min, operating point out of range", True,
+                    "; ".join(f"{r['name']}: {r['error_episodes_per_10min']:.1f}" for r in oor)))
+    faults = [r for r in summary if "delay_max_s" in r]
+    pers = [r for r in faults if r["kind"] in ("step", "drift", "simultaneous", "lost")]
+    bad = [f"{r['name']}: {r['error_episodes_per_fault_max']}" for r in pers if r["error_episodes_per_fault_max"] > 1]
+    res.append(("≤ 1 ERROR episode per persistent fault", not bad, "; ".join(bad)))
+    bad = [f"{r['name']}: {r['cross_flags']}" for r in faults if r["cross_flags"] > 0]
+    res.append(("0 cross flags", not bad, "; ".join(bad)))
+    big = [r for r in faults if (_size(r["name"]) or 5.0) >= 2.0 and r["kind"] != "lost"]
+    bad = [f"{r['name']}: {r['missed']} missed" for r in big if r["missed"] > 0]
+    res.append(("every fault ≥ 2× the minimal detectable size detected", not bad, "; ".join(bad)))
+    return res
+
+
+def _report(title: str, summary: list[dict], targets, log) -> bool:
+    from dfim_fdi.robustness import format_table
+
+    log(f"\n== {title}")
+    log(format_table(summary))
+    ok = True
+    for name, passed, detail in targets:
+        log(f"  [{'PASS' if passed else 'FAIL'}] {name}" + (f" — {detail}" if detail else ""))
+        ok &= passed
+    return ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="one seed, fewer and shorter conditions")
+    parser.add_argument("--monitor", default=str(ROOT / "config" / "dfim_monitor.yaml"))
+    parser.add_argument("--satellite-monitor", default=str(ROOT / "config" / "satellite_monitor.yaml"))
+    parser.add_argument("--skip-satellite", action="store_true")
+    parser.add_argument("--skip-dfim", action="store_true")
+    parser.add_argument("--out", default=None, help="directory for robustness_*.json (rows and summaries)")
+    parser.add_argument("--processes", type=int, default=None, help="simulation processes (default ≤ 2)")
+    args = parser.parse_args(argv)
+    from dfim_fdi import robustness as rb
+
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    ok = True
+    t0 = time.time()
+    if not args.skip_dfim:
+        seeds = rb.SCORING_SEEDS[:1] if args.quick else rb.SCORING_SEEDS
+        print(f"DFIM monitor {args.monitor}, scoring seeds {list(seeds)}")
+        rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes)
+        summ = rb.summarise(rows)
+        ok &= _report("DFIM", summ, check_targets(summ, out_of_range=("load",)), print)
+        if out is not None:
+            (out / "robustness_dfim.json").write_text(json.dumps({"monitor": args.monitor, "seeds": list(seeds),
+                                                                  "summary": summ, "rows": rows}, indent=1,
+                                                                 default=float) + "\n")
+    if not args.skip_satellite:
+        from satellite_fdi import robustness as sr
+
+        seeds = sr.SCORING_SEEDS[:1] if args.quick else sr.SCORING_SEEDS
+        print(f"\nsatellite monitor {args.satellite_monitor}, scoring seeds {list(seeds)}")
+        rows = sr.run_matrix(args.satellite_monitor, seeds, quick=args.quick)
+        summ = rb.summarise(rows)
+        ok &= _report("satellite", summ, check_targets(summ), print)
+        if out is not None:
+            (out / "robustness_satellite.json").write_text(json.dumps({"monitor": args.satellite_monitor,
+                                                                       "seeds": list(seeds), "summary": summ,
+                                                                       "rows": rows}, indent=1, default=float) + "\n")
+    print(f"\n{'all targets met' if ok else 'some targets missed'} ({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

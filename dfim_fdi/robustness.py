@@ -1,0 +1,330 @@
+"""Field robustness of the DFIM monitor: conditions its calibration never saw.
+
+The shipped monitor (``config/dfim_monitor.yaml``) is calibrated on the ``monitoring``
+excitation class (Ω_ref ∈ U[0, 200] rpm, PRBS9 load 0/2 N·m, sensor noise σ = 0.5 rpm,
+0.05 A, 0.1 A; docs/seed000.md).  This module runs it on a *matrix of conditions* outside
+that protocol, on seeds used nowhere else (:data:`SCORING_SEEDS`), and scores each condition:
+
+* fault-free: the calibrated class, load beyond the identification range (mean +50 %, and
+  0/3 N·m), speed beyond it (Ω_ref up to 260 rpm), sensor noise ×2;
+* persistent steps of 1×, 2× and 5× the minimal detectable fault of each sensor
+  (:data:`MDF`), 0.5 s pulses, slow drifts, simultaneous faults on all three sensors, and
+  the reproduction's speed sinusoid during a concurrent current fault.
+
+Per condition (:func:`score_run`): sensor-fault ERROR episodes per 10 min outside faults,
+WARN time, detection delay, ERROR episodes per fault (on the faulted channel), cross flags
+(ERROR episodes on the other channels during a fault), fault-estimate NRMSE of the reported
+estimate, and the raw flag's episodes (what the latch merged).
+
+The same scoring, on *design* seeds (:data:`DESIGN_SEEDS`), chooses the decision latch's
+defaults (:func:`choose_release_after`); the two seed sets never meet.
+
+Command line: ``python bench/bench_robustness.py [--quick] [--monitor FILE] [--out DIR]``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from fdi_monitor import metrics
+
+from . import monitor_design as md
+
+__all__ = ["MDF", "DESIGN_SEEDS", "SCORING_SEEDS", "ONSET", "conditions", "simulate", "monitor_run",
+           "score_run", "run_matrix", "summarise", "format_table", "choose_release_after"]
+
+CHANNELS = md.CHANNELS
+# minimal detectable sensor faults of the shipped monitor before this benchmark (rpm, A, A;
+# docs/seed000.md): the unit of the fault sizes below
+MDF = (0.48, 0.22, 0.11)
+DESIGN_SEEDS = (610, 611, 612)     # choosing decision / estimate defaults only
+SCORING_SEEDS = (710, 711)         # this benchmark only
+ONSET = 4.0                        # s: fault onset (after the 1 s warm start and settling)
+FAULT_END = 14.0                   # s: end of persistent faults
+DURATION = 20.0                    # s per condition
+SKIP = 1.0                         # s ignored at the start (observer warm start)
+GRACE = 2.0                        # s after a fault's end not counted as outside the fault
+PULSE_WIDTH = 0.5                  # s
+PULSE_PERIOD = 2.0                 # s
+
+_LOAD_PLUS50 = {"kind": "prbs9", "offset": 0.5, "amplitude": 2.0, "clock": 0.2}   # 0.5/2.5 N·m
+_LOAD_WIDE = {"kind": "prbs9", "offset": 0.0, "amplitude": 3.0, "clock": 0.2}     # 0/3 N·m
+_SPEED_WIDE = {"kind": "aprbs", "low": 0.0, "high": 260.0, "hold_min": 0.1, "hold_max": 0.5}
+_NOISE = (0.5, 0.05, 0.1)
+
+
+def _step(j: int, size: float, start: float = ONSET, end: float = FAULT_END) -> dict:
+    return {CHANNELS[j]: {"type": "step", "amplitude": float(size), "start": start, "end": end}}
+
+
+def conditions(quick: bool = False) -> list[dict]:
+    """The condition matrix: dicts ``{name, kind, faults, noise_std, speed_ref, load,
+    duration, persistent}`` (``kind``: fault_free, step, pulses, drift, simultaneous,
+    sinusoid).  ``quick`` keeps one size per fault shape and shortens the runs."""
+    dur = 14.0 if quick else DURATION
+    end = 10.0 if quick else FAULT_END
+    conds: list[dict] = []
+
+    def add(name, kind, faults=None, noise=_NOISE, speed=None, load=None, persistent=True, duration=dur):
+        conds.append({"name": name, "kind": kind, "faults": faults or {}, "noise_std": list(noise),
+                      "speed_ref": speed, "load": load, "duration": duration, "persistent": persistent,
+                      "fault_end": end})
+
+    ff_dur = 30.0 if quick else 60.0
+    add("fault-free", "fault_free", duration=ff_dur)
+    add("fault-free noise x2", "fault_free", noise=tuple(2 * v for v in _NOISE), duration=ff_dur)
+    add("fault-free speed to 260 rpm", "fault_free", speed=_SPEED_WIDE, duration=ff_dur)
+    add("fault-free load +50 %", "fault_free", load=_LOAD_PLUS50, duration=ff_dur)
+    if not quick:
+        add("fault-free load 0/3 N·m", "fault_free", load=_LOAD_WIDE, duration=ff_dur)
+    sizes = (2.0, 5.0) if quick else (1.0, 2.0, 5.0)
+    for j, ch in enumerate(CHANNELS):
+        for k in sizes:
+            add(f"step {ch} {k:g}x", "step", _step(j, k * MDF[j], end=end))
+    for j, ch in enumerate(CHANNELS):
+        add(f"pulses {ch} 5x", "pulses",
+            {ch: {"type": "intermittent", "amplitude": 5.0 * MDF[j], "period": PULSE_PERIOD,
+                  "duty": PULSE_WIDTH / PULSE_PERIOD, "start": ONSET, "end": end}}, persistent=False)
+    if not quick:
+        for j, ch in enumerate(CHANNELS):
+            # grows to 5× MDF over the fault window and stays there
+            rate = 5.0 * MDF[j] / (end - ONSET)
+            add(f"drift {ch} to 5x", "drift",
+                {ch: {"type": "drift", "rate": rate, "start": ONSET, "end": end, "reset_at_end": True}})
+    add("steps all 5x", "simultaneous",
+        {ch: {"type": "step", "amplitude": 5.0 * MDF[j], "start": ONSET, "end": end} for j, ch in enumerate(CHANNELS)})
+    add("step i_rq 5x, noise x2", "step", _step(2, 5.0 * MDF[2], end=end), noise=tuple(2 * v for v in _NOISE))
+    # the reproduction's speed sinusoid (B.10 amplitude and frequency) during a current step
+    add("speed sinusoid + i_rd step", "sinusoid",
+        {"speed": {"type": "sinusoid", "amplitude": md.B10_AMPLITUDES[0], "frequency_hz": md.B10_FREQUENCIES[0],
+                   "start": ONSET, "end": end},
+         "i_rd": {"type": "step", "amplitude": 5.0 * MDF[1], "start": ONSET, "end": end}})
+    return conds
+
+
+def simulate(job: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """One closed-loop run of a condition (``{seed, duration, faults, noise_std, speed_ref,
+    load}``) on the ``monitoring`` class (top-level: a process pool calls it)."""
+    from dfim_fdi.plant import DfimSimulator
+
+    sim = DfimSimulator(faults=job.get("faults") or None, seed=int(job["seed"]), scenario=md.SCENARIO,
+                        noise_std=job.get("noise_std"), speed_ref=job.get("speed_ref"), load=job.get("load"))
+    run = sim.run(float(job["duration"]))
+    return {"t": run.t, "u": run.u.reshape(-1, 1), "y": run.y, "faults": run.faults, "seed": int(job["seed"])}
+
+
+def simulate_many(jobs: Sequence[Mapping[str, Any]], processes: int | None = None) -> list[dict]:
+    """:func:`simulate` over ``jobs`` in a process pool (default: at most 2 processes)."""
+    import multiprocessing as mp
+    import os
+
+    jobs = list(jobs)
+    processes = min(2, os.cpu_count() or 1) if processes is None else processes
+    if processes <= 1 or len(jobs) <= 1:
+        return [simulate(j) for j in jobs]
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    with ctx.Pool(processes) as pool:
+        return pool.map(simulate, jobs, chunksize=1)
+
+
+def monitor_run(monitor, run: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The monitor's batch path on a record, with the evaluator's decision details: the
+    observer's ``run_batch``, :meth:`ResidualEvaluator.batch` (``detected``, ``raw``, ``level``,
+    ``episodes``, ``duty``) and the reported estimate, from a warm start."""
+    monitor.reset(run["u"][0], run["y"][0])
+    obs = monitor.observer.run_batch(run["u"], run["y"])
+    sig = np.asarray(getattr(obs, monitor.source))
+    ev = monitor.evaluator.batch(sig, run["u"])
+    fs = np.asarray(obs.fault_signal)
+    est = fs if monitor.estimate is None else monitor.estimate.batch(fs)
+    return {"detected": ev.detected, "raw": ev.raw, "level": ev.level, "episodes": ev.episodes,
+            "duty": ev.duty, "estimate": est, "fault_signal": fs}
+
+
+def _rises(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=bool)
+    prev = np.zeros_like(x)
+    prev[1:] = x[:-1]
+    return x & ~prev
+
+
+def score_run(cond: Mapping[str, Any], run: Mapping[str, np.ndarray], out: Mapping[str, np.ndarray],
+              hold_s: float = 0.0, channels: Sequence[str] = CHANNELS, skip: float = SKIP,
+              settle: float = md.ESTIMATE_SETTLE) -> dict[str, Any]:
+    """Scores of one record (plant-agnostic; see the module docstring).
+
+    ``run`` holds ``t``, ``faults`` (K, p) and ``seed``; ``out`` the :func:`monitor_run`
+    arrays.  ``hold_s`` (the latch's release time) is added to the grace after a fault's end;
+    the first ``skip`` seconds are ignored; the estimate NRMSE of a persistent fault starts
+    ``settle`` seconds after its onset (a pulse train's covers the whole train, off times
+    included)."""
+    t = run["t"]
+    valid = t >= skip
+    active = run["faults"] != 0
+    faulted = active.any(axis=0)
+    # fault windows of each channel, first onset .. last end (pulses: the whole train)
+    span = np.zeros_like(active)
+    for j in range(active.shape[1]):
+        win = metrics.fault_windows(active[:, j], t)
+        if win:
+            span[:, j] = (t >= win[0][0]) & (t <= win[-1][1])
+    grace = GRACE + hold_s
+    any_span = span.any(axis=1)
+    ends = [metrics.fault_windows(span[:, j], t) for j in range(span.shape[1])]
+    around = np.zeros_like(span)   # fault window + grace, per channel
+    for j, w in enumerate(ends):
+        for a, b in w:
+            around[:, j] |= (t >= a) & (t <= b + grace)
+    any_around = around.any(axis=1)
+    D, R, L = out["detected"], out["raw"], out["level"]
+    rises = _rises(D)
+    outside = valid & ~any_around
+    minutes_out = float(outside.sum()) * (t[1] - t[0]) / 60.0
+    fa_episodes = int(rises[outside].sum())
+    res: dict[str, Any] = {
+        "name": cond["name"], "kind": cond["kind"], "seed": int(run["seed"]),
+        "minutes_outside": minutes_out,
+        "error_episodes_outside": fa_episodes,
+        "error_episodes_per_10min": (10.0 * fa_episodes / minutes_out) if minutes_out > 0 else None,
+        "warn_s_per_10min": (10.0 * float(((L == 1).any(axis=1) & outside).sum()) * (t[1] - t[0]) / minutes_out
+                             if minutes_out > 0 else None),
+    }
+    if not faulted.any():
+        return res
+    delays, per_fault, raw_per_fault, nrmse, duty = [], [], [], [], []
+    for j in np.flatnonzero(faulted):
+        (onset, end), = ends[j]
+        delays.append(metrics.detection_delay(t, D[:, j], onset, end, grace=0.0))
+        m = around[:, j]
+        per_fault.append(int(_rises(D[:, j])[m].sum()))
+        raw_per_fault.append(int(_rises(R[:, j])[m].sum()))
+        k_end = int(np.flatnonzero(m)[-1])
+        duty.append(float(out["duty"][k_end, j]))
+        if cond["kind"] == "pulses":
+            mask = (t >= onset) & (t <= end)          # on and off times of the train
+        else:
+            mask = active[:, j] & (t >= onset + settle)
+        nrmse.append(float(metrics.fault_estimate_nrmse(run["faults"][mask, j], out["estimate"][mask, j])[0]))
+    cross_mask = (valid & any_around)[:, None] & ~around
+    cross = int((rises & cross_mask).sum())
+    res.update({"channels": [channels[j] for j in np.flatnonzero(faulted)], "delay_s": delays,
+                "error_episodes_per_fault": per_fault, "raw_episodes_per_fault": raw_per_fault,
+                "duty": duty, "cross_flags": cross, "estimate_nrmse": nrmse})
+    return res
+
+
+def run_matrix(monitor_path: str | Path, seeds: Sequence[int] = SCORING_SEEDS, quick: bool = False,
+               processes: int | None = None, log=print, conds: Sequence[Mapping] | None = None,
+               runs: Sequence[Mapping] | None = None) -> list[dict]:
+    """Score the monitor file on every condition and seed; returns one row per (condition,
+    seed).  ``runs`` (the simulated records of ``conds`` × ``seeds``, in that order) skips the
+    simulation."""
+    from fdi_monitor.monitor import load_monitor
+
+    conds = list(conditions(quick) if conds is None else conds)
+    jobs = [dict(c, seed=int(s)) for c in conds for s in seeds]
+    if runs is None:
+        t0 = time.time()
+        runs = simulate_many(jobs, processes)
+        log(f"  simulated {len(jobs)} runs ({sum(j['duration'] for j in jobs):.0f} s) in {time.time() - t0:.0f} s")
+    mon = load_monitor(monitor_path)
+    hold = mon.evaluator.decision.release_after_s or 0.0
+    return [score_run(job, run, monitor_run(mon, run), hold) for job, run in zip(jobs, runs)]
+
+
+def _agg(vals: list, how) -> float | None:
+    v = [x for x in vals if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    return how(v) if v else None
+
+
+def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict]:
+    """One row per condition over seeds: sums of episodes, max delay, max episodes per fault,
+    mean NRMSE, missed detections (delay NaN)."""
+    by: dict[str, list] = {}
+    for r in rows:
+        by.setdefault(r["name"], []).append(r)
+    out = []
+    for name, rs in by.items():
+        minutes = sum(r["minutes_outside"] for r in rs)
+        fa = sum(r["error_episodes_outside"] for r in rs)
+        warn = [r["warn_s_per_10min"] for r in rs]
+        row = {"name": name, "kind": rs[0]["kind"], "seeds": [r["seed"] for r in rs],
+               "minutes_outside": minutes,
+               "error_episodes_per_10min": 10.0 * fa / minutes if minutes > 0 else None,
+               "warn_s_per_10min": _agg(warn, lambda v: float(np.mean(v)))}
+        if "delay_s" in rs[0]:
+            delays = [d for r in rs for d in r["delay_s"]]
+            row.update({
+                "channels": rs[0]["channels"],
+                "missed": int(sum(1 for d in delays if d is None or math.isnan(d))),
+                "delay_max_s": _agg(delays, max),
+                "error_episodes_per_fault_max": max(max(r["error_episodes_per_fault"]) for r in rs),
+                "raw_episodes_per_fault_max": max(max(r["raw_episodes_per_fault"]) for r in rs),
+                "duty_min": min(min(r["duty"]) for r in rs),
+                "cross_flags": int(sum(r["cross_flags"] for r in rs)),
+                "estimate_nrmse_mean": _agg([v for r in rs for v in r["estimate_nrmse"]], lambda v: float(np.mean(v)))})
+        out.append(row)
+    return out
+
+
+def _f(v, nd=2) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    return f"{v:.{nd}f}" if isinstance(v, float) else str(v)
+
+
+def format_table(summary: Sequence[Mapping[str, Any]]) -> str:
+    """A plain-text table of :func:`summarise`."""
+    head = (f"{'condition':32s} {'ERR/10min out':>13s} {'WARN s/10min':>12s} {'delay s':>8s} {'missed':>6s} "
+            f"{'ERR/fault':>9s} {'raw/fault':>9s} {'duty':>5s} {'cross':>5s} {'NRMSE':>6s}")
+    lines = [head, "-" * len(head)]
+    for r in summary:
+        lines.append(f"{r['name']:32s} {_f(r['error_episodes_per_10min']):>13s} {_f(r['warn_s_per_10min'], 1):>12s} "
+                     f"{_f(r.get('delay_max_s')):>8s} {_f(r.get('missed')):>6s} "
+                     f"{_f(r.get('error_episodes_per_fault_max')):>9s} {_f(r.get('raw_episodes_per_fault_max')):>9s} "
+                     f"{_f(r.get('duty_min')):>5s} {_f(r.get('cross_flags')):>5s} "
+                     f"{_f(r.get('estimate_nrmse_mean'), 3):>6s}")
+    return "\n".join(lines)
+
+
+def choose_release_after(monitor_path: str | Path, runs: Sequence[Mapping], conds: Sequence[Mapping],
+                         seeds: Sequence[int], grid: Sequence[float] = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0),
+                         hysteresis: float = 0.5, log=print, **score_kwargs) -> dict[str, Any]:
+    """The latch's ``release_after_s`` on *design* records: the smallest value of ``grid`` for
+    which every persistent fault (steps, drifts, simultaneous) that the monitor detects gives
+    exactly one ERROR episode on its channel, with release ratio ``hysteresis``.
+
+    ``runs`` are the records of ``conds`` × ``seeds`` (design seeds only).  Returns
+    ``{release_after_s, hysteresis, table}`` where ``table`` lists, per grid value, the
+    largest number of episodes per persistent fault and the ERROR episodes outside faults.
+    ``score_kwargs`` go to :func:`score_run` (another plant's channels, skip, settle).
+    """
+    import yaml
+
+    from fdi_monitor.monitor import monitor_from_config
+
+    path = Path(monitor_path)
+    doc = yaml.safe_load(path.read_text())
+    jobs = [dict(c, seed=int(s)) for c in conds for s in seeds]
+    table = []
+    chosen = None
+    for hold in grid:
+        ev = dict(doc["evaluation"], latch=True, release_after_s=float(hold), hysteresis=float(hysteresis))
+        mon = monitor_from_config(dict(doc, evaluation=ev), path.parent)
+        worst, outside = 0, 0
+        for job, run in zip(jobs, runs):
+            sc = score_run(job, run, monitor_run(mon, run), hold, **score_kwargs)
+            outside += sc["error_episodes_outside"]
+            if job["persistent"] and "error_episodes_per_fault" in sc:
+                worst = max(worst, max(sc["error_episodes_per_fault"]))
+        table.append({"release_after_s": hold, "max_episodes_per_persistent_fault": worst,
+                      "error_episodes_outside": outside})
+        log(f"  release_after_s = {hold:4.2f}: ≤ {worst} episodes per persistent fault, {outside} outside faults")
+        if chosen is None and worst <= 1:
+            chosen = hold
+    return {"release_after_s": chosen if chosen is not None else float(grid[-1]), "hysteresis": hysteresis,
+            "design_seeds": list(seeds), "table": table}

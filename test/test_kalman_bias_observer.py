@@ -1,0 +1,86 @@
+"""Augmented Kalman bias observer and the per-channel observer mix.
+
+A synthetic coupled ARX(2) plant with known coefficients and a sensor step: the observer's
+bias estimate must converge to the step on its own channel (and stay near zero on the other),
+reach 63 % of it within the designed τ_b, give identical numbers streamed and batched
+(across a state round trip), and load from a monitor-style config; the mix must report each
+channel from its chosen member.
+"""
+import numpy as np
+import pytest
+
+from fdi_monitor import observers
+from fdi_monitor.observers.channel_mix import ChannelMixObserver
+from fdi_monitor.observers.kalman_bias import (ArxModel, BiasKalmanObserver, bias_intensity_for_time_constant,
+                                               identify_arx)
+
+TS = 1e-3
+
+
+def _plant(K=6000, seed=0, step_at=3000, step=(0.0, 0.5)):
+    rng = np.random.default_rng(seed)
+    A = np.array([[[1.2, 0.05], [0.0, 1.1]], [[-0.3, 0.0], [0.02, -0.2]]])
+    B = np.array([[[0.1], [0.05]], [[0.05], [0.02]]])
+    c = np.array([0.01, -0.02])
+    U = np.repeat(rng.normal(size=(K // 100, 1)), 100, axis=0)
+    Y = np.zeros((K, 2))
+    for k in range(2, K):
+        Y[k] = A[0] @ Y[k - 1] + A[1] @ Y[k - 2] + B[0] @ U[k - 1] + B[1] @ U[k - 2] + c + 0.002 * rng.normal(size=2)
+    Ym = Y + 0.01 * rng.normal(size=(K, 2))
+    Ym[step_at:] += step
+    return U, Ym
+
+
+def test_identified_filter_estimates_a_sensor_step_and_step_equals_batch():
+    U, Y = _plant(step=(0.0, 0.0), seed=1)
+    model = identify_arx(U, Y, 2, TS, (0.01, 0.01))
+    qb = bias_intensity_for_time_constant(model, 0.05)
+    U2, Y2 = _plant(seed=2)
+    obs = BiasKalmanObserver(model, qb)
+    obs.reset(U2[0], Y2[0])
+    b = obs.run_batch(U2, Y2)
+    est = b.fault_signal
+    assert abs(est[5500:, 1].mean() - 0.5) < 0.05
+    assert abs(est[5500:, 0].mean()) < 0.05
+    rise = np.flatnonzero(est[3000:, 1] >= 0.63 * 0.5)[0] * TS
+    assert rise < 0.1
+    obs2 = BiasKalmanObserver(model, qb)
+    obs2.reset(U2[0], Y2[0])
+    rows = []
+    for k in range(len(Y2)):
+        if k == 2500:
+            state = obs2.get_state()
+            obs2 = BiasKalmanObserver(model, qb)
+            obs2.set_state(state)
+        rows.append(obs2.step(U2[k], Y2[k]))
+    for name in ("x_hat", "y_hat", "f_hat", "residual", "fault_signal"):
+        np.testing.assert_array_equal(np.stack([getattr(r, name) for r in rows]), getattr(b, name))
+
+
+def test_config_mix_and_errors(tmp_path):
+    U, Y = _plant(step=(0.0, 0.0), seed=3)
+    model = identify_arx(U, Y, 2, TS, (0.01, 0.01), output_names=("a", "b"))
+    model.save(tmp_path / "arx.yaml")
+    again = ArxModel.load(tmp_path / "arx.yaml")
+    np.testing.assert_array_equal(again.A, model.A)
+    cfg = {"kind": "kalman_bias", "model": "arx.yaml", "bias_intensity": [1e-6, 1e-4]}
+    kb = observers.create(cfg, tmp_path)
+    kb2 = observers.create(dict(cfg, bias_intensity=[1e-4, 1e-6]), tmp_path)
+    mix = observers.create({"kind": "channel_mix", "observers": [cfg, dict(cfg, bias_intensity=[1e-4, 1e-6])],
+                            "source": [1, 0]}, tmp_path)
+    assert isinstance(mix, ChannelMixObserver) and "kalman_bias" in observers.registered_kinds()
+    U2, Y2 = _plant(seed=4)
+    for o in (kb, kb2, mix):
+        o.reset(U2[0], Y2[0])
+    b1, b2, bm = kb.run_batch(U2, Y2), kb2.run_batch(U2, Y2), mix.run_batch(U2, Y2)
+    np.testing.assert_array_equal(bm.fault_signal[:, 0], b2.fault_signal[:, 0])
+    np.testing.assert_array_equal(bm.fault_signal[:, 1], b1.fault_signal[:, 1])
+    mix.reset(U2[0], Y2[0])
+    steps = [mix.step(U2[k], Y2[k]) for k in range(200)]
+    np.testing.assert_array_equal(np.stack([s.fault_signal for s in steps]), bm.fault_signal[:200])
+    with pytest.raises(ValueError, match="source"):
+        ChannelMixObserver([kb, kb2], [0, 2])
+    with pytest.raises(ValueError, match="bias_intensity"):
+        BiasKalmanObserver(model, [1e-4])
+    with pytest.raises(ValueError, match="unknown keys"):
+        observers.create(dict(cfg, gains=1), tmp_path)
