@@ -328,3 +328,68 @@ def choose_release_after(monitor_path: str | Path, runs: Sequence[Mapping], cond
             chosen = hold
     return {"release_after_s": chosen if chosen is not None else float(grid[-1]), "hysteresis": hysteresis,
             "design_seeds": list(seeds), "table": table}
+
+
+ESTIMATE_GRID = {"lowpass_tau": (0.5, 1.0, 2.0, 5.0), "fast_tau": (0.005, 0.01, 0.02, 0.05),
+                 "threshold_mdf": (1.0, 2.0, 3.0, 5.0)}
+
+
+def choose_estimate_edge(monitor_path: str | Path, runs: Sequence[Mapping], conds: Sequence[Mapping],
+                         seeds: Sequence[int], grid: Mapping[str, Sequence[float]] = ESTIMATE_GRID,
+                         sizes: Sequence[float] = MDF, settle: float = md.ESTIMATE_SETTLE,
+                         log=print) -> dict[str, Any]:
+    """Per channel, the reported estimate's edge filter (``estimate: {lowpass_tau, edge:
+    {fast_tau, threshold}}``) minimising the mean NRMSE over the *design* records of faults at
+    5× the minimal detectable size (steps, pulses, drifts; ``runs`` = ``conds`` × ``seeds``).
+    The edge threshold is searched in multiples of the channel's minimal detectable size
+    ``sizes``.  Returns the section and a per-channel table of the best NRMSE, with the best
+    plain low pass (``ESTIMATE_TAU_GRID`` of the monitor design) for comparison."""
+    from fdi_monitor.evaluation import FaultEstimateFilter
+    from fdi_monitor.monitor import load_monitor
+
+    mon = load_monitor(monitor_path)
+    ts = mon.sample_time
+    jobs = [dict(c, seed=int(s)) for c in conds for s in seeds]
+    cases: list[list[tuple]] = [[] for _ in CHANNELS]   # per channel: (fault_signal column, fault, mask)
+    for job, run in zip(jobs, runs):
+        if "5x" not in job["name"] or job["kind"] not in ("step", "pulses", "drift"):
+            continue
+        out = monitor_run(mon, run)
+        t = run["t"]
+        for j in np.flatnonzero((run["faults"] != 0).any(axis=0)):
+            active = run["faults"][:, j] != 0
+            (onset, end), *_ = metrics.fault_windows(active, t)
+            end = metrics.fault_windows(active, t)[-1][1]
+            mask = ((t >= onset) & (t <= end)) if job["kind"] == "pulses" else (active & (t >= onset + settle))
+            cases[j].append((np.ascontiguousarray(out["fault_signal"][:, j:j + 1]), run["faults"][:, j], mask))
+
+    def score(j, make):
+        vals = []
+        for x, f, m in cases[j]:
+            e = make().batch(x)[:, 0]
+            vals.append(float(metrics.fault_estimate_nrmse(f[m], e[m])[0]))
+        return float(np.mean(vals))
+
+    best = []
+    table = []
+    for j, ch in enumerate(CHANNELS):
+        if not cases[j]:
+            raise ValueError(f"choose_estimate_edge: no design fault record for channel {ch}")
+        cand = []
+        for lp in grid["lowpass_tau"]:
+            for ft in grid["fast_tau"]:
+                for hm in grid["threshold_mdf"]:
+                    h = hm * sizes[j]
+                    cand.append((score(j, lambda: FaultEstimateFilter(1, ts, lp, {"fast_tau": ft, "threshold": h})),
+                                 lp, ft, h))
+        cand.sort()
+        plain = min((score(j, lambda: FaultEstimateFilter(1, ts, tau)), tau) for tau in md.ESTIMATE_TAU_GRID)
+        best.append(cand[0])
+        table.append({"channel": ch, "edge_nrmse": cand[0][0], "lowpass_tau": cand[0][1], "fast_tau": cand[0][2],
+                      "threshold": cand[0][3], "plain_nrmse": plain[0], "plain_tau": plain[1],
+                      "design_records": len(cases[j])})
+        log(f"  {ch}: edge NRMSE {cand[0][0]:.3f} (τ {cand[0][1]}, τ_f {cand[0][2]}, h {cand[0][3]:.3g}); "
+            f"best plain {plain[0]:.3f} (τ {plain[1]})")
+    section = {"lowpass_tau": [b[1] for b in best],
+               "edge": {"fast_tau": [b[2] for b in best], "threshold": [float(b[3]) for b in best]}}
+    return {"estimate": section, "table": table, "design_seeds": list(seeds)}
