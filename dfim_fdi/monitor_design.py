@@ -441,6 +441,93 @@ def export_monitor(source: str | Path, target: str | Path) -> Path:
                                              "seed000`; regenerate with `python -m dfim_fdi.monitor_design`")
 
 
+# ------------------------------------------------------------------------------------------
+# a second residual generator for the speed sensor (docs/detection.md §2)
+# ------------------------------------------------------------------------------------------
+SPEED_ARX_ORDER = 8
+SPEED_DESIGN_FREE_SEEDS = tuple(range(630, 640))   # fault-free design records, 10 × 120 s (never scored)
+SPEED_FACTORS = (1.2, 1.3, 1.5, 2.0, 2.5, 3.0)
+
+
+def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: float = 0.1,
+                         tau_eval: float = 0.02, equation_error_scale: float = 1.0,
+                         processes: int | None = None, log=print) -> dict:
+    """A monitor whose speed channel comes from an augmented Kalman filter on a coupled ARX
+    model (:mod:`fdi_monitor.observers.kalman_bias`) and whose current channels are exactly
+    those of ``base_monitor`` (observer, thresholds), combined by the ``channel_mix`` observer.
+
+    1. ARX(:data:`SPEED_ARX_ORDER`) with an offset, least squares on the identification run of
+       the shipped multi-model (seed 0, 120 s); ``Q_e`` = ``equation_error_scale`` × the
+       residual covariance, ``R`` = the monitoring class's sensor noise; written to
+       ``out_dir/dfim_arx8.yaml``.
+    2. Bias random-walk intensities for a 63 % step response in ``tau_b``.
+    3. Speed evaluation: low pass ``tau_eval`` and the activity-adaptive threshold of the base
+       monitor's variant, calibrated on :data:`CALIB_SEEDS`; the safety factor is the smallest
+       of :data:`SPEED_FACTORS` that the calibration's leave-one-out accepts and for which the
+       fault-free *design* records (:data:`SPEED_DESIGN_FREE_SEEDS`) raise no speed alarm.
+
+    Returns ``{"document": monitor mapping, "design": {...}}`` (not written: see
+    :func:`write_monitor`)."""
+    from dfim_fdi.plant import SCENARIOS, DfimSimulator
+    from fdi_monitor.observers.kalman_bias import bias_intensity_for_time_constant, identify_arx
+
+    base_monitor, out_dir = Path(base_monitor), Path(out_dir)
+    base = yaml.safe_load(base_monitor.read_text())
+    run = DfimSimulator(seed=0, scenario="identification").run(120.0)
+    noise = SCENARIOS[SCENARIO].noise_std
+    arx = identify_arx(run.u.reshape(-1, 1), run.y, SPEED_ARX_ORDER, float(run.t[1] - run.t[0]), noise,
+                       CHANNELS, ("f_r",))
+    arx.equation_error_cov = arx.equation_error_cov * float(equation_error_scale)
+    arx_path = out_dir / "dfim_arx8.yaml"
+    arx.save(arx_path, header=f"Coupled ARX({SPEED_ARX_ORDER}) DFIM model with offset (least squares, seed 0 "
+                              f"identification run, 120 s); made by dfim_fdi.monitor_design.design_speed_channel")
+    qb = bias_intensity_for_time_constant(arx, tau_b)
+    pi_cfg = dict(base["observer"])
+    if isinstance(pi_cfg.get("model"), str):   # relative to the new monitor file's directory
+        pi_cfg["model"] = os.path.relpath((base_monitor.parent / pi_cfg["model"]).resolve(), out_dir.resolve())
+    kf_cfg = {"kind": "kalman_bias", "model": arx_path.name, "bias_intensity": qb.tolist()}
+    mix = {"kind": "channel_mix", "observers": [pi_cfg, kf_cfg], "source": [1, 0, 0]}
+    obs = build_observer(mix, out_dir)
+    ts = obs.sample_time
+    calib = simulate_many([{"seed": s, "duration": RUN_DURATION} for s in CALIB_SEEDS], processes)
+    free = simulate_many([{"seed": s, "duration": RUN_DURATION} for s in SPEED_DESIGN_FREE_SEEDS], processes)
+    sig_c = [observe(obs, r)["fault_signal"] for r in calib]
+    sig_f = [observe(obs, r)["fault_signal"] for r in free]
+    ev_base = {k: v for k, v in base["evaluation"].items() if k != "source"}
+    variant = copy.deepcopy(VARIANTS[base["provenance"].get("variant", "lowpass_0.05s_activity_auto")])
+    variant["evaluation"]["tau"] = float(tau_eval)
+    chosen, trace = None, []
+    for factor in SPEED_FACTORS:
+        var = copy.deepcopy(variant)
+        var["calibration"]["factor"] = [factor]
+        info: dict = {}
+        ev_s = calibrate_variant(var, sig_c, [r["u"] for r in calib], ts, skip=1.0, info=info)
+        alarms = sum(int(metrics.alarm_episodes(evaluate(ev_s, x, r["u"], ts)["detected"][r["t"] >= 1.0, :1]).sum())
+                     for x, r in zip(sig_f, free))
+        trace.append({"factor": factor, "design_speed_alarms": alarms})
+        log(f"  speed factor {factor}: {alarms} alarm episodes on the fault-free design records")
+        if alarms == 0:
+            chosen = (factor, ev_s)
+            break
+    if chosen is None:
+        raise RuntimeError("design_speed_channel: every safety factor alarmed on the design records")
+    factor, ev_s = chosen
+    ev = copy.deepcopy(ev_base)
+    ev["tau"] = [float(tau_eval), float(ev_base["tau"]), float(ev_base["tau"])]
+    ev["thresholds"] = [ev_s["thresholds"][0]] + list(ev_base["thresholds"][1:])
+    ev["adaptive"] = dict(ev_base["adaptive"], gain=[ev_s["adaptive"]["gain"][0]] + list(ev_base["adaptive"]["gain"][1:]),
+                          decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(ev_base["adaptive"]["decay_tau"][1:]))
+    doc = copy.deepcopy(base)
+    doc["observer"] = mix
+    doc["evaluation"] = {"source": "fault_signal", **ev}
+    doc["provenance"] = dict(base.get("provenance") or {}, speed_channel={
+        "made_by": "dfim_fdi.monitor_design.design_speed_channel", "arx_order": SPEED_ARX_ORDER,
+        "tau_b": tau_b, "tau_eval": tau_eval, "equation_error_scale": equation_error_scale,
+        "safety_factor": factor, "calibration_seeds": list(CALIB_SEEDS),
+        "design_free_seeds": list(SPEED_DESIGN_FREE_SEEDS)})
+    return {"document": doc, "design": {"bias_intensity": qb.tolist(), "factor_trace": trace}}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the DFIM study and write the chosen monitor file (``--from DIR`` reuses the
     monitor chosen by an earlier ``fdi-monitor reproduce seed000 --out DIR``)."""

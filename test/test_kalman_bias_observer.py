@@ -84,3 +84,32 @@ def test_config_mix_and_errors(tmp_path):
         BiasKalmanObserver(model, [1e-4])
     with pytest.raises(ValueError, match="unknown keys"):
         observers.create(dict(cfg, gains=1), tmp_path)
+
+
+def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_flags():
+    """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter, currents from the
+    multiobserver; quiet on a fresh fault-free record, a 1 rpm speed-sensor step flagged on
+    its own channel only, and the monitor's step loop equals its batch."""
+    from pathlib import Path
+
+    from dfim_fdi import monitor_design as md
+    from fdi_monitor.monitor import load_monitor
+
+    cfg = Path(__file__).resolve().parents[1] / "config"
+    mon = load_monitor(cfg / "dfim_monitor_speed_kf.yaml")
+    assert isinstance(mon.observer, ChannelMixObserver) and list(mon.observer.source) == [1, 0, 0]
+    for faults, seed in ((None, 905), ({"speed": {"type": "step", "amplitude": 1.0, "start": 5.0}}, 906)):
+        run = md.simulate({"seed": seed, "duration": 10.0, "faults": faults})
+        mon.reset(run["u"][0], run["y"][0])
+        b = mon.run_batch(run["t"], run["u"], run["y"])
+        later = run["t"] >= 1.0
+        if faults is None:
+            assert not b.detected[later].any()
+            mon.reset(run["u"][0], run["y"][0])
+            steps = [mon.step(run["t"][k], run["u"][k], run["y"][k]) for k in range(1500)]
+            np.testing.assert_array_equal(np.stack([s.fault_signal for s in steps]), b.fault_signal[:1500])
+            np.testing.assert_array_equal(np.stack([s.detected for s in steps]), b.detected[:1500])
+        else:
+            assert not b.detected[later & (run["t"] < 5.0)].any()
+            assert b.detected[(run["t"] >= 5.0) & (run["t"] < 5.5), 0].any()
+            assert not b.detected[:, 1:].any()
