@@ -82,6 +82,7 @@ def test_pulses_closer_than_the_release_time_give_one_episode_and_clear_afterwar
     assert summ.bursts[0] == 7          # one burst per pulse (pulses start at 1.0, 1.4, ..., 3.4 s)
     assert 0.3 < summ.duty[0] < 0.5      # raw duty ≈ 0.15/0.4 inside the held episode
     assert summ.intermittent()[0]
+    assert summ.raw[0] == R[-1, 0] and summ.active[0] == D[-1, 0]
     assert not D[5000:, 0].any()         # released by itself after the last pulse
     assert D[1000:3500, 0].mean() > 0.99  # latched through the gaps
     # the raw flag chatters: seven separate rising edges in the same window

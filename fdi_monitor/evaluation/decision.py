@@ -43,13 +43,15 @@ class EpisodeSummary:
     ``episodes``: ERROR episodes since the last reset; ``duty``: fraction of the current (or
     last) episode's samples, up to its last raw detection, with the raw flag on (the release
     hold does not count); ``bursts``: rising edges of the raw flag in
-    that episode; ``active``: the channel is in an episode now.
+    that episode; ``active``: the channel is in an episode now (the latched detection);
+    ``raw``: the raw per-sample flag of the last sample.
     """
 
     episodes: np.ndarray
     duty: np.ndarray
     bursts: np.ndarray
     active: np.ndarray
+    raw: np.ndarray
 
     def intermittent(self, duty_below: float = 0.9) -> np.ndarray:
         """Channels whose current or last episode looks intermittent: more than one burst, or
@@ -161,7 +163,7 @@ class DecisionLogic:
         span = ds[kern.DS_EP_SPAN]
         duty = np.where(span > 0, ds[kern.DS_EP_ON] / np.maximum(span, 1), 0.0)
         return EpisodeSummary(ds[kern.DS_EPISODES].copy(), duty, ds[kern.DS_BURSTS].copy(),
-                              self._latched.copy())
+                              self._latched.copy(), ds[kern.DS_PREV_RAW].astype(bool))
 
     def get_state(self) -> dict:
         return {"exceed": self._exceed.tolist(), "ring": self._ring.tolist(), "rpos": self._rpos.tolist(),
