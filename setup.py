@@ -11,10 +11,12 @@ package_name = "fdi_monitor"
 
 # Executables: ``ros2 run fdi_monitor <name>`` and console scripts of the same name.
 NODE_SCRIPTS = {
-    "dfim_simulator": "fdi_monitor.nodes.entry:dfim_simulator",
-    "dfim_observer": "fdi_monitor.nodes.entry:dfim_observer",
-    "satellite_simulator": "fdi_monitor.nodes.entry:satellite_simulator",
-    "satellite_observer": "fdi_monitor.nodes.entry:satellite_observer",
+    "observer": "fdi_monitor.nodes.entry:observer",
+    "simulator": "fdi_monitor.nodes.entry:simulator",
+    "dfim_simulator": "dfim_fdi.registration:simulator_main",
+    "dfim_observer": "dfim_fdi.registration:observer_main",
+    "satellite_simulator": "satellite_fdi.registration:simulator_main",
+    "satellite_observer": "satellite_fdi.registration:observer_main",
     "recorder": "fdi_monitor.nodes.entry:recorder",
     "bag_player": "fdi_monitor.nodes.entry:bag_player",
     "smoke_talker": "fdi_monitor.nodes.smoke:talker_main",
@@ -40,6 +42,7 @@ setup(
         "numba>=0.58",      # compiled inner loops: plant RK4 and observer kernels
         "PyYAML>=6",
         "mcap>=1.1",        # bag writing/reading
+        "rosbags>=0.10",    # parses the message definitions stored in bags; codec of sequences
         "matplotlib>=3.6",  # figures written by reproduce/report
         "tqdm>=4.60",       # progress bars
         "cyclonedds>=0.10.5",  # the DDS backend used where rclpy is absent
@@ -49,6 +52,24 @@ setup(
         # ``pip install .[dds]`` in the documentation keeps working if that changes.
         "dds": ["cyclonedds>=0.10.5"],
         "test": ["pytest>=7", "rosbags>=0.10", "pytest-timeout>=2"],
+        # Real ROS 2 Jazzy from PyPI (manylinux x86_64 wheels, CPython 3.10-3.13): rclpy on
+        # Fast DDS (Jazzy's default RMW) and the message packages the nodes use. With these
+        # installed the runtime selects rclpy; ``make test`` runs the suite once with them.
+        "ros": [
+            "ros-jazzy-rclpy",
+            "ros-jazzy-rmw-fastrtps-cpp",
+            "ros-jazzy-rmw-dds-common",
+            "ros-jazzy-builtin-interfaces",
+            "ros-jazzy-std-msgs",
+            "ros-jazzy-geometry-msgs",
+            "ros-jazzy-sensor-msgs",
+            "ros-jazzy-diagnostic-msgs",
+            "ros-jazzy-rosgraph-msgs",
+            "ros-jazzy-rcl-interfaces",
+            "ros-jazzy-ament-index-python",
+        ],
+        # Building the package the ROS 2 way (``colcon build``) in the ROS test environment.
+        "colcon": ["colcon-common-extensions", "colcon-ros", "ros-jazzy-ament-package"],
     },
     zip_safe=True,
     maintainer="fdi_monitor developers",
@@ -58,5 +79,7 @@ setup(
     entry_points={
         "console_scripts": ["fdi-monitor = fdi_monitor.cli:main"]
         + [f"{name} = {target}" for name, target in NODE_SCRIPTS.items()],
+        # plant packages: each module registers its plant (fdi_monitor.plants)
+        "fdi_monitor.plants": ["dfim = dfim_fdi.registration", "satellite = satellite_fdi.registration"],
     },
 )

@@ -41,6 +41,11 @@ evaluation:
     decay_tau: [0.2, 0.1, 0.1]
     gain: [0.004587491606888111, 0.002088996498573733, 0.0010865024225007994]
   thresholds: [0.5839650975070158, 0.7289924825569125, 0.24466591421983166]
+  # latch: holds an ERROR across the gaps of a fault near the detection limit, clears by itself
+  # after release_after_s at or below hysteresis x threshold (dfim_fdi.monitor_design.DECISION)
+  hysteresis: 0.5
+  latch: true
+  release_after_s: 1.0
 isolation:
   signature:
   - [1, 0, 0]
@@ -56,5 +61,5 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [400, 401, 402]
-  model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
+  model_sha256: 011befbfffce8d7c9dbaec23d39efff59ba175a37b1d56c61c329d0d2d2a6d39
   exported_with: python -m dfim_fdi.monitor_design --from DIR

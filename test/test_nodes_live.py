@@ -8,10 +8,9 @@ import time
 
 import pytest
 
-from fdi_monitor.nodes import diagnostics as dg
-from fdi_monitor.nodes.fastcdr import decode
-
-runtime = pytest.importorskip("fdi_monitor.runtime")
+from fdi_monitor import runtime
+from fdi_monitor.pipeline import status as dg
+from fdi_monitor.replay import decode
 
 TS_NS = 2_000_000  # satellite: 500 Hz
 
@@ -95,7 +94,7 @@ def test_bad_input_and_stale_over_dds(observer_process):
         # decode it; an undecodable message has no usable stamp
         bad = _imu(msgs, 400, (0.0, 0.0, 0.0))
         bad.header.frame_id = "ab"
-        raw = bytearray(bad.serialize())
+        raw = bytearray(runtime.serialize_message(bad))
         i = raw.index(b"ab\x00")
         raw[i:i + 2] = b"\xff\xfe"
         pub_y.publish(bytes(raw))                          # malformed

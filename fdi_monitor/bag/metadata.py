@@ -101,11 +101,17 @@ def build_metadata(files: Sequence[FileEntry], topics: Sequence[TopicEntry], *,
     }
 
 
+def dump_yaml(data: Any) -> str:
+    """Block-style YAML text of ``data`` (libyaml's emitter when PyYAML has it: a bag with
+    a thousand topics otherwise takes seconds to close)."""
+    return yaml.dump(data, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                     default_flow_style=False, sort_keys=False)
+
+
 def dump_metadata(info: dict, path: Path | None = None) -> str:
     """YAML text of ``{rosbag2_bagfile_information: info}``; written atomically to
     ``path`` (temporary file + rename) when given, so a reader never sees half a file."""
-    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
-                          sort_keys=False)
+    text = dump_yaml({"rosbag2_bagfile_information": info})
     if path is not None:
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
@@ -119,17 +125,24 @@ def load_metadata(path: Path) -> dict:
 
     Raises
     ------
-    ValueError
-        When the file is not a rosbag2 metadata file or its version is not 1..9.
+    BagError
+        When the file is not YAML, not a rosbag2 metadata file or its version is not 1..9.
     """
+    from .errors import BagError
+
     path = Path(path)
-    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    try:
+        data = yaml.load(path.read_text(encoding="utf-8"),
+                         Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BagError(f"{path}: not a YAML file ({first})") from None
     if not isinstance(data, dict) or "rosbag2_bagfile_information" not in data:
-        raise ValueError(f"{path}: expected a mapping with key `rosbag2_bagfile_information`")
+        raise BagError(f"{path}: expected a mapping with key `rosbag2_bagfile_information`")
     info = data["rosbag2_bagfile_information"]
-    version = info.get("version")
+    version = info.get("version") if isinstance(info, dict) else None
     if not isinstance(version, int) or not 1 <= version <= 9:
-        raise ValueError(f"{path}: `version` = {version!r}: expected an integer in 1..9")
+        raise BagError(f"{path}: `version` = {version!r}: expected an integer in 1..9")
     return info
 
 
