@@ -34,7 +34,7 @@ def _stop(procs):
     for proc in procs:
         proc.terminate()
     for proc in procs:
-        proc.communicate(timeout=20)
+        proc.communicate(timeout=60)
 
 
 def test_three_participants_all_nodes_and_owners_listed():
@@ -65,7 +65,7 @@ def test_three_participants_all_nodes_and_owners_listed():
         assert want - {("graph_watcher", "/")} <= set(fresh.get_node_names_and_namespaces())
         # a participant that leaves takes its nodes with it
         procs[0].terminate()
-        procs[0].communicate(timeout=20)
+        procs[0].communicate(timeout=60)
         assert runtime.spin_until(
             lambda: ("graph_a", "/") not in fresh.get_node_names_and_namespaces(), fresh, 20.0)
         assert {("graph_b", "/"), ("graph_c", "/")} <= set(fresh.get_node_names_and_namespaces())

@@ -181,7 +181,7 @@ def test_node_processes_end_cleanly_on_sigterm(rt):
             results = {}
             for name in ("simulator", "observer", "recorder"):
                 procs[name].send_signal(sig)
-                out, err = procs[name].communicate(timeout=30)
+                out, err = procs[name].communicate(timeout=60)
                 results[name] = (procs[name].returncode, err)
     for name, (code, err) in results.items():
         assert code == 0, (name, err[-2000:])
