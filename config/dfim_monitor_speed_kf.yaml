@@ -37,7 +37,7 @@ observer:
       - [0.0, 0.0, 0.1]
   - kind: kalman_bias
     model: dfim_arx8.yaml
-    bias_intensity: [0.00038786811721437816, 0.0005399211277586966, 8.71397008060246e-05]
+    bias_intensity: [0.0005499148025790071, 0.0034857590475142553, 0.0007082045153712831]
   source: [1, 0, 0]
 evaluation:
   source: fault_signal
@@ -47,8 +47,8 @@ evaluation:
     inputs: [0]
     smooth_tau: 0.005
     decay_tau: [0.1, 0.1, 0.1]
-    gain: [0.00013613497622705153, 0.002088996498573733, 0.0010865024225007994]
-  thresholds: [0.1740367368959686, 0.7289924825569125, 0.24466591421983166]
+    gain: [1.3921781679311329e-05, 0.002088996498573733, 0.0010865024225007994]
+  thresholds: [0.24136878352011945, 0.7289924825569125, 0.24466591421983166]
   hysteresis: 0.5
   latch: true
   release_after_s: 1.0
@@ -72,9 +72,9 @@ provenance:
   speed_channel:
     made_by: dfim_fdi.monitor_design.design_speed_channel
     arx_order: 8
-    tau_b: 0.1
+    tau_b: [0.1, 0.03, 0.03]
     tau_eval: 0.02
     equation_error_scale: 1.0
-    safety_factor: 1.3
+    safety_factor: 1.2
     calibration_seeds: [100, 101, 102, 103, 104, 105]
     design_free_seeds: [630, 631, 632, 633, 634, 635, 636, 637, 638, 639]

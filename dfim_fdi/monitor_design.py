@@ -449,7 +449,7 @@ SPEED_DESIGN_FREE_SEEDS = tuple(range(630, 640))   # fault-free design records, 
 SPEED_FACTORS = (1.2, 1.3, 1.5, 2.0, 2.5, 3.0)
 
 
-def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: float = 0.1,
+def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0.1, 0.03, 0.03),
                          tau_eval: float = 0.02, equation_error_scale: float = 1.0,
                          processes: int | None = None, log=print) -> dict:
     """A monitor whose speed channel comes from an augmented Kalman filter on a coupled ARX
@@ -460,7 +460,11 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: f
        the shipped multi-model (seed 0, 120 s); ``Q_e`` = ``equation_error_scale`` × the
        residual covariance, ``R`` = the monitoring class's sensor noise; written to
        ``out_dir/dfim_arx8.yaml``.
-    2. Bias random-walk intensities for a 63 % step response in ``tau_b``.
+    2. Bias random-walk intensities for a 63 % step response in ``tau_b`` (s, per channel).
+       The default (0.1 s speed, 0.03 s currents) was chosen on the design records of
+       :mod:`dfim_fdi.robustness` (seeds 610, 611) and the B.10 design runs (400–402): with
+       0.1 s on every channel, current faults at 5× their minimal detectable size leaked into
+       the speed bias estimate (cross flags); faster current biases absorb them.
     3. Speed evaluation: low pass ``tau_eval`` and the activity-adaptive threshold of the base
        monitor's variant, calibrated on :data:`CALIB_SEEDS`; the safety factor is the smallest
        of :data:`SPEED_FACTORS` that the calibration's leave-one-out accepts and for which the
