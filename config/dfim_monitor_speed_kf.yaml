@@ -59,7 +59,7 @@ isolation:
   - [0, 0, 1]
   mode: strong
 estimate:
-  lowpass_tau: [0.05, 0.2, 0.02]
+  lowpass_tau: [0.0, 0.2, 0.02]
 provenance:
   made_by: dfim_fdi.reproduce
   observer: shipped_membership

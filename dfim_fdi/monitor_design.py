@@ -469,6 +469,8 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0
        monitor's variant, calibrated on :data:`CALIB_SEEDS`; the safety factor is the smallest
        of :data:`SPEED_FACTORS` that the calibration's leave-one-out accepts and for which the
        fault-free *design* records (:data:`SPEED_DESIGN_FREE_SEEDS`) raise no speed alarm.
+    4. The reported estimate's speed low pass by :func:`choose_estimate_tau` on the B.10 design
+       runs (:data:`DESIGN_FAULT_SEEDS`).
 
     Returns ``{"document": monitor mapping, "design": {...}}`` (not written: see
     :func:`write_monitor`)."""
@@ -521,9 +523,18 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0
     ev["thresholds"] = [ev_s["thresholds"][0]] + list(ev_base["thresholds"][1:])
     ev["adaptive"] = dict(ev_base["adaptive"], gain=[ev_s["adaptive"]["gain"][0]] + list(ev_base["adaptive"]["gain"][1:]),
                           decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(ev_base["adaptive"]["decay_tau"][1:]))
+    # the reported estimate's low pass of the new speed signal: the reproduction's protocol
+    # (B.10 single-fault design runs, DESIGN_FAULT_SEEDS), currents unchanged
+    djobs = design_fault_jobs(DESIGN_FAULT_SEEDS, 40.0)
+    druns = simulate_many(djobs, processes)
+    for j, r in zip(djobs, druns):
+        r["name"] = j["name"]
+    est_tau = choose_estimate_tau(druns, [observe(obs, r)["fault_signal"] for r in druns], ts)
     doc = copy.deepcopy(base)
     doc["observer"] = mix
     doc["evaluation"] = {"source": "fault_signal", **ev}
+    if isinstance(doc.get("estimate"), dict):
+        doc["estimate"] = dict(doc["estimate"], lowpass_tau=[est_tau[0]] + list(doc["estimate"]["lowpass_tau"][1:]))
     doc["provenance"] = dict(base.get("provenance") or {}, speed_channel={
         "made_by": "dfim_fdi.monitor_design.design_speed_channel", "arx_order": SPEED_ARX_ORDER,
         "tau_b": tau_b, "tau_eval": tau_eval, "equation_error_scale": equation_error_scale,
