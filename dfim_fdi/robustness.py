@@ -19,7 +19,9 @@ estimate, and the raw flag's episodes (what the latch merged).
 The same scoring, on *design* seeds (:data:`DESIGN_SEEDS`), chooses the decision latch's
 defaults (:func:`choose_release_after`); the two seed sets never meet.
 
-Command line: ``python bench/bench_robustness.py [--quick] [--monitor FILE] [--out DIR]``.
+Command lines: ``python bench/bench_robustness.py [--quick] [--monitor FILE] [--out DIR]`` (the
+matrix); ``python -m dfim_fdi.robustness [--monitor FILE] [--mdf speed]`` (a monitor file on the
+reproduction's protocol: held-out false alarms, B.10 delays, minimal detectable faults).
 """
 from __future__ import annotations
 
@@ -35,13 +37,14 @@ from fdi_monitor import metrics
 from . import monitor_design as md
 
 __all__ = ["MDF", "DESIGN_SEEDS", "SCORING_SEEDS", "ONSET", "conditions", "simulate", "monitor_run",
-           "score_run", "run_matrix", "summarise", "format_table", "choose_release_after"]
+           "score_run", "run_matrix", "summarise", "format_table", "choose_release_after", "choose_estimate_edge",
+           "reproduction_figures", "main"]
 
 CHANNELS = md.CHANNELS
 # minimal detectable sensor faults of the shipped monitor before this benchmark (rpm, A, A;
 # docs/seed000.md): the unit of the fault sizes below
 MDF = (0.48, 0.22, 0.11)
-DESIGN_SEEDS = (610, 611, 612)     # choosing decision / estimate defaults only
+DESIGN_SEEDS = (610, 611)          # choosing decision / estimate defaults only
 SCORING_SEEDS = (710, 711)         # this benchmark only
 ONSET = 4.0                        # s: fault onset (after the 1 s warm start and settling)
 FAULT_END = 14.0                   # s: end of persistent faults
@@ -393,3 +396,105 @@ def choose_estimate_edge(monitor_path: str | Path, runs: Sequence[Mapping], cond
     section = {"lowpass_tau": [b[1] for b in best],
                "edge": {"fast_tau": [b[2] for b in best], "threshold": [float(b[3]) for b in best]}}
     return {"estimate": section, "table": table, "design_seeds": list(seeds)}
+
+
+def reproduction_figures(monitor_path: str | Path, mdf_channels: Sequence[int] = (0,), processes: int | None = None,
+                         bisection_steps: int = 7, log=print) -> dict[str, Any]:
+    """A monitor file on the reproduction's protocol (docs/seed000.md): ERROR episodes on the
+    held-out fault-free records (:data:`monitor_design.HELDOUT_SEEDS`, 10 min), B.10 delays and
+    false/cross-flag episodes on the fault seeds (:data:`monitor_design.FAULT_SEEDS`), and the
+    minimal detectable B.10 amplitude of ``mdf_channels`` (bisection in log amplitude, detected
+    in every realisation within one period, as ``reproduce.minimal_detectable``)."""
+    import yaml
+
+    from fdi_monitor.monitor import load_monitor
+
+    path = Path(monitor_path)
+    obs = load_monitor(path).observer
+    ev = {k: v for k, v in yaml.safe_load(path.read_text())["evaluation"].items() if k != "source"}
+    ts = obs.sample_time
+
+    def detections(run):
+        return md.evaluate(ev, md.observe(obs, run)["fault_signal"], run["u"], ts)["detected"]
+
+    out: dict[str, Any] = {"monitor": str(path)}
+    held = md.simulate_many([{"seed": s, "duration": md.RUN_DURATION} for s in md.HELDOUT_SEEDS], processes)
+    fa = sum(metrics.alarm_episodes(detections(r)[r["t"] >= SKIP]) for r in held)
+    out["heldout_error_episodes"] = np.asarray(fa).tolist()
+    log(f"  held-out fault-free (seeds {list(md.HELDOUT_SEEDS)}, 10 min): ERROR episodes {out['heldout_error_episodes']}")
+    out["b10"] = {}
+    for name, on in (("b10_speed", (1, 0, 0)), ("b10_i_rd", (0, 1, 0)), ("b10_i_rq", (0, 0, 1)), ("b10_all", (1, 1, 1))):
+        runs = md.simulate_many([{"seed": s, "duration": 40.0, "faults": md.sinusoid_faults(on=tuple(bool(x) for x in on))}
+                                 for s in md.FAULT_SEEDS], processes)
+        delays, other = [], 0
+        for r in runs:
+            D = detections(r)
+            delays.append([metrics.detection_delay(r["t"], D[:, j], md.ONSET) if on[j] else math.nan for j in range(3)])
+            v = r["t"] >= SKIP
+            other += int(metrics.false_alarms(r["t"][v], D[v], (r["faults"] != 0)[v], grace=GRACE)["episodes"].sum())
+        d = np.array(delays)
+        worst = [None if np.isnan(d[:, j]).all() else float(np.nanmax(d[:, j])) for j in range(3)]
+        out["b10"][name] = {"delay_max_s": worst, "false_or_cross_episodes": other}
+        log(f"  {name}: delay max {[None if w is None else round(w, 3) for w in worst]} s, "
+            f"false/cross-flag episodes {other}")
+    out["minimal_detectable"] = {}
+    for j in mdf_channels:
+        lo, hi = math.log(0.01 * md.B10_AMPLITUDES[j]), math.log(2.0 * md.B10_AMPLITUDES[j])
+        dur = md.ONSET + 1.0 / md.B10_FREQUENCIES[j]
+
+        def detected_all(amp: float) -> bool:
+            amps, on = [0.0] * 3, [False] * 3
+            amps[j], on[j] = amp, True
+            runs = md.simulate_many([{"seed": s, "duration": dur, "faults": md.sinusoid_faults(amps, on)}
+                                     for s in md.FAULT_SEEDS], processes)
+            return all(not math.isnan(metrics.detection_delay(r["t"], detections(r)[:, j], md.ONSET)) for r in runs)
+
+        for _ in range(bisection_steps):
+            mid = 0.5 * (lo + hi)
+            if detected_all(math.exp(mid)):
+                hi = mid
+            else:
+                lo = mid
+        out["minimal_detectable"][CHANNELS[j]] = math.exp(hi)
+        log(f"  minimal detectable {CHANNELS[j]}: {math.exp(hi):.4g} {md.UNITS[j]}")
+    return out
+
+
+def design_conditions() -> list[dict]:
+    """The conditions the design records use: the matrix without the out-of-range and
+    noise-×2 conditions (those are scoring-only)."""
+    return [c for c in conditions(False)
+            if (c["kind"] != "fault_free" or c["name"] == "fault-free") and "noise x2" not in c["name"]]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dfim_fdi.robustness [--monitor FILE] [--mdf speed,i_rd,i_rq] [--design]``:
+    the reproduction-protocol figures of a monitor file (:func:`reproduction_figures`); with
+    ``--design``, instead, the latch's release time and the edge estimate chosen on the design
+    records (:func:`choose_release_after`, :func:`choose_estimate_edge`, seeds
+    :data:`DESIGN_SEEDS`)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m dfim_fdi.robustness", description=main.__doc__.split("\n")[0])
+    parser.add_argument("--monitor", default=None, help="monitor file (default: config/dfim_monitor.yaml)")
+    parser.add_argument("--mdf", default="speed", help="channels whose minimal detectable fault to bisect")
+    parser.add_argument("--design", action="store_true", help="choose the latch and estimate defaults on design seeds")
+    args = parser.parse_args(argv)
+    from fdi_monitor.resources import config_path
+
+    path = Path(args.monitor) if args.monitor else config_path("dfim_monitor.yaml")
+    if args.design:
+        conds = design_conditions()
+        runs = simulate_many([dict(c, seed=int(s)) for c in conds for s in DESIGN_SEEDS])
+        res = choose_release_after(path, runs, conds, DESIGN_SEEDS)
+        print(f"release_after_s = {res['release_after_s']} (hysteresis {res['hysteresis']})")
+        est = choose_estimate_edge(path, runs, conds, DESIGN_SEEDS)
+        print(f"edge estimate: {est['estimate']}")
+        return 0
+    chans = [CHANNELS.index(c) for c in args.mdf.split(",") if c]
+    reproduction_figures(path, chans)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
