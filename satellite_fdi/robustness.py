@@ -27,7 +27,7 @@ from satellite_fdi.model import CHANNELS
 from satellite_fdi.params import SatelliteParameters
 from satellite_fdi.plant import SatellitePlant
 
-__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "NOISE", "mdf", "conditions", "simulate", "run_matrix"]
+__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "NOISE", "mdf", "conditions", "simulate", "run_matrix", "main"]
 
 NOISE = 1e-4              # rad/s: the calibrated gyro noise
 DESIGN_SEEDS = (620, 621)  # choosing decision defaults only
@@ -130,3 +130,31 @@ def run_matrix(monitor_path: str | Path, seeds: Sequence[int] = SCORING_SEEDS, q
     hold = mon.evaluator.decision.release_after_s or 0.0
     return [score_run(job, run, monitor_run(mon, run), hold, channels=CHANNELS, skip=SKIP, settle=SETTLE)
             for job, run in zip(jobs, runs)]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m satellite_fdi.robustness --design [--monitor FILE]``: the latch's release time
+    chosen on the design records (:data:`DESIGN_SEEDS`) with
+    :func:`dfim_fdi.robustness.choose_release_after`."""
+    import argparse
+
+    from dfim_fdi.robustness import choose_release_after
+
+    parser = argparse.ArgumentParser(prog="python -m satellite_fdi.robustness", description=main.__doc__.split("\n")[0])
+    parser.add_argument("--monitor", default=None, help="monitor file (default: config/satellite_monitor.yaml)")
+    parser.add_argument("--design", action="store_true", help="choose the latch's release time on design seeds")
+    args = parser.parse_args(argv)
+    from fdi_monitor.resources import config_path
+
+    path = Path(args.monitor) if args.monitor else config_path("satellite_monitor.yaml")
+    if not args.design:
+        parser.error("nothing to do: the scoring matrix is bench/bench_robustness.py; use --design")
+    conds = conditions(mdf(path))
+    runs = [simulate(dict(c, seed=int(s))) for c in conds for s in DESIGN_SEEDS]
+    res = choose_release_after(path, runs, conds, DESIGN_SEEDS, channels=CHANNELS, skip=SKIP, settle=SETTLE)
+    print(f"release_after_s = {res['release_after_s']} (hysteresis {res['hysteresis']})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
