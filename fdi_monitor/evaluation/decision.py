@@ -171,9 +171,16 @@ class DecisionLogic:
                 "dstate": self._dstate.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
-        for name in ("exceed", "ring", "rpos", "counts", "latched", "dstate"):   # in place (see reset)
+        for name in ("exceed", "ring", "rpos", "counts", "latched"):   # in place (see reset)
             cur = getattr(self, "_" + name)
             cur[...] = np.array(state[name], dtype=cur.dtype).reshape(cur.shape)
+        # a state saved before the episode bookkeeping existed has no `dstate`: the episode
+        # counters restart from zero (the detections themselves are fully restored above)
+        if "dstate" in state:
+            self._dstate[...] = np.array(state["dstate"], dtype=np.int64).reshape(self._dstate.shape)
+        else:
+            self._dstate[...] = 0
+            self._dstate[kern.DS_PREV_RAW] = self._latched
 
     def _fused_args(self) -> tuple:
         """Arguments of :func:`_kernels.evaluate` (live state references)."""
