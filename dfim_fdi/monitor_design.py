@@ -450,7 +450,7 @@ SPEED_DESIGN_FREE_SEEDS = tuple(range(630, 640))   # fault-free design records, 
 SPEED_FACTORS = (1.2, 1.3, 1.5, 2.0, 2.5, 3.0)
 
 
-def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: float = 0.1,
+def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0.1, 0.03, 0.03),
                          tau_eval: float = 0.02, equation_error_scale: float = 1.0,
                          processes: int | None = None, log=print) -> dict:
     """A monitor whose speed channel comes from an augmented Kalman filter on a coupled ARX
@@ -461,11 +461,17 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: f
        the shipped multi-model (seed 0, 120 s); ``Q_e`` = ``equation_error_scale`` × the
        residual covariance, ``R`` = the monitoring class's sensor noise; written to
        ``out_dir/dfim_arx8.yaml``.
-    2. Bias random-walk intensities for a 63 % step response in ``tau_b``.
+    2. Bias random-walk intensities for a 63 % step response in ``tau_b`` (s, per channel).
+       The default (0.1 s speed, 0.03 s currents) was chosen on the design records of
+       :mod:`dfim_fdi.robustness` (seeds 610, 611) and the B.10 design runs (400–402): with
+       0.1 s on every channel, current faults at 5× their minimal detectable size leaked into
+       the speed bias estimate (cross flags); faster current biases absorb them.
     3. Speed evaluation: low pass ``tau_eval`` and the activity-adaptive threshold of the base
        monitor's variant, calibrated on :data:`CALIB_SEEDS`; the safety factor is the smallest
        of :data:`SPEED_FACTORS` that the calibration's leave-one-out accepts and for which the
        fault-free *design* records (:data:`SPEED_DESIGN_FREE_SEEDS`) raise no speed alarm.
+    4. The reported estimate's speed low pass by :func:`choose_estimate_tau` on the B.10 design
+       runs (:data:`DESIGN_FAULT_SEEDS`).
 
     Returns ``{"document": monitor mapping, "design": {...}}`` (not written: see
     :func:`write_monitor`)."""
@@ -518,9 +524,18 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: f
     ev["thresholds"] = [ev_s["thresholds"][0]] + list(ev_base["thresholds"][1:])
     ev["adaptive"] = dict(ev_base["adaptive"], gain=[ev_s["adaptive"]["gain"][0]] + list(ev_base["adaptive"]["gain"][1:]),
                           decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(ev_base["adaptive"]["decay_tau"][1:]))
+    # the reported estimate's low pass of the new speed signal: the reproduction's protocol
+    # (B.10 single-fault design runs, DESIGN_FAULT_SEEDS), currents unchanged
+    djobs = design_fault_jobs(DESIGN_FAULT_SEEDS, 40.0)
+    druns = simulate_many(djobs, processes)
+    for j, r in zip(djobs, druns):
+        r["name"] = j["name"]
+    est_tau = choose_estimate_tau(druns, [observe(obs, r)["fault_signal"] for r in druns], ts)
     doc = copy.deepcopy(base)
     doc["observer"] = mix
     doc["evaluation"] = {"source": "fault_signal", **ev}
+    if isinstance(doc.get("estimate"), dict):
+        doc["estimate"] = dict(doc["estimate"], lowpass_tau=[est_tau[0]] + list(doc["estimate"]["lowpass_tau"][1:]))
     doc["provenance"] = dict(base.get("provenance") or {}, speed_channel={
         "made_by": "dfim_fdi.monitor_design.design_speed_channel", "arx_order": SPEED_ARX_ORDER,
         "tau_b": tau_b, "tau_eval": tau_eval, "equation_error_scale": equation_error_scale,
