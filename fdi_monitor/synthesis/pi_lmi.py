@@ -55,7 +55,7 @@ from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_m
 __all__ = ["necessary_alpha_bound", "augmented_system", "channel_systems", "design_decay",
            "design_h2", "check_gains", "disturbance_input", "max_decay_rate", "decay_certificate_eigs",
            "certified_decay_rate", "closed_loop_vertices", "h2_norms", "AugmentedSystem",
-           "PAPER_ALPHA_NOTE"]
+           "PAPER_ALPHA_NOTE", "design_h2_sensor_faults"]
 
 PAPER_ALPHA_NOTE = ("the paper's '0 < α < 0.5' is infeasible for its own (published) local models, "
                     "whose bound is (1 − 0.999²)/2 = 9.995e-4 (SPEC B.5, D.1)")
@@ -534,7 +534,8 @@ def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
 
 def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
               per_channel: str | bool = "auto", margin: float = MARGIN,
-              solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0) -> tuple[PIGains, Certificate]:
+              solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0,
+              formulation: str = "auto") -> tuple[PIGains, Certificate]:
     """H2 design of SPEC B.5 (the default way to choose gains).
 
     Minimises a common-``P`` bound ``trace Z`` on the H2 norm from ``w = [Δf; w_v v]`` to the
@@ -570,6 +571,11 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         model state or one per stacked model state (``Σ n_i`` numbers, local model 1 first);
         ``0`` (default) = SPEC B.5.
 
+    formulation : "auto", "sensor_faults" or "full"
+        ``"sensor_faults"``: the closed-form optimum of :func:`design_h2_sensor_faults` (only
+        when every ``E_i = 0``, ``w_x = 0`` and ``α = 0``); ``"full"``: the LMIs above;
+        ``"auto"`` (default): the closed form when it applies to a coupled model, else the LMIs.
+
     The certificate (``extra``: ``P``, ``Z``, ``w_x``) is recomputed with numpy from the
     returned gains: ``vertex_max_eig`` < 0 ⇔ the LMIs hold at every vertex.
     """
@@ -580,8 +586,16 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
         raise SynthesisError(f"`w_v` = {w_v}: expected a positive ratio σ_v/σ_Δf")
     if not (alpha >= 0 and math.isfinite(alpha)):
         raise SynthesisError(f"`alpha` = {alpha}: must be a decay rate ≥ 0")
+    if formulation not in ("auto", "sensor_faults", "full"):
+        raise SynthesisError(f"`formulation` = {formulation!r}: expected 'auto', 'sensor_faults' or 'full'")
     wx_full = _state_weight(model, w_x)
     use = _want_channels(model, per_channel)
+    structured = alpha == 0 and wx_full is None and _sensor_faults_only(model)
+    if formulation == "sensor_faults" and not structured:
+        raise SynthesisError("`formulation` = 'sensor_faults' needs E_i = 0 for every local model, w_x = 0 "
+                             "and alpha = 0")
+    if formulation == "sensor_faults" or (formulation == "auto" and structured and not use):
+        return design_h2_sensor_faults(model, w_v=w_v)
     systems = _systems(model, use)
     bounds = [_channel_bound(s) if use else necessary_alpha_bound(model)[0] for s in systems]
     if alpha >= min(bounds):
@@ -680,6 +694,96 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
                 f"the solver's answer violates the strict LMIs even after re-solving P for the returned gains)")
         raise SynthesisError(_bound_message(model, what, bounds if use else None) if alpha > 0 else what)
     gains = PIGains(K_P=[np.asarray(k) for k in KP], K_I=np.asarray(KI), method="pi_h2",
+                    certificate=cert.to_dict())
+    return gains, cert
+
+
+def _sensor_faults_only(model: DecoupledMultiModel) -> bool:
+    """Every ``E_i = 0``: the faults act on the outputs only (sensor faults)."""
+    return all(lm.E.size == 0 or not np.any(lm.E) for lm in model.models)
+
+
+def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0, rel_slack: float = 1e-4,
+                            ) -> tuple[PIGains, Certificate]:
+    """The H2 design of :func:`design_h2` in closed form for sensor faults (every ``E_i = 0``,
+    no state disturbance, ``α = 0``), for any output coupling.
+
+    With ``E_i = 0`` the state error is driven by nothing but the gain ``K_P`` itself
+    (``e_x(k+1) = (A − K_P C_i) e_x − K_P (M e_f + w_v v)``, zero in the H2 sense when
+    ``K_P = 0``), so at every frozen vertex the optimal estimator of ``f`` is the Kalman
+    predictor of the fault channel alone, ``f(k+1) = f(k) + Δf``, ``y_f = M f + w_v v``::
+
+        Π = Π − Π Mᵀ (M Π Mᵀ + w_v² I)⁻¹ M Π + I   (DARE),   K_I = Π Mᵀ (M Π Mᵀ + w_v² I)⁻¹,  K_P = 0
+
+    and its squared H2 norm ``trace Π`` is the same at every vertex.  Since the common-``P``
+    bound ``trace Z`` of the LMIs can never be below the largest frozen-vertex H2² norm,
+    ``trace Π`` is a lower bound on the LMI optimum; the certificate below attains it up to a
+    relative slack ``rel_slack``, so these gains are the LMI problem's optimum (the reported
+    ``optimality_gap`` is the relative distance of ``trace Z`` to the bound).
+
+    Certificate (no solver): ``P = blkdiag(β X, (1 + ε) P_f)`` with ``Aᵀ X A − X = −I`` (the
+    stacked local models, all Schur), ``A_fᵀ P_f A_f − P_f = −I`` (``A_f = I − K_I M``), ``ε =
+    rel_slack``, and ``β`` raised until the H2 LMIs hold at every vertex; ``Z = B_wᵀ P B_w +
+    10⁻⁷ I``.  Everything is recomputed with numpy (``vertex_max_eig``).
+
+    Raises
+    ------
+    SynthesisError
+        Some ``E_i ≠ 0``, a local model not Schur stable, or no DARE solution (``M`` not of full
+        column rank).
+    """
+    t0 = time.perf_counter()
+    if not _sensor_faults_only(model):
+        raise SynthesisError("design_h2_sensor_faults: some E_i ≠ 0 (faults enter the states); use the LMIs")
+    full = augmented_system(model)
+    n, p, l = full.n_state, model.n_outputs, model.n_faults
+    M = np.asarray(model.M, dtype=float)
+    R = w_v ** 2 * np.eye(p)
+    try:
+        Pi = scipy.linalg.solve_discrete_are(np.eye(l), M.T, np.eye(l), R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SynthesisError(f"design_h2_sensor_faults: no stabilising DARE solution for M ({exc})") from None
+    Pi = 0.5 * (Pi + Pi.T)
+    KI = Pi @ M.T @ np.linalg.inv(M @ Pi @ M.T + R)
+    Ka = np.vstack([np.zeros((n, p)), KI])
+    A = full.Aa[:n, :n]
+    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
+    if rho >= 1.0:
+        raise SynthesisError(f"design_h2_sensor_faults: a local model is not Schur stable (ρ = {rho:.6g})")
+    X = scipy.linalg.solve_discrete_lyapunov(A.T, np.eye(n)) if n else np.zeros((0, 0))
+    Af = np.eye(l) - KI @ M
+    Pf = scipy.linalg.solve_discrete_lyapunov(Af.T, np.eye(l))
+    Bw = disturbance_input(full, Ka, w_v)
+    beta, eigs = 1.0, [1.0]
+    for _ in range(80):
+        P = scipy.linalg.block_diag(beta * X, (1.0 + rel_slack) * 0.5 * (Pf + Pf.T))
+        Z = Bw.T @ P @ Bw
+        Z = 0.5 * (Z + Z.T) + 10 * MARGIN * np.eye(Z.shape[0])
+        eigs = _h2_eigs(full, Ka, P, Z, w_v, 0.0)
+        if max(eigs) < 0.0:
+            break
+        beta *= 2.0
+    ok = max(eigs) < 0.0
+    lower = float(np.trace(Pi))
+    norms = h2_norms(full, Ka, w_v)
+    extra = {"w_v": w_v, "w_x": None, "alpha_imposed": 0.0, "per_channel": False,
+             "formulation": "sensor faults (E_i = 0, w_x = 0, alpha = 0): K_P = 0, K_I from the fault-channel DARE",
+             "necessary_alpha_bound": necessary_alpha_bound(model)[0],
+             "certified_alpha": certified_decay_rate(full, Ka, P),
+             "h2_bound": float(math.sqrt(max(np.trace(Z), 0.0))), "h2_lower_bound": math.sqrt(lower),
+             "optimality_gap": float((np.trace(Z) - lower) / lower), "beta": beta,
+             "vertex_h2_norm": norms, "vertex_spectral_radius": _spectral_radii(full, Ka),
+             "runtime_s": time.perf_counter() - t0, "P": P.tolist(), "Z": Z.tolist(),
+             "certificate_source": "constructed P (numpy), no solver"}
+    cert = Certificate(method="pi_h2", solver="scipy.linalg.solve_discrete_are", status="optimal" if ok else
+                       "certificate_failed", feasible=bool(ok), vertex_max_eig=[float(e) for e in eigs],
+                       alpha=extra["certified_alpha"], gamma=extra["h2_bound"], objective=float(np.trace(Z)),
+                       extra=extra)
+    if not ok:
+        raise SynthesisError(f"design_h2_sensor_faults: no certificate found (recomputed max eig {max(eigs):.3g} "
+                             f"with β = {beta:.3g}); use formulation='full'")
+    KP, KI_ = _split_gains(model, Ka)
+    gains = PIGains(K_P=[np.asarray(k) for k in KP], K_I=np.asarray(KI_), method="pi_h2",
                     certificate=cert.to_dict())
     return gains, cert
 
