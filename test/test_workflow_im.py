@@ -140,3 +140,17 @@ def test_read_record_matches_simulation(bags):
     run = ImSimulator(seed=11).run(24.0)
     assert rec.sample_time == pytest.approx(0.002)
     assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)
+
+
+def test_config_file_and_time_split(bags, tmp_path):
+    cfg = {"bags": [bags[0]], "inputs": list(INPUTS),
+           "outputs": [{"topic": "/im/measurement", "field": "vector.x", "name": "speed", "unit": "rad/s"},
+                       {"topic": "/im/measurement", "field": "vector.y", "name": "i_s", "unit": "A"}],
+           "validation_fraction": 0.25, "out": str(tmp_path / "m.yaml"), "report": str(tmp_path / "r.json"),
+           "options": {"radius": 0.6, "coupling": "none", "skip": 500}}
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["identify", "bag", "--config", str(tmp_path / "cfg.yaml")]) == 0
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["split"] == {"by": "time", "fraction": 0.25, "cut_s": pytest.approx(18.0)}
+    assert rep["validation"]["samples"] == 3000 and rep["identification"]["samples"] == 9000
+    assert [o["name"] for o in rep["outputs"]] == ["speed", "i_s"]

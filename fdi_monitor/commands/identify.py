@@ -147,7 +147,7 @@ _BAG_HELP = """Identify a multi-model from fault-free rosbag2 bags.
 Signals are TOPIC.FIELD (e.g. /im/input.vector.x).  Inputs and outputs are aligned on the
 header stamps of the first output topic (other rates: inputs zero-order hold, outputs
 linear interpolation).  Validation data: --validation-bags, else the last bag, else (one
-bag) its last --validation-fraction.  A YAML --spec file may give every option:
+bag) its last --validation-fraction.  A YAML --config file may give every option:
   bags: [...]            validation_bags: [...]      validation_fraction: 0.3
   inputs: [/t.vector.x]  outputs: [{topic: /m, field: vector.x, name: speed, unit: rad/s}]
   out: MODEL.yaml  report: REPORT.json  plots: DIR
@@ -159,7 +159,7 @@ def _register_bag(plants) -> None:
     b = plants.add_parser("bag", help="identify a multi-model from fault-free rosbag2 bags",
                           description=_BAG_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     b.add_argument("bags", nargs="*", metavar="BAG", help="fault-free bags (directories or .mcap files)")
-    b.add_argument("--spec", default=None, help="YAML file with the settings (command-line flags override it)")
+    b.add_argument("--config", default=None, help="YAML file with the settings (command-line flags override it)")
     b.add_argument("--inputs", nargs="+", default=None, metavar="TOPIC.FIELD", help="model inputs u")
     b.add_argument("--outputs", nargs="+", default=None, metavar="TOPIC.FIELD", help="model outputs y")
     b.add_argument("--input-names", nargs="+", default=None, help="names of the inputs (default TOPIC.FIELD)")
@@ -186,10 +186,10 @@ def _bag_settings(a) -> dict:
     import yaml
 
     cfg: dict = {}
-    if a.spec:
-        cfg = yaml.safe_load(open(a.spec)) or {}
+    if a.config:
+        cfg = yaml.safe_load(open(a.config)) or {}
         if not isinstance(cfg, dict):
-            raise ValueError(f"--spec {a.spec}: expected a mapping")
+            raise ValueError(f"--config {a.config}: expected a mapping")
     flag = {"bags": a.bags or None, "inputs": a.inputs, "outputs": a.outputs, "input_names": a.input_names,
             "output_names": a.output_names, "input_units": a.input_units, "output_units": a.output_units,
             "validation_bags": a.validation_bags, "validation_fraction": a.validation_fraction,
@@ -204,7 +204,7 @@ def _bag_settings(a) -> dict:
     cfg["options"] = opts
     for key in ("bags", "inputs", "outputs", "out", "report"):
         if not cfg.get(key):
-            raise ValueError(f"`{key}` is required (flag --{key.replace('_', '-')} or key in --spec)")
+            raise ValueError(f"`{key}` is required (flag --{key.replace('_', '-')} or key in --config)")
     return cfg
 
 
