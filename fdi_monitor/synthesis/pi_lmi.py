@@ -703,7 +703,8 @@ def _sensor_faults_only(model: DecoupledMultiModel) -> bool:
     return all(lm.E.size == 0 or not np.any(lm.E) for lm in model.models)
 
 
-def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0, rel_slack: float = 1e-4,
+def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0,
+                            rel_slack: Sequence[float] | float = (1e-5, 1e-4, 1e-3),
                             ) -> tuple[PIGains, Certificate]:
     """The H2 design of :func:`design_h2` in closed form for sensor faults (every ``E_i = 0``,
     no state disturbance, ``α = 0``), for any output coupling.
@@ -718,13 +719,15 @@ def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0, rel_s
     and its squared H2 norm ``trace Π`` is the same at every vertex.  Since the common-``P``
     bound ``trace Z`` of the LMIs can never be below the largest frozen-vertex H2² norm,
     ``trace Π`` is a lower bound on the LMI optimum; the certificate below attains it up to a
-    relative slack ``rel_slack``, so these gains are the LMI problem's optimum (the reported
-    ``optimality_gap`` is the relative distance of ``trace Z`` to the bound).
+    relative slack ``ε`` (the first of ``rel_slack`` that certifies: a smaller slack needs a
+    larger β, and below ~10⁻⁵ the certificate drowns in rounding), so these gains are the LMI
+    problem's optimum (the reported ``optimality_gap`` is the relative distance of ``trace Z``
+    to the bound).
 
     Certificate (no solver): ``P = blkdiag(β X, (1 + ε) P_f)`` with ``Aᵀ X A − X = −I`` (the
-    stacked local models, all Schur), ``A_fᵀ P_f A_f − P_f = −I`` (``A_f = I − K_I M``), ``ε =
-    rel_slack``, and ``β`` raised until the H2 LMIs hold at every vertex; ``Z = B_wᵀ P B_w +
-    10⁻⁷ I``.  Everything is recomputed with numpy (``vertex_max_eig``).
+    stacked local models, all Schur), ``A_fᵀ P_f A_f − P_f = −I`` (``A_f = I − K_I M``), and
+    ``β`` doubled until the H2 LMIs hold at every vertex; ``Z = B_wᵀ P B_w + 10⁻⁷ I``.
+    Everything is recomputed with numpy (``vertex_max_eig``).
 
     Raises
     ------
@@ -754,16 +757,21 @@ def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0, rel_s
     Af = np.eye(l) - KI @ M
     Pf = scipy.linalg.solve_discrete_lyapunov(Af.T, np.eye(l))
     Bw = disturbance_input(full, Ka, w_v)
-    beta, eigs = 1.0, [1.0]
-    for _ in range(80):
-        P = scipy.linalg.block_diag(beta * X, (1.0 + rel_slack) * 0.5 * (Pf + Pf.T))
-        Z = Bw.T @ P @ Bw
-        Z = 0.5 * (Z + Z.T) + 10 * MARGIN * np.eye(Z.shape[0])
-        eigs = _h2_eigs(full, Ka, P, Z, w_v, 0.0)
-        if max(eigs) < 0.0:
+    slacks = [float(rel_slack)] if np.ndim(rel_slack) == 0 else [float(e) for e in rel_slack]
+    ok = False
+    for eps in slacks:
+        beta = 1.0
+        while beta < 1e12:
+            P = scipy.linalg.block_diag(beta * X, (1.0 + eps) * 0.5 * (Pf + Pf.T))
+            Z = Bw.T @ P @ Bw
+            Z = 0.5 * (Z + Z.T) + 10 * MARGIN * np.eye(Z.shape[0])
+            eigs = _h2_eigs(full, Ka, P, Z, w_v, 0.0)
+            if max(eigs) < 0.0:
+                ok = True
+                break
+            beta *= 2.0
+        if ok:
             break
-        beta *= 2.0
-    ok = max(eigs) < 0.0
     lower = float(np.trace(Pi))
     norms = h2_norms(full, Ka, w_v)
     extra = {"w_v": w_v, "w_x": None, "alpha_imposed": 0.0, "per_channel": False,
@@ -771,7 +779,7 @@ def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0, rel_s
              "necessary_alpha_bound": necessary_alpha_bound(model)[0],
              "certified_alpha": certified_decay_rate(full, Ka, P),
              "h2_bound": float(math.sqrt(max(np.trace(Z), 0.0))), "h2_lower_bound": math.sqrt(lower),
-             "optimality_gap": float((np.trace(Z) - lower) / lower), "beta": beta,
+             "optimality_gap": float((np.trace(Z) - lower) / lower), "beta": beta, "slack": eps,
              "vertex_h2_norm": norms, "vertex_spectral_radius": _spectral_radii(full, Ka),
              "runtime_s": time.perf_counter() - t0, "P": P.tolist(), "Z": Z.tolist(),
              "certificate_source": "constructed P (numpy), no solver"}
