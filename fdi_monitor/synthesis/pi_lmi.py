@@ -579,7 +579,6 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     The certificate (``extra``: ``P``, ``Z``, ``w_x``) is recomputed with numpy from the
     returned gains: ``vertex_max_eig`` < 0 ⇔ the LMIs hold at every vertex.
     """
-    import cvxpy as cp
 
     t0 = time.perf_counter()
     if not (w_v > 0 and math.isfinite(w_v)):
@@ -596,6 +595,7 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
                              "and alpha = 0")
     if formulation == "sensor_faults" or (formulation == "auto" and structured and not use):
         return design_h2_sensor_faults(model, w_v=w_v)
+    import cvxpy as cp
     systems = _systems(model, use)
     bounds = [_channel_bound(s) if use else necessary_alpha_bound(model)[0] for s in systems]
     if alpha >= min(bounds):
