@@ -35,21 +35,21 @@ _TYPE = "geometry_msgs/msg/Vector3Stamped"
 def write_run(run: ImRun, path: str | Path, t0_ns: int = 1_700_000_000_000_000_000,
               frame_id: str = "im") -> Path:
     """Write one simulated run as a bag directory at ``path`` (must not exist)."""
-    from fdi_monitor.bag import BagWriter
-    from fdi_monitor.nodes.fastcdr import encode_vector3_stamped
+    from fdi_monitor.bag import BagWriter, encode_columns
 
     path = Path(path)
     stamps = t0_ns + np.round(run.t * 1e9).astype(np.int64)
+    xyz = ("vector.x", "vector.y")
+    payloads = {   # topic → one CDR message per sample, encoded column-wise by the bag codec
+        INPUT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.column_stack([run.u[:, 0], run.voltage]), xyz),
+        MEASUREMENT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.asarray(run.y)[:, :2], xyz),
+        TRUTH_FAULT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.asarray(run.faults)[:, :2], xyz),
+    }
     with BagWriter(path) as w:
-        cm = w.add_topic(MEASUREMENT_TOPIC, _TYPE)
-        ci = w.add_topic(INPUT_TOPIC, _TYPE)
-        cf = w.add_topic(TRUTH_FAULT_TOPIC, _TYPE)
-        y, u, f, v = run.y.tolist(), run.u[:, 0].tolist(), run.faults.tolist(), run.voltage.tolist()
+        channels = {topic: w.add_topic(topic, _TYPE) for topic in (MEASUREMENT_TOPIC, INPUT_TOPIC, TRUTH_FAULT_TOPIC)}
         for k, s in enumerate(stamps.tolist()):
-            sec, ns = divmod(s, 1_000_000_000)
-            w.write(ci, s, encode_vector3_stamped(sec, ns, frame_id, u[k], v[k], 0.0))
-            w.write(cm, s, encode_vector3_stamped(sec, ns, frame_id, y[k][0], y[k][1], 0.0))
-            w.write(cf, s, encode_vector3_stamped(sec, ns, frame_id, f[k][0], f[k][1], 0.0))
+            for topic in (INPUT_TOPIC, MEASUREMENT_TOPIC, TRUTH_FAULT_TOPIC):
+                w.write(channels[topic], s, payloads[topic][k])
     return path
 
 

@@ -14,7 +14,7 @@ from fdi_monitor.cli import main
 from fdi_monitor.workflow.calibrate import count_alarms, poisson_interval, thresholds_for_rate
 from fdi_monitor.workflow.identify import WorkflowError, check_excitation
 from fdi_monitor.workflow.records import align, parse_signal, read_record, signals_from_spec
-from fdi_monitor.workflow.columns import TopicColumns
+from fdi_monitor.bag import TopicColumns
 from fdi_monitor.workflow.validate import Injection, parse_injection
 
 
@@ -88,14 +88,14 @@ def test_alignment_hold_and_interpolation():
     ns = 1_000_000
     ys = np.arange(0, 20) * 2 * ns               # outputs every 2 ms
     us = np.arange(0, 10) * 4 * ns + ns          # inputs every 4 ms, offset 1 ms
-    y = TopicColumns("/y", "t", ys, ys, (ys / ns)[:, None].astype(float))
-    u = TopicColumns("/u", "t", us, us, np.arange(10.0)[:, None])
+    y = TopicColumns("/y", "t", ("v",), ys, ys, (ys / ns)[:, None].astype(float))
+    u = TopicColumns("/u", "t", ("v",), us, us, np.arange(10.0)[:, None])
     r = align("b", [(sig_u, u)], [(sig_y, y)])
     # base = output stamps from the first input on (1 ms) to the last input (37 ms): 2, 4, ..., 36
     assert np.allclose(r.t, np.arange(0, 18) * 0.002)
     assert np.allclose(r.u[:, 0], ((np.arange(2, 37, 2) - 1) // 4))     # zero-order hold
     assert r.notes["resampled"] == {"/u.vector.x": "zero-order hold"}
-    y2 = TopicColumns("/y2", "t", us, us, (us / ns)[:, None].astype(float))
+    y2 = TopicColumns("/y2", "t", ("v",), us, us, (us / ns)[:, None].astype(float))
     r2 = align("b", [(sig_u, u)], [(sig_y, y), (parse_signal("/y2.vector.x"), y2)])
     assert np.allclose(r2.y[:, 1], r2.y[:, 0])                             # linear in time: exact
 

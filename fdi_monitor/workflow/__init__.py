@@ -1,7 +1,7 @@
 """Your own plant, from recorded bags alone: identify → design → calibrate → validate.
 
 The generic offline workflow (no ROS, no DDS; the bag is read behind one call,
-:func:`~fdi_monitor.workflow.columns.read_columns`):
+:func:`fdi_monitor.bag.read_topic_columns`, the bag layer's generated codec):
 
 * :mod:`~fdi_monitor.workflow.records` -- ``TOPIC.FIELD`` signal names, reading the mapped
   fields of fault-free bags and aligning inputs and outputs on one time base;

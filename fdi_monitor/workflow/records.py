@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .columns import ColumnsError, TopicColumns, read_columns
+from fdi_monitor.bag import BagError, TopicColumns, read_topic_columns
 
 __all__ = ["Signal", "parse_signal", "Record", "RecordError", "align", "read_record", "signals_from_spec"]
 
@@ -164,18 +164,17 @@ def read_record(bag: str | Path, inputs: Sequence[Signal], outputs: Sequence[Sig
         by_topic.setdefault(sig.topic, [])
         if sig.field not in by_topic[sig.topic]:
             by_topic[sig.topic].append(sig.field)
-    cols: dict[str, TopicColumns] = {}
-    for topic, fields in by_topic.items():
-        try:
-            cols[topic] = read_columns(bag, topic, fields)
-        except ColumnsError as exc:
-            raise RecordError(str(exc)) from None
-        except (OSError, FileNotFoundError) as exc:
-            raise RecordError(f"bag {bag}: cannot read ({exc})") from None
+    try:
+        cols = read_topic_columns(bag, by_topic)    # one pass over the bag for every topic
+    except BagError as exc:
+        raise RecordError(str(exc)) from None
+    except OSError as exc:
+        raise RecordError(f"bag {bag}: cannot read ({exc})") from None
 
     def one(sig: Signal) -> TopicColumns:
         c = cols[sig.topic]
         j = by_topic[sig.topic].index(sig.field)
-        return TopicColumns(c.topic, c.type_name, c.stamp_ns, c.log_time_ns, c.values[:, j:j + 1])
+        return TopicColumns(c.topic, c.type_name, (sig.field,), c.stamp_ns, c.log_time_ns,
+                            c.values[:, j:j + 1], c.truncated)
 
     return align(str(bag), [(s, one(s)) for s in inputs], [(s, one(s)) for s in outputs])
