@@ -248,9 +248,14 @@ def test_shipped_observers_satisfy_the_observer_protocol():
 
     cfg = Path(__file__).resolve().parent.parent / "config"
     kinds = set()
-    for name in ("satellite_monitor.yaml", "dfim_monitor.yaml"):
+    # every registered kind is shipped in one of the monitor files (the Kalman speed channel
+    # in the opt-in file, where channel_mix combines it with the PI multiobserver)
+    for name in ("satellite_monitor.yaml", "dfim_monitor.yaml", "dfim_monitor_speed_kf.yaml"):
         obs = load_monitor(cfg / name).observer
         assert isinstance(obs, Observer), name
         kinds.add(obs.kind)
-    assert kinds == set(registered_kinds()) == {"descriptor", "pi_multiobserver"}
+        for part in getattr(obs, "observers", ()):
+            assert isinstance(part, Observer), name
+            kinds.add(part.kind)
+    assert kinds == set(registered_kinds()) == {"descriptor", "pi_multiobserver", "kalman_bias", "channel_mix"}
     assert not isinstance(object(), Observer)
