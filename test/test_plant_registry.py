@@ -89,7 +89,7 @@ def test_tiny_plant_runs_the_whole_chain(tmp_path):
                      node_name="observer")
     assert res.t_ns.size == 6000 and res.counts["rejected"] == 0
     cmp = compare_outputs(bag, tmp_path / "replay", preset="tiny_linear")
-    assert cmp["identical"], cmp
+    assert cmp["identical"], (cmp, (tmp_path / "observer.log").read_text()[-1500:])
     summary = evaluate_bag(bag, "tiny_linear", tmp_path / "replay")
     m = summary["channels"]["level"]
     assert m["missed_detections"] == 0 and m["false_alarms"] == 0

@@ -92,7 +92,8 @@ class ObserverApp:
                                  max_gap_samples=int(cfg.max_gap_samples), time_jump_s=float(cfg.time_jump_s),
                                  resync_samples=int(cfg.resync_samples), warn_hold_s=float(cfg.warn_hold_s),
                                  diagnostics_period_s=float(cfg.diagnostics_period_s),
-                                 state_limit=float(cfg.state_limit))
+                                 state_limit=float(cfg.state_limit), gap_fill=cfg.gap_fill == "interpolate",
+                                 settle_s=float(cfg.settle_s))
         self.y_to_topic = 1.0 / self.y_map.scales
         self.fault_to_topic = np.asarray(fault_scale, dtype=float)
 

@@ -40,13 +40,15 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "stale_check_period_s": (0.2, "Period of the diagnostics timer (node clock): silence check, and a status publication whenever none was published for this long."),
     "idle_exit_s": (0.0, "Exit after this much input silence following the last message (0: never); for batch-like runs (demo)."),
     "max_gap_samples": (50, "A gap of more missing samples re-initialises observer and evaluation from the next valid sample."),
+    "gap_fill": ("interpolate", "Shorter gaps: 'interpolate' steps the monitor through the missing samples, interpolated linearly between the samples around the gap; 'none' steps once across the gap."),
     "time_jump_s": (10.0, "A stamp step forward larger than this is a time jump (a step back always is one); the observer follows a new time base after resync_samples consistent samples."),
     "resync_samples": (3, "Consistent samples on a new time base after which the observer resynchronises (re-initialised)."),
     "state_limit": (1e6, "The monitor re-initialises when a state or statistic is not finite or exceeds this factor times the scale of the measurements (max |y| of the first sample, at least 1)."),
+    "settle_s": (0.3, "After a gap or a (re-)initialisation, sensor-fault ERROR is held off (reported as WARN) for this long in stamp time: the monitor's own transient is not a fault."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
     "max_batch": (256, "When input queues up (a backlog), up to this many samples go through the monitor's batch path at once (same numbers as step by step); 1 = always one by one."),
-    "sync_window_s": (2.0, "Longest wait (stamp time) of a message for its partner on the other input topic."),
+    "sync_window_s": (10.0, "Longest wait (stamp time) of a message for its partner on the other input topic (longer than any backlog the executor may deliver one topic at a time)."),
     "sync_queue": (100000, "Most messages of one stream kept waiting for their partner (memory bound under overload; drops are counted as overload)."),
     "input_qos_depth": (0, "Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N."),
     "output_qos_depth": (0, "Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N."),
@@ -123,9 +125,11 @@ class ObserverConfig:
         for key in ("stale_timeout_s", "stale_check_period_s", "time_jump_s", "sync_window_s", "state_limit"):
             if not float(full[key]) > 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be > 0")
-        for key in ("warn_hold_s", "diagnostics_period_s", "idle_exit_s"):
+        for key in ("warn_hold_s", "diagnostics_period_s", "idle_exit_s", "settle_s"):
             if not float(full[key]) >= 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be ≥ 0")
+        if full["gap_fill"] not in ("interpolate", "none"):
+            raise ValueError(f"parameter `gap_fill` = {full['gap_fill']!r}: expected 'interpolate' or 'none'")
         for key in ("max_batch", "sync_queue", "resync_samples"):
             _int_at_least(full, key, 1)
         for key in ("max_gap_samples", "input_qos_depth", "output_qos_depth"):

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
-from fdi_monitor.pipeline.status import (COUNTER_KEYS, WARN, StatusRecord, format_value,
+from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
                                          status_message)
 
 __all__ = ["Outcome", "ObserverCore"]
@@ -90,6 +90,13 @@ class ObserverCore:
         Statuses are due at least this often (stamp time) and on any change, ``≥ 0``.
     state_limit : float
         Divergence bound, relative to the scale of the first accepted measurement, ``> 0``.
+    gap_fill : bool
+        Step the monitor through the samples missing in a gap of up to ``max_gap_samples``,
+        interpolated between the samples around the gap (longer gaps re-initialise); see
+        docs/reliability.md.
+    settle_s : float
+        After a gap or a (re-)initialisation, ERROR is held off (reported as WARN, with
+        ``detected``/``isolated`` false) for this long in stamp time, ``≥ 0``.
 
     Raises
     ------
@@ -102,7 +109,8 @@ class ObserverCore:
                  n_outputs: int | None = None, output_channel: Sequence[int] | None = None,
                  fault_scale: Sequence[float] | None = None, fault_units: Sequence[str] | None = None,
                  max_gap_samples: int = 50, time_jump_s: float = 10.0, resync_samples: int = 3,
-                 warn_hold_s: float = 1.0, diagnostics_period_s: float = 0.1, state_limit: float = 1e6):
+                 warn_hold_s: float = 1.0, diagnostics_period_s: float = 0.1, state_limit: float = 1e6,
+                 gap_fill: bool = True, settle_s: float = 0.0):
         self.monitor = monitor
         self.channels = tuple(channels)
         if not self.channels:
@@ -112,6 +120,8 @@ class ObserverCore:
             raise ValueError(f"ObserverCore: `warn_hold_s` = {warn_hold_s}: must be ≥ 0")
         if diagnostics_period_s < 0:
             raise ValueError(f"ObserverCore: `diagnostics_period_s` = {diagnostics_period_s}: must be ≥ 0")
+        if not settle_s >= 0:
+            raise ValueError(f"ObserverCore: `settle_s` = {settle_s}: must be ≥ 0")
         if not state_limit > 0:
             raise ValueError(f"ObserverCore: `state_limit` = {state_limit}: must be > 0")
         self.guard = InputGuard(sample_time, max_gap_samples, time_jump_s=time_jump_s,
@@ -137,6 +147,10 @@ class ObserverCore:
         self.state_limit = float(state_limit)
         self._bound: float | None = None        # state_limit × scale, set at the first reset
         self._must_reset = False                # the monitor diverged: reset at the next sample
+        self.gap_fill = bool(gap_fill)
+        self.settle_ns = int(round(settle_s * 1e9))
+        self._settle_until: int | None = None
+        self._held: tuple | None = None         # (t_ns, u, y) of the last accepted sample
         self._warn: list[tuple[int, str, str] | None] = [None] * nc   # (until_ns, kind, detail)
         self._last_step: Any | None = None
         self._last_pub_ns: int | None = None
@@ -153,10 +167,36 @@ class ObserverCore:
             return self._book(verdict, None)
         if verdict.reset:
             self._reset(u, y)
+            self._hold_off(verdict.t_ns)
+        else:
+            fills = self._fill(verdict.t_ns, u, y)
+            for t_fill, u_fill, y_fill in fills:
+                self.monitor.step(t_fill * 1e-9, u_fill, y_fill)
+            if fills or verdict.missing:
+                self._hold_off(verdict.t_ns)
         step = self.monitor.step(verdict.t_ns * 1e-9, u, y)
-        diverged = self._diverged(step.x_hat, step.evaluation, step.threshold, step.fault_estimate)
+        self._held = (verdict.t_ns, u, y)
+        diverged = self._diverged(u, y, step.x_hat, step.evaluation, step.threshold, step.fault_estimate)
         out = self._book(verdict, step)
         return self._book_divergence(out) if diverged else out
+
+    def _fill(self, t_ns: int, u, y) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """The samples missing since the last accepted one, as the monitor steps through
+        them (``gap_fill``): interpolated linearly between that sample and this one.
+
+        Why: an observer stepped once across a gap sees a jump its model does not explain,
+        and one stepped through held values a lag; on the DFIM both transients raised false
+        sensor-fault alarms (docs/reliability.md)."""
+        if not self.gap_fill or self._held is None:
+            return []
+        ts = self.guard.ts_ns
+        t0, u0, y0 = self._held
+        n = int(round((t_ns - t0) / ts)) - 1
+        if n <= 0 or n > self.guard.max_gap:
+            return []
+        u0, y0 = np.asarray(u0, float), np.asarray(y0, float)
+        du, dy = np.asarray(u, float) - u0, np.asarray(y, float) - y0
+        return [(t0 + i * ts, u0 + (i / (n + 1)) * du, y0 + (i / (n + 1)) * dy) for i in range(1, n + 1)]
 
     def _verdict(self, t_ns, problem, detail, bad_outputs) -> Verdict:
         v = self.guard.check(t_ns, problem, detail, self._channels_of(bad_outputs))
@@ -166,6 +206,7 @@ class ObserverCore:
 
     def _reset(self, u, y) -> None:
         self._must_reset = False
+        self._held = None
         if self._bound is None:
             scale = max(1.0, float(np.max(np.abs(np.asarray(y, float)))) if np.size(y) else 1.0)
             self._bound = self.state_limit * (scale if np.isfinite(scale) else 1.0)
@@ -245,22 +286,44 @@ class ObserverCore:
                 seg[0] = (k0, v0, c0)
             if v0.reset:
                 self._reset(U[k0], Y[k0])
-            idx = np.array([k for k, _, _ in seg])
-            tt = np.array([v.t_ns for _, v, _ in seg], dtype=np.int64) * 1e-9
-            batch = self.monitor.run_batch(tt, U[idx], Y[idx])
-            bad = self._diverged_rows(batch)
+            # the monitor's rows: held samples filling the gaps (as offer() steps them), then
+            # each accepted sample; `booked` is the row of each accepted sample
+            rows_u, rows_y, rows_t, booked = [], [], [], []
+            settle: list[bool] = []     # whether a sample starts a hold-off, as in offer()
+            for i, (k, v, _) in enumerate(seg):
+                if i == 0 and v0.reset:
+                    settle.append(True)
+                else:
+                    fills = self._fill(v.t_ns, U[k], Y[k])
+                    for t_fill, u_fill, y_fill in fills:
+                        rows_u.append(u_fill)
+                        rows_y.append(y_fill)
+                        rows_t.append(t_fill)
+                    settle.append(bool(fills or v.missing))
+                booked.append(len(rows_t))
+                rows_u.append(U[k])
+                rows_y.append(Y[k])
+                rows_t.append(v.t_ns)
+                self._held = (v.t_ns, U[k], Y[k])
+            batch = self.monitor.run_batch(np.array(rows_t, dtype=np.int64) * 1e-9, np.array(rows_u), np.array(rows_y))
+            bad = self._diverged_rows(batch, booked, U[[k for k, _, _ in seg]], Y[[k for k, _, _ in seg]])
             n = len(seg) if bad is None else bad + 1
             for i in range(n):
-                o = self._book(seg[i][1], _Row(batch, i), seg[i][2])
+                if settle[i]:
+                    self._hold_off(seg[i][1].t_ns)
+                o = self._book(seg[i][1], _Row(batch, booked[i]), seg[i][2])
                 out.append(self._book_divergence(o, seg[i][2]) if i == bad else o)
             # after a divergence the rest of the stretch starts again from a reset, as
             # offer() does for the sample after it
             seg = seg[n:]
         return out
 
-    def _diverged_rows(self, batch) -> int | None:
-        parts = [np.abs(np.asarray(a, float)).reshape(len(batch), -1)
+    def _diverged_rows(self, batch, booked: list[int], U, Y) -> int | None:
+        """The first accepted sample (index into ``booked``) at which the monitor diverged."""
+        rows = np.asarray(booked)
+        parts = [np.abs(np.asarray(a, float))[rows].reshape(rows.size, -1)
                  for a in (batch.x_hat, batch.evaluation, batch.threshold, batch.fault_estimate)]
+        parts += [np.abs(U).reshape(rows.size, -1), np.abs(Y).reshape(rows.size, -1)]
         m = np.max(np.concatenate(parts, axis=1), axis=1)
         bad = np.flatnonzero(~(m <= self._bound))
         return int(bad[0]) if bad.size else None
@@ -291,6 +354,7 @@ class ObserverCore:
             # a new time base: hold times and the publication clock of the old one are void
             self._warn = [None] * len(self.channels)
             self._last_pub_ns = None
+            self._settle_until = None if self._settle_until is None else t + self.settle_ns
             self.last_stamp = t
         elif t is not None and verdict.kind != "time_jump" and (self.last_stamp is None or t > self.last_stamp):
             self.last_stamp = t
@@ -334,7 +398,17 @@ class ObserverCore:
         s = self._last_step
         if s is None:
             return (None, warn)
-        return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn)
+        return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn, self._settling(stamp))
+
+    def _settling(self, stamp: int) -> bool:
+        """Whether detection is held off at ``stamp`` (after a gap or a re-initialisation)."""
+        return self._settle_until is not None and stamp < self._settle_until
+
+    def _hold_off(self, t_ns: int) -> None:
+        # the monitor's own transient after a gap or a (re-)initialisation must not raise
+        # a sensor-fault ERROR: detection is held off for `settle_s` of stamp time
+        if self.settle_ns > 0:
+            self._settle_until = t_ns + self.settle_ns
 
     def compose(self, stamp: int, counters: tuple | None = None) -> list[StatusRecord]:
         """The statuses for ``stamp`` from the current state (one record per channel);
@@ -352,6 +426,7 @@ class ObserverCore:
             cols = [np.asarray(getattr(s, k), float).tolist() for k in ("evaluation", "threshold", "fault_estimate")]
             with_residual = len(res) == len(self.channels)
         records = []
+        settling = self._settling(stamp)
         for j in range(len(self.channels)):
             if s is None:
                 lvl, msg, values = WARN, "waiting for valid input", []
@@ -362,10 +437,18 @@ class ObserverCore:
                 values = [(keys[1 + i], format_value(cols[i][j] * sc)) for i in range(3)]
                 if with_residual:
                     values.insert(0, (keys[0], format_value(res[j] * sc)))
-                values += [("detected", format_value(bool(detected[j]))),
-                           ("isolated", format_value(j in isolated))]
-                msg = status_message(lvl, j in isolated)
+                if settling and lvl >= ERROR:
+                    lvl, msg = WARN, "fault detection held off while the monitor settles after a gap"
+                    values += [("detected", "false"), ("isolated", "false")]
+                else:
+                    values += [("detected", format_value(bool(detected[j]))),
+                               ("isolated", format_value(j in isolated))]
+                    msg = status_message(lvl, j in isolated)
             w = self._warn[j] if warn[j] is not None else None
+            if w is None and self._must_reset:
+                # the monitor diverged and waits for a valid sample: its numbers mean nothing
+                w = (stamp, "diverged", "monitor state not finite or out of bounds: re-initialised "
+                                        "from the next accepted sample")
             if w is not None:
                 lvl = max(lvl, WARN)
                 why = f"input problem: {w[1]}"

@@ -58,6 +58,7 @@ class PairSync:
         self.jump_ns = int(jump_ns)
         self.resync = max(1, int(resync))
         self._back: list[list[int]] = [[], []]    # consecutive steps back, per stream
+        self._old_partner: list[int | None] = [None, None]   # see add(): after a new base
         self._pending: list[dict[int, Any]] = [{}, {}]
         self._latest: list[int | None] = [None, None]
 
@@ -92,14 +93,22 @@ class PairSync:
             # so are the other stream's that are far ahead of the new base
             out += [("unpaired", t) for t in mine]
             mine.clear()
+            # until the other stream moves, its newest stamp is from the old base
+            self._old_partner[stream] = self._latest[other]
             for t in [t for t in theirs if t - t_ns > self.jump_ns]:
                 theirs.pop(t)
                 out.append(("unpaired", t))
         else:
             back.clear()
         # the other stream's messages older than this stamp lost their partner for good
-        # (pending dicts are in stamp order: each stream's stamps increase)
-        while theirs:
+        # (pending dicts are in stamp order: each stream's stamps increase) — unless this
+        # stamp is far ahead of the other stream's time base (a stray stamp, or a new base
+        # not reached by the other stream yet)
+        partner_latest = self._latest[other]
+        on_base = partner_latest is None or t_ns - partner_latest <= self.jump_ns
+        if partner_latest != self._old_partner[stream]:
+            self._old_partner[stream] = None
+        while theirs and on_base:
             old = next(iter(theirs))
             if old >= t_ns:
                 break
@@ -109,8 +118,8 @@ class PairSync:
         if t_ns in theirs:
             mate = theirs.pop(t_ns)
             return [("pair", (item, mate) if stream == 0 else (mate, item))] + out
-        partner_latest = self._latest[other]
-        if partner_latest is not None and 0 < partner_latest - t_ns <= self.jump_ns:
+        if (partner_latest is not None and 0 < partner_latest - t_ns <= self.jump_ns
+                and partner_latest != self._old_partner[stream]):
             out.append(("unpaired", t_ns))   # the partner stream is past this stamp already
             return out
         mine[t_ns] = item
