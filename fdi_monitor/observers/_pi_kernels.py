@@ -1,8 +1,8 @@
 """numba kernels of the PI multiobserver (see :mod:`fdi_monitor.observers.pi_multiobserver`).
 
-Two per-sample routines implement eq. (32) with the validity sources of SPEC B.6/A.7:
+Two per-sample routines implement eq. (32) with the validity sources of docs/method.md §4.6, §3.4:
 
-* ``_run_diag`` — channel-decoupled models (SPEC B.5, eq. 33): every matrix diagonal, so once
+* ``_run_diag`` — channel-decoupled models (docs/method.md §4.2, eq. 33): every matrix diagonal, so once
   V(k) is known each output channel is a scalar recursion per local model, done in one fused
   pass per channel;
 * ``_run_general`` — heterogeneous, coupled local models stored as zero-padded blocks.
@@ -145,7 +145,7 @@ def _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o
     elif N == 1:
         OUT[_ux(kk * W + o_v)] = 1.0
     else:
-        # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
+        # docs/method.md §4.6: ρ_i² from the (fault-compensated) local residuals
         for i in range(N):
             sr = 0.0
             for j in range(p):
@@ -443,28 +443,31 @@ def _unmem(mem):
     return st, fp, ip
 
 
+@numba.njit(cache=True, inline="always")
+def _step_args(mem, u, y, buf, n_v):
+    """``(st, fp, ip, w, ok)`` of a streaming call: ``ok`` is False when ``u``, ``y``, ``buf``
+    or (``n_v ≥ 0``) the given validities do not have the sizes of the packed model."""
+    st, fp, ip = _unmem(mem)
+    w = out_width(ip)
+    ok = (u.shape[0] == ip[H_M] and y.shape[0] == ip[H_P] and buf.shape[0] == w + ip[H_NWORK]
+          and (n_v < 0 or n_v == ip[H_N]))
+    return st, fp, ip, w, ok
+
+
 @numba.njit(_STEP_SIG, cache=True)
 def step_diag(mem, u, y, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, -1)
+    if not ok:
         return 1
     # one row; st[0:N] stands in for V (unused outside validity='given')
-    _run_diag(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    _run_diag(fp, ip, st, u, y, st[0:ip[H_N]], buf[:w], buf[w:])
     return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
 def step_diag_v(mem, u, y, vg, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, vg.shape[0])
+    if not ok:
         return 1
     _run_diag(fp, ip, st, u, y, vg, buf[:w], buf[w:])
     return 0
@@ -472,25 +475,17 @@ def step_diag_v(mem, u, y, vg, buf):
 
 @numba.njit(_STEP_SIG, cache=True)
 def step_general(mem, u, y, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, -1)
+    if not ok:
         return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
-        return 1
-    _run_general(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    _run_general(fp, ip, st, u, y, st[0:ip[H_N]], buf[:w], buf[w:])
     return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
 def step_general_v(mem, u, y, vg, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, vg.shape[0])
+    if not ok:
         return 1
     _run_general(fp, ip, st, u, y, vg, buf[:w], buf[w:])
     return 0
