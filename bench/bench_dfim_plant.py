@@ -1,4 +1,4 @@
-"""Real-time factor of the DFIM simulator (SPEC A.11.4): compiled RK4 (numba) vs plain numpy.
+"""Real-time factor of the DFIM simulator (docs/method.md §2.3): compiled RK4 (numba) vs plain numpy.
 
     .venv/bin/python bench/bench_dfim_plant.py [--duration 120] [--numpy-duration 2]
 

@@ -1,4 +1,4 @@
-"""Speed of the satellite descriptor observers and their LMI synthesis (issue 5, SPEC C.6).
+"""Speed of the satellite descriptor observers and their LMI synthesis (docs/method.md §5.6).
 
     .venv/bin/python bench/bench_satellite.py [--duration 120] [--steps 20000] [--repeat 3]
 

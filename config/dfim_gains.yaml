@@ -1,6 +1,6 @@
-# H2 PI multiobserver gains (SPEC B.5, w_v = 10) for the identified DFIM multi-model config/dfim_multimodel.yaml
+# H2 PI multiobserver gains (docs/method.md §4.2, w_v = 10) for the identified DFIM multi-model config/dfim_multimodel.yaml
 # (coupled 3x3 local models: full 21-state LMI, Clarabel, ~2.5-3.5 min). Result: K_P ~ 0 (|K_P| < 3e-9), K_I = 0.099 I,
-# as SPEC B.5 predicts for C_i = I. Reproduce with:
+# as docs/method.md §4.2 predicts for C_i = I. Reproduce with:
 #   fdi-monitor design pi --model config/dfim_multimodel.yaml --method h2 --w-v 10 --out config/dfim_gains.yaml
 format: fdi_monitor/pi_gains
 format_version: 1

@@ -1,4 +1,4 @@
-# DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce seed000`; regenerate with `python -m dfim_fdi.monitor_design`
+# DFIM fault monitor, chosen by `fdi-monitor reproduce seed000 --out DIR`; write it here with `python -m dfim_fdi.monitor_design --from DIR`
 format: fdi_monitor/monitor
 format_version: 1
 channels: [speed, i_rd, i_rq]
@@ -56,5 +56,5 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [400, 401, 402]
-  model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
+  model_sha256: 0581b390d832758b7edc04f5493dc57fd918ae89deacdddbdb41cd158f692412
   exported_with: python -m dfim_fdi.monitor_design --from DIR

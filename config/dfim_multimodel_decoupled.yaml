@@ -1,5 +1,5 @@
 # Decoupled multi-model (local models with their own states, Orjuela et al.) of the DFIM
-# V/Hz drive, identified from simulated data (SPEC A.3-A.8, A.11.5; dfim_fdi.identify). Reproduce with:
+# V/Hz drive, identified from simulated data (docs/method.md §3, §3.5; dfim_fdi.identify). Reproduce with:
 #   fdi-monitor identify dfim --out config/dfim_multimodel_decoupled.yaml --report docs/dfim_identification/report_decoupled.json --duration 120 --seed 0 --validation-seed 1 --radius 0.15 --order-method rdi --m-max 4 --kappa 10 --rdi-form raw --order-policy per_cluster --coupling none --weighting membership --weight-radius 1 --lam 1 --rho-max 0.999
 # Validation NRMSE (held-out seed 1): one-step speed 0.01374, i_rd 0.1298, i_rq 0.02452; free run speed 0.1572, i_rd 1.006, i_rq 0.08813
 # Local structures, per model for (speed, i_rd, i_rq): order+coupled outputs (outputs 0 speed, 1 i_rd, 2 i_rq; 1+12 = first order with lags of outputs 1 and 2):
@@ -172,7 +172,7 @@ provenance:
   config: {duration: 120.0, seed: 0, validation_seed: 1, scenario: identification, validation_scenario: validation, noise_std: null,
     eval_skip: 1000, global_orders: multimodel_max}
   identification:
-    method: fdi_monitor.identification.identify_multimodel (SPEC A.3-A.8, A.11.5)
+    method: fdi_monitor.identification.identify_multimodel (docs/method.md §3, §3.5)
     options: {radius: 0.15, target_clusters: null, squash: 1.5, accept: 0.5, reject: 0.15, max_points: 5000, order_method: rdi,
       fixed_order: null, m_max: 4, kappa: 10.0, rdi_form: raw, order_policy: per_cluster, coupling: none, coupling_margin: 10.0,
       weighting: membership, weight_radius: 1.0, lam: 1.0, P0: 10000.0, w_min: 0.001, rho_max: 0.999, skip: 1000, fault_gain: 0.2}

@@ -1,6 +1,6 @@
-# Published PI multiobserver gains, seed 000 eq. (36) (SPEC B.9).
+# Published PI multiobserver gains, [DFIM] eq. (36) (docs/method.md §4.5).
 # K_Pi = diag(...) per local model (rows: speed, i_rd, i_rq), K_I = diag(0.134, 0.127, 0.131).
-# These satisfy LMI (17) only for alpha ~ 1e-4 (SPEC D.1), not for the paper's 0 < alpha < 0.5.
+# These satisfy LMI (17) only for alpha ~ 1e-4 (docs/method.md §4), not for the paper's 0 < alpha < 0.5.
 # The certificate below was computed with:
 #   fdi-monitor design pi-check --model config/dfim_published_models.yaml --gains config/dfim_published_gains.yaml --write-into-gains
 format: fdi_monitor/pi_gains
@@ -50,4 +50,4 @@ certificate:
     certified_alpha: 8.911816591578026e-05
     runtime_s: 0.960643391000076
   margin: 0.001769391412029313
-provenance: {source: 'seed 000 eq. (36), SPEC B.9'}
+provenance: {source: '[DFIM] eq. (36), docs/method.md §4.5'}

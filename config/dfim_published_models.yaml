@@ -1,9 +1,9 @@
-# The six published local models of seed 000 (Abid, Benhamed, Sbita 2015), eqs. (8)-(11),
-# as transcribed with confidence levels in SPEC A.9.  Row order of every vector: (speed, i_rd, i_rq).
+# The six published local models of [DFIM] (Abid, Benhamed, Sbita 2015), eqs. (8)-(11),
+# as transcribed with confidence levels in docs/method.md §3.6.  Row order of every vector: (speed, i_rd, i_rq).
 # x_i(k+1) = A_i x_i(k) + B_i u(k) + D_i + E_i f(k),  y_i(k) = C_i x_i(k) + M f(k),  u = f_r (Hz),
 # speed in rpm, currents in A, sample time 1 ms [D], M = 0.2 I and E_i = 0 (eqs. 34-35).
 #
-# Confidence (SPEC A.9):
+# Confidence (docs/method.md §3.6):
 # - All magnitudes: HIGH (extracted cleanly; the diagonal / zero structure is explicit).
 # - Signs: entries without a visible minus glyph are positive (HIGH).
 #   * B_3[2] = -0.019 and B_4[2] = -0.004: MED-HIGH (minus glyph on the "=" line of the B block).
@@ -14,12 +14,12 @@
 # - B_i, D_i and their signs do not enter the observer error dynamics (they cancel for an exact
 #   model), so gains, LMI feasibility and classic-observer fault-estimation errors do not depend
 #   on these choices; adaptive-validity results do (they depend on the spread between local outputs).
-# - Sanity (SPEC A.9): local steady states y_ss = (b u + d)/(1 - a) differ by hundreds at a common u
+# - Sanity (docs/method.md §3.6): local steady states y_ss = (b u + d)/(1 - a) differ by hundreds at a common u
 #   (speed: M1 1.39u+2.7 ... M6 34u+0), so each model is valid only near its own (unpublished) cluster.
 #   The published speed gains are positive, whereas u = f_r gives a negative gain on the simulator
-#   (-60/N_p rpm/Hz): the paper's input was probably f_s - f_r (SPEC A.11.5; cannot be confirmed).
+#   (-60/N_p rpm/Hz): the paper's input was probably f_s - f_r (docs/method.md §3; cannot be confirmed).
 # - The cluster centres are not published, so no validity definition is given (validity: null):
-#   the caller supplies V (synthetic validities in SPEC D.1).
+#   the caller supplies V (synthetic validities in docs/method.md §4).
 format: fdi_monitor/decoupled_multimodel
 format_version: 1
 sample_time: 0.001
@@ -61,7 +61,7 @@ models:
   C: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
   D: [4.319, 2.263, -3.662]
   E: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
-# model 6: D_6[1] printed as a bare "0" (MED); a = 0.999 on speed sets the LMI bound alpha < 9.995e-4 (SPEC B.5)
+# model 6: D_6[1] printed as a bare "0" (MED); a = 0.999 on speed sets the LMI bound alpha < 9.995e-4 (docs/method.md §4.2)
 - A: [[0.999, 0.0, 0.0], [0.0, 0.990, 0.0], [0.0, 0.0, 0.966]]
   B: [[0.034], [0.001], [0.067]]
   C: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
@@ -69,8 +69,8 @@ models:
   E: [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
 validity: null
 provenance:
-  source: "seed 000 eqs. (8)-(11), transcription of SPEC A.9"
-  units_note: "speed rpm, currents A, u = f_r Hz (published input probably f_s - f_r, SPEC A.11.5)"
+  source: "[DFIM] eqs. (8)-(11), transcription of docs/method.md §3.6"
+  units_note: "speed rpm, currents A, u = f_r Hz (published input probably f_s - f_r, docs/method.md §3)"
   sample_time_note: "1 ms is a default [D] (poles 0.94-0.999 give 20-1000 sample time constants)"
   confidence:
     magnitudes: high

@@ -1,4 +1,4 @@
-# Satellite plant defaults (SPEC C.9) and the eq. (31) actuator faults (SPEC C.8).
+# Satellite plant defaults (docs/method.md §5.1) and the eq. (31) actuator faults (docs/method.md §5.8).
 format: satellite_fdi/plant
 format_version: 1
 parameters:

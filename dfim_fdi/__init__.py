@@ -1,2 +1,2 @@
 """DFIM-specific parts: V/Hz-driven doubly fed induction motor simulator, its data
-pipeline, presets and the seed-000 reproduction (SPEC sections A and B)."""
+pipeline, presets and the seed-000 reproduction (docs/method.md §2–§4)."""

@@ -1,6 +1,6 @@
 """Excitation signals of the DFIM drive: APRBS speed reference and PRBS9 load torque.
 
-SPEC A.2 (structure) and A.11.5 / B.11 (defaults):
+docs/method.md §2.2 (structure) and §3 / §4.9 (defaults):
 
 * identification excitation: an APRBS (amplitude-modulated PRBS, Nelles 2001) on the speed
   reference -- a level drawn uniformly in ``[low, high]`` held for a duration drawn
@@ -62,7 +62,7 @@ class Constant(_Signal):
 
 
 class Aprbs(_Signal):
-    """Amplitude-modulated pseudo-random binary signal (SPEC A.2, Nelles 2001).
+    """Amplitude-modulated pseudo-random binary signal (docs/method.md §2.2, Nelles 2001).
 
     Parameters
     ----------
@@ -70,11 +70,11 @@ class Aprbs(_Signal):
         Levels are drawn uniformly in ``[low, high]`` (signal units, e.g. rpm).
     hold_min, hold_max : float
         Hold durations in seconds, drawn uniformly in ``[hold_min, hold_max]`` and rounded
-        to whole samples (at least one).  Defaults 0.1–0.5 s (B.11).
+        to whole samples (at least one).  Defaults 0.1–0.5 s (docs/method.md §4.9).
     seed : int
         Realisation; two seeds give independent level and hold sequences.
     sample_time : float
-        Sample time in seconds (1 ms, SPEC A.1).
+        Sample time in seconds (1 ms, docs/method.md §2.1).
     """
 
     def __init__(self, low: float, high: float, hold_min: float = 0.1, hold_max: float = 0.5,
@@ -136,7 +136,7 @@ def lfsr9_bits(state: int, n: int) -> tuple[np.ndarray, int]:
 
 
 class Prbs9(_Signal):
-    """PRBS load torque ``T_0 + ΔT·b`` with ``b`` from a 9-bit LFSR (SPEC A.2).
+    """PRBS load torque ``T_0 + ΔT·b`` with ``b`` from a 9-bit LFSR (docs/method.md §2.2).
 
     Parameters
     ----------

@@ -1,9 +1,9 @@
-"""Multi-model identification of the DFIM drive from simulated data (seed 000, section 3).
+"""Multi-model identification of the DFIM drive from simulated data ([DFIM], section 3).
 
 The generic pipeline (:mod:`fdi_monitor.identification`) applied to the simulator of
 :mod:`dfim_fdi.plant`: 120 s identification run (APRBS Ω_ref ∈ U[0, 200] rpm, PRBS9 load,
 sensor noise σ = (0.5 rpm, 0.05 A, 0.1 A)), held-out validation run of the same class with
-another seed, NRMSE (SPEC A.8) one-step-ahead and free run for the multi-model and for a
+another seed, NRMSE (docs/method.md §3.5) one-step-ahead and free run for the multi-model and for a
 single global model of the same structure (Figure 5), and the Figures 2–5 plots.
 
     from dfim_fdi.identify import DfimIdentificationConfig, identify_dfim
@@ -28,12 +28,12 @@ from fdi_monitor.multimodel import DecoupledMultiModel
 from .plant import CHANNELS, UNITS, DfimRun, DfimSimulator
 
 __all__ = ["DFIM_DEFAULTS", "DfimIdentificationConfig", "DfimIdentificationOutput", "identify_dfim", "TABLE2",
-           "SPEC_A115", "make_plots"]
+           "REFERENCE_NRMSE", "make_plots"]
 
-# Table 2 of seed 000 (NRMSE of the modelling errors), speed, i_rd, i_rq.
+# Table 2 of [DFIM] (NRMSE of the modelling errors), speed, i_rd, i_rq.
 TABLE2 = {"speed": 0.0243, "i_rd": 0.0947, "i_rq": 0.0214}
-# SPEC A.11.5 figures of the independent prototype (N = 6, 0-200 rpm).
-SPEC_A115 = {
+# NRMSE of an independent first implementation (N = 6, 0-200 rpm; docs/method.md §3.5).
+REFERENCE_NRMSE = {
     "multimodel_first_order_wls": {"free_run": [0.125, 1.02, 0.086], "free_run_measured_validity": [0.124, 1.04, 0.086],
                                    "one_step": [0.015, 0.127, 0.024]},
     "global_first_order": {"free_run": [0.486, 1.24, 0.086], "one_step": [0.013, 0.127, 0.016]},
@@ -44,14 +44,14 @@ SPEC_A115 = {
 
 
 # Pipeline settings used for the DFIM (docs/dfim_identification.md explains the choice):
-# r_a = 0.15 (N = 6, A.11.5), order test RDI/AIC per cluster and output, cross-output terms
+# r_a = 0.15 (N = 6, docs/method.md §3), order test RDI/AIC per cluster and output, cross-output terms
 # by AIC forward selection, estimation weights = memberships for radius 2 r_a, batch WLS.
 DFIM_DEFAULTS = dict(radius=0.15, coupling="aic", weight_radius=2.0, lam=1.0, rho_max=0.999)
 
 
 @dataclass
 class DfimIdentificationConfig:
-    """Data settings of the DFIM identification (defaults B.11 / A.11.5).
+    """Data settings of the DFIM identification (defaults docs/method.md §4.9 / §3).
 
     duration : identification and validation run length, s (120).
     seed : identification realisation (0).  validation_seed : held-out realisation (1).
@@ -159,7 +159,7 @@ def identify_dfim(cfg: DfimIdentificationConfig | None = None,
             "free_run_multimodel_le_global": {c: bool(mmf[c] <= gf[c]) for c in CHANNELS},
             "free_run_speed_multimodel_better": bool(mmf["speed"] < gf["speed"]),
         },
-        "spec_a11_5": SPEC_A115,
+        "reference_nrmse": REFERENCE_NRMSE,
         "model": {"n_models": res.model.n_models, "state_dims": res.model.state_dims,
                   "structures": [[s.to_dict() for s in row] for row in res.structures],
                   "spectral_radius": [float(f"{lm.spectral_radius():.6g}") for lm in res.model.models],

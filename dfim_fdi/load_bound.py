@@ -1,8 +1,9 @@
 """How early can *any* i_rd test see an i_rd sensor fault under the unmeasured load torque?
 
-SPEC B.11 ("Detectability floor for i_rd"): a slow i_rd sensor offset cannot be told apart
+docs/method.md §4.9 ("Detectability floor for i_rd"): a slow i_rd sensor offset cannot be told apart
 from load torque (≈ 0.535 A per N·m), and with the 0/2 N·m PRBS load the floor is about 1 A.
-Issue 4 asks for the B.10 i_rd fault (5 A, 0.04 Hz sinusoid) to be detected within 1.0 s of
+The target of docs/seed000.md is to detect the default i_rd fault of docs/method.md §4.8
+ (5 A, 0.04 Hz sinusoid) within 1.0 s of
 onset (max over the fault realisations of ``monitor_design.FAULT_SEEDS``).  This module
 measures how much of that second the load alone takes away, independently of any
 identified model, observer or gain:

@@ -1,17 +1,17 @@
 """DFIM fault monitor design: simulate fault-free runs, calibrate the residual evaluation,
-write ``config/dfim_monitor.yaml`` (SPEC B.8, B.10–B.12).
+write ``config/dfim_monitor.yaml`` (docs/method.md §4.7, §4.8, §4.10).
 
-Protocol (SPEC B.11, kept so the numbers compare with B.11/B.12):
+Protocol (docs/method.md §4.9, kept so the numbers compare with the reference figures of §4.9 and §4.10):
 
 * excitation class ``monitoring``: APRBS Ω_ref ∈ U[0, 200] rpm, holds U[0.1, 0.5] s, PRBS9
   load 0/2 N·m, sensor noise σ = (0.5 rpm, 0.05 A, 0.1 A);
-* thresholds from 6 × 120 s fault-free runs (seeds :data:`CALIB_SEEDS`; B.11 used 3 × 120 s —
+* thresholds from 6 × 120 s fault-free runs (seeds :data:`CALIB_SEEDS`; docs/method.md §4.9 used 3 × 120 s —
   with activity-adaptive envelopes and cross-validated safety factors 3 records proved too
   few: the extreme fault-free transients of a 10-minute held-out set were not covered);
 * false alarms counted on 5 other fault-free 120 s runs (10 simulated minutes, seeds
   :data:`HELDOUT_SEEDS`);
 * faults on further realisations (seeds :data:`FAULT_SEEDS`);
-* the reported fault estimate's low pass (monitor section ``estimate``) is chosen on B.10
+* the reported fault estimate's low pass (monitor section ``estimate``) is chosen on docs/method.md §4.8
   single-fault *design* runs with yet other seeds (:data:`DESIGN_FAULT_SEEDS`), never on the
   fault runs that are reported (:func:`choose_estimate_tau`).
 
@@ -50,12 +50,12 @@ UNITS = ("rpm", "A", "A")
 CALIB_SEEDS = (100, 101, 102, 103, 104, 105)
 HELDOUT_SEEDS = (200, 201, 202, 203, 204)
 FAULT_SEEDS = (300, 301, 302)
-DESIGN_FAULT_SEEDS = (400, 401, 402)   # B.10 single faults for choosing the estimate filter only
+DESIGN_FAULT_SEEDS = (400, 401, 402)   # docs/method.md §4.8 single faults for choosing the estimate filter only
 # reported fault estimate: low-pass time constants tried per channel (s; 0 = raw M f̂)
 ESTIMATE_TAU_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0)
 ESTIMATE_SETTLE = 1.0   # s after onset excluded from the fault-estimate NRMSE (observer transient)
 RUN_DURATION = 120.0
-B10_AMPLITUDES = (20.0, 5.0, 10.0)    # rpm, A, A (SPEC B.10 defaults, in sensor units)
+B10_AMPLITUDES = (20.0, 5.0, 10.0)    # rpm, A, A (docs/method.md §4.8 defaults, in sensor units)
 B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
 ONSET = 5.0
 SCENARIO = "monitoring"
@@ -63,15 +63,15 @@ SCENARIO = "monitoring"
 _FACTORS = [1.2, 1.3, 1.5, 2.0]   # safety factors tried per channel, smallest first (leave-one-out)
 
 # Evaluation templates (thresholds are calibrated).  "calibration" says how:
-#   kmax: factor × fault-free max (SPEC B.11);  activity: LP envelope base + gain·a(k), × factor.
+#   kmax: factor × fault-free max (docs/method.md §4.9);  activity: LP envelope base + gain·a(k), × factor.
 VARIANTS: dict[str, dict[str, Any]] = {
-    # SPEC B.11 baseline exactly: 1 s low pass on M f̂, 1.5 × fault-free max.
+    # docs/method.md §4.9 baseline exactly: 1 s low pass on M f̂, 1.5 × fault-free max.
     "b11_lowpass_1s": {"evaluation": {"signal": "lowpass", "tau": 1.0},
                        "calibration": {"method": "kmax", "factor": 1.5}},
     # Faster filter, fixed threshold; safety factor chosen by leave-one-record-out.
     "lowpass_0.2s": {"evaluation": {"signal": "lowpass", "tau": 0.2},
                      "calibration": {"method": "kmax", "factor": _FACTORS}},
-    # Faster filters with an input-activity-adaptive threshold (SPEC B.12's idea):
+    # Faster filters with an input-activity-adaptive threshold (docs/method.md §4.10's idea):
     # τ(k) = base + gain · a(k), a = peak-held |d/dt of the smoothed f_r| decaying with decay_tau.
     "lowpass_0.2s_activity": {"evaluation": {"signal": "lowpass", "tau": 0.2,
                                              "adaptive": {"inputs": [0], "smooth_tau": 0.005, "decay_tau": 0.5}},
@@ -108,7 +108,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 def sinusoid_faults(amplitudes: Sequence[float] = B10_AMPLITUDES, on: Sequence[bool] = (True, True, True),
                     onset: float = ONSET, frequencies: Sequence[float] = B10_FREQUENCIES,
                     end: float = math.inf) -> dict:
-    """SPEC B.10/B.11 sensor faults ``A_j sin(2π f_j (t − onset))`` for ``t ≥ onset`` on the
+    """docs/method.md §4.8, §4.9 sensor faults ``A_j sin(2π f_j (t − onset))`` for ``t ≥ onset`` on the
     channels with ``on[j]`` (amplitudes in sensor units: rpm, A, A)."""
     return {c: {"type": "sinusoid", "amplitude": float(a), "frequency_hz": float(f), "start": float(onset),
                 "end": end}
@@ -117,7 +117,7 @@ def sinusoid_faults(amplitudes: Sequence[float] = B10_AMPLITUDES, on: Sequence[b
 
 def experimental_faults(speed_amplitude: float = 3.0, current_amplitude: float = 1.0,
                         current_channel: str = "i_rq", frequency: float = 0.2) -> dict:
-    """SPEC B.10 experimental-style scenario: speed-sensor fault for 109 ≤ t ≤ 130 s and a
+    """docs/method.md §4.8 experimental-style scenario: speed-sensor fault for 109 ≤ t ≤ 130 s and a
     current-sensor fault for 14 ≤ t ≤ 21 s; the waveform is unreadable in the paper, so an
     oscillating bias ``A sin(2π·0.2 Hz·(t − start))`` of ±3 rpm / ±1 A is used [D]."""
     if current_channel not in ("i_rd", "i_rq"):
@@ -160,7 +160,7 @@ def simulate_many(jobs: Sequence[Mapping[str, Any]], processes: int | None = Non
 
 def default_observer_config(model: str = "dfim_multimodel.yaml", gains: Any = None,
                             validity: str = "membership", adaptive: Mapping | None = None) -> dict:
-    """Observer section; ``gains=None`` → SPEC B.11's simple design K_P = 0, K_I = 0.1."""
+    """Observer section; ``gains=None`` → docs/method.md §4.9's simple design K_P = 0, K_I = 0.1."""
     cfg: dict[str, Any] = {"kind": "pi_multiobserver", "model": model, "validity": validity}
     if gains is None:
         cfg["gains"] = {"method": "b11_simple", "K_P": None, "K_I": np.diag([0.1, 0.1, 0.1]).tolist()}
@@ -200,7 +200,7 @@ def observe(observer, run: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 # the reported fault estimate
 # ------------------------------------------------------------------------------------------
 def design_fault_jobs(seeds: Sequence[int] = DESIGN_FAULT_SEEDS, duration: float = 40.0) -> list[dict]:
-    """B.10 sinusoid on one sensor at a time (named ``b10_<channel>``) for each design seed."""
+    """docs/method.md §4.8 sinusoid on one sensor at a time (named ``b10_<channel>``) for each design seed."""
     jobs = []
     for seed in seeds:
         for j, ch in enumerate(CHANNELS):
@@ -212,7 +212,7 @@ def design_fault_jobs(seeds: Sequence[int] = DESIGN_FAULT_SEEDS, duration: float
 
 def estimate_nrmse(fault: np.ndarray, estimate: np.ndarray, t: np.ndarray, channel: int,
                    settle: float = ESTIMATE_SETTLE) -> float | None:
-    """NRMSE (SPEC D.1's relative RMSE) of ``estimate[:, channel]`` against the true sensor
+    """NRMSE (docs/method.md §4's relative RMSE) of ``estimate[:, channel]`` against the true sensor
     fault, over the fault window from ``settle`` seconds after its onset (None: no window)."""
     active = fault[:, channel] != 0
     win = metrics.fault_windows(active, t)
@@ -232,7 +232,7 @@ def choose_estimate_tau(runs: Sequence[Mapping[str, Any]], fault_signals: Sequen
     single-fault runs (``runs[i]["name"] == "b10_<channel>"``, fault signals ``fault_signals[i]``).
 
     The filter trades lag (the error grows with τ on the sinusoid) against the fault-free
-    spread of ``M f̂`` (model-mismatch transients and the load, SPEC B.11), so the best τ
+    spread of ``M f̂`` (model-mismatch transients and the load, docs/method.md §4.9), so the best τ
     differs per channel.  ``info`` receives the mean NRMSE per τ and channel.
     """
     grid = [float(g) for g in grid]
@@ -288,7 +288,7 @@ def calibrate_variant(variant: Mapping[str, Any], signals: Sequence[np.ndarray],
                       sample_time: float, skip: float = 1.0, info: dict | None = None) -> dict:
     """Fill the thresholds of a variant from fault-free fault signals (K, 3) and inputs (K, 1).
 
-    ``calibration.factor`` is the safety factor on the calibrated envelope (SPEC B.11: 1.5);
+    ``calibration.factor`` is the safety factor on the calibrated envelope (docs/method.md §4.9: 1.5);
     a *list* of factors selects, by leave-one-record-out cross-validation on the calibration
     records only, the smallest factor for which every left-out record stays alarm-free (the
     held-out records are never used to choose).  The first ``skip`` seconds of each record
@@ -430,8 +430,8 @@ def export_monitor(source: str | Path, target: str | Path) -> Path:
             obs["model"] = DecoupledMultiModel.load(mpath).to_dict()
     doc["observer"] = obs
     doc.setdefault("provenance", {})["exported_with"] = "python -m dfim_fdi.monitor_design --from DIR"
-    return write_monitor(target, doc, header="DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce "
-                                             "seed000`; regenerate with `python -m dfim_fdi.monitor_design`")
+    return write_monitor(target, doc, header="DFIM fault monitor, chosen by `fdi-monitor reproduce seed000 --out DIR`; "
+                                             "write it here with `python -m dfim_fdi.monitor_design --from DIR`")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

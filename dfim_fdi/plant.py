@@ -1,6 +1,6 @@
-"""Nonlinear DFIM with a rotor-side V/Hz drive: the plant of seed 000 (SPEC A.1, A.2, A.11).
+"""Nonlinear DFIM with a rotor-side V/Hz drive: the plant of paper [DFIM] (docs/method.md §2.1, §2.2).
 
-Machine (SPEC A.1, eqs. 1-4): dq model in the synchronous (stator-voltage) frame, state
+Machine (docs/method.md §2.1, eqs. 1-4): dq model in the synchronous (stator-voltage) frame, state
 ``x = (φ_sd, φ_sq, φ_rd, φ_rq, Ω, δ)`` -- four flux linkages (Wb), mechanical speed Ω (rad/s)
 and the angle δ of the inverter voltage in the dq frame::
 
@@ -10,19 +10,19 @@ and the angle δ of the inverter voltage in the dq frame::
     J_t dΩ/dt = T_em − f_t Ω − T_r,   T_em = N_p (φ_sd i_sq − φ_sq i_sd),   ω_r = ω_s − N_p Ω
     dδ/dt = 2π f_r − ω_r
 
-Drive (SPEC A.2 with the A.11.2 fix, defaults of B.11): average inverter model,
+Drive (docs/method.md §2.2, with its active-damping fix; defaults of §4.9): average inverter model,
 ``V_r = clip(K_vf |f_r| + V_0, 0, V_rmax)``, ``V_rd = V_r cos δ``, ``V_rq = V_r sin δ``; discrete
 speed controller at ``T_s`` with zero-order hold and *active damping*::
 
     f_r(k) = f_s − (N_p/2π)(Ω_ref + K_p e(k) + K_i T_s Σ e) + K_ad i_rd,meas(k),  e = Ω_ref − Ω_meas
 
 limited to ``|f_r| ≤ f_r_max`` with conditional-integration anti-windup.  Without the damping
-term (``K_ad = 0``) the machine hunts and loses synchronism (A.11.1).
+term (``K_ad = 0``) the machine hunts and loses synchronism (docs/method.md §2.2).
 
 Measurements ``y = [Ω (rpm), i_rd (A), i_rq (A)] + noise + sensor fault``.  The *measured*
-values (with noise and sensor faults) feed both the controller and any observer (B.11).
+values (with noise and sensor faults) feed both the controller and any observer (docs/method.md §4.9).
 
-Integration: fixed-step RK4 with ``h = 100 µs`` (10 sub-steps per 1 ms sample; A.11.4), in a
+Integration: fixed-step RK4 with ``h = 100 µs`` (10 sub-steps per 1 ms sample; docs/method.md §2.3), in a
 numba-compiled loop.  ``u(k) = f_r(k)`` computed from ``y(k)`` is held over ``[t_k, t_{k+1})``.
 
 Public API: :class:`DfimParameters`, :class:`OperatingScenario` (+ :data:`SCENARIOS` presets),
@@ -56,7 +56,7 @@ TWO_PI = 2.0 * math.pi
 class DfimParameters:
     """Machine, drive, controller and integration parameters (SI units unless stated).
 
-    Machine (Table 1 of seed 000, inductances read as **mH**, SPEC A.1 judgement):
+    Machine (Table 1 of [DFIM], inductances read as **mH**, docs/method.md §2.1 judgement):
 
     R_s : float
         Stator resistance, 0.05 Ω (as printed; low for 1 kW).
@@ -78,16 +78,16 @@ class DfimParameters:
         Stator voltage in the frame aligned with it: 311 V (220 V rms, amplitude-invariant
         Park), 0 V [D].
 
-    Drive (A.2 V/Hz law, A.11.2 headroom):
+    Drive (docs/method.md §2.2 V/Hz law, §2.2 headroom):
 
     K_vf : float
         V/Hz slope, 6.22 V/Hz (= 311/50).
     V_0 : float
         Low-frequency boost, 5 V.
     V_rmax : float
-        Rotor voltage limit, 350 V (A.11.2: 311 V saturates below 24 rpm and destabilises).
+        Rotor voltage limit, 350 V (docs/method.md §2.2: 311 V saturates below 24 rpm and destabilises).
 
-    Speed controller (A.11.2):
+    Speed controller (docs/method.md §2.2):
 
     K_p : float
         Proportional gain on the speed error (rad/s per rad/s), 0.5.
@@ -104,7 +104,7 @@ class DfimParameters:
     Integration:
 
     step : float
-        RK4 step h, 100 µs; must divide ``sample_time`` (A.11.4: max error 5·10⁻⁸ vs 5 µs).
+        RK4 step h, 100 µs; must divide ``sample_time`` (docs/method.md §2.3: max error 5·10⁻⁸ vs 5 µs).
     """
 
     R_s: float = 0.05
@@ -200,7 +200,7 @@ def _constants(p):
 
 @njit(cache=True, inline="always")
 def _rhs(x0, x1, x2, x3, x4, x5, w_fr, vr, tl, c):
-    """Right-hand side of SPEC A.1 on scalars (the RK4 loop keeps the state in registers);
+    """Right-hand side of docs/method.md §2.1 on scalars (the RK4 loop keeps the state in registers);
     ``w_fr = 2π f_r``.  Returns the six derivatives and T_em."""
     isd = c[8] * x0 - c[9] * x2
     isq = c[8] * x1 - c[9] * x3
@@ -219,7 +219,7 @@ def _rhs(x0, x1, x2, x3, x4, x5, w_fr, vr, tl, c):
 
 @njit(cache=True)
 def derivatives(x, fr, vr, tl, p, dx):
-    """``dx/dt`` of the machine (SPEC A.1) for rotor frequency ``fr`` (Hz), rotor voltage
+    """``dx/dt`` of the machine (docs/method.md §2.1) for rotor frequency ``fr`` (Hz), rotor voltage
     amplitude ``vr`` (V) and load ``tl`` (N·m); writes into ``dx`` and returns T_em."""
     c = _constants(p)
     d0, d1, d2, d3, d4, d5, tem = _rhs(x[0], x[1], x[2], x[3], x[4], x[5], 2.0 * math.pi * fr, vr, tl, c)
@@ -254,7 +254,7 @@ def _simulate_block(x, ctrl, p, wref_rpm, tl, offset, y_true, y_meas, u, aux, st
             y_meas[k, j] = y_true[k, j] + offset[k, j]
         states[k, 0], states[k, 1], states[k, 2] = x0, x1, x2
         states[k, 3], states[k, 4], states[k, 5] = x3, x4, x5
-        # --- discrete speed controller with active damping (SPEC A.11.2) ---
+        # --- discrete speed controller with active damping (docs/method.md §2.2) ---
         wref = wref_rpm[k] * rad_per_rpm
         e = wref - y_meas[k, 0] * rad_per_rpm
         integ = ctrl[0] + Ts * e
@@ -361,7 +361,7 @@ def simulate_block_numpy(x: np.ndarray, integ: float, params: DfimParameters, wr
 # equilibrium (warm start)
 # ------------------------------------------------------------------------------------------
 def equilibrium(params: DfimParameters, speed_rpm: float, load_torque: float) -> tuple[np.ndarray, float]:
-    """Closed-loop equilibrium at speed ``speed_rpm`` and load ``load_torque`` (SPEC A.11.2).
+    """Closed-loop equilibrium at speed ``speed_rpm`` and load ``load_torque`` (docs/method.md §2.2).
 
     In steady state ``dδ/dt = 0`` gives ``2π f_r = ω_s − N_p Ω``; with δ fixed the flux
     equations are linear, ``φ(δ)`` is affine in ``(cos δ, sin δ)``, and δ solves the torque
@@ -435,11 +435,11 @@ class OperatingScenario:
     name : str
         Preset name (informational).
     speed_ref : SignalSpec
-        Ω_ref in rpm: ``aprbs`` (identification excitation, A.2) or ``constant``.
+        Ω_ref in rpm: ``aprbs`` (identification excitation, docs/method.md §2.2) or ``constant``.
     load : SignalSpec
-        T_r in N·m: ``prbs9`` (A.2) or ``constant``.
+        T_r in N·m: ``prbs9`` (docs/method.md §2.2) or ``constant``.
     noise_std : tuple of 3 floats
-        Sensor noise σ on (speed rpm, i_rd A, i_rq A); B.11 default (0.5, 0.05, 0.1).
+        Sensor noise σ on (speed rpm, i_rd A, i_rq A); docs/method.md §4.9 default (0.5, 0.05, 0.1).
     """
 
     name: str
@@ -468,13 +468,13 @@ _APRBS_0_200 = SignalSpec("aprbs", low=0.0, high=200.0, hold_min=0.1, hold_max=0
 _PRBS_LOAD = SignalSpec("prbs9", offset=0.0, amplitude=2.0, clock=0.2)
 
 SCENARIOS: dict[str, OperatingScenario] = {
-    # B.11 identification data: APRBS Ω_ref ∈ U[0, 200] rpm, holds U[0.1, 0.5] s, PRBS9 0/2 N·m.
+    # docs/method.md §4.9 identification data: APRBS Ω_ref ∈ U[0, 200] rpm, holds U[0.1, 0.5] s, PRBS9 0/2 N·m.
     "identification": OperatingScenario("identification", _APRBS_0_200, _PRBS_LOAD),
     # Same excitation class; used with a different seed (another realisation) for validation.
     "validation": OperatingScenario("validation", _APRBS_0_200, _PRBS_LOAD),
-    # Fault-monitoring runs (B.11): the same class, so thresholds transfer.
+    # Fault-monitoring runs (docs/method.md §4.9): the same class, so thresholds transfer.
     "monitoring": OperatingScenario("monitoring", _APRBS_0_200, _PRBS_LOAD),
-    # Literal A.2: Ω_ref = 100 rpm·(1 ± 0.3).
+    # Literal docs/method.md §2.2: Ω_ref = 100 rpm·(1 ± 0.3).
     "narrow": OperatingScenario("narrow", SignalSpec("aprbs", low=70.0, high=130.0, hold_min=0.1,
                                                      hold_max=0.5), _PRBS_LOAD),
     # Constant 100 rpm, no load, no noise (steady-state checks).
@@ -562,17 +562,17 @@ class DfimSample:
 # simulator
 # ------------------------------------------------------------------------------------------
 class DfimSimulator:
-    """Closed-loop DFIM + V/Hz drive simulator (SPEC A.1, A.11.2, B.11).
+    """Closed-loop DFIM + V/Hz drive simulator (docs/method.md §2.1, §2.2, §4.9).
 
     Parameters
     ----------
     params : DfimParameters, optional
-        Machine/drive/controller parameters; defaults are the verified ones of B.11.
+        Machine/drive/controller parameters; defaults are the verified ones of docs/method.md §4.9.
     faults : FaultScenario or mapping, optional
         Additive sensor faults on channels ``speed`` (rpm), ``i_rd`` (A), ``i_rq`` (A), as a
         :class:`fdi_monitor.faults.FaultScenario` or its plain-data spec
         (``{"speed": {"type": "step", ...}}``).  They enter the measurements used by the
-        controller (and by any observer), SPEC B.11.
+        controller (and by any observer), docs/method.md §4.9.
     seed : int
         Realisation of the speed-reference APRBS, the PRBS load phase and the sensor noise
         (three independent streams spawned from one ``SeedSequence``).
@@ -586,7 +586,7 @@ class DfimSimulator:
     speed_ref, load : SignalSpec or dict, optional
         Override the scenario's speed reference (rpm) / load torque (N·m).
     active_damping : bool
-        ``False`` sets ``K_ad = 0`` (the literal drive of A.2, which loses synchronism).
+        ``False`` sets ``K_ad = 0`` (the literal drive of docs/method.md §2.2, which loses synchronism).
     initial_state : (x (6,), integrator) , optional
         Start from this state instead of the warm start at the closed-loop equilibrium for
         Ω_ref(0), T_r(0).

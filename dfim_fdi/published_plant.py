@@ -1,5 +1,5 @@
-"""The published six-model DFIM plant (seed 000 eqs. 8–11, 36; SPEC A.9, B.9, D.1) and the
-fault-estimation study of SPEC D.1: published gains (36) vs LMI (17) feasibility gains vs the
+"""The published six-model DFIM plant ([DFIM] eqs. 8–11, 36; docs/method.md §3.6, §4.5, §4) and the
+fault-estimation study of docs/method.md §4: published gains (36) vs LMI (17) feasibility gains vs the
 H2 design, on the decoupled multi-model itself used as the plant.
 
 Everything here is deterministic (explicit seeds).  :func:`published_plant_study` returns
@@ -17,7 +17,7 @@ __all__ = ["PUBLISHED_A", "PUBLISHED_B", "PUBLISHED_D", "PUBLISHED_KP", "PUBLISH
            "published_models", "published_gains", "d1_input", "d1_faults", "simulate_plant",
            "plant_validities", "deadbeat_gains", "study_designs", "published_plant_study", "format_study", "lmi_study"]
 
-# SPEC A.9 (rows: models 1..6; columns: Ω, i_rd, i_rq)
+# docs/method.md §3.6 (rows: models 1..6; columns: Ω, i_rd, i_rq)
 PUBLISHED_A = np.array([[0.982, 0.970, 0.941],
                         [0.990, 0.946, 0.960],
                         [0.977, 0.945, 0.982],
@@ -36,7 +36,7 @@ PUBLISHED_D = np.array([[0.048, 0.911, 1.678],
                         [0.550, 5.323, 3.188],
                         [4.319, 2.263, -3.662],
                         [0.0, 0.025, 0.064]])
-# SPEC B.9, eq. (36)
+# docs/method.md §4.5, eq. (36)
 PUBLISHED_KP = np.array([[0.121, 0.057, 0.114],
                          [0.123, 0.115, 0.118],
                          [0.120, 0.115, 0.122],
@@ -52,18 +52,18 @@ UNITS = ("rpm", "A", "A")
 
 def published_models(validity: bool = True, u_range: tuple[float, float] = (16.5, 43.5),
                      radius: float = 0.5, scale: float = 1.0) -> DecoupledMultiModel:
-    """The six published local models (A.9) with ``C_i = I``, ``M = 0.2 I``, ``E_i = 0``.
+    """The six published local models (docs/method.md §3.6) with ``C_i = I``, ``M = 0.2 I``, ``E_i = 0``.
 
     Parameters
     ----------
     validity : bool
-        Attach the synthetic plant validities of SPEC D.1 (Gaussian memberships in ``u``,
+        Attach the synthetic plant validities of docs/method.md §4 (Gaussian memberships in ``u``,
         radius ``radius``, six centres uniformly spread over the normalised ``u_range``;
         the published centres are unknown).
     u_range : (float, float)
         Range of ``u`` (Hz) used to normalise; default the range of :func:`d1_input`.
     scale : float
-        Multiply every ``B_i`` and ``D_i`` by this (``1.01`` = the "1 % plant mismatch" of D.1).
+        Multiply every ``B_i`` and ``D_i`` by this (``1.01`` = the "1 % plant mismatch" of docs/method.md §4).
     """
     models = [LocalModel(A=np.diag(PUBLISHED_A[i]), B=scale * PUBLISHED_B[i].reshape(3, 1),
                          C=np.eye(3), D=scale * PUBLISHED_D[i], E=np.zeros((3, 3)))
@@ -75,8 +75,8 @@ def published_models(validity: bool = True, u_range: tuple[float, float] = (16.5
                                signals=("u0",))
     return DecoupledMultiModel(models=models, M=M_SENSOR * np.eye(3), sample_time=1e-3, validity=val,
                                output_names=CHANNELS, output_units=UNITS, input_names=("f_r",),
-                               provenance={"source": "seed 000 eqs. (8)-(11), SPEC A.9",
-                                           "validity": "synthetic (SPEC D.1): Gaussian memberships in u, "
+                               provenance={"source": "[DFIM] eqs. (8)-(11), docs/method.md §3.6",
+                                           "validity": "synthetic (docs/method.md §4): Gaussian memberships in u, "
                                                        f"r_a={radius}, six uniform centres" if validity else None})
 
 
@@ -85,11 +85,11 @@ def published_gains():
     from fdi_monitor.gains import PIGains
 
     return PIGains.diagonal(PUBLISHED_KP, PUBLISHED_KI, method="published",
-                            provenance={"source": "seed 000 eq. (36), SPEC B.9"})
+                            provenance={"source": "[DFIM] eq. (36), docs/method.md §4.5"})
 
 
 def _prbs9(n_clock: int, seed: int = 0x1FF) -> np.ndarray:
-    """±1 sequence from the 9-bit LFSR x⁹ + x⁵ + 1 (SPEC A.2), one value per clock."""
+    """±1 sequence from the 9-bit LFSR x⁹ + x⁵ + 1 (docs/method.md §2.2), one value per clock."""
     state = seed & 0x1FF or 1
     out = np.empty(n_clock)
     for k in range(n_clock):
@@ -100,7 +100,7 @@ def _prbs9(n_clock: int, seed: int = 0x1FF) -> np.ndarray:
 
 
 def d1_input(duration: float = 120.0, ts: float = 1e-3, clock: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """SPEC D.1 input ``u = 30 + 12 sin(2πt/60) + 1.5·PRBS`` Hz; returns ``(t, u (K, 1))``."""
+    """docs/method.md §4 input ``u = 30 + 12 sin(2πt/60) + 1.5·PRBS`` Hz; returns ``(t, u (K, 1))``."""
     K = int(round(duration / ts))
     t = np.arange(K) * ts
     per = int(round(clock / ts))
@@ -112,7 +112,7 @@ def d1_input(duration: float = 120.0, ts: float = 1e-3, clock: float = 0.2) -> t
 def d1_faults(t: np.ndarray, kind: str = "sinusoid", amplitudes=(20.0, 5.0, 10.0),
               freqs=(0.05, 0.04, 0.03), t0: float = 5.0) -> np.ndarray:
     """Fault ``f`` (K, 3) in fault units (``y`` receives ``M f``): ``"step"`` or ``"sinusoid"``
-    (SPEC B.10 defaults), starting at ``t0``."""
+    (docs/method.md §4.8 defaults), starting at ``t0``."""
     amp = np.asarray(amplitudes, dtype=float)
     on = (t >= t0)[:, None]
     if kind == "step":
@@ -155,7 +155,7 @@ def simulate_plant(model: DecoupledMultiModel, u: np.ndarray, V: np.ndarray, f: 
 
 
 def plant_validities(model: DecoupledMultiModel, u: np.ndarray, switching: bool = False) -> np.ndarray:
-    """Plant validities of D.1: memberships in u, or their argmax one-hot ("switching")."""
+    """Plant validities of docs/method.md §4: memberships in u, or their argmax one-hot ("switching")."""
     V = model.validity.validities(u, np.zeros((len(u), model.n_outputs)))
     if switching:
         V = np.eye(model.n_models)[np.argmax(V, axis=1)]
@@ -163,7 +163,7 @@ def plant_validities(model: DecoupledMultiModel, u: np.ndarray, switching: bool 
 
 
 def deadbeat_gains(model: DecoupledMultiModel):
-    """``K_P = 0``, ``K_I = M⁻¹`` (the degenerate H∞ optimum of SPEC B.5)."""
+    """``K_P = 0``, ``K_I = M⁻¹`` (the degenerate H∞ optimum of docs/method.md §4.2)."""
     from fdi_monitor.gains import PIGains
 
     g = _zero_gains(model)
@@ -171,7 +171,7 @@ def deadbeat_gains(model: DecoupledMultiModel):
 
 
 def study_designs(model: DecoupledMultiModel | None = None) -> dict:
-    """The four gain sets of SPEC D.1: published (36), LMI (17) feasibility at α = 5·10⁻⁴,
+    """The four gain sets of docs/method.md §4: published (36), LMI (17) feasibility at α = 5·10⁻⁴,
     H2 with w_v = 10, deadbeat."""
     from fdi_monitor.synthesis.pi_lmi import design_decay, design_h2
 
@@ -193,11 +193,11 @@ def _fault_errors(f_hat: np.ndarray, f: np.ndarray, t: np.ndarray, t_eval: float
 
 def published_plant_study(duration: float = 120.0, t_eval: float = 40.0, seed: int = 0,
                           designs: dict | None = None, adaptive: bool = True) -> dict[str, Any]:
-    """SPEC D.1 on the published six-model plant: fault-estimation errors of the classic
+    """docs/method.md §4 on the published six-model plant: fault-estimation errors of the classic
     observer (validities known) for published / LMI-feasibility / H2 / deadbeat gains, and the
     adaptive-validity comparison on a switching plant.
 
-    Plant: the published multi-model itself (A.9), input :func:`d1_input`, plant validities
+    Plant: the published multi-model itself (docs/method.md §3.6), input :func:`d1_input`, plant validities
     Gaussian memberships in u (r_a = 0.5, six uniform centres; synthetic), faults from 5 s,
     errors over ``t ≥ t_eval``.  Scenarios: steps [20, 5, 10]; sinusoids 0.05/0.04/0.03 Hz
     with amplitudes [20, 5, 10] (f units; y receives M f); the same ×10 faster; slow sinusoids
@@ -265,7 +265,7 @@ def published_plant_study(duration: float = 120.0, t_eval: float = 40.0, seed: i
                 e["n_held"] = obs.n_held
                 row[col] = e
             rows.append(row)
-    # blended plant (SPEC B.6 safeguard 4): memberships with r_a = 0.15 are not one-hot
+    # blended plant (docs/method.md §4.6 safeguard 4): memberships with r_a = 0.15 are not one-hot
     blended = published_models(validity=True, radius=0.15)
     Vb = plant_validities(blended, u)
     f = d1_faults(t, "sinusoid")
@@ -306,7 +306,7 @@ def format_study(study: dict) -> str:
 
 
 def lmi_study(rtol: float = 1e-4) -> dict[str, Any]:
-    """SPEC D.1 LMI figures on the published models: necessary bound, per-channel bisection of
+    """docs/method.md §4 LMI figures on the published models: necessary bound, per-channel bisection of
     the largest α of LMI (17), the H2 design (w_v = 10), the feasibility design at α = 5·10⁻⁴
     and the check of the published gains (36).  Plain data."""
     from fdi_monitor.synthesis.pi_lmi import (check_gains, design_decay, design_h2, max_decay_rate,
@@ -335,11 +335,11 @@ def lmi_study(rtol: float = 1e-4) -> dict[str, Any]:
 
 
 def main(argv=None) -> int:
-    """``python -m dfim_fdi.published_plant [--json OUT.json] [--duration S]``: print the D.1 tables."""
+    """``python -m dfim_fdi.published_plant [--json OUT.json] [--duration S]``: print the docs/method.md §4 tables."""
     import argparse
     import json
 
-    ap = argparse.ArgumentParser(description="SPEC D.1 study on the published six-model DFIM plant")
+    ap = argparse.ArgumentParser(description="docs/method.md §4 study on the published six-model DFIM plant")
     ap.add_argument("--json", default=None, help="write the full study as JSON here")
     ap.add_argument("--duration", type=float, default=120.0, help="simulated seconds (default 120)")
     ap.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")

@@ -1,14 +1,14 @@
 """Reproducing seed 000 (``fdi-monitor reproduce seed000 --out DIR``): every table as JSON and
-every figure as PNG in DIR (issue 4, items 1–3; SPEC B.10–B.12, D.1).
+every figure as PNG in DIR (docs/method.md §4, §4.8–4.10; docs/seed000.md).
 
-1. *Published six-model plant* (SPEC D.1): :func:`dfim_fdi.published_plant.published_plant_study`
+1. *Published six-model plant* (docs/method.md §4): :func:`dfim_fdi.published_plant.published_plant_study`
    (the observer area's study: fault estimates for step and sinusoid faults, relative RMSE of
    published vs LMI-feasibility vs H2 gains) → ``d1_published_plant.json`` + figures.
-2. *Nonlinear DFIM simulator with the identified multi-model* (SPEC B.11 protocol, see
-   :mod:`dfim_fdi.monitor_design`): for each observer (B.11 simple gains; designed gains if
+2. *Nonlinear DFIM simulator with the identified multi-model* (docs/method.md §4.9 protocol, see
+   :mod:`dfim_fdi.monitor_design`): for each observer (docs/method.md §4.9 simple gains; designed gains if
    shipped; membership vs adaptive validities) and each evaluation variant: thresholds from
    6 × 120 s fault-free runs, false alarms on 5 × 120 s held-out fault-free runs (10 min),
-   B.10 sinusoidal faults one at a time and all together, the experimental-style scenario;
+   docs/method.md §4.8 sinusoidal faults one at a time and all together, the experimental-style scenario;
    detection delay, isolation (Table 3), fault-estimate NRMSE of the raw ``M f̂`` and of the
    reported estimate (its low pass chosen per channel on separate design fault runs,
    :func:`dfim_fdi.monitor_design.choose_estimate_tau`); minimal detectable fault per
@@ -36,13 +36,13 @@ from . import monitor_design as md
 
 __all__ = ["main", "dfim_study", "design_monitor", "minimal_detectable", "published_plant_part"]
 
-TARGET_DELAY = (0.5, 1.0, 0.5)          # s: issue 4 targets (speed, i_rd, i_rq)
-B11_DELAY = (1.3, 1.8, 0.8)             # s: SPEC B.11 (τe = 1 s)
+TARGET_DELAY = (0.5, 1.0, 0.5)          # s: detection-delay targets of docs/seed000.md (speed, i_rd, i_rq)
+B11_DELAY = (1.3, 1.8, 0.8)             # s: docs/method.md §4.9 (τe = 1 s)
 B11_MIN_DETECTABLE = (1.4, 0.70, 0.23)  # rpm, A, A
 B12_DELAY = (0.12, 0.87, 0.28)
 B12_MIN_DETECTABLE = (0.15, 0.34, 0.13)
 SKIP = 1.0                               # s ignored at the start of every record (warm start)
-BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # SPEC B.11's design
+BASELINE = ("decoupled1_membership", "b11_lowpass_1s")   # docs/method.md §4.9's design
 QUICK_VARIANTS = ("b11_lowpass_1s", "lowpass_0.2s_activity", "lowpass_0.05s_activity_auto")
 
 
@@ -103,16 +103,16 @@ def _model_path(model: str | Path | None = None) -> Path:
         return config_path("dfim_multimodel.yaml")
     except FileNotFoundError:
         raise FileNotFoundError(
-            "config/dfim_multimodel.yaml (the identified DFIM multi-model, SPEC A.11.5) is missing: "
-            "run `fdi-monitor identify` (issue 3) first") from None
+            "config/dfim_multimodel.yaml (the identified DFIM multi-model, docs/method.md §3) is missing: "
+            "run `fdi-monitor identify` first") from None
 
 
-RICH_ORDER = 8   # SPEC B.12's peer uses a coupled ARX(8); the order test plateaus at 8–12 there
+RICH_ORDER = 8   # docs/method.md §4.10's peer uses a coupled ARX(8); the order test plateaus at 8–12 there
 
 
 def rich_model(out: Path, quick: bool = False, log=print) -> Path:
     """A richer identified multi-model: same data and clustering as the shipped model (seed 0,
-    120 s identification run, SPEC A.11.5), but ARX order :data:`RICH_ORDER` per output with
+    120 s identification run, docs/method.md §3), but ARX order :data:`RICH_ORDER` per output with
     AIC-selected coupling to the other outputs (identification area's pipeline,
     :func:`fdi_monitor.identification.pipeline.identify_multimodel`).  Cached in ``out``."""
     from dfim_fdi.plant import DfimSimulator
@@ -136,8 +136,8 @@ def rich_model(out: Path, quick: bool = False, log=print) -> Path:
 
 
 def _observer_candidates(models: Mapping[str, Path]) -> dict[str, dict]:
-    """Observers compared, per model: SPEC B.11's simple design (K_P = 0, K_I = 0.1, which the
-    H2 design of SPEC B.5 reproduces on these models: K_P ≈ 0, K_I = 0.099) with membership
+    """Observers compared, per model: docs/method.md §4.9's simple design (K_P = 0, K_I = 0.1, which the
+    H2 design of docs/method.md §4.2 reproduces on these models: K_P ≈ 0, K_I = 0.099) with membership
     validities; the adaptive-validity variants are added by :func:`dfim_study`."""
     return {f"{name}_membership": md.default_observer_config(str(path)) for name, path in models.items()}
 
@@ -229,7 +229,7 @@ def _summarise(per_run: list[dict]) -> dict[str, Any]:
 
 
 def _score(summary: Mapping[str, Any], heldout_fa: int) -> float:
-    """Lower is better: infinite with held-out false alarms or missed B.10 faults; otherwise
+    """Lower is better: infinite with held-out false alarms or missed docs/method.md §4.8 faults; otherwise
     the mean delay of the single-fault scenarios relative to the targets."""
     if heldout_fa > 0:
         return math.inf
@@ -245,9 +245,9 @@ def _score(summary: Mapping[str, Any], heldout_fa: int) -> float:
 def minimal_detectable(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any], base_dir: Path,
                        seeds: Sequence[int], steps: int = 7, periods: float = 1.0,
                        processes: int | None = None) -> dict[str, Any]:
-    """Smallest B.10-shaped sinusoid amplitude per sensor detected (on its own channel) in
+    """Smallest docs/method.md §4.8-shaped sinusoid amplitude per sensor detected (on its own channel) in
     every realisation, within ``periods`` periods after onset, by bisection in log amplitude
-    between 1 % and 200 % of the B.10 amplitude (SPEC B.11's definition: 3 of 3)."""
+    between 1 % and 200 % of the §4.8 amplitude (docs/method.md §4.9's definition: 3 of 3)."""
     obs = md.build_observer(observer_cfg, base_dir)
     ts = obs.sample_time
     result = {}
@@ -306,7 +306,7 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     log(f"  simulated {len(calib_runs) + len(held_runs) + len(fault_runs) + len(design_runs)} runs in "
         f"{time.time() - t0:.1f} s")
 
-    # B.11's baseline model is the decoupled first-order WLS multi-model (A.11.5); the
+    # docs/method.md §4.9's baseline model is the decoupled first-order WLS multi-model (§3); the
     # identification area ships it as dfim_multimodel_decoupled.yaml next to the default model
     # --quick (tests): fewer variants and no ARX(8) identification; numbers are not the reported ones
     variants = md.VARIANTS if not quick else {k: md.VARIANTS[k] for k in QUICK_VARIANTS}
@@ -319,9 +319,9 @@ def dfim_study(out: Path, quick: bool = False, processes: int | None = None, log
     if rich:
         models["arx%d" % (4 if quick else RICH_ORDER)] = rich_model(out, quick, log)
     observers_cfg = _observer_candidates(models)
-    # adaptive validities (SPEC B.6) with the same gains: σ = 10 × the fault-free spread of
+    # adaptive validities (docs/method.md §4.6) with the same gains: σ = 10 × the fault-free spread of
     # M f̂ of the membership observer (safeguard 1: large compared with the correct model's
-    # residual; SPEC D.1 used 30 × the fault amplitudes on the published models)
+    # residual; docs/method.md §4 used 30 × the fault amplitudes on the published models)
     for name, path in models.items():
         obs0 = md.build_observer(observers_cfg[f"{name}_membership"], path.parent)
         ff = [md.observe(obs0, r)["fault_signal"] for r in calib_runs]
@@ -493,7 +493,8 @@ def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, p
     doc = md.monitor_document(obs_cfg, ch["evaluation"], {"made_by": "dfim_fdi.monitor_design",
                                                           "observer": ch["observer"], "variant": ch["variant"],
                                                           "quick": quick}, estimate_tau=ch["estimate_tau"])
-    md.write_monitor(target, doc, header="DFIM fault monitor (issue 4): regenerate with `python -m dfim_fdi.monitor_design`")
+    md.write_monitor(target, doc, header="DFIM fault monitor, chosen by `fdi-monitor reproduce seed000 --out DIR`; "
+                     "write it here with `python -m dfim_fdi.monitor_design --from DIR`")
     return {"monitor_file": str(target), "variant": f"{ch['observer']}/{ch['variant']}", "results": res}
 
 
@@ -501,7 +502,7 @@ def design_monitor(quick: bool = False, monitor_out: str | Path | None = None, p
 # part 1: the published plant (observer area's study)
 # ------------------------------------------------------------------------------------------
 def published_plant_part(out: Path, quick: bool = False, log=print) -> dict[str, Any]:
-    """SPEC D.1 on the published six-model plant: the observer area's
+    """docs/method.md §4 on the published six-model plant: the observer area's
     :func:`dfim_fdi.published_plant.published_plant_study` (table → ``d1_published_plant.json``)
     and figures of the fault estimates for step and sinusoid faults."""
     import inspect
@@ -607,7 +608,7 @@ def _figures(out: Path, res: Mapping[str, Any]) -> list[str]:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=3)
     axes[-1].set_xlabel("t (s)")
-    fig.suptitle(f"DFIM, B.10 sinusoidal faults on all sensors: outputs vs estimates ({bo})")
+    fig.suptitle(f"DFIM, docs/method.md §4.8 sinusoidal faults on all sensors: outputs vs estimates ({bo})")
     fig.tight_layout()
     fig.savefig(out / "fig06_outputs_vs_estimates.png", dpi=110)
     plt.close(fig)
@@ -702,10 +703,10 @@ def main(out_dir: str | Path, quick: bool = False, processes: int | None = None,
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     print(f"seed 000 reproduction → {out} (quick={quick})")
-    print("part 1: published six-model plant (SPEC D.1)")
+    print("part 1: published six-model plant (docs/method.md §4)")
     p1 = published_plant_part(out, quick)
     print(f"  {p1.get('status')}" + (f": {p1.get('reason')}" if p1.get("status") != "ok" else ""))
-    print("part 2: nonlinear DFIM simulator, identified multi-model (SPEC B.10-B.12)")
+    print("part 2: nonlinear DFIM simulator, identified multi-model (docs/method.md §4.8, §4.10)")
     res = dfim_study(out, quick=quick, processes=processes, model=model)
     print("part 2b: how early any i_rd test can be under the unmeasured load (dfim_fdi.load_bound)")
     lb = load_bound_part(out, quick, processes)

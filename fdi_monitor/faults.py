@@ -11,8 +11,8 @@ signal that simulators add to their measurements or actuators.
 Profiles are built from plain data (a parameters file) by :func:`profile_from_spec` and
 :func:`scenario_from_spec`; bad specifications raise ``ValueError`` naming the bad field.
 
-Shapes used in the seeds: B.10 of SPEC.md (sinusoidal sensor faults starting at 5 s, the
-experimental 109-130 s / 14-21 s windows) and C.8 / eq. (31) of seed 001 (piecewise actuator
+Shapes used in the papers: [DFIM] (docs/method.md §4.8: sinusoidal sensor faults starting at 5 s, the
+experimental 109-130 s / 14-21 s windows) and [SAT] eq. (31) (docs/method.md §5.8; piecewise actuator
 faults), which :mod:`satellite_fdi` builds from :class:`Piecewise`.
 """
 from __future__ import annotations
@@ -145,7 +145,7 @@ class Sinusoid(FaultProfile):
     """``offset + amplitude·sin(ω (t − time_origin) + phase)`` on the window.
 
     Give the frequency either in Hz (``frequency_hz``) or in rad/s (``angular_frequency``).
-    ``time_origin`` defaults to ``start``, so B.10's ``20 sin(2π·0.05 (t − 5))`` for ``t ≥ 5`` is
+    ``time_origin`` defaults to ``start``, so docs/method.md §4.8's ``20 sin(2π·0.05 (t − 5))`` for ``t ≥ 5`` is
     ``Sinusoid(20, frequency_hz=0.05, start=5)``; eq. (31)'s ``0.2 sin(0.523 t − 1.57)`` is
     ``Sinusoid(0.2, angular_frequency=0.523, phase=-1.57, time_origin=0, start=40)``.
     """

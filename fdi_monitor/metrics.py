@@ -1,4 +1,4 @@
-"""Evaluation metrics (SPEC A.8 for NRMSE; detection metrics are added by the evaluation layer).
+"""Evaluation metrics (docs/method.md §3.5 for NRMSE; detection metrics are added by the evaluation layer).
 
 Pure numpy: no ROS, no files.
 """
@@ -10,7 +10,7 @@ __all__ = ["nrmse"]
 
 
 def nrmse(y: np.ndarray, y_hat: np.ndarray, axis: int = 0) -> np.ndarray:
-    """``sqrt(Σ (y − ŷ)² / Σ y²)`` per column (SPEC A.8, the Tunisian multi-model papers' form).
+    """``sqrt(Σ (y − ŷ)² / Σ y²)`` per column (docs/method.md §3.5, the Tunisian multi-model papers' form).
 
     Raises ``ValueError`` on shape mismatch or an all-zero reference.
     """
@@ -24,7 +24,7 @@ def nrmse(y: np.ndarray, y_hat: np.ndarray, axis: int = 0) -> np.ndarray:
     return np.sqrt(np.sum((y - y_hat) ** 2, axis=axis) / den)
 
 
-# -- detection metrics (evaluation layer, issue 4) --------------------------------------------
+# -- detection metrics (used by the evaluation layer) -----------------------------------------
 __all__ += ["fault_windows", "detection_delay", "false_alarms", "missed_detections",
             "isolation_accuracy", "fault_estimate_nrmse", "alarm_episodes"]
 
@@ -151,7 +151,7 @@ def isolation_accuracy(isolated: np.ndarray, active: np.ndarray,
 
 
 def fault_estimate_nrmse(f: np.ndarray, f_hat: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """``sqrt(Σ (f − f̂)² / Σ f²)`` per channel over ``mask`` (SPEC D.1's relative RMSE,
+    """``sqrt(Σ (f − f̂)² / Σ f²)`` per channel over ``mask`` (docs/method.md §4's relative RMSE,
     RMSE / RMS(f)); ``nan`` for a channel whose true fault is zero on the mask."""
     f = np.asarray(f, dtype=float)
     f_hat = np.asarray(f_hat, dtype=float)

@@ -1,4 +1,4 @@
-"""Discrete decoupled multi-model with unknown inputs (seed 000 eqs. 5-7 and 12; SPEC A.7, B.1).
+"""Discrete decoupled multi-model with unknown inputs ([DFIM] eqs. 5-7 and 12; docs/method.md §3.4, §4.1).
 
 Local model i (``i = 0..N-1``), all driven by the same input ``u``::
 
@@ -10,8 +10,8 @@ Local state dimensions ``n_i`` may differ (heterogeneous multi-model, Orjuela et
 an ARX(2,2) local model and a first-order one can coexist.  ``f ∈ R^l`` is the unknown input
 (sensor faults: ``E_i = 0``, ``M = 0.2 I``, eqs. 34-35).
 
-Validities are described by a :class:`GaussianValidity` (Chiu memberships of SPEC A.4,
-normalised as in A.7) or left to the caller (``validity=None``: the observer is given ``V``).
+Validities are described by a :class:`GaussianValidity` (Chiu memberships of docs/method.md §3.1,
+normalised as in docs/method.md §3.4) or left to the caller (``validity=None``: the observer is given ``V``).
 
 The object is plain data: it saves to and loads from YAML (numbers as nested lists) with its
 provenance, and loading checks every dimension, naming what is inconsistent.
@@ -72,7 +72,7 @@ class LocalModel:
 
 @dataclass(frozen=True)
 class GaussianValidity:
-    """Validities from Chiu cluster memberships (SPEC A.4, A.7).
+    """Validities from Chiu cluster memberships (docs/method.md §3.1, §3.4).
 
     ``z`` is built from named signals (``signals``: entries ``"u0"``, ``"y2"`` ... index the
     input / measured output vectors), min-max normalised with ``z_min``/``z_max``; then
@@ -80,7 +80,7 @@ class GaussianValidity:
     """
 
     centres: np.ndarray          # (N, d) in normalised coordinates
-    radius: float                # r_a of SPEC A.4
+    radius: float                # r_a of docs/method.md §3.1
     z_min: np.ndarray            # (d,)
     z_max: np.ndarray            # (d,)
     signals: tuple[str, ...]     # length d
@@ -230,10 +230,10 @@ class DecoupledMultiModel:
                     raise ModelFileError(f"`validity.signals`: {s!r} is out of range "
                                          f"({p} outputs, {m} inputs)")
 
-    # -- stacked (augmented) matrices, SPEC B.3 ------------------------------------------
+    # -- stacked (augmented) matrices, docs/method.md §4.1 ------------------------------------------
     def stacked(self) -> dict[str, np.ndarray]:
         """``A = diag(A_i)``, ``B``, ``D``, ``E`` stacked, and vertex output matrices
-        ``Cv[i] = [0 … C_i … 0]`` (p × n); SPEC B.3."""
+        ``Cv[i] = [0 … C_i … 0]`` (p × n); docs/method.md §4.1."""
         from scipy.linalg import block_diag
 
         dims = self.state_dims

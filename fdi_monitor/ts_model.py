@@ -1,4 +1,4 @@
-"""Continuous-time Takagi-Sugeno descriptor model (seed 001 eqs. 6-11; SPEC C.2-C.3).
+"""Continuous-time Takagi-Sugeno descriptor model ([SAT] eqs. 6-11; docs/method.md §5.2, §5.3).
 
 System (11) of the paper, ``N`` rules sharing ``E, B, C, D, F``::
 
@@ -12,11 +12,11 @@ variables ``z`` (here: the outputs ``y``, as in the paper where ``z = y = ω``).
 Membership objects (plain data, serialisable):
 
 * :class:`BoxMemberships` — product of per-axis triangular memberships on a box
-  ``[low, high]`` (SPEC C.2, eqs. 6-7): ``μ_+(z_j) = sat_[0,1]((z_j − low_j)/(high_j − low_j))``,
+  ``[low, high]`` (docs/method.md §5.2, eqs. 6-7): ``μ_+(z_j) = sat_[0,1]((z_j − low_j)/(high_j − low_j))``,
   ``μ_− = 1 − μ_+``; rule ``i`` ↔ vertex sign vector ``s ∈ {−1, +1}^d`` in
   ``itertools.product((-1, 1), repeat=d)`` order (first axis most significant).  Because the
   weights are multilinear interpolation weights, ``Σ_i w_i v_i = z`` for the vertices ``v_i``
-  inside the box, which makes the quasi-LPV construction exact (C.2).
+  inside the box, which makes the quasi-LPV construction exact (docs/method.md §5.2).
 * :class:`SingleRule` — one rule with weight 1 (a linear descriptor system).
 
 The model saves to and loads from YAML (``format: fdi_monitor/ts_descriptor_model``) and
@@ -103,7 +103,7 @@ class SingleRule:
 @dataclass(frozen=True)
 class BoxMemberships:
     """Product triangular memberships on the box ``[low, high]`` of the scheduling variables
-    ``z = y[indices]`` (SPEC C.2, eqs. 6-7).
+    ``z = y[indices]`` (docs/method.md §5.2, eqs. 6-7).
 
     Parameters
     ----------

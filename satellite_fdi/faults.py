@@ -1,15 +1,15 @@
-"""Actuator-fault presets for the satellite (SPEC C.8, eq. (31) of seed 001).
+"""Actuator-fault presets for the satellite (docs/method.md §5.8, [SAT] eq. (31)).
 
 Built from :mod:`fdi_monitor.faults` profiles (Piecewise / Ramp / Constant / Sinusoid), so
 the same scenario can be written in a parameters file with ``scenario_from_spec``.
 
-eq. (31) as reconstructed in SPEC C.8 (N·m, t in s)::
+eq. (31) as reconstructed in docs/method.md §5.8 (N·m, t in s)::
 
     f_x = 0 (t ≤ 60);  0.01(t − 60) + 0.4 (60 < t ≤ 80);  0.8 (t > 80)
     f_y = 0 (t < 30);  0.03(t − 30) (30 ≤ t ≤ 50);  −0.02(t − 50) + 0.6 (50 < t ≤ 80);  0 (t > 80)
     f_z = 0 (t ≤ 40);  0.2 sin(0.523 t − 1.57) (t > 40)
 
-Variant ``"continuous_x"`` (SPEC C.8 alternative): ``f_x = 0.4`` for ``t ≤ 60``, then
+Variant ``"continuous_x"`` (docs/method.md §5.8 alternative): ``f_x = 0.4`` for ``t ≤ 60``, then
 ``0.02(t − 60) + 0.4`` up to 80 s, then 0.8.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ def eq31_scenario(variant: str = "spec", scale: float = 1.0) -> FaultScenario:
     Parameters
     ----------
     variant : {"spec", "continuous_x"}
-        SPEC C.8 reconstruction, or its continuous alternative for ``f_x``.
+        docs/method.md §5.8 reconstruction, or its continuous alternative for ``f_x``.
     scale : float
         Multiplies every amplitude (1 = the paper's magnitudes).
     """

@@ -1,4 +1,4 @@
-"""Satellite defaults (SPEC C.9 — documented defaults, not from the paper's ref. [4]).
+"""Satellite defaults (docs/method.md §5.1 — documented defaults, not from the paper's ref. [4]).
 
 Every value is a field of :class:`SatelliteParameters`, so a parameters file / node
 parameter can override it.
@@ -25,13 +25,13 @@ class SatelliteParameters:
     Attributes
     ----------
     J : 3×3, kg·m²
-        Inertia (SPEC C.9 default ``[20 0 0.9; 0 17 0; 0.9 0 15]``); symmetric positive definite.
+        Inertia (docs/method.md §5.1 default ``[20 0 0.9; 0 17 0; 0.9 0 15]``); symmetric positive definite.
     h_w : 3, N·m·s
         Flywheel angular momentum, constant (default 0.1 per axis).
     orbital_rate : rad/s
         ``ω_o`` of the disturbance model (0.0011).
     disturbance_bias, disturbance_cos, disturbance_sin : 3, N·m
-        ``T_d = bias + cos·cos(ω_o t) + sin·sin(ω_o t)``; defaults give SPEC C.9's
+        ``T_d = bias + cos·cos(ω_o t) + sin·sin(ω_o t)``; defaults give docs/method.md §5.1's
         ``10⁻³[3cos+1; 1.5 sin + 3 cos; 3 sin + 1]``.
     controller_gain : float
         Rate damping ``T_u = −K_c y`` with ``K_c = controller_gain · J`` (default 0.5).

@@ -1,10 +1,10 @@
-"""Rigid-body attitude-rate plant with flywheel momentum (seed 001 eqs. 1-5; SPEC C.1, C.9).
+"""Rigid-body attitude-rate plant with flywheel momentum ([SAT] eqs. 1-5; docs/method.md §5.1).
 
     J ω̇ + S(ω)(J ω + h_w) = T_u + T_d + f_a,      y = ω + v   (gyro, noise v ~ N(0, σ²))
 
 * ``T_u = −K_c y`` (rate damping on the *measured* rate, ``K_c = controller_gain · J``),
   computed at each gyro sample and held until the next one (zero-order hold);
-* ``T_d = bias + cos·cos(ω_o t) + sin·sin(ω_o t)`` (orbital disturbance, SPEC C.9);
+* ``T_d = bias + cos·cos(ω_o t) + sin·sin(ω_o t)`` (orbital disturbance, docs/method.md §5.1);
 * ``f_a`` actuator fault (N·m) from a :class:`fdi_monitor.faults.FaultScenario` over channels
   ``x, y, z`` (eq. (31) preset: :func:`satellite_fdi.faults.eq31_scenario`), evaluated at
   the RK4 stage times (the fault is a continuous-time signal; the first and last stage are
@@ -123,12 +123,12 @@ class SatelliteRecord:
 
 
 class SatellitePlant:
-    """Nonlinear attitude-rate plant (SPEC C.1) with the C.9 defaults.
+    """Nonlinear attitude-rate plant (docs/method.md §5.1) with the §5.1 defaults.
 
     Parameters
     ----------
     params : SatelliteParameters or None
-        Physics and simulation parameters (defaults: SPEC C.9).
+        Physics and simulation parameters (defaults: docs/method.md §5.1).
     faults : FaultScenario or None
         Actuator faults over channels ``("x", "y", "z")``; ``None`` = fault-free.
     """

@@ -1,12 +1,12 @@
 """Seed-001 reproduction: eq. (31) actuator faults on the nonlinear satellite, fuzzy
-descriptor PMID (q = 1, 2) vs corrected PD, and fault detection (SPEC C, D.2).
+descriptor PMID (q = 1, 2) vs corrected PD, and fault detection (docs/method.md §5, §5.9).
 
 ``main(out_dir, quick=False)`` (called by ``fdi-monitor reproduce seed001 --out DIR``) writes
 
 * ``seed001_summary.json`` — every table below plus the claims checked;
 * ``seed001_rmse.json`` — fault RMSE per axis (N·m) for PMID q = 1, q = 2 and PD, over
   ``t ≥ 10 s`` and the same excluding 3 s after each jump (40/60/80 s), noise-free and with
-  gyro noise σ = 10⁻⁴ rad/s (SPEC D.2 table), plus (full runs) the design variants ρ_d = 0,
+  gyro noise σ = 10⁻⁴ rad/s (docs/method.md §5.9 table), plus (full runs) the design variants ρ_d = 0,
   r = 5 and z = fault error;
 * ``seed001_design.json`` — LMI certificates (γ, recomputed vertex-LMI eigenvalues, poles,
   gain norms, synthesis time);
@@ -157,7 +157,7 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
                                      for name, e in est.items()}}
         if case == "nominal":
             est_nominal, rec_nominal = est, rec
-    # design variants of SPEC D.2 (noise-free run): pure PMI (ρ_d = 0), smaller disk, z = fault
+    # design variants of docs/method.md §5.9 (noise-free run): pure PMI (ρ_d = 0), smaller disk, z = fault
     # error only.  Full runs only (each needs three more LMI solves).
     if not quick:
         variants = {"rho_d_0": {"rho_d": 0.0}, "radius_5": {"radius": 5.0},

@@ -21,15 +21,15 @@ from satellite_fdi.plant import SatellitePlant
 __all__ = ["OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_observer", "detection_study",
            "FAULT_ONSETS", "simulate", "discretisation_study", "ts_exactness"]
 
-#: name -> (structure, q) of the three observers compared (SPEC D.2)
+#: name -> (structure, q) of the three observers compared (docs/method.md §5.9)
 OBSERVERS = {"pmid_q1": ("pmid", 1), "pmid_q2": ("pmid", 2), "pd": ("pd", 1)}
 LABELS = {"pmid_q1": "PMID q=1", "pmid_q2": "PMID q=2", "pd": "PD (corrected)"}
 #: first time each eq. (31) component is non-zero (s)
 FAULT_ONSETS = {"x": 60.0, "y": 30.0, "z": 40.0}
 
-T_SKIP = 10.0          # the first 10 s hold the x̂(0) = 0 transient (SPEC D.2)
+T_SKIP = 10.0          # the first 10 s hold the x̂(0) = 0 transient (docs/method.md §5.9)
 T_EXCLUDE = 3.0        # seconds excluded after each jump
-RMSE_LIMIT = 0.02      # N·m, issue 5 requirement for PMID q = 1 (excluding jumps)
+RMSE_LIMIT = 0.02      # N·m, the accuracy docs/seed001.md requires of PMID q = 1 (excluding jumps)
 
 
 def design_all(model, radius: float = 20.0, rho_d: float = 1.0, performance: str = "state") -> dict:
@@ -50,7 +50,7 @@ def fault_rmse(t: np.ndarray, f_hat: np.ndarray, f: np.ndarray, t_min: float = T
 
 
 def run_observer(model, gains, rec, sample_time: float, substeps: int = 1):
-    """Run a fresh observer (``x̂(0) = 0``, SPEC C.9) over a plant record (batch path)."""
+    """Run a fresh observer (``x̂(0) = 0``, docs/method.md §5.1) over a plant record (batch path)."""
     obs = DescriptorObserver(model, gains, sample_time, substeps=substeps)
     return obs.run_batch(rec.u, rec.y)
 
@@ -124,7 +124,7 @@ def detection_study(model, gains, fault_free_s: float, faulty_s: float, noise: f
     k-of-n persistence, diagonal signature; observer warm start from the first sample.
     Every fault-free run lasts ``fault_free_s`` with gyro noise ``noise`` and the orbital
     disturbance (which the fault estimate contains: ``D = F``); calibration and validation
-    use disjoint noise seeds.  ``factor`` = 2.5 (not SPEC B.11's 1.5): the observer's start
+    use disjoint noise seeds.  ``factor`` = 2.5 (not docs/method.md §4.9's 1.5): the observer's start
     transient after a warm start from one noisy gyro sample has a heavy tail on the z axis,
     whose fault-free level is only ~1e-3 N·m; ``startup_runs`` independent 5-s starts
     (seeds 1000…) check it.

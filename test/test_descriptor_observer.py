@@ -1,4 +1,4 @@
-"""Generic descriptor machinery (SPEC C.3-C.7) on a system with a truly singular E.
+"""Generic descriptor machinery (docs/method.md §5.3, §5.7) on a system with a truly singular E.
 
 The textbook example is the series RLC circuit in descriptor form (the standard first
 example of descriptor-system texts, e.g. Dai 1989, *Singular Control Systems*, §1.1):

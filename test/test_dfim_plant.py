@@ -1,4 +1,4 @@
-"""Physics and interface checks of the DFIM + V/Hz drive simulator (SPEC A.1, A.11)."""
+"""Physics and interface checks of the DFIM + V/Hz drive simulator (docs/method.md §2.1, §2.2)."""
 import math
 
 import numpy as np
@@ -21,7 +21,7 @@ def test_steady_state_synchronous_speed(speed, load):
     p = DfimParameters()
     run = _const_sim(speed, load).run(0.5)
     omega = run.state[:, 4]
-    # SPEC A.2: in steady state dδ/dt = 0  ⇔  N_p Ω = ω_s − 2π f_r
+    # docs/method.md §2.2: in steady state dδ/dt = 0  ⇔  N_p Ω = ω_s − 2π f_r
     np.testing.assert_allclose(p.N_p * omega, p.omega_s - 2 * math.pi * run.u, atol=1e-9)
     np.testing.assert_allclose(run.y_true[:, 0], speed, atol=1e-8)
     assert np.ptp(run.state, axis=0).max() < 1e-9          # warm start is an exact equilibrium
@@ -35,7 +35,7 @@ def test_torque_sign_and_load_current():
     # motor convention: T_em balances friction + load, positive for a braking load
     assert r2.T_em[-1] == pytest.approx(p.f_t * om + 2.0, abs=1e-9)
     assert r2.T_em[-1] > r0.T_em[-1] > 0
-    # A.11.3: the torque current i_rd moves by about −0.535 A per N·m; i_rq ≈ −13.4 A
+    # docs/method.md §2.2: the torque current i_rd moves by about −0.535 A per N·m; i_rq ≈ −13.4 A
     assert (r2.y_true[-1, 1] - r0.y_true[-1, 1]) / 2.0 == pytest.approx(-0.535, abs=0.01)
     assert r0.y_true[-1, 2] == pytest.approx(-13.4, abs=0.1)
     # a load step decelerates the machine before the PI recovers the speed
@@ -78,7 +78,7 @@ def test_no_nan_120s_prbs_and_ranges():
     assert len(run) == 120_000
     for name in run.ARRAYS:
         assert np.all(np.isfinite(getattr(run, name))), name
-    # A.11.3 ranges under APRBS 0–200 rpm + PRBS load: synchronism kept
+    # docs/method.md §2.2 ranges under APRBS 0–200 rpm + PRBS load: synchronism kept
     assert -80 < run.y_true[:, 0].min() and run.y_true[:, 0].max() < 300
     assert np.abs(run.y_true[:, 1:]).max() < 60
     assert 35 < run.u.min() and run.u.max() < 60
@@ -119,14 +119,14 @@ def test_sensor_faults_enter_measurement_and_controller():
     assert np.all(faulty.faults[faulty.t < 0.5] == 0.0)
     before = clean.t < 0.5
     np.testing.assert_array_equal(clean.y_true[before], faulty.y_true[before])
-    # the controller sees the faulty speed: the true speed settles ~10 rpm low (B.11)
+    # the controller sees the faulty speed: the true speed settles ~10 rpm low (docs/method.md §4.9)
     late = faulty.t > 1.3
     shift = np.mean(faulty.y_true[late, 0] - faulty.omega_ref[late])
     assert shift == pytest.approx(-10.0, abs=2.0)
 
 
 def test_without_active_damping_synchronism_is_lost():
-    """SPEC A.11.1: the literal drive (K_ad = 0) hunts and loses synchronism under a load
+    """docs/method.md §2.2: the literal drive (K_ad = 0) hunts and loses synchronism under a load
     step; with K_ad = −0.2 Hz/A the same run stays synchronous."""
     load = {"kind": "prbs9", "amplitude": 2.0, "clock": 0.2}
     kw = dict(scenario="constant", speed_ref={**CONST, "value": 100.0}, load=load, seed=1)

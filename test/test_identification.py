@@ -1,4 +1,4 @@
-"""Generic multi-model identification (SPEC A.4–A.8) on synthetic data, and model files."""
+"""Generic multi-model identification (docs/method.md §3.1, §3.5) on synthetic data, and model files."""
 import numpy as np
 import pytest
 import yaml
@@ -87,7 +87,7 @@ def test_rls_converges_to_known_parameters():
         theta, P = weighted_rls(Phi, target, lam=lam)
         np.testing.assert_allclose(theta, theta_true, atol=0.02)
         assert np.allclose(P, P.T)
-    # membership weights: RLS with λ = 1 equals batch WLS (A.11.5: to four digits)
+    # membership weights: RLS with λ = 1 equals batch WLS (docs/method.md §3: to four digits)
     w = rng.uniform(0, 1, len(target))
     th_rls, _ = weighted_rls(Phi, target, w, lam=1.0, P0=1e6)
     th_wls, _ = weighted_least_squares(Phi, target, w)

@@ -22,7 +22,7 @@ def test_identify_dfim_short_run_report_shape():
     assert mm.max_spectral_radius() < 0.999
     # even on 20 s the multi-model predicts one step ahead within the paper's Table 2
     assert all(n["one_step"]["multimodel"][c] <= out.report["table2"][c] for c in CH)
-    # physics: every local speed gain is close to −60/N_p = −30 rpm/Hz (SPEC A.11.5)
+    # physics: every local speed gain is close to −60/N_p = −30 rpm/Hz (docs/method.md §3)
     gains = np.array(out.report["model"]["local_steady_gain"])[:, 0]
     assert np.all(np.abs(gains + 30.0) < 1.5)
     assert mm.provenance["data"]["validation"]["seed"] == 4

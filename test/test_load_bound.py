@@ -1,4 +1,4 @@
-"""The i_rd detectability bound under the unmeasured load (dfim_fdi.load_bound, SPEC B.11):
+"""The i_rd detectability bound under the unmeasured load (dfim_fdi.load_bound, docs/method.md §4.9):
 the analytic formula, the physics it rests on (load sensitivities of the simulator), and the
 perfect-model oracle: fast when the load is held constant, held back when it switches."""
 import math
@@ -29,7 +29,7 @@ def study():
 
 def test_load_sensitivities_match_the_physics(study):
     s = study["load_sensitivity"]
-    # SPEC B.11: about 0.535 A of i_rd per N·m; i_rq moves much less; speed follows f_r, not load
+    # docs/method.md §4.9: about 0.535 A of i_rd per N·m; i_rq moves much less; speed follows f_r, not load
     assert 0.4 < abs(s["per_load"]["i_rd"]) < 0.7
     assert abs(s["per_load"]["i_rq"]) < 0.5 * abs(s["per_load"]["i_rd"])
     assert abs(s["per_load"]["speed"]) < 0.1

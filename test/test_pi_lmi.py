@@ -1,5 +1,5 @@
-"""LMI gain synthesis for the PI multiobserver (SPEC B.5, D.1): certificates checked
-independently from the returned gains and P, the necessary α bound, the D.1 figures."""
+"""LMI gain synthesis for the PI multiobserver (docs/method.md §4.2, §4): certificates checked
+independently from the returned gains and P, the necessary α bound, the docs/method.md §4 figures."""
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +29,7 @@ def h2(model):
 
 
 def _augmented(model):
-    """Independent construction of A_a and the vertex C_{a,i} (SPEC B.3), not via pi_lmi."""
+    """Independent construction of A_a and the vertex C_{a,i} (docs/method.md §4.1), not via pi_lmi."""
     p = model.n_outputs
     n = sum(lm.n for lm in model.models)
     A = scipy.linalg.block_diag(*[lm.A for lm in model.models])
@@ -70,7 +70,7 @@ def test_infeasible_alpha_rejected_with_bound(model, alpha):
 
 
 def test_h2_design_matches_spec(model, h2):
-    """SPEC D.1: H2 with w_v = 10 gives K_P = 0, K_I = 0.099 I."""
+    """docs/method.md §4: H2 with w_v = 10 gives K_P = 0, K_I = 0.099 I."""
     gains, cert = h2
     assert cert.feasible and cert.method == "pi_h2"
     np.testing.assert_allclose(np.diag(gains.K_I), 0.099, atol=5e-4)
@@ -98,7 +98,7 @@ def test_h2_design_matches_spec(model, h2):
 
 
 def test_decay_design_certificate_and_spec_gains(model):
-    """SPEC D.1: feasibility at α = 5e-4 gives K_I ≈ (0.021, 0.042, 0.058)."""
+    """docs/method.md §4: feasibility at α = 5e-4 gives K_I ≈ (0.021, 0.042, 0.058)."""
     gains, cert = design_decay(model, alpha=5e-4)
     assert cert.feasible and cert.alpha == pytest.approx(5e-4)
     np.testing.assert_allclose(np.diag(gains.K_I), [0.021, 0.042, 0.058], rtol=0.2)
@@ -110,7 +110,7 @@ def test_decay_design_certificate_and_spec_gains(model):
 
 
 def test_bisection_reaches_the_bound_per_channel(model):
-    """SPEC D.1 per-channel maxima: 9.994e-4, 9.950e-3, 0.0178 (bounds 9.995e-4, 9.950e-3, 0.0178)."""
+    """docs/method.md §4 per-channel maxima: 9.994e-4, 9.950e-3, 0.0178 (bounds 9.995e-4, 9.950e-3, 0.0178)."""
     alphas = max_decay_rate(model, rtol=1e-3)
     bounds = [(1 - max(lm.A[c, c] for lm in model.models) ** 2) / 2 for c in range(3)]
     for a, b in zip(alphas, bounds):
@@ -120,7 +120,7 @@ def test_bisection_reaches_the_bound_per_channel(model):
 def test_full_problem_without_decoupling(model):
     """The full (non-decoupled) LMI, on three of the published local models (12 states; the
     full 21-state problem takes ~40 s in Clarabel, see docs/pi_observer.md): α = 9e-4 feasible
-    as in D.1, certificate recomputed independently, same bound as per channel."""
+    as in docs/method.md §4, certificate recomputed independently, same bound as per channel."""
     sub = DecoupledMultiModel(models=[model.models[i] for i in (0, 3, 5)], M=model.M,
                               sample_time=model.sample_time, output_names=model.output_names)
     gains, cert = design_decay(sub, alpha=9e-4, per_channel=False)
@@ -131,7 +131,7 @@ def test_full_problem_without_decoupling(model):
 
 
 def test_published_gains_check(model):
-    """SPEC D.1: published gains satisfy (17) only with α ≈ 1e-4 (spectral-radius limit 8.9e-5);
+    """docs/method.md §4: published gains satisfy (17) only with α ≈ 1e-4 (spectral-radius limit 8.9e-5);
     slowest vertex eigenvalues 0.99991, 0.99918, 0.99731."""
     cert = check_gains(model, published_gains())
     assert cert.feasible
@@ -190,7 +190,7 @@ def test_shipped_presets_load():
 
 
 def test_published_plant_study_short(model, h2):
-    """A shortened D.1 study: H2 beats the published gains on sinusoids; step faults converge."""
+    """A shortened docs/method.md §4 study: H2 beats the published gains on sinusoids; step faults converge."""
     from dfim_fdi.published_plant import deadbeat_gains
 
     designs = {"published": published_gains(), "h2_wv10": h2[0], "deadbeat": deadbeat_gains(model)}
@@ -199,7 +199,7 @@ def test_published_plant_study_short(model, h2):
     assert np.all(np.array(sin["h2_wv10"]["relative_rmse"]) < np.array(sin["published"]["relative_rmse"]))
     assert np.all(np.array(s["classic"]["step"]["h2_wv10"]["final_abs_error"]) < 1e-9)
     noisy = s["classic"]["sinusoid_noise"]
-    # with noise the deadbeat design loses to H2 (D.1: 0.177/0.072/0.070 vs 0.023/0.015/0.011)
+    # with noise the deadbeat design loses to H2 (docs/method.md §4: 0.177/0.072/0.070 vs 0.023/0.015/0.011)
     assert np.all(np.array(noisy["h2_wv10"]["relative_rmse"]) < np.array(noisy["deadbeat"]["relative_rmse"]))
 
 
@@ -230,7 +230,7 @@ def _h2_check_with_wx(model, gains, cert, w_v, w_x):
 
 
 def test_h2_state_weight_zero_reproduces_the_plain_design(model, h2):
-    """w_x = 0 (scalar or one zero per state) is exactly SPEC B.5's design."""
+    """w_x = 0 (scalar or one zero per state) is exactly docs/method.md §4.2's design."""
     g0, c0 = h2
     for wx in (0.0, np.zeros(18)):
         g, c = design_h2(model, w_v=10.0, w_x=wx)

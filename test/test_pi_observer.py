@@ -1,5 +1,5 @@
-"""PI multiobserver (SPEC B.2, B.6–B.8): every fast path against the plain reference
-implementation of eq. (32), state save/restore, convergence on the published plant (D.1),
+"""PI multiobserver (docs/method.md §4.1, §4.6, §4.7): every fast path against the plain reference
+implementation of eq. (32), state save/restore, convergence on the published plant (docs/method.md §4),
 adaptive validities and their safeguards."""
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ from fdi_monitor.observers.pi_multiobserver import PIGains, PIMultiObserver, is_
 
 TOL = dict(rtol=1e-12, atol=1e-12)
 FIELDS = ("x_hat", "y_hat", "f_hat", "residual", "fault_signal", "validities")
-SIGMA_OK = 30 * np.array([20.0, 5.0, 10.0])     # SPEC D.1: works
-SIGMA_BAD = np.array([20.0, 5.0, 10.0])         # SPEC D.1: V̂ → uniform, f̂ diverges
-H2_KI = 0.099                                    # SPEC D.1 H2 design (w_v = 10), checked in test_pi_lmi
+SIGMA_OK = 30 * np.array([20.0, 5.0, 10.0])     # docs/method.md §4: works
+SIGMA_BAD = np.array([20.0, 5.0, 10.0])         # docs/method.md §4: V̂ → uniform, f̂ diverges
+H2_KI = 0.099                                    # docs/method.md §4 H2 design (w_v = 10), checked in test_pi_lmi
 
 
 def _h2_like() -> PIGains:
@@ -168,7 +168,7 @@ def test_state_save_restore_continues_identically(plant):
 
 
 def test_fault_estimates_converge_on_published_plant():
-    """SPEC D.1: step faults are estimated exactly (V known), sinusoids with small error."""
+    """docs/method.md §4: step faults are estimated exactly (V known), sinusoids with small error."""
     model = published_models(validity=True)
     t, u = d1_input(60.0)
     V = plant_validities(model, u)
@@ -183,20 +183,20 @@ def test_fault_estimates_converge_on_published_plant():
             sel = t >= 40.0
             err = b.f_hat[sel] - f[sel]
             res[name] = np.sqrt(np.mean(err ** 2, axis=0)) / np.sqrt(np.mean(f[sel] ** 2, axis=0))
-            # residual (B.8) → M f and fault_signal = M f̂
+            # residual (docs/method.md §4.7) → M f and fault_signal = M f̂
             np.testing.assert_allclose(b.fault_signal, b.f_hat @ model.M.T, rtol=1e-14, atol=1e-12)
         if kind == "step":
             assert np.all(res["h2"] < 1e-9) and np.all(res["deadbeat"] < 1e-9)
             assert np.all(res["published"] < 1e-3)      # slow speed channel (eig 0.99991)
             np.testing.assert_allclose(b.residual[-1], model.M @ f[-1], atol=1e-8)
         else:
-            # D.1: 0.016, 0.013, 0.009 (H2); 0.40, 0.093, 0.036 (published)
+            # docs/method.md §4: 0.016, 0.013, 0.009 (H2); 0.40, 0.093, 0.036 (published)
             assert np.all(res["h2"] < 0.03), res
             assert np.all(res["published"] < 0.5) and np.all(res["published"] > res["h2"]), res
 
 
 def test_adaptive_large_sigma_reaches_oracle_on_switching_plant(plant):
-    """SPEC D.1: with σ = 30·[20, 5, 10] adaptive (31) equals the oracle; with σ = [20, 5, 10]
+    """docs/method.md §4: with σ = 30·[20, 5, 10] adaptive (31) equals the oracle; with σ = [20, 5, 10]
     it fails (safeguard 1)."""
     model, t, u, Vs, f = plant["model"], plant["t"], plant["u"], plant["Vs"], plant["f"]
     y = plant["ys"]

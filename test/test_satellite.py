@@ -141,7 +141,7 @@ def test_quick_seed001_reproduction(tmp_path):
         assert rm["rmse"]["pmid_q1"][j] < rm["rmse"]["pd"][j]
         assert rm["rmse"]["pmid_q2"][j] < rm["rmse"]["pd"][j]
     assert max(rm["rmse_excluding_jumps"]["pmid_q1"]) <= 0.02
-    # corrected PD estimates about half of a slow fault (SPEC D.2: DC transfer 0.5)
+    # corrected PD estimates about half of a slow fault (docs/method.md §5.9: DC transfer 0.5)
     assert 0.05 < rm["rmse"]["pd"][1] < 0.3
     # every claim except the synthesis-time one (speed is measured in bench/, never asserted)
     claims = {k: v for k, v in s["claims"].items() if not k.startswith("synthesis")}

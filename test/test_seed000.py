@@ -31,7 +31,7 @@ def test_tables_and_figures_are_written(quick_dir):
         assert len(h["delay_max_s"]) == 3 and len(h["thresholds"]) == 3
         assert all(t > 0 for t in h["thresholds"])
         assert h["heldout_false_alarm_episodes"] >= 0
-    # the i_rq sinusoid of B.10 (10 A) is detected even on short runs
+    # the i_rq sinusoid of docs/method.md §4.8 (10 A) is detected even on short runs
     assert head["b11_baseline"]["delay_max_s"][2] is not None
     pngs = sorted(quick_dir.glob("*.png"))
     assert len(pngs) >= 5
@@ -78,7 +78,7 @@ def test_reproduce_command_errors_cleanly(tmp_path, capsys):
 
 def test_shipped_dfim_monitor_is_current_and_works():
     """config/dfim_monitor.yaml: calibrated for the shipped model (digest), no alarm on a fresh
-    fault-free record, and the B.10 i_rq fault detected and isolated within 0.5 s."""
+    fault-free record, and the docs/method.md §4.8 i_rq fault detected and isolated within 0.5 s."""
     import hashlib
 
     import yaml
@@ -115,7 +115,7 @@ def test_shipped_dfim_monitor_is_current_and_works():
 
 def test_choose_estimate_tau_uses_design_runs_and_trades_lag_against_noise():
     """Synthetic design runs: channel 0 noisy, channel 2 clean; the chosen low pass is longer
-    where the raw estimate is noisier, runs that are not B.10 single faults are ignored, and a
+    where the raw estimate is noisier, runs that are not docs/method.md §4.8 single faults are ignored, and a
     channel without a design run is an error."""
     from dfim_fdi import monitor_design as md
 

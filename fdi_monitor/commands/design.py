@@ -1,4 +1,4 @@
-"""``fdi-monitor design``: LMI gain synthesis for the PI multiobserver (SPEC B.5).
+"""``fdi-monitor design``: LMI gain synthesis for the PI multiobserver (docs/method.md §4.2).
 
 ::
 

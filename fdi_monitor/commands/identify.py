@@ -1,6 +1,6 @@
 """``fdi-monitor identify dfim --out MODEL.yaml --report REPORT.json [--plots DIR]``.
 
-Runs the multi-model identification pipeline on simulated DFIM data (SPEC A.3–A.9, A.11.5)
+Runs the multi-model identification pipeline on simulated DFIM data (docs/method.md §3, §3.6)
 with a progress bar, writes the model (YAML, with the reproducing command in its header),
 the JSON report (NRMSE one-step / free run, multi-model / global, per output) and optionally
 the Figures 2–5 plots.
@@ -15,7 +15,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("identify", help="identify a decoupled multi-model from data",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     plants = p.add_subparsers(dest="plant", metavar="PLANT")
-    d = plants.add_parser("dfim", help="DFIM V/Hz drive (seed 000): simulate, identify, validate")
+    d = plants.add_parser("dfim", help="DFIM V/Hz drive ([DFIM]): simulate, identify, validate")
     d.add_argument("--out", required=True, help="model file to write (YAML)")
     d.add_argument("--report", required=True, help="JSON report to write")
     d.add_argument("--plots", default=None, help="directory for the PNG figures (Figures 2-5)")
@@ -31,13 +31,13 @@ def register(subparsers) -> None:
     d.add_argument("--m-max", type=int, default=4, help="largest order tested (4)")
     d.add_argument("--kappa", type=float, default=10.0, help="RDI jump factor (10)")
     d.add_argument("--rdi-form", choices=("raw", "canonical"), default="raw",
-                   help="determinant ratio as SPEC A.5 (raw) or scale-free (canonical correlations)")
+                   help="determinant ratio as docs/method.md §3.2 (raw) or scale-free (canonical correlations)")
     d.add_argument("--order-policy", choices=("per_cluster", "common"), default="per_cluster",
                    help="keep per-cluster orders or use the largest per output everywhere")
     d.add_argument("--coupling", choices=("none", "aic"), default="aic",
                    help="cross-output terms: aic (forward selection, default) or none (decoupled, as the paper)")
     d.add_argument("--weighting", choices=("membership", "validity", "hard"), default="membership",
-                   help="RLS weights (membership mu_i as SPEC A.6)")
+                   help="RLS weights (membership mu_i as docs/method.md §3.3)")
     d.add_argument("--weight-radius", type=float, default=2.0,
                    help="estimation weights are memberships for radius WEIGHT_RADIUS * r_a (2)")
     d.add_argument("--lam", type=float, default=1.0, help="RLS forgetting factor (1 = batch WLS)")
@@ -116,7 +116,7 @@ def _run_dfim(a) -> int:
     bar.close()
     header = (f"Decoupled multi-model (local models with their own states, Orjuela et al.) of the DFIM\n"
               f"V/Hz drive, identified from simulated data "
-              f"(SPEC A.3-A.8, A.11.5; dfim_fdi.identify). Reproduce with:\n  {command}\n"
+              f"(docs/method.md §3, §3.5; dfim_fdi.identify). Reproduce with:\n  {command}\n"
               f"Validation NRMSE (held-out seed {a.validation_seed}): one-step "
               + ", ".join(f"{k} {_fmt(v)}" for k, v in out.report["nrmse"]["one_step"]["multimodel"].items())
               + "; free run "

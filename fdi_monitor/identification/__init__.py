@@ -1,4 +1,4 @@
-"""Generic multi-model identification (SPEC A.3–A.8): subtractive clustering, order
+"""Generic multi-model identification (docs/method.md §3, §3.5): subtractive clustering, order
 estimation, membership-weighted RLS/WLS, validities; data in, multi-model out.
 
 No plant knowledge here: :mod:`dfim_fdi.identify` applies it to the DFIM simulator.

@@ -1,6 +1,6 @@
 """ARX local-model structures, their regressors and their state-space realisation.
 
-Output ``j`` of a local model is an affine ARX equation of order ``n_j`` (SPEC A.5–A.6, with
+Output ``j`` of a local model is an affine ARX equation of order ``n_j`` (docs/method.md §3.2, §3.3, with
 the published first-order case ``n_j = 1``)::
 
     y_j(k) = Σ_{l=1..n_j} a_{j,l} y_j(k−l) + Σ_{m∈S_j} Σ_{l=1..n_j} a_{j,l,m} y_m(k−l)

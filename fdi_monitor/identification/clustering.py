@@ -1,4 +1,4 @@
-"""Chiu subtractive clustering (SPEC A.4; Chiu 1994, as in MATLAB ``subclust``).
+"""Chiu subtractive clustering (docs/method.md §3.1; Chiu 1994, as in MATLAB ``subclust``).
 
 Data ``z_k ∈ R^d`` are min–max normalised to [0, 1] per dimension; potentials
 ``P_k = Σ_j exp(−α‖z_k − z_j‖²)`` with ``α = 4/r_a²``; the highest-potential point becomes a
@@ -71,15 +71,15 @@ def subtractive_clustering(z: np.ndarray, radius: float = 0.5, squash: float = 1
                            accept: float = 0.5, reject: float = 0.15, max_points: int = 5000,
                            z_min: np.ndarray | None = None, z_max: np.ndarray | None = None,
                            max_clusters: int = 100) -> ClusteringResult:
-    """Chiu's subtractive clustering (SPEC A.4).
+    """Chiu's subtractive clustering (docs/method.md §3.1).
 
     Parameters
     ----------
     z : (K, d) array
         Data (raw units); normalised with ``z_min``/``z_max`` (default: the data range).
     radius : float
-        Influence radius ``r_a`` in normalised units, in (0, 1]; SPEC default 0.5, A.11.5
-        uses 0.15 on the DFIM data (N = 6).
+        Influence radius ``r_a`` in normalised units, in (0, 1]; default 0.5 in the literature; 0.15
+        (docs/method.md §3.1) on the DFIM data (N = 6).
     squash : float
         ``η = r_b / r_a`` (Chiu 1.5; MATLAB 1.25).
     accept, reject : float

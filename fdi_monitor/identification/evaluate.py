@@ -1,5 +1,5 @@
 """Prediction and simulation of a :class:`~fdi_monitor.multimodel.DecoupledMultiModel` on
-measured data, and the NRMSE figures of SPEC A.8 / A.11.5.
+measured data, and the NRMSE figures of docs/method.md §3.5, §3.
 
 * **one-step-ahead**: every local model predicts ``ŷ_i(k | k−1)`` from the measured past
   (:func:`fdi_monitor.identification.arx.one_step_predict`), blended with the validities of
@@ -135,7 +135,7 @@ def free_run(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray | None = N
 
 def nrmse_report(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray, skip: int = 1000,
                  free_run_sources: tuple[str, ...] = ("own", "measured")) -> dict:
-    """NRMSE per output (SPEC A.8) over samples ``k >= skip``: ``one_step`` and
+    """NRMSE per output (docs/method.md §3.5) over samples ``k >= skip``: ``one_step`` and
     ``free_run`` (validities from own output) plus ``free_run_measured_validity``.
 
     Returns ``{"one_step": {name: v}, "free_run": {...}, ..., "predictions": {...}}``; a

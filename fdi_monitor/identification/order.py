@@ -1,4 +1,4 @@
-"""Model-order estimation: instrumental determinant ratio with an AIC fallback (SPEC A.5).
+"""Model-order estimation: instrumental determinant ratio with an AIC fallback (docs/method.md §3.2).
 
 Per output ``y`` and input ``u`` (single input), both normalised to zero mean and unit
 variance over the rows used, for ``m = 1..m_max``::
@@ -15,7 +15,7 @@ When no ``m`` passes the κ-test, or when the determinant ratios are numerically
 meaningless (instrument covariance below ``det_floor`` in log-determinant per dimension,
 which happens with slowly varying, strongly collinear inputs such as a held APRBS),
 the order is the minimiser of ``AIC(m) = K ln V(m) + 2 n_par(m)`` over weighted least-squares
-ARX(m) fits (Ljung 1999), the "general procedure" fallback of A.5.
+ARX(m) fits (Ljung 1999), the "general procedure" fallback of docs/method.md §3.2.
 """
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def determinant_ratios(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = N
     instrument covariance ``(1/K) Σ ζ ζᵀ`` for the largest instrument set (excitation
     diagnostic: 0 for white input, very negative for slowly varying, collinear inputs).
 
-    ``form="raw"`` is the ratio of SPEC A.5.  ``form="canonical"`` replaces ``|det Q_m|`` by
+    ``form="raw"`` is the ratio of docs/method.md §3.2.  ``form="canonical"`` replaces ``|det Q_m|`` by
     ``|det Q_m| / sqrt(det R_ζζ det R_φφ)`` on mean-removed columns (the product of the
     canonical correlations between instruments and regressors, in [0, 1]): the ratio then no
     longer grows merely because consecutive lags are collinear (fast sampling of slow
@@ -129,7 +129,7 @@ def aic_orders(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, m_m
 def estimate_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, m_max: int = 4,
                    kappa: float = 10.0, method: str = "rdi", weights: np.ndarray | None = None,
                    det_floor: float = -12.0, form: str = "raw") -> OrderEstimate:
-    """Order of the ARX model of ``y`` driven by ``u`` on ``rows`` (SPEC A.5).
+    """Order of the ARX model of ``y`` driven by ``u`` on ``rows`` (docs/method.md §3.2).
 
     Parameters
     ----------
@@ -139,7 +139,7 @@ def estimate_order(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None,
         this (default −12), the delayed inputs are too collinear for the determinant ratios to
         mean anything (a held APRBS) and the AIC decides.
     weights : optional weights for the AIC fits (cluster memberships).
-    form : ``"raw"`` (SPEC A.5) or ``"canonical"`` (scale-free, see :func:`determinant_ratios`).
+    form : ``"raw"`` (docs/method.md §3.2) or ``"canonical"`` (scale-free, see :func:`determinant_ratios`).
     """
     if method not in ("rdi", "aic"):
         raise ValueError(f"`method` = {method!r}: expected 'rdi' or 'aic'")

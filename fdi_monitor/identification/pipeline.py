@@ -1,13 +1,13 @@
-"""Generic multi-model identification pipeline (SPEC A.3–A.8, A.11.5): data in, multi-model out.
+"""Generic multi-model identification pipeline (docs/method.md §3, §3.5): data in, multi-model out.
 
-1. cluster ``z(k) = [u(k), y(k)]`` (min–max normalised) by Chiu subtractive clustering (A.4);
+1. cluster ``z(k) = [u(k), y(k)]`` (min–max normalised) by Chiu subtractive clustering (docs/method.md §3.1);
 2. per cluster and per output, choose the ARX order with the instrumental determinant ratio,
-   AIC fallback (A.5) -- on the samples whose hard label is that cluster;
-3. estimate every output equation by membership-weighted RLS (λ = 1 → batch WLS, A.6);
+   AIC fallback (docs/method.md §3.2) -- on the samples whose hard label is that cluster;
+3. estimate every output equation by membership-weighted RLS (λ = 1 → batch WLS, docs/method.md §3.3);
 4. reject local models that are not strictly stable (spectral radius ≥ ``rho_max`` = 0.999,
-   A.11.5): lower that output's order, and drop the cluster if first order is still not stable;
+   docs/method.md §3): lower that output's order, and drop the cluster if first order is still not stable;
 5. realise each local model in state space (observer canonical form per output, C_i selecting
-   the output states) and combine with Gaussian-membership validities (A.7).
+   the output states) and combine with Gaussian-membership validities (docs/method.md §3.4).
 
 Nothing here knows about the DFIM: any ``u`` (K, m), ``y`` (K, p) works.  The same pipeline
 with one cluster and unit weights gives the *global* model used for comparison (Figure 5).
@@ -33,27 +33,27 @@ __all__ = ["IdentificationOptions", "IdentificationResult", "identify_multimodel
 
 @dataclass(frozen=True)
 class IdentificationOptions:
-    """Settings of :func:`identify_multimodel` (defaults: SPEC A.11.5 / B.11).
+    """Settings of :func:`identify_multimodel` (defaults: docs/method.md §3, §4.9).
 
     radius : Chiu influence radius r_a (normalised units); 0.15 gives N = 6 on the DFIM data.
     target_clusters : if set, r_a is searched (bisection on a grid) to give this many centres.
-    squash, accept, reject, max_points : clustering settings of A.4 (1.5, 0.5, 0.15, 5000).
+    squash, accept, reject, max_points : clustering settings of docs/method.md §3.1 (1.5, 0.5, 0.15, 5000).
     order_method : ``"rdi"`` (RDI with AIC fallback), ``"aic"``, or ``"fixed"``.
     fixed_order : order(s) for ``"fixed"``: an int or one per output.
     m_max : largest order tested (4).  kappa : RDI jump factor (10).
-    rdi_form : ``"raw"`` (SPEC A.5 determinant ratio) or ``"canonical"`` (scale-free variant,
+    rdi_form : ``"raw"`` (docs/method.md §3.2 determinant ratio) or ``"canonical"`` (scale-free variant,
         :func:`~fdi_monitor.identification.order.determinant_ratios`).
     order_policy : ``"per_cluster"`` (each cluster keeps its own orders: heterogeneous
         multi-model) or ``"common"`` (per output, the largest order found over clusters).
     coupling : ``"none"`` (decoupled outputs, diagonal structure as in the paper) or ``"aic"``
         (forward selection of other outputs' lags into each equation when AIC improves by more
         than ``coupling_margin``).
-    weighting : RLS weights ``"membership"`` (μ_i, A.6), ``"validity"`` (normalised V_i) or
+    weighting : RLS weights ``"membership"`` (μ_i, docs/method.md §3.3), ``"validity"`` (normalised V_i) or
         ``"hard"`` (1 on the cluster's own samples).
     weight_radius : the membership weights of the estimation use the radius
         ``weight_radius · r_a`` (1 = the validity radius; larger values let every local model
         see more of the transients between operating points).
-    lam : RLS forgetting factor; 1 → batch weighted least squares (A.11.5).  P0, w_min: RLS
+    lam : RLS forgetting factor; 1 → batch weighted least squares (docs/method.md §3).  P0, w_min: RLS
         initial covariance scale (10⁴) and weight threshold (10⁻³).
     rho_max : local models with spectral radius ≥ rho_max are rejected (0.999).
     skip : samples at the start excluded from every fit (warm-up).
@@ -140,7 +140,7 @@ def _as2d(a: np.ndarray, name: str) -> np.ndarray:
 def tune_radius(z: np.ndarray, target: int, options: IdentificationOptions,
                 grid: Sequence[float] | None = None) -> tuple[float, ClusteringResult]:
     """Largest r_a on a grid (0.05…0.6, step 0.01) whose clustering gives ``target`` centres
-    (SPEC A.4 step 4: "tune r_a until N = 6"); the closest count if none matches exactly."""
+    (docs/method.md §3.1 step 4: "tune r_a until N = 6"); the closest count if none matches exactly."""
     grid = np.round(np.arange(0.6, 0.0499, -0.01), 4) if grid is None else np.asarray(grid)
     best = None
     for r in grid:
@@ -214,7 +214,7 @@ def _block_radius(lm: LocalModel, structures: list[OutputStructure]) -> list[flo
 
 def _fit_local(u, y, w, orders: list[int], opts: IdentificationOptions, first: int, n_faults: int):
     """Fit one local model with the requested per-output orders, then enforce strict stability
-    (A.11.5: reject |a| ≥ rho_max): while the realised model has spectral radius ≥ rho_max,
+    (docs/method.md §3: reject |a| ≥ rho_max): while the realised model has spectral radius ≥ rho_max,
     first drop the cross-output terms of the offending equations, then lower their orders.
     Returns ``(LocalModel, structures, mse per output, notes)``; the caller rejects the model if
     it is still not stable at first order without coupling."""
@@ -372,7 +372,7 @@ def identify_multimodel(u: np.ndarray, y: np.ndarray, sample_time: float,
                                 z_max=cl.z_max.copy(), signals=signals)
     prov = dict(provenance or {})
     prov["identification"] = {
-        "method": "fdi_monitor.identification.identify_multimodel (SPEC A.3-A.8, A.11.5)",
+        "method": "fdi_monitor.identification.identify_multimodel (docs/method.md §3, §3.5)",
         "options": opts.to_dict(), "radius_used": float(radius), "n_samples": int(K),
         "clusters_found": int(cl.n_clusters),
         "structures": [[s.to_dict() for s in row] for row in structures],

@@ -1,4 +1,4 @@
-"""Membership-weighted recursive least squares with forgetting (SPEC A.6) and batch WLS.
+"""Membership-weighted recursive least squares with forgetting (docs/method.md §3.3) and batch WLS.
 
 Weighted RLS, target ``y(k)``, regressor ``φ(k)``, weight ``w_k`` (cluster membership)::
 
@@ -7,7 +7,7 @@ Weighted RLS, target ``y(k)``, regressor ``φ(k)``, weight ``w_k`` (cluster memb
     P(k) = (P(k−1) − g(k) φ(k)ᵀ P(k−1)) / λ
 
 updates are skipped when ``w_k < w_min`` (10⁻³).  With ``λ = 1`` this is the weighted least
-squares solution with the prior ``θ(0)``, ``P(0)`` (A.11.5: λ = 0.995 winds up under
+squares solution with the prior ``θ(0)``, ``P(0)`` (docs/method.md §3: λ = 0.995 winds up under
 membership weights during weakly exciting holds, so λ = 1 or ≥ 0.9999 is used).
 """
 from __future__ import annotations

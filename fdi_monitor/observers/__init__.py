@@ -46,7 +46,7 @@ class ObserverStep:
     f_hat : ndarray (l,)
         Unknown-input (fault) estimate at this sample, in fault units.
     residual : ndarray (p,)
-        Residual at this sample (SPEC B.8 implementable form for the PI observer,
+        Residual at this sample (docs/method.md §4.7 implementable form for the PI observer,
         ``y − C x̂`` for descriptor observers).
     fault_signal : ndarray (l,)
         The signal the evaluation layer tests (DFIM: ``M f̂`` in sensor units).

@@ -1,4 +1,4 @@
-"""Fuzzy descriptor PMID (any q ≥ 1) and corrected PD observers (seed 001; SPEC C.3-C.7).
+"""Fuzzy descriptor PMID (any q ≥ 1) and corrected PD observers ([SAT]; docs/method.md §5.3, §5.7).
 
 The augmentation (PMID with any ``q``, the corrected PD), the derivative gain and the rank
 conditions live in :mod:`fdi_monitor.augmented`, the gains file in :mod:`fdi_monitor.gains`;
@@ -18,7 +18,7 @@ of ``y`` (first order in ``T_s``); its size on seed 001 is measured in ``docs/se
 
 At sample ``k`` the observer outputs ``x̂_k = S⁻¹(ξ_k + L̄_d y_k)`` (uses ``y_k``), then advances
 ``ξ`` to ``k+1``.  ``ξ`` is initialised at the first sample as ``ξ_0 = S x̂_0 − L̄_d y_0``
-(SPEC C.5) with ``x̂_0 = 0`` or, with a warm start ``reset(y0=...)``, ``x̂_0 = [C⁺ y_0; 0]``.
+(docs/method.md §5.5) with ``x̂_0 = 0`` or, with a warm start ``reset(y0=...)``, ``x̂_0 = [C⁺ y_0; 0]``.
 
 The step and the batch path run the same compiled kernel (numba), so they give identical
 numbers; the rule weights come from the same elementwise numpy code for one row or many.
@@ -205,7 +205,7 @@ def _observer_step_class():
 # the observer
 # ----------------------------------------------------------------------------------------
 class DescriptorObserver:
-    """Implementable fuzzy descriptor observer (16) (SPEC C.5), PMID (any q) or corrected PD.
+    """Implementable fuzzy descriptor observer (16) (docs/method.md §5.5), PMID (any q) or corrected PD.
 
     Parameters
     ----------
@@ -219,7 +219,7 @@ class DescriptorObserver:
     substeps : int
         RK4 steps per sample (≥ 1; 1 is enough when ``r T_s ≪ 1``).
     x0 : array or None
-        Initial augmented estimate ``x̂_0`` (default 0, SPEC C.9).
+        Initial augmented estimate ``x̂_0`` (default 0, docs/method.md §5.1).
 
     Implements the protocol of CONTRACTS.md "Observers"; ``fault_signal`` is ``f̂`` (fault
     units, N·m for the satellite); ``residual`` is ``y − C x̂``.

@@ -1,13 +1,13 @@
-"""Adaptive PI multiobserver for a decoupled multi-model with unknown inputs (SPEC B.1–B.8).
+"""Adaptive PI multiobserver for a decoupled multi-model with unknown inputs (docs/method.md §4.1, §4.7).
 
-Equations (seed 000 eq. 13 with known validities, eq. 32 with adaptive ones; SPEC B.2, B.7)::
+Equations ([DFIM] eq. 13 with known validities, eq. 32 with adaptive ones; docs/method.md §4.1)::
 
     ŷ_i(k)    = C_i x̂_i(k) + M f̂(k)
     ŷ(k)      = Σ_i V_i(k) ŷ_i(k)
     x̂_i(k+1) = A_i x̂_i(k) + B_i u(k) + D_i + E_i f̂(k) + K_Pi (y(k) − ŷ(k))
     f̂(k+1)   = f̂(k) + K_I (y(k) − ŷ(k))
 
-Residual (SPEC B.8, implementable form): ``R(k) = y(k) − Σ_i V_i(k) C_i x̂_i(k)`` (→ M f in
+Residual (docs/method.md §4.7, implementable form): ``R(k) = y(k) − Σ_i V_i(k) C_i x̂_i(k)`` (→ M f in
 steady state).  ``fault_signal = M f̂`` (sensor units) when ``M`` is square, else ``f̂``.
 
 Validities ``V(k)`` come from one of three sources (``validity=``):
@@ -16,10 +16,10 @@ Validities ``V(k)`` come from one of three sources (``validity=``):
     passed by the caller with every sample (``step(u, y, validities=V)``; ``run_batch(U, Y, V)``);
 ``"membership"``
     the model's :class:`~fdi_monitor.multimodel.GaussianValidity` evaluated on ``[u(k), y(k)]``
-    (measured output; SPEC A.7);
+    (measured output; docs/method.md §3.4);
 ``"adaptive"``
-    eq. (31) as reconstructed in SPEC B.6, computed from the fault-compensated residuals of
-    the sub-observers, with every safeguard of B.6: output scale ``σ``, denominator guard
+    eq. (31) as reconstructed in docs/method.md §4.6, computed from the fault-compensated residuals of
+    the sub-observers, with every safeguard of docs/method.md §4.6: output scale ``σ``, denominator guard
     (hold the previous V̂ and count it), optional first-order low-pass of V̂, warm start.
 
 Implementations
@@ -30,7 +30,7 @@ kernels sharing one per-sample routine between streaming and batch use (so ``ste
 and ``run_batch`` give the same numbers):
 
 * ``"decoupled"`` — when every ``A_i``, ``C_i``, ``E_i``, ``K_Pi``, ``K_I`` and ``M`` is square
-  diagonal (SPEC B.5 channel decoupling, eq. 33 "bank of observers"): per-channel scalar
+  diagonal (docs/method.md §4.2 channel decoupling, eq. 33 "bank of observers"): per-channel scalar
   recursions;
 * ``"general"`` — any heterogeneous, coupled, higher-order local models (padded blocks).
 
@@ -67,13 +67,13 @@ BACKENDS = ("auto", "decoupled", "general", "reference")
 # ----------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AdaptiveValidityOptions:
-    """Parameters of the adaptive validities (SPEC B.6).
+    """Parameters of the adaptive validities (docs/method.md §4.6).
 
     Parameters
     ----------
     sigma : array (p,)
         Output scales σ_j: ``ρ_i = ‖diag(σ)⁻¹ r_i‖``.  Safeguard 1: σ must be large compared
-        with the residual of the correct model (SPEC D.1: ``30·[20, 5, 10]`` works on the
+        with the residual of the correct model (docs/method.md §4: ``30·[20, 5, 10]`` works on the
         published models, ``[20, 5, 10]`` diverges).
     form : {"exponential", "simple", "reinforced"}
         ``"exponential"``: eq. (31) reconstructed,
@@ -89,7 +89,7 @@ class AdaptiveValidityOptions:
         (``0`` = none): ``V̂ ← V̂_prev + λ (V̂_raw − V̂_prev)``, ``λ = 1 − exp(−T_s/τ)``.
     compensate_fault : bool
         Use the fault-compensated sub-observer residuals ``r_i = y − C_i x̂_i − M f̂`` (eq. 29,
-        default) or the uncompensated ``y − C_i x̂_i`` ("measured residual" of SPEC D.1).
+        default) or the uncompensated ``y − C_i x̂_i`` ("measured residual" of docs/method.md §4).
     """
 
     sigma: np.ndarray
@@ -114,7 +114,7 @@ class AdaptiveValidityOptions:
     def from_dict(cls, d: Mapping[str, Any] | None, p: int) -> "AdaptiveValidityOptions":
         d = dict(d or {})
         if "sigma" not in d:
-            raise ValueError("`adaptive.sigma` is missing: the output scales of SPEC B.6 (one per output) "
+            raise ValueError("`adaptive.sigma` is missing: the output scales of docs/method.md §4.6 (one per output) "
                              "must be chosen for the model (large compared with the correct model's residual)")
         unknown = set(d) - {"sigma", "form", "denominator_floor", "filter_tau", "compensate_fault"}
         if unknown:
@@ -136,7 +136,7 @@ class AdaptiveValidityOptions:
 def adaptive_validities_reference(y: np.ndarray, local_outputs: Sequence[np.ndarray],
                                   opts: AdaptiveValidityOptions, v_prev: np.ndarray,
                                   sample_time: float) -> tuple[np.ndarray, bool]:
-    """Adaptive validities of SPEC B.6 from the sub-observer outputs ``ŷ_i`` (eq. 29).
+    """Adaptive validities of docs/method.md §4.6 from the sub-observer outputs ``ŷ_i`` (eq. 29).
 
     Returns ``(V̂, held)``; ``held`` is True when the denominator guard kept ``v_prev``.
     ``local_outputs`` must already include ``M f̂`` if the residual is fault-compensated.
@@ -174,7 +174,7 @@ def reference_step(model: DecoupledMultiModel, gains: PIGains, state: Mapping[st
                    u: np.ndarray, y: np.ndarray, validity: str = "membership",
                    adaptive: AdaptiveValidityOptions | None = None,
                    validities: np.ndarray | None = None) -> tuple[ObserverStep, dict]:
-    """One sample of the PI multiobserver, eq. (32) / SPEC B.7, written plainly.
+    """One sample of the PI multiobserver, eq. (32) / docs/method.md §4.1, written plainly.
 
     Parameters
     ----------
@@ -213,7 +213,7 @@ def reference_step(model: DecoupledMultiModel, gains: PIGains, state: Mapping[st
 
     y_hat = sum(V[i] * (Cx[i] + Mf) for i in range(model.n_models))
     innovation = y - y_hat
-    residual = y - sum(V[i] * Cx[i] for i in range(model.n_models))      # SPEC B.8
+    residual = y - sum(V[i] * Cx[i] for i in range(model.n_models))      # docs/method.md §4.7
     fault_signal = Mf if M.shape[0] == M.shape[1] else f.copy()
 
     x_next = [lm.A @ xi + lm.B @ u + lm.D + lm.E @ f + K @ innovation
@@ -231,7 +231,7 @@ def reference_step(model: DecoupledMultiModel, gains: PIGains, state: Mapping[st
 # The observer
 # ----------------------------------------------------------------------------------------
 class PIMultiObserver:
-    """Adaptive PI multiobserver (SPEC B.2, B.7) with the streaming protocol of CONTRACTS.md.
+    """Adaptive PI multiobserver (docs/method.md §4.1) with the streaming protocol of CONTRACTS.md.
 
     Parameters
     ----------
@@ -246,7 +246,7 @@ class PIMultiObserver:
     adaptive : AdaptiveValidityOptions or mapping, optional
         Required for ``validity="adaptive"`` (at least ``sigma``).
     warm_start : {"steady_state", "output", "zero"}
-        How :meth:`reset` initialises x̂ from the first sample (SPEC B.6 safeguard 3):
+        How :meth:`reset` initialises x̂ from the first sample (docs/method.md §4.6 safeguard 3):
         each local model's equilibrium for ``u0``; that equilibrium shifted so that
         ``C_i x̂_i = y0`` (least squares); or zero.  ``f̂(0) = 0`` in every case.
     initial_validities : array (N,), optional
@@ -420,12 +420,12 @@ class PIMultiObserver:
 
     @property
     def structure(self) -> str:
-        """``"decoupled"`` when SPEC B.5's channel decoupling applies, else ``"general"``."""
+        """``"decoupled"`` when docs/method.md §4.2's channel decoupling applies, else ``"general"``."""
         return "decoupled" if is_decoupled(self.model, self.gains) else "general"
 
     def reset(self, u0: np.ndarray | None = None, y0: np.ndarray | None = None) -> None:
         """Restart; with ``u0`` (and ``y0``) warm-start x̂ and V̂ from the first sample
-        (SPEC B.6 safeguard 3).  Without arguments x̂ = 0, f̂ = 0, V̂ uniform."""
+        (docs/method.md §4.6 safeguard 3).  Without arguments x̂ = 0, f̂ = 0, V̂ uniform."""
         model = self.model
         N, l = model.n_models, model.n_faults
         xs = [np.zeros(n) for n in self._dims]
@@ -590,7 +590,7 @@ class PIMultiObserver:
     # -- state --------------------------------------------------------------------------
     @property
     def n_held(self) -> int:
-        """How many samples the adaptive-validity guard held V̂ (SPEC B.6 safeguard 2)."""
+        """How many samples the adaptive-validity guard held V̂ (docs/method.md §4.6 safeguard 2)."""
         return int(self._st[self._n + self.model.n_faults + self.model.n_models])
 
     def get_state(self) -> dict:

@@ -1,4 +1,4 @@
-"""LMI gain synthesis with cvxpy (SPEC B.5 for the PI multiobserver, C.6 for the
+"""LMI gain synthesis with cvxpy (docs/method.md §4.2 for the PI multiobserver, §5.6 for the
 descriptor PMID/PD observers).  Every design returns gains plus a :class:`Certificate`."""
 from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_max_eig
 

@@ -2,7 +2,7 @@
 
 The solver's word is not trusted: every synthesis routine rebuilds each vertex LMI from the
 *returned* gains and Lyapunov matrix with numpy and stores the largest eigenvalue
-(negative means the strict LMI holds).  SPEC B.5 / C.6.
+(negative means the strict LMI holds).  docs/method.md §4.2, §5.6.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ class Certificate:
     vertex_max_eig : list of float
         Largest eigenvalue of each vertex LMI, recomputed with numpy from the returned gains.
     alpha, gamma : float or None
-        Decay rate reached (B.5) or attenuation level reached (C.6).
+        Decay rate reached (docs/method.md §4.2) or attenuation level reached (§5.6).
     extra : dict
         Method-specific figures (bounds, objective, per-channel details, closed-loop poles).
     """

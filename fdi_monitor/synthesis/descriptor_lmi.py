@@ -1,8 +1,8 @@
 """LMI (21)/(30) for the fuzzy descriptor PMID / PD observers, with a disk pole region
-(seed 001; SPEC C.6, C.7).
+([SAT]; docs/method.md §5.6, §5.7).
 
 For every rule ``i``, with a common ``P = Pᵀ ≻ 0``, free ``Y_i`` and ``S = Ē + L̄_d C̄`` fixed
-beforehand by the derivative gain (SPEC C.4)::
+beforehand by the derivative gain (docs/method.md §5.4)::
 
     [ He(P S⁻¹Ā_i) − C̄ᵀY_iᵀ − Y_i C̄ + C_zᵀC_z    P S⁻¹M̄ ]
     [ M̄ᵀS⁻ᵀP                                     −γ² I   ]  ≺ 0                       (21)
@@ -14,7 +14,7 @@ and ``L_p^i = S P⁻¹ Y_i``.  (21) gives ``‖z‖₂ < γ ‖d̄‖₂`` for t
 ``ė = S⁻¹ Σ w_i (Ā_i − L_p^i C̄) e + S⁻¹ M̄ d̄``; the disk (Chilali & Gahinet 1996) bounds the
 gains, without which minimising γ drives them to infinity.  Both constraints are affine in
 the rule matrix with a common P, so every convex blend of the rules satisfies them too.
-(30) is the same LMI with the PD structure's ``M̄`` (SPEC C.7).
+(30) is the same LMI with the PD structure's ``M̄`` (docs/method.md §5.7).
 
 Objectives: ``"gamma"`` minimises ``γ²``; ``"trace"`` fixes ``γ`` and minimises ``trace P``.
 Performance output ``z``: ``"state"`` (``C_z = I``, the paper's ``z = e``) or ``"fault"``
@@ -120,9 +120,9 @@ def design_descriptor_observer(model: TSDescriptorModel, structure: str = "pmid"
     q : int
         Integral actions (PMID only).
     rho_d : float
-        Derivative-gain scale (SPEC C.4); ≥ 0, > 0 for singular E.
+        Derivative-gain scale (docs/method.md §5.4); ≥ 0, > 0 for singular E.
     radius, disk_center : float
-        Disk pole region ``|λ − c| ≤ r`` in rad/s (default r = 20, c = 0, SPEC C.6).
+        Disk pole region ``|λ − c| ≤ r`` in rad/s (default r = 20, c = 0, docs/method.md §5.6).
     objective : {"gamma", "trace"}
         Minimise γ², or fix ``gamma`` and minimise trace P.
     gamma : float or None

@@ -1,6 +1,6 @@
-"""LMI gain synthesis for the PI multiobserver (seed 000 eqs. 17–19, SPEC B.5, D.1).
+"""LMI gain synthesis for the PI multiobserver ([DFIM] eqs. 17–19, docs/method.md §4.2, §4).
 
-Augmented error dynamics (SPEC B.3–B.4): ``e_a(k+1) = (A_a − K_a C_a(k)) e_a(k) + [0; I] Δf(k)``
+Augmented error dynamics (docs/method.md §4.1): ``e_a(k+1) = (A_a − K_a C_a(k)) e_a(k) + [0; I] Δf(k)``
 with ``A_a = [A E; 0 I]``, ``C_a(k) = Σ_i V_i C_{a,i}``, vertex matrices
 ``C_{a,i} = [0 … C_i … 0, M]`` and ``K_a = [K_P; K_I]``.
 
@@ -23,14 +23,14 @@ Designs (all return ``(PIGains, Certificate)``):
 :func:`check_gains`
     Largest α for which given gains (e.g. the published ones, eq. 36) admit a common ``P``.
 
-Necessary bound (SPEC B.5, new finding): at vertex ``i`` the states of the other local models
+Necessary bound (docs/method.md §4.2, new finding): at vertex ``i`` the states of the other local models
 are unobservable, so their eigenvalues stay in the closed loop and LMI (17) is feasible only
 if ``α < (1 − max_j ρ(A_j)²)/2`` (:func:`necessary_alpha_bound`).  Requests above it raise
 :class:`SynthesisError` with the bound in the message; the paper's "0 < α < 0.5" is
 infeasible for its own models (bound 9.995·10⁻⁴).
 
 When every ``A_i``, ``C_i``, ``E_i`` and ``M`` is square diagonal, the problem splits into one
-small problem per output channel (state ``(x_{1,c} … x_{N,c}, f_c)``, SPEC B.5); each is solved
+small problem per output channel (state ``(x_{1,c} … x_{N,c}, f_c)``, docs/method.md §4.2); each is solved
 separately and the certificate is recomputed with numpy on the *full* augmented system from
 the assembled gains and block-assembled ``P``.
 
@@ -58,7 +58,7 @@ __all__ = ["necessary_alpha_bound", "augmented_system", "channel_systems", "desi
            "PAPER_ALPHA_NOTE"]
 
 PAPER_ALPHA_NOTE = ("the paper's '0 < α < 0.5' is infeasible for its own (published) local models, "
-                    "whose bound is (1 − 0.999²)/2 = 9.995e-4 (SPEC B.5, D.1)")
+                    "whose bound is (1 − 0.999²)/2 = 9.995e-4 (docs/method.md §4.2, §4)")
 MARGIN = 1e-7          # strict-inequality margin (times I) in the LMIs
 SOLVERS = ("CLARABEL", "SCS")
 
@@ -83,7 +83,7 @@ class AugmentedSystem:
 # Problem construction
 # ----------------------------------------------------------------------------------------
 def necessary_alpha_bound(model: DecoupledMultiModel) -> tuple[float, float, int]:
-    """``((1 − max_j ρ(A_j)²)/2, max_j ρ(A_j), argmax j)`` (SPEC B.5).  With one local model
+    """``((1 − max_j ρ(A_j)²)/2, max_j ρ(A_j), argmax j)`` (docs/method.md §4.2).  With one local model
     every state is observable at the single vertex and the bound is 0.5."""
     rhos = [lm.spectral_radius() for lm in model.models]
     j = int(np.argmax(rhos))
@@ -93,7 +93,7 @@ def necessary_alpha_bound(model: DecoupledMultiModel) -> tuple[float, float, int
 
 
 def augmented_system(model: DecoupledMultiModel) -> AugmentedSystem:
-    """The full augmented system of SPEC B.3."""
+    """The full augmented system of docs/method.md §4.1."""
     st = model.stacked()
     n, l = st["A"].shape[0], model.n_faults
     Aa = np.block([[st["A"], st["E"]], [np.zeros((l, n)), np.eye(l)]])
@@ -104,10 +104,10 @@ def augmented_system(model: DecoupledMultiModel) -> AugmentedSystem:
 
 
 def channel_systems(model: DecoupledMultiModel) -> list[AugmentedSystem]:
-    """Per-channel problems when the model decouples (SPEC B.5): channel c has state
+    """Per-channel problems when the model decouples (docs/method.md §4.2): channel c has state
     ``(x_{1,c} … x_{N,c}, f_c)``, ``A_c = [diag(a_{i,c})  e_c; 0 1]``, ``C_{c,i} = [c_{i,c} e_iᵀ, m_c]``."""
     if not is_decoupled(model):
-        raise ValueError("channel_systems: the model is not channel-diagonal (SPEC B.5)")
+        raise ValueError("channel_systems: the model is not channel-diagonal (docs/method.md §4.2)")
     N, p = model.n_models, model.n_outputs
     out = []
     for c in range(p):
@@ -190,7 +190,7 @@ def certified_decay_rate(sys: AugmentedSystem, Ka: np.ndarray, P: np.ndarray) ->
 
 def disturbance_input(sys: AugmentedSystem, Ka: np.ndarray, w_v: float,
                       w_x: np.ndarray | None = None) -> np.ndarray:
-    """``B_w`` of the H2 design: ``[[0; I], −w_v K_a]`` (SPEC B.5), or with a state-disturbance
+    """``B_w`` of the H2 design: ``[[0; I], −w_v K_a]`` (docs/method.md §4.2), or with a state-disturbance
     weight ``w_x`` (one per model state, zeros allowed) ``[[0; I], [diag(w_x); 0], −w_v K_a]``."""
     cols = [sys.Bd]
     if w_x is not None:
@@ -342,7 +342,7 @@ def _bound_message(model: DecoupledMultiModel, what: str, channel_bounds: Sequen
     bound, rho, j = necessary_alpha_bound(model)
     msg = (f"{what}: a necessary condition is α < (1 − max_j ρ(A_j)²)/2 = {bound:.6g} for this model "
            f"(max_j ρ(A_j) = {rho:.6g}, local model index {j}, 0-based); at vertex i the states of the other local models "
-           f"are unobservable, so their eigenvalues stay in the closed loop (SPEC B.5)")
+           f"are unobservable, so their eigenvalues stay in the closed loop (docs/method.md §4.2)")
     if channel_bounds is not None:
         msg += "; per-channel bounds " + ", ".join(f"{b:.6g}" for b in channel_bounds)
     return msg + ". Note: " + PAPER_ALPHA_NOTE
@@ -362,7 +362,7 @@ def _bisect(prob: _DecayProblem, hi: float, rtol: float, solvers) -> tuple[float
     if not res[0]:
         return -1.0, res
     lo, best = 0.0, res
-    # The necessary bound is often tight (SPEC D.1): try just below it first.
+    # The necessary bound is often tight (docs/method.md §4): try just below it first.
     top = hi * (1.0 - rtol)
     r = prob.solve(top, solvers)
     if r[0]:
@@ -447,14 +447,14 @@ def max_decay_rate(model: DecoupledMultiModel, per_channel: str | bool = "auto",
 def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | str = "max",
                  alpha_fraction: float | None = None, per_channel: str | bool = "auto",
                  rtol: float = 1e-4, solvers: Sequence[str] = SOLVERS) -> tuple[PIGains, Certificate]:
-    """Feasibility design of LMI (17) with decay rate α (SPEC B.5).
+    """Feasibility design of LMI (17) with decay rate α (docs/method.md §4.2).
 
     Parameters
     ----------
     alpha : float, sequence of float (one per channel) or "max"
         Requested decay rate; ``"max"`` bisects for the largest feasible α (per channel).
     alpha_fraction : float in (0, 1], optional
-        Use this fraction of the bisected maximum (e.g. 0.5 as in SPEC B.11).
+        Use this fraction of the bisected maximum (e.g. 0.5 as in docs/method.md §4.9).
     per_channel : "auto", True or False
         Solve one small problem per output channel when the structure decouples.
     rtol : float
@@ -519,7 +519,7 @@ def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | st
 
 def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
     """``w_x`` (number, or one number per stacked model state) → vector of length n, or None
-    when every weight is zero (the plain SPEC B.5 design)."""
+    when every weight is zero (the plain docs/method.md §4.2 design)."""
     n = int(sum(model.state_dims))
     arr = np.asarray(w_x, dtype=float)
     if arr.ndim == 0:
@@ -535,7 +535,7 @@ def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
 def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
               per_channel: str | bool = "auto", margin: float = MARGIN,
               solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0) -> tuple[PIGains, Certificate]:
-    """H2 design of SPEC B.5 (the default way to choose gains).
+    """H2 design of docs/method.md §4.2 (the default way to choose gains).
 
     Minimises a common-``P`` bound ``trace Z`` on the H2 norm from ``w = [Δf; w_v v]`` to the
     fault-estimation error ``z = ε`` over all vertices::
@@ -547,7 +547,7 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
 
     Extension (``w_x > 0``, not in the paper): a state disturbance ``d`` — model error,
     unmeasured load — enters the local-model states, ``x(k+1) = A x + B u + D + E f + d``, so
-    the error dynamics of SPEC B.4 become::
+    the error dynamics of docs/method.md §4.1 become::
 
         e_a(k+1) = (A_a − K_a C_{a,i}) e_a(k) + [0; I] Δf(k) + [I_n; 0] w_x d(k) − K_a w_v v(k)
 
@@ -555,20 +555,20 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     same LMIs (still linear in ``P, G, Z``).  With ``w_x = 0`` this is exactly the design above.
     A state disturbance is best corrected in the states, so the optimum has ``K_P ≠ 0``
     (measurement-corrected, Kalman-like gains); for ``w_x = 0`` and exact models ``K_P = 0``
-    (SPEC B.5's structural fact).
+    (docs/method.md §4.2's structural fact).
 
     Parameters
     ----------
     w_v : float
         ``σ_v/σ_Δf``: sensor-noise std over fault-increment std; larger → slower, less noisy
-        fault estimates (SPEC D.1: ``w_v = 10`` gives ``K_I ≈ 0.099`` with ``M = 0.2 I``).
+        fault estimates (docs/method.md §4: ``w_v = 10`` gives ``K_I ≈ 0.099`` with ``M = 0.2 I``).
     alpha : float
         Optional decay rate imposed at the same time (``0``: stability only); must respect
         the necessary bound.
     w_x : float or sequence of float
         ``σ_d/σ_Δf``: state-disturbance std over fault-increment std, one number for every
         model state or one per stacked model state (``Σ n_i`` numbers, local model 1 first);
-        ``0`` (default) = SPEC B.5.
+        ``0`` (default) = docs/method.md §4.2.
 
     The certificate (``extra``: ``P``, ``Z``, ``w_x``) is recomputed with numpy from the
     returned gains: ``vertex_max_eig`` < 0 ⇔ the LMIs hold at every vertex.
