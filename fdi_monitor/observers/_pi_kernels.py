@@ -102,21 +102,24 @@ def _out_offsets(ip):
 # validities (shared by both structures)
 # ----------------------------------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
+def _validity_consts(ip, N, p):
+    """What :func:`_validities` reads from ``ip`` and the work layout, fetched once per call
+    (before the sample loop) rather than per sample."""
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    return (ip[_ux(H_D)], ip[_ux(H_MODE)], ip[_ux(H_FORM)], ip[_ux(H_COMP)] == 1,
+            ip[_ux(H_FILT)] == 1, HEADER + 2 * N + 1, o_mf, o_rho, o_num, o_q)
+
+
+@numba.njit(cache=True, inline="always")
 def _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                o_zmin, o_zmax, floor, lam, galpha):
+                o_zmin, o_zmax, floor, lam, galpha, consts):
     """V(k) into ``OUT[k·W + o_v :]`` for both model structures: given, normalised Chiu
     memberships, or adaptive (eqs. (29)-(31), docs/method.md §4.6) from the local outputs
-    ``C_i x̂_i`` in ``ws[i·p + j]`` and ``M f̂`` in ``ws[o_mf + j]``.  Inlined into the
-    per-sample loops, so it costs no call (a real call taking many arrays would cost
-    reference-count updates per sample)."""
+    ``C_i x̂_i`` in ``ws[i·p + j]`` and ``M f̂`` in ``ws[o_mf + j]``; ``consts`` from
+    :func:`_validity_consts`.  Inlined into the per-sample loops, so it costs no call (a real
+    call taking many arrays would cost reference-count updates per sample)."""
     kk = k
-    d = ip[_ux(H_D)]
-    mode = ip[_ux(H_MODE)]
-    form = ip[_ux(H_FORM)]
-    comp = ip[_ux(H_COMP)] == 1
-    filt = ip[_ux(H_FILT)] == 1
-    gbase = HEADER + 2 * N + 1
-    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    d, mode, form, comp, filt, gbase, o_mf, o_rho, o_num, o_q = consts
     if mode == 0:
         for i in range(N):
             OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
@@ -247,6 +250,7 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
     mode = ip[_ux(H_MODE)]
     o_prev = ntot + p
     W = out_width(ip)
+    vconsts = _validity_consts(ip, N, p)
     K = Y.shape[0] // p
     nv = VG.shape[0] // N
     for k in range(K):
@@ -260,7 +264,7 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
                     ws[_ux(i * p + j)] = fp[_ux(o_c + i * p + j)] * st[_ux(i * p + j)]
         # ---- validities V(k) → OUT[k, o_v:] ----
         _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                    o_zmin, o_zmax, floor, lam, galpha)
+                    o_zmin, o_zmax, floor, lam, galpha, vconsts)
         # ---- outputs and update, one pass per channel (the channels are independent once
         # V(k) is known; fusing the loops is 1.3–1.6× faster than separate passes) ----
         for j in range(p):
@@ -348,6 +352,7 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     o_prev = ntot + l
     W = out_width(ip)
     nm = ip[_ux(H_NMAX)]
+    vconsts = _validity_consts(ip, N, p)
     K = Y.shape[0] // p
     nv = VG.shape[0] // N
     for k in range(K):
@@ -368,7 +373,7 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             ws[_ux(o_mf + j)] = s
         # ---- validities V(k) → OUT[k, o_v:] ----
         _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                    o_zmin, o_zmax, floor, lam, galpha)
+                    o_zmin, o_zmax, floor, lam, galpha, vconsts)
         for j in range(p):
             yh = 0.0
             rs = 0.0
