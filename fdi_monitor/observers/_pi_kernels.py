@@ -1,8 +1,8 @@
 """numba kernels of the PI multiobserver (see :mod:`fdi_monitor.observers.pi_multiobserver`).
 
-Two per-sample routines implement eq. (32) with the validity sources of SPEC B.6/A.7:
+Two per-sample routines implement eq. (32) with the validity sources of docs/method.md §4.6, §3.4:
 
-* ``_run_diag`` — channel-decoupled models (SPEC B.5, eq. 33): every matrix diagonal, so once
+* ``_run_diag`` — channel-decoupled models (docs/method.md §4.2, eq. 33): every matrix diagonal, so once
   V(k) is known each output channel is a scalar recursion per local model, done in one fused
   pass per channel;
 * ``_run_general`` — heterogeneous, coupled local models stored as zero-padded blocks.
@@ -102,21 +102,24 @@ def _out_offsets(ip):
 # validities (shared by both structures)
 # ----------------------------------------------------------------------------------------
 @numba.njit(cache=True, inline="always")
+def _validity_consts(ip, N, p):
+    """What :func:`_validities` reads from ``ip`` and the work layout, fetched once per call
+    (before the sample loop) rather than per sample."""
+    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    return (ip[_ux(H_D)], ip[_ux(H_MODE)], ip[_ux(H_FORM)], ip[_ux(H_COMP)] == 1,
+            ip[_ux(H_FILT)] == 1, HEADER + 2 * N + 1, o_mf, o_rho, o_num, o_q)
+
+
+@numba.njit(cache=True, inline="always")
 def _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                o_zmin, o_zmax, floor, lam, galpha):
+                o_zmin, o_zmax, floor, lam, galpha, consts):
     """V(k) into ``OUT[k·W + o_v :]`` for both model structures: given, normalised Chiu
     memberships, or adaptive (eqs. (29)-(31), docs/method.md §4.6) from the local outputs
-    ``C_i x̂_i`` in ``ws[i·p + j]`` and ``M f̂`` in ``ws[o_mf + j]``.  Inlined into the
-    per-sample loops, so it costs no call (a real call taking many arrays would cost
-    reference-count updates per sample)."""
+    ``C_i x̂_i`` in ``ws[i·p + j]`` and ``M f̂`` in ``ws[o_mf + j]``; ``consts`` from
+    :func:`_validity_consts`.  Inlined into the per-sample loops, so it costs no call (a real
+    call taking many arrays would cost reference-count updates per sample)."""
     kk = k
-    d = ip[_ux(H_D)]
-    mode = ip[_ux(H_MODE)]
-    form = ip[_ux(H_FORM)]
-    comp = ip[_ux(H_COMP)] == 1
-    filt = ip[_ux(H_FILT)] == 1
-    gbase = HEADER + 2 * N + 1
-    o_ylc, o_mf, o_in, o_rho, o_num, o_q, o_xn = _wo(N, p)
+    d, mode, form, comp, filt, gbase, o_mf, o_rho, o_num, o_q = consts
     if mode == 0:
         for i in range(N):
             OUT[_ux(kk * W + o_v + i)] = VG[_ux(kv * N + i)]
@@ -145,7 +148,7 @@ def _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o
     elif N == 1:
         OUT[_ux(kk * W + o_v)] = 1.0
     else:
-        # SPEC B.6: ρ_i² from the (fault-compensated) local residuals
+        # docs/method.md §4.6: ρ_i² from the (fault-compensated) local residuals
         for i in range(N):
             sr = 0.0
             for j in range(p):
@@ -247,6 +250,7 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
     mode = ip[_ux(H_MODE)]
     o_prev = ntot + p
     W = out_width(ip)
+    vconsts = _validity_consts(ip, N, p)
     K = Y.shape[0] // p
     nv = VG.shape[0] // N
     for k in range(K):
@@ -260,7 +264,7 @@ def _diag_body(fp, ip, st, U, Y, VG, OUT, ws, N, p, m):
                     ws[_ux(i * p + j)] = fp[_ux(o_c + i * p + j)] * st[_ux(i * p + j)]
         # ---- validities V(k) → OUT[k, o_v:] ----
         _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                    o_zmin, o_zmax, floor, lam, galpha)
+                    o_zmin, o_zmax, floor, lam, galpha, vconsts)
         # ---- outputs and update, one pass per channel (the channels are independent once
         # V(k) is known; fusing the loops is 1.3–1.6× faster than separate passes) ----
         for j in range(p):
@@ -348,6 +352,7 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
     o_prev = ntot + l
     W = out_width(ip)
     nm = ip[_ux(H_NMAX)]
+    vconsts = _validity_consts(ip, N, p)
     K = Y.shape[0] // p
     nv = VG.shape[0] // N
     for k in range(K):
@@ -368,7 +373,7 @@ def _run_general(fp, ip, st, U, Y, VG, OUT, ws):
             ws[_ux(o_mf + j)] = s
         # ---- validities V(k) → OUT[k, o_v:] ----
         _validities(fp, ip, st, U, Y, VG, OUT, ws, k, kv, W, N, p, m, o_v, o_prev, o_isig, o_cent,
-                    o_zmin, o_zmax, floor, lam, galpha)
+                    o_zmin, o_zmax, floor, lam, galpha, vconsts)
         for j in range(p):
             yh = 0.0
             rs = 0.0
@@ -443,28 +448,31 @@ def _unmem(mem):
     return st, fp, ip
 
 
+@numba.njit(cache=True, inline="always")
+def _step_args(mem, u, y, buf, n_v):
+    """``(st, fp, ip, w, ok)`` of a streaming call: ``ok`` is False when ``u``, ``y``, ``buf``
+    or (``n_v ≥ 0``) the given validities do not have the sizes of the packed model."""
+    st, fp, ip = _unmem(mem)
+    w = out_width(ip)
+    ok = (u.shape[0] == ip[H_M] and y.shape[0] == ip[H_P] and buf.shape[0] == w + ip[H_NWORK]
+          and (n_v < 0 or n_v == ip[H_N]))
+    return st, fp, ip, w, ok
+
+
 @numba.njit(_STEP_SIG, cache=True)
 def step_diag(mem, u, y, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, -1)
+    if not ok:
         return 1
     # one row; st[0:N] stands in for V (unused outside validity='given')
-    _run_diag(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    _run_diag(fp, ip, st, u, y, st[0:ip[H_N]], buf[:w], buf[w:])
     return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
 def step_diag_v(mem, u, y, vg, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, vg.shape[0])
+    if not ok:
         return 1
     _run_diag(fp, ip, st, u, y, vg, buf[:w], buf[w:])
     return 0
@@ -472,25 +480,17 @@ def step_diag_v(mem, u, y, vg, buf):
 
 @numba.njit(_STEP_SIG, cache=True)
 def step_general(mem, u, y, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, -1)
+    if not ok:
         return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
-        return 1
-    _run_general(fp, ip, st, u, y, st[0:N], buf[:w], buf[w:])
+    _run_general(fp, ip, st, u, y, st[0:ip[H_N]], buf[:w], buf[w:])
     return 0
 
 
 @numba.njit(_STEP_V_SIG, cache=True)
 def step_general_v(mem, u, y, vg, buf):
-    st, fp, ip = _unmem(mem)
-    N = ip[H_N]
-    if u.shape[0] != ip[H_M] or y.shape[0] != ip[H_P] or vg.shape[0] != N:
-        return 1
-    w = out_width(ip)
-    if buf.shape[0] != w + ip[H_NWORK]:
+    st, fp, ip, w, ok = _step_args(mem, u, y, buf, vg.shape[0])
+    if not ok:
         return 1
     _run_general(fp, ip, st, u, y, vg, buf[:w], buf[w:])
     return 0
