@@ -243,3 +243,23 @@ def test_reliable_publish_blocks_while_a_reader_is_slow(rclpy_backend):
     finally:
         reader.kill()
     assert f"received {n} in order True" in out, out
+
+
+def test_requested_shutdown_delivers_what_the_readers_hold(rclpy_backend):
+    """After Ctrl-C / request_shutdown the samples already received are still delivered
+    (as on the DDS backend), timers no longer fire; rclpy alone drops them."""
+    runtime.init(["probe"])
+    node = runtime.create_node("drain_probe")
+    V = runtime.messages().geometry_msgs.Vector3Stamped
+    got, ticks = [], []
+    node.create_subscription(V, "drained", got.append, runtime.qos.RELIABLE_KEEP_ALL)
+    pub = node.create_publisher(V, "drained", runtime.qos.RELIABLE_KEEP_ALL)
+    assert runtime.spin_until(lambda: pub.get_subscription_count() == 1, node, 10.0)
+    for _ in range(500):
+        pub.publish(V())
+    assert runtime.wait_for_acknowledgments(pub, 10.0)   # all 500 are in the reader
+    node.create_timer(0.001, lambda: ticks.append(1))
+    runtime.request_shutdown()
+    assert not runtime.ok()
+    runtime.shutdown()
+    assert len(got) == 500 and not ticks

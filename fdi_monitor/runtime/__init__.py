@@ -255,10 +255,11 @@ SHUTDOWN_DRAIN_S = 2.0
 def shutdown(drain_timeout_sec: float = SHUTDOWN_DRAIN_S) -> None:
     """Destroy every node and release the middleware (idempotent).
 
-    DDS backend: after a requested shutdown (SIGINT/SIGTERM or :func:`request_shutdown`),
-    the samples the subscriptions' readers already hold are first delivered to their
-    callbacks, for at most ``drain_timeout_sec`` seconds (0: none); nothing is waited for.
-    rclpy backend: no callbacks run (rclpy's behaviour).
+    After a requested shutdown (SIGINT/SIGTERM or :func:`request_shutdown`), the samples
+    the subscriptions already hold are first delivered to their callbacks, for at most
+    ``drain_timeout_sec`` seconds (0: none); nothing is waited for. Timers no longer fire.
+    rclpy backend: timers, then nodes, then the context are destroyed, so no callback,
+    publisher or log line meets an invalid context.
     """
     if isinstance(drain_timeout_sec, bool) or not isinstance(drain_timeout_sec, (int, float)) \
             or not drain_timeout_sec >= 0:

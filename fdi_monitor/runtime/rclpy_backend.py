@@ -78,12 +78,20 @@ def to_rclpy_qos(qos):
 class Publisher(rclpy.publisher.Publisher):
     """``rclpy.publisher.Publisher`` whose reliable ``publish`` blocks while the history is full.
 
+    It also has the DDS backend publisher's ``wait_for_acknowledgments(timeout_sec)``.
+
     The runtime's reliable profiles promise ``max_blocking_time`` = infinity (a slow
     subscriber slows a keep-all publisher down instead of losing samples), which the DDS
     backend sets on its writers.  rclpy cannot set it: Fast DDS blocks for its default
     (100 ms) and rclpy then raises ``RCLError: Failed to publish: cannot publish data``.
     Here the write is retried until it succeeds or the context is shut down.
     """
+
+    def wait_for_acknowledgments(self, timeout_sec: float = 5.0) -> bool:
+        """The DDS backend publisher's method (``wait_for_all_acked`` with seconds), so that
+        node code calling it on a publisher works on both backends; prefer
+        :func:`fdi_monitor.runtime.wait_for_acknowledgments`."""
+        return bool(self.wait_for_all_acked(Duration(nanoseconds=int(timeout_sec * 1e9))))
 
     def publish(self, msg) -> None:
         try:
@@ -271,16 +279,19 @@ class Backend:
                 pass
 
     def shutdown(self, drain_timeout_sec=None):
-        # rclpy's shutdown runs no callbacks; samples left in the readers are not delivered
-        # (drain_timeout_sec is the DDS backend's; accepted here so both have one signature).
-        # Order: timers (nothing fires any more), executor, nodes (their /rosout publishers go
-        # with them, so a later log line goes to the console only), then the context.
+        # Order: timers (nothing fires any more), then -- after a requested shutdown, as on
+        # the DDS backend -- the samples the subscriptions already hold are delivered for at
+        # most drain_timeout_sec, then executor, nodes (their /rosout publishers go with
+        # them, so a later log line goes to the console only), and the context last.
+        requested = self._shutdown_requested and rclpy.ok()
         self._shutdown_requested = True
         try:
             for node in self._nodes:
                 for timer in list(node.timers):
                     node.destroy_timer(timer)
             if self._executor is not None:
+                if requested and drain_timeout_sec:
+                    self._drain(drain_timeout_sec)
                 self._executor.shutdown()
             for node in self._nodes:
                 node.destroy_node()
@@ -289,6 +300,23 @@ class Backend:
             self._nodes = []
             rclpy.try_shutdown()
             self._restore_signal_handlers()
+
+    def _drain(self, timeout_sec):
+        """Run ready callbacks until one wait finds nothing ready (or ``timeout_sec``).
+
+        rclpy's ``spin_once`` does not say whether it ran a callback: a wait that lasts its
+        whole timeout found nothing ready (the timers are destroyed already).
+        """
+        idle_wait_s = 0.05
+        end = time.monotonic() + timeout_sec
+        while time.monotonic() < end:
+            start = time.monotonic()
+            try:
+                self._executor.spin_once(timeout_sec=idle_wait_s)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                return
+            if time.monotonic() - start >= idle_wait_s:
+                return
 
     def messages(self):
         pkgs = {}
