@@ -4,11 +4,18 @@ Subcommands are discovered from the modules of :mod:`fdi_monitor.commands`; each
 exposes ``register(subparsers)`` that adds one or more sub-parsers whose ``func`` attribute
 receives the parsed arguments and returns an exit code.  Keeping one module per
 subcommand lets each feature own its command line without editing a shared file.
+
+This module is the one place where a mistake of the user becomes one line on stderr and
+exit code 2 (:func:`user_error_message`): a path that is not a bag or does not exist, an
+output that exists already, a bad monitor or parameters file, a malformed ``--ros-args``.
+``--debug`` (or ``FDI_MONITOR_DEBUG=1``) shows the traceback instead.  A closed stdout
+(``fdi-monitor bag-info BAG | head -4``) ends the command quietly.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -21,6 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Observer-based fault detection and isolation: DFIM drive and satellite attitude.",
     )
     parser.add_argument("--version", action="version", version=f"fdi-monitor {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an error (also FDI_MONITOR_DEBUG=1)")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     from fdi_monitor import commands
 
@@ -32,13 +41,71 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def debug_enabled(argv: list[str] | None = None) -> bool:
+    """``--debug`` among the arguments or ``FDI_MONITOR_DEBUG`` set to a true value."""
+    if os.environ.get("FDI_MONITOR_DEBUG", "").strip().lower() not in ("", "0", "false", "no"):
+        return True
+    return "--debug" in (sys.argv[1:] if argv is None else argv)
+
+
+def user_error_message(exc: BaseException) -> str | None:
+    """The one-line message of an error the user can fix, or None for a programming error.
+
+    User errors are the project's own (:class:`~fdi_monitor.bag.BagError`,
+    :class:`~fdi_monitor.monitor.MonitorFileError`, ``--ros-args`` and parameter errors:
+    all ``ValueError``), ``ValueError`` raised at a boundary, files that do not exist or
+    exist already (``OSError`` with a file name) and invalid YAML.
+    """
+    try:
+        import yaml
+
+        yaml_error: tuple[type[BaseException], ...] = (yaml.YAMLError,)
+    except ImportError:  # pragma: no cover - PyYAML is a dependency
+        yaml_error = ()
+    if isinstance(exc, OSError) and not isinstance(exc, ValueError):
+        if exc.filename is not None and exc.strerror:
+            return f"{exc.filename}: {exc.strerror}"
+        return str(exc) or type(exc).__name__
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    if isinstance(exc, (ValueError, KeyError) + yaml_error):
+        text = " ".join(str(exc).split())   # one line, whatever the message held
+        return text or type(exc).__name__
+    return None
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the interpreter's final flush
+    does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    return int(args.func(args) or 0)
+    debug = debug_enabled(argv) or bool(getattr(args, "debug", False))
+    try:
+        return int(args.func(args) or 0)
+    except BrokenPipeError:
+        # the reader of our stdout has gone (`| head`): what it wanted, it has
+        _quiet_stdout()
+        return 0
+    except KeyboardInterrupt:
+        print(f"fdi-monitor {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the one place errors become exit codes
+        message = user_error_message(exc)
+        if debug or message is None:
+            raise
+        print(f"fdi-monitor {args.command}: error: {message}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -309,6 +309,24 @@ class FaultMonitor:
         return cfg
 
 
+# The keys each section may hold (a misspelt key must not silently fall back to a default).
+_TOP_KEYS = ("format", "format_version", "channels", "observer", "evaluation", "isolation",
+             "estimate", "validity", "provenance")
+_EVALUATION_KEYS = ("source", "signal", "tau", "window", "window_s", "alpha", "beta", "gamma",
+                    "cusum", "prefilter_tau", "thresholds", "adaptive", "hysteresis", "latch",
+                    "persistence", "release_after_s", "warn_ratio")
+_ISOLATION_KEYS = ("signature", "mode", "nearest")
+
+
+def _reject_unknown_keys(section: Mapping[str, Any], name: str | None, known: tuple[str, ...]) -> None:
+    """Raise :class:`MonitorFileError` naming a key of ``section`` that is not in ``known``."""
+    unknown = [k for k in section if k not in known]
+    if unknown:
+        where = f"section `{name}`" if name else "top level"
+        raise MonitorFileError(f"unknown key(s) {', '.join(repr(k) for k in unknown)} at the {where}; "
+                               f"known keys: {', '.join(known)}")
+
+
 def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", observer: Any = None) -> FaultMonitor:
     """Build a :class:`FaultMonitor` from a monitor mapping (see module docstring).
 
@@ -317,6 +335,10 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
 
     ``observer`` overrides the ``observer`` section (e.g. to wrap an existing object)."""
     check_header(cfg, "monitor file", FORMAT, FORMAT_VERSION, (), error=MonitorFileError)
+    _reject_unknown_keys(cfg, None, _TOP_KEYS)
+    for section, known in (("evaluation", _EVALUATION_KEYS), ("isolation", _ISOLATION_KEYS)):
+        if isinstance(cfg.get(section), Mapping):
+            _reject_unknown_keys(cfg[section], section, known)
     channels = cfg.get("channels")
     if not isinstance(channels, list) or not channels or not all(isinstance(c, str) for c in channels):
         raise MonitorFileError("`channels`: expected a non-empty list of channel names")

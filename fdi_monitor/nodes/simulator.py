@@ -50,6 +50,10 @@ class SimulatorNode:
         defaults = preset_parameters(p["plant"], p["plant_module"] or None)
         p.update({key: node.declare_parameter(key, defaults[key], description=desc).value
                   for key, (_, desc) in PARAMETERS.items() if key not in p})
+        # the executor checks overrides at the first spin; this node never spins, so check
+        # here: a mistyped parameter name must not be ignored
+        if hasattr(node, "check_parameter_overrides"):
+            node.check_parameter_overrides()
         if not float(p["realtime_factor"]) > 0:
             raise ValueError(f"parameter `realtime_factor` = {p['realtime_factor']!r}: must be > 0")
         if float(p["duration_s"]) < 0:

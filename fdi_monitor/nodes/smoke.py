@@ -41,23 +41,35 @@ def expected_values(i: int) -> tuple:
     return float(i), 0.5 * i - 3.25, -1.0e-3 * i * i, "smoke" + "abcdefg"[: i % 7]
 
 
+#: name → (default, description) of the talker's and the listener's parameters.
+TALKER_PARAMETERS = {
+    "topic": ("smoke/vector", "topic to publish on"),
+    "count": (20, "messages to send (0: forever)"),
+    "rate": (50.0, "messages per second"),
+    "qos": ("reliable_keep_all", "QoS profile name (runtime.qos.PROFILES)"),
+    "wait_for_subscribers": (1, "start when this many readers matched"),
+    "start_timeout": (20.0, "seconds to wait for readers (then exit 1)"),
+    "exit_when_done": (True, "end the process after the last message (false when the talker "
+                             "shares a process with other nodes)"),
+}
+LISTENER_PARAMETERS = {
+    "topic": ("smoke/vector", "topic to read"),
+    "qos": ("reliable_keep_all", "QoS profile name (runtime.qos.PROFILES)"),
+    "expected": (20, "stop after this many messages (0: run until Ctrl-C)"),
+    "timeout": (30.0, "seconds before giving up"),
+}
+
+
 class Talker:
     """Publishes ``count`` Vector3Stamped messages at ``rate`` once readers have matched."""
 
     def __init__(self, name: str = "smoke_talker"):
         self.node = node = runtime.create_node(name)
-        self.topic = node.declare_parameter("topic", "smoke/vector",
-                                            description="topic to publish on").value
-        self.count = node.declare_parameter("count", 20, description="messages to send (0: forever)").value
-        rate = node.declare_parameter("rate", 50.0, description="messages per second").value
-        qos_name = node.declare_parameter("qos", "reliable_keep_all",
-                                          description="QoS profile name").value
-        self.wait_for = node.declare_parameter("wait_for_subscribers", 1,
-                                               description="start when this many readers matched").value
-        self.start_timeout = node.declare_parameter("start_timeout", 20.0,
-                                                    description="seconds to wait for readers").value
-        self.exit_when_done = node.declare_parameter(
-            "exit_when_done", True, description="end the process after the last message").value
+        p = {key: node.declare_parameter(key, default, description=desc).value
+             for key, (default, desc) in TALKER_PARAMETERS.items()}
+        self.topic, self.count, rate, qos_name = p["topic"], p["count"], p["rate"], p["qos"]
+        self.wait_for, self.start_timeout = p["wait_for_subscribers"], p["start_timeout"]
+        self.exit_when_done = p["exit_when_done"]
         if self.count < 0:
             raise runtime.ParameterError(f"parameter 'count' = {self.count}: must be >= 0")
         if not rate > 0:
@@ -110,13 +122,9 @@ class Listener:
 
     def __init__(self, name: str = "smoke_listener"):
         self.node = node = runtime.create_node(name)
-        topic = node.declare_parameter("topic", "smoke/vector", description="topic to read").value
-        qos_name = node.declare_parameter("qos", "reliable_keep_all",
-                                          description="QoS profile name").value
-        self.expected = node.declare_parameter("expected", 20,
-                                               description="stop after this many messages").value
-        self.timeout = node.declare_parameter("timeout", 30.0,
-                                              description="seconds before giving up").value
+        p = {key: node.declare_parameter(key, default, description=desc).value
+             for key, (default, desc) in LISTENER_PARAMETERS.items()}
+        topic, qos_name, self.expected, self.timeout = p["topic"], p["qos"], p["expected"], p["timeout"]
         msgs = runtime.messages()
         node.create_subscription(msgs.geometry_msgs.Vector3Stamped, topic, self._on_msg,
                                  runtime.qos.profile(qos_name))
@@ -181,11 +189,23 @@ def _run(factory, argv) -> int:
 
 def talker_main(argv=None) -> int:
     """``smoke_talker`` console script."""
+    from fdi_monitor.nodes.entry import smoke_talker
+
+    return smoke_talker(argv)
+
+
+def _talker_main(argv=None) -> int:
     return _run(Talker, sys.argv if argv is None else argv)
 
 
 def listener_main(argv=None) -> int:
     """``smoke_listener`` console script."""
+    from fdi_monitor.nodes.entry import smoke_listener
+
+    return smoke_listener(argv)
+
+
+def _listener_main(argv=None) -> int:
     return _run(Listener, sys.argv if argv is None else argv)
 
 

@@ -75,23 +75,19 @@ def preset_parameters(plant: str | None = None) -> dict[str, Any]:
 
 
 def resolve_config_file(name: str) -> Path:
-    """A bare file name → the shipped ``config/`` file; any path → as given (must exist).
+    """A path relative to the working directory; a bare file name that is not there → the
+    shipped ``config/`` file (:func:`fdi_monitor.resources.user_file`).
 
     Raises
     ------
     FileNotFoundError
-        Nothing found; the message names the ``monitor_file`` parameter.
+        Nothing found; the message names the ``monitor_file`` parameter and what was tried.
     """
     if not str(name).strip():
         raise FileNotFoundError("parameter `monitor_file` is empty: name the monitor file to run")
-    p = Path(name).expanduser()
-    if p.is_file():
-        return p.resolve()
-    if len(p.parts) == 1:
-        from fdi_monitor.resources import config_path
+    from fdi_monitor.resources import user_file
 
-        return config_path(name)
-    raise FileNotFoundError(f"parameter `monitor_file` = {name!r}: file not found")
+    return user_file(name, "parameter `monitor_file` =")
 
 
 def _int_at_least(full: dict, key: str, low: int) -> None:
