@@ -17,6 +17,7 @@ import argparse
 import importlib
 import os
 import pkgutil
+import re
 import sys
 
 from fdi_monitor import __version__
@@ -38,7 +39,36 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         module.register(subparsers)
+    # the descriptions are the modules' docstrings: show them as plain text, line breaks kept
+    for sub in subparsers.choices.values():
+        sub.formatter_class = argparse.RawDescriptionHelpFormatter
+        try:  # `fdi-monitor replay ... --debug` as well as `fdi-monitor --debug replay ...`
+            sub.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                             help="show the full traceback of an error")
+        except argparse.ArgumentError:
+            pass
+        sub.description = plain_text(sub.description)
+        for action in sub._actions:
+            if isinstance(action.help, str):
+                action.help = plain_text(action.help)
+    for action in subparsers._choices_actions:
+        action.help = plain_text(action.help)
     return parser
+
+
+_ROLE = re.compile(r":(?:mod|func|class|meth|data|attr|obj|exc):`~?([^`<]*?)(?:\s*<[^>]*>)?`")
+
+
+def plain_text(text: str | None) -> str | None:
+    """reST of a docstring as a terminal shows it: ``literal`` → literal, :func:`~a.b` → b,
+    a trailing ``::`` → ``:``."""
+    if not text:
+        return text
+    text = _ROLE.sub(lambda m: m.group(1).rsplit(".", 1)[-1] if m.group(0).count("~") else m.group(1), text)
+    text = re.sub(r"``([^`]+)``", r"\1", text)
+    text = re.sub(r"(?<=\S)::(\s*\n)", r":\1", text)
+    text = re.sub(r"(?m)^(\s*)::\s*$", "", text)
+    return text
 
 
 def debug_enabled(argv: list[str] | None = None) -> bool:

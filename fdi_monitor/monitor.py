@@ -313,7 +313,7 @@ class FaultMonitor:
 _TOP_KEYS = ("format", "format_version", "channels", "observer", "evaluation", "isolation",
              "estimate", "validity", "provenance")
 _EVALUATION_KEYS = ("source", "signal", "tau", "window", "window_s", "alpha", "beta", "gamma",
-                    "cusum", "prefilter_tau", "thresholds", "adaptive", "hysteresis", "latch",
+                    "cusum", "drift", "bias", "scale", "prefilter_tau", "thresholds", "adaptive", "hysteresis", "latch",
                     "persistence", "release_after_s", "warn_ratio")
 _ISOLATION_KEYS = ("signature", "mode", "nearest")
 

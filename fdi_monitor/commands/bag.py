@@ -1,14 +1,13 @@
 """``fdi-monitor bag-info BAG`` and ``fdi-monitor bag-recover BAG``.
 
 A mistake (a path that is not a bag, a file that is not MCAP, an output that exists) is
-reported in one line on stderr with exit code 2; ``FDI_MONITOR_DEBUG=1`` shows the
-traceback instead.
+reported in one line on stderr with exit code 2 by :mod:`fdi_monitor.cli`; ``--debug`` or
+``FDI_MONITOR_DEBUG=1`` shows the traceback instead.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -34,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description=INFO_DESCRIPTION)
     p.add_argument("bag", help="bag directory or .mcap file")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=_guarded(_info))
+    p.set_defaults(func=_info)
 
     p = subparsers.add_parser("bag-recover",
                               help="make a killed recording a complete bag again",
@@ -44,30 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="write the recovered bag here (must not exist) instead of in place")
     p.add_argument("--no-backup", action="store_true",
                    help="in place: delete the torn file instead of keeping <file>.truncated")
-    p.set_defaults(func=_guarded(_recover))
-
-
-def _guarded(func):
-    """Run a command; a bag problem is one line on stderr and exit 2, and a closed pipe
-    (``| head``) ends the output quietly."""
-    def run(args: argparse.Namespace) -> int:
-        from fdi_monitor.bag import BagError
-
-        try:
-            return func(args)
-        except BagError as err:
-            if os.environ.get("FDI_MONITOR_DEBUG"):
-                raise
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-        except BrokenPipeError:
-            # The reader went away (``| head``): stop writing, and keep the interpreter
-            # from complaining when it flushes stdout at exit.
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-            return 0
-    run.__name__ = func.__name__
-    return run
+    p.set_defaults(func=_recover)
 
 
 def _utc(ns: int) -> str:

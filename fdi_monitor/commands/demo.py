@@ -11,23 +11,34 @@
    fault-estimate NRMSE per channel) and writes the report.
 
 Leaves in DIR: ``recorded_bag/`` (rosbag2 MCAP directory), ``replay_bag/`` (the replay's
-output bag), ``summary.json``, ``report.md``, ``*.png`` and ``logs/<node>.log``.
+output bag), ``summary.json``, ``report.md``, ``*.png`` and ``logs/<node>.log``.  An
+existing, non-empty DIR is refused unless ``--force`` is given (then only those entries
+are replaced).  While the nodes run, a heartbeat line on stderr says how far the simulator
+is; the demo ends with one verdict line.
 """
 from __future__ import annotations
 
 import json
-import shutil
+import re
 import sys
 import time
 from pathlib import Path
+
+#: What the demo writes into --out (and removes there with --force; nothing else).
+OUTPUTS = ("recorded_bag", "replay_bag", "summary.json", "report.md", "*.png", "logs")
+HEARTBEAT_S = 5.0
+_PROGRESS = re.compile(r"progress: (\d+) samples, t = ([0-9.]+) s simulated, ([0-9.]+) samples/s")
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="simulate, monitor, record, replay, evaluate, report",
                               description=__doc__)
     from fdi_monitor.plants import plant_names
 
-    p.add_argument("plant", choices=plant_names())
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("plant", choices=plant_names(), help="registered plant to run")
+    p.add_argument("--out", required=True,
+                   help="output directory (refused when it exists and is not empty, unless --force)")
+    p.add_argument("--force", action="store_true",
+                   help="replace the demo's outputs in an existing --out")
     p.add_argument("--duration", type=float, default=None,
                    help="simulated seconds (default: the plant's demo duration)")
     p.add_argument("--realtime-factor", type=float, default=None,
@@ -66,12 +77,13 @@ def run(args) -> int:
     if not rtf > 0:
         print("error: --realtime-factor must be > 0", file=sys.stderr)
         return 2
-    out = Path(args.out)
+    from fdi_monitor.commands._checks import claim_output
+    from fdi_monitor.resources import user_file
+
+    monitor = str(user_file(args.monitor, "--monitor")) if args.monitor else None
+    out = claim_output(args.out, args.force, ours=OUTPUTS)
     out.mkdir(parents=True, exist_ok=True)
     bag, rbag = out / "recorded_bag", out / "replay_bag"
-    for d in (bag, rbag):  # our own outputs of an earlier run: start afresh
-        if d.exists():
-            shutil.rmtree(d)
     t_start = time.monotonic()
     # wait_timeout_s: on a cold machine the observer's imports and JIT warm-up take seconds;
     # the simulator must not start before observer and recorder are listening
@@ -79,14 +91,16 @@ def run(args) -> int:
            "wait_timeout_s": 90.0, "start_delay_s": 2.0}
     if args.seed is not None:
         sim["seed"] = int(args.seed)
-    obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
+    obs = {"monitor_file": monitor} if monitor else {}
     live_obs = dict(obs, idle_exit_s=2.0)   # the observer exits once it has drained its input
     stack = Stack(plant, sim_params=sim, obs_params=live_obs, record=bag, log_dir=out / "logs")
     print(f"[demo] {plant}: {duration:g} s simulated at ×{rtf:g} real time; recorder, observer and "
           f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
+    print(f"[demo] faults: {describe_faults(plant, sim['faults'])}", flush=True)
     stack.start()
+    beat = _Heartbeat(out / "logs" / "simulator.log", duration, t_start)
     try:
-        code = stack.wait_simulator(timeout=duration / rtf + 180.0)
+        code = stack.wait_simulator(timeout=duration / rtf + 180.0, on_tick=beat)
     except RuntimeError as exc:
         stack.stop(settle_s=0.0)
         print(f"[demo] error: {exc}", file=sys.stderr)
@@ -135,4 +149,102 @@ def run(args) -> int:
     print()
     print(f"[demo] total {time.monotonic() - t_start:.1f} s; wrote {out}/summary.json, report.md, "
           f"*.png, recorded_bag/, replay_bag/")
+    ok, line = verdict(summary, cmp)
+    print(line, flush=True)
     return 0 if cmp["identical"] else 1
+
+
+class _Heartbeat:
+    """Called by :meth:`Stack.wait_simulator` ~10×/s; every ``HEARTBEAT_S`` prints one line
+    on stderr from the simulator's latest ``progress:`` log line."""
+
+    def __init__(self, sim_log: Path, duration: float, t_start: float):
+        self.sim_log, self.duration, self.t_start = sim_log, duration, t_start
+        self.next = time.monotonic() + HEARTBEAT_S
+
+    def __call__(self) -> None:
+        now = time.monotonic()
+        if now < self.next:
+            return
+        self.next = now + HEARTBEAT_S
+        print(heartbeat_line(self.sim_log, self.duration, now - self.t_start), file=sys.stderr, flush=True)
+
+
+def heartbeat_line(sim_log: Path, duration: float, wall_s: float) -> str:
+    """``[demo] live 25 s: 12000 samples, t = 12.0 of 60 s simulated (20 %), 950 samples/s``,
+    from the last ``progress:`` line of the simulator's log (before it: still starting)."""
+    try:
+        text = Path(sim_log).read_text(errors="replace")
+    except OSError:
+        text = ""
+    found = _PROGRESS.findall(text)
+    if not found:
+        state = "simulator publishing" if "simulator:" in text else \
+            "starting the nodes (imports, kernel warm-up, discovery)"
+        return f"[demo] live {wall_s:.0f} s: {state}"
+    k, t, rate = found[-1]
+    pct = 100.0 * float(t) / duration if duration > 0 else 0.0
+    return (f"[demo] live {wall_s:.0f} s: {int(k)} samples, t = {float(t):.1f} of {duration:g} s "
+            f"simulated ({pct:.0f} %), {float(rate):.0f} samples/s")
+
+
+def describe_faults(plant: str, faults_text: str) -> str:
+    """The fault scenario in words, each amplitude in the plant's unit and in the topics'
+    unit: ``speed step 10 rpm (1.05 rad/s on the topics) 15–25 s; ...``."""
+    from fdi_monitor.pipeline.config import preset_parameters
+    from fdi_monitor.pipeline.mapping import unit_factor
+    from fdi_monitor.pipeline.simulation import parse_faults
+    from fdi_monitor.plants import get_plant
+
+    faults = parse_faults(faults_text)
+    if not isinstance(faults, dict):
+        return str(faults)
+    spec = get_plant(plant)
+    obs = preset_parameters(plant)
+    model_units = list(obs.get("model_fault_units") or [])
+    topic_units = list(obs.get("fault_units") or spec.fault_units)
+    parts = []
+    for name, f in faults.items():
+        if not isinstance(f, dict):
+            parts.append(f"{name}: {f}")
+            continue
+        j = list(spec.channels).index(name) if name in spec.channels else None
+        amp = f.get("amplitude")
+        unit = ""
+        if j is not None and j < len(topic_units):
+            mu = model_units[j] if j < len(model_units) else topic_units[j]
+            tu = topic_units[j]
+            if isinstance(amp, (int, float)) and mu != tu:
+                k = unit_factor(tu, mu)    # model = k · topic
+                unit = f" {mu} ({amp / k:.3g} {tu} on the topics)"
+            else:
+                unit = f" {tu}"
+        end = f.get("end")
+        when = (f", {float(f['start']):.4g}–{'∞' if end is None else format(float(end), '.4g')} s"
+                if "start" in f else "")
+        parts.append(f"{name} {f.get('type', '?')} {amp}{unit}{when}")
+    return "; ".join(parts)
+
+
+def verdict(summary: dict, cmp: dict) -> tuple[bool, str]:
+    """One line: what passed and what did not (live == replay, every fault window detected,
+    no false alarm)."""
+    chans = summary.get("channels", {})
+    missed = [c for c, m in chans.items() if m.get("missed_detections")]
+    false = {c: m["false_alarms"] for c, m in chans.items() if m.get("false_alarms")}
+    windows = sum(int(m.get("fault_windows") or 0) for m in chans.values())
+    good, bad = [], []
+    (good if cmp.get("identical") else bad).append("live == replay" if cmp.get("identical")
+                                                   else "live and replay differ")
+    if missed:
+        bad.append(f"missed faults on {', '.join(missed)}")
+    else:
+        good.append(f"all {windows} fault windows detected")
+    if false:
+        bad.append("false alarms: " + ", ".join(f"{c} {n}" for c, n in false.items()))
+    else:
+        good.append("no false alarms")
+    ok = not bad
+    line = (f"[demo] verdict: {'PASS' if ok else 'NOT ALL PASSED'} — "
+            + "; ".join(good) + ("" if ok else " | failed: " + "; ".join(bad)))
+    return ok, line

@@ -16,7 +16,9 @@ def register(subparsers) -> None:
     p.add_argument("bag", help="recorded bag with the simulator's truth topics")
     from fdi_monitor.plants import plant_names
 
-    p.add_argument("--plant", choices=plant_names(), required=True, help="registered plant")
+    p.add_argument("--plant", choices=plant_names(), required=True,
+                   help="registered plant the bag was recorded from; its presets give the topics, "
+                        "fields and units")
     p.add_argument("--outputs", default=None, help="bag with the observer outputs (default: BAG)")
     p.add_argument("--grace", type=float, default=5.0,
                    help="seconds after a fault ends during which detections still count and "
@@ -26,8 +28,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from fdi_monitor.commands._checks import check_bag_for_evaluation
     from fdi_monitor.report import evaluate_bag, summary_table
 
+    check_bag_for_evaluation(args.bag, args.plant, args.outputs)
     summary = evaluate_bag(args.bag, args.plant, args.outputs, grace_s=args.grace)
     print(summary_table(summary, markdown=False))
     if args.json:

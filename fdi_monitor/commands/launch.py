@@ -103,6 +103,11 @@ class NodeProcess:
             self._log = None
         return code
 
+    def last_line(self) -> str:
+        """The last non-empty line of the node's log (its error, when it failed)."""
+        lines = [ln for ln in self.log_text().splitlines() if ln.strip()]
+        return lines[-1].strip() if lines else ""
+
     def log_text(self) -> str:
         if self.log_path is None or not self.log_path.exists():
             return ""
@@ -161,7 +166,31 @@ class Stack:
             from fdi_monitor.resources import config_path
 
             self.params_file = config_path(spec.config_files["nodes"])
+        self.check_files()
         self.env = loopback_env(self.domain_id)
+
+    def check_files(self) -> None:
+        """Before any child starts: the parameters file and the observer's monitor file
+        exist and parse (one-line ``FileNotFoundError`` / ``ValueError`` otherwise)."""
+        import yaml
+
+        from fdi_monitor.resources import user_file
+
+        if self.params_file is not None:
+            self.params_file = user_file(self.params_file, "--params-file")
+            try:
+                data = yaml.safe_load(Path(self.params_file).read_text())
+            except yaml.YAMLError as exc:
+                raise ValueError(f"--params-file {self.params_file}: not valid YAML "
+                                 f"({' '.join(str(exc).split())})") from None
+            if not isinstance(data, dict):
+                raise ValueError(f"--params-file {self.params_file}: expected a mapping "
+                                 f"node name → {{ros__parameters: ...}}")
+        monitor = self.obs_params.get("monitor_file")
+        if monitor:
+            from fdi_monitor.pipeline.config import resolve_config_file
+
+            self.obs_params = dict(self.obs_params, monitor_file=str(resolve_config_file(monitor)))
 
     def _log(self, name: str) -> Path | None:
         return None if self.log_dir is None else Path(self.log_dir) / f"{name}.log"
@@ -189,16 +218,21 @@ class Stack:
     def node(self, name: str) -> NodeProcess:
         return next(n for n in self.nodes if n.name == name)
 
-    def wait_simulator(self, timeout: float | None = None) -> int | None:
+    def wait_simulator(self, timeout: float | None = None, on_tick=None) -> int | None:
+        """Wait until the simulator exits (its exit code), ``timeout`` passes (None), or
+        another node exits first (``RuntimeError`` naming it and its last log line).
+        ``on_tick()`` is called ~10 times a second (progress display)."""
         sim = self.node("simulator")
         deadline = None if timeout is None else time.monotonic() + timeout
         while sim.alive():
             for n in self.nodes:
                 if n is not sim and not n.alive():
-                    raise RuntimeError(f"{n.name} exited early (code {n.proc.returncode}):\n"
-                                       + n.log_text()[-3000:])
+                    raise RuntimeError(f"{n.name} exited early (code {n.proc.returncode}): "
+                                       f"{n.last_line() or 'no output'}")
             if deadline is not None and time.monotonic() > deadline:
                 return None
+            if on_tick is not None:
+                on_tick()
             time.sleep(0.1)
         return sim.proc.returncode
 
@@ -249,8 +283,8 @@ def run(args) -> int:
     sim = {"duration_s": float(args.duration)}
     if args.realtime_factor is not None:
         sim["realtime_factor"] = float(args.realtime_factor)
-    obs = {"monitor_file": str(Path(args.monitor).resolve())} if args.monitor else {}
-    stack = Stack(args.plant, Path(args.params_file) if args.params_file else None, sim_params=sim,
+    obs = {"monitor_file": args.monitor} if args.monitor else {}
+    stack = Stack(args.plant, args.params_file, sim_params=sim,
                   obs_params=obs,
                   record=Path(args.record) if args.record else None,
                   log_dir=Path(args.log_dir) if args.log_dir else None,
@@ -269,4 +303,7 @@ def run(args) -> int:
     finally:
         codes = stack.stop()
     print("exit codes: " + ", ".join(f"{k} {v}" for k, v in codes.items()))
+    for n in stack.nodes:
+        if codes.get(n.name) not in (0, None, -signal.SIGINT) and n.log_path is not None:
+            print(f"{n.name} failed: {n.last_line() or 'no output'}", file=sys.stderr)
     return 0 if all(c in (0, None, -signal.SIGINT) for c in codes.values()) else 1

@@ -33,6 +33,7 @@ class SimulatorNode:
     """Publishes the plant stream; :meth:`run` paces it and returns when done."""
 
     BLOCK = 100  # samples computed per plant call (0.1 s at 1 kHz)
+    HEARTBEAT_S = 5.0  # wall seconds between two progress lines in the log
 
     def __init__(self, preset: str | None = None, node_name: str | None = None):
         from fdi_monitor import runtime
@@ -136,6 +137,7 @@ class SimulatorNode:
                       f"{'until stopped' if total is None else f'{total} samples'}, ×{rtf:g} real time")
         k = 0
         t0 = time.monotonic()
+        next_beat = t0 + self.HEARTBEAT_S
         ts = self.plant.sample_time
         while (total is None or k < total) and not should_stop():
             n = self.BLOCK if total is None else min(self.BLOCK, total - k)
@@ -148,6 +150,11 @@ class SimulatorNode:
                     time.sleep(delay)
                 self.publish_block(k + i, {key: v[i:i + 1] for key, v in block.items()})
             k += n
+            if time.monotonic() >= next_beat:   # a heartbeat that `fdi-monitor demo` relays
+                wall = time.monotonic() - t0
+                self.log.info(f"progress: {k} samples, t = {k * ts:.1f} s simulated, "
+                              f"{k / max(wall, 1e-9):.0f} samples/s")
+                next_beat += self.HEARTBEAT_S
         # reliable keep-all: make sure every subscriber has every sample before exiting
         from fdi_monitor import runtime
 
