@@ -91,7 +91,7 @@ print(json.dumps({{"help": out, "heavy": [m for m in {HEAVY!r} if m in sys.modul
     assert p.returncode == 0, p.stderr
     res = json.loads(p.stdout.splitlines()[-1])
     assert res["heavy"] == [], f"--help loaded {res['heavy']}"
-    from fdi_monitor.nodes.entry import NODE_HELP, _table
+    from fdi_monitor.nodes.help import NODE_HELP, _table
 
     kind = {"dfim_simulator": "simulator", "satellite_simulator": "simulator",
             "dfim_observer": "observer", "satellite_observer": "observer"}

@@ -8,102 +8,12 @@ local so that one node's dependencies (plant, monitor, bag) do not load for anot
 """
 from __future__ import annotations
 
-import importlib
 import sys
 
-from fdi_monitor.nodes.help import format_help, help_requested
+from fdi_monitor.nodes.help import NODE_HELP, help_or_none as _help_or_none, node_help
 
 __all__ = ["observer", "simulator", "plant_observer", "plant_simulator", "recorder", "bag_player",
            "smoke_talker", "smoke_listener", "NODE_HELP", "node_help"]
-
-#: What ``--help`` says of each kind of node: the module and attribute of its parameter
-#: table, a summary, and the topics (parameter names or sentences).  The tables live with
-#: the nodes; importing them loads neither the middleware nor a plant or monitor.
-NODE_HELP = {
-    "observer": {
-        "table": ("fdi_monitor.pipeline.config", "PARAMETERS"),
-        "summary": "The observer node: runs the monitor of `monitor_file` on every sample of the "
-                   "measurement and input topics (paired by stamp) and publishes the output "
-                   "estimate, the residual, the fault estimate, the evaluated residual and "
-                   "diagnostics (OK/WARN/ERROR/STALE per fault channel). Parameters that are not "
-                   "declared are rejected (exit 2).",
-        "subscribes": ["measurement_topic", "input_topic"],
-        "publishes": ["estimate_topic", "residual_topic", "fault_topic", "evaluation_topic",
-                      "diagnostics_topic"],
-    },
-    "simulator": {
-        "table": ("fdi_monitor.pipeline.simulation", "PARAMETERS"),
-        "summary": "The simulator node: streams a registered plant at its sample rate (stamps are "
-                   "simulated time from t = 0, paced to the wall clock by realtime_factor), with "
-                   "the fault scenario of `faults`. Parameters that are not declared are "
-                   "rejected (exit 2).",
-        "publishes": ["measurement_topic", "input_topic", "truth_output_topic", "truth_fault_topic"],
-    },
-    "recorder": {
-        "table": ("fdi_monitor.nodes.recorder", "RecorderNode.PARAMETERS"),
-        "summary": "The recorder node: records topics into a rosbag2-compatible MCAP bag "
-                   "(and, optionally, fault-triggered snapshot bags). Stops on SIGINT/SIGTERM "
-                   "or after max_duration.",
-        "subscribes": ["the topics selected by `topics` / `topic_regex` / `exclude_regex` "
-                       "(every topic when both are empty), as they appear in the graph",
-                       "snapshot.diagnostics_topic"],
-    },
-    "bag_player": {
-        "table": ("fdi_monitor.nodes.player", "BagPlayer.PARAMETERS"),
-        "summary": "The bag player node: publishes the messages of a recorded bag with their "
-                   "recorded timing (scaled by `rate`) and QoS.",
-        "positional": "[BAG]",
-        "publishes": ["the bag's topics (all, or those selected by `topics` / `topic_regex`)"],
-    },
-    "smoke_talker": {
-        "table": ("fdi_monitor.nodes.smoke", "TALKER_PARAMETERS"),
-        "summary": "Smoke test of the middleware: sends `count` stamped vectors with "
-                   "deterministic values that smoke_listener checks.",
-        "publishes": ["topic"],
-    },
-    "smoke_listener": {
-        "table": ("fdi_monitor.nodes.smoke", "LISTENER_PARAMETERS"),
-        "summary": "Smoke test of the middleware: receives smoke_talker's vectors and checks "
-                   "that every one arrived, in order, with the values sent (exit 0 when so).",
-        "subscribes": ["topic"],
-    },
-}
-
-
-def _table(kind: str) -> dict:
-    module, attr = NODE_HELP[kind]["table"]
-    obj = importlib.import_module(module)
-    for part in attr.split("."):
-        obj = getattr(obj, part)
-    return obj
-
-
-def node_help(executable: str, kind: str, plant: str | None = None) -> str:
-    """The ``--help`` text of ``executable``, a node of ``kind`` (a key of :data:`NODE_HELP`)
-    with the preset of the registered ``plant`` (None: the generic defaults)."""
-    info = NODE_HELP[kind]
-    defaults = None
-    summary = info["summary"]
-    if plant is not None:
-        from fdi_monitor.plants import get_plant
-
-        spec = get_plant(plant)
-        defaults = spec.observer_parameters if kind == "observer" else spec.simulator_parameters
-        summary = f"{kind.capitalize()} of the registered plant `{plant}` (its preset gives the defaults below). {summary}"
-    return format_help(executable, summary, _table(kind), defaults=defaults,
-                       publishes=info.get("publishes", ()), subscribes=info.get("subscribes", ()),
-                       positional=info.get("positional", ""))
-
-
-def _help_or_none(argv, executable: str, kind: str, plant: str | None = None) -> int | None:
-    """Print the help and return 0 when ``-h/--help`` is among the node's own arguments."""
-    argv = list(sys.argv if argv is None else argv)
-    if not help_requested(argv):
-        return None
-    sys.stdout.write(node_help(executable, kind, plant))
-    sys.stdout.flush()
-    return 0
-
 
 def _exit(code) -> int:
     return int(code or 0)
@@ -183,18 +93,18 @@ def smoke_talker(argv=None) -> int:
     """The ``smoke_talker`` executable."""
     if (code := _help_or_none(argv, "smoke_talker", "smoke_talker")) is not None:
         return code
-    from fdi_monitor.nodes.smoke import _talker_main
+    from fdi_monitor.nodes.smoke import talker_main
 
-    return _run("smoke_talker", _talker_main, argv)
+    return _run("smoke_talker", talker_main, argv)
 
 
 def smoke_listener(argv=None) -> int:
     """The ``smoke_listener`` executable."""
     if (code := _help_or_none(argv, "smoke_listener", "smoke_listener")) is not None:
         return code
-    from fdi_monitor.nodes.smoke import _listener_main
+    from fdi_monitor.nodes.smoke import listener_main
 
-    return _run("smoke_listener", _listener_main, argv)
+    return _run("smoke_listener", listener_main, argv)
 
 
 def _by_name(name: str):

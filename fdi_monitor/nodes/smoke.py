@@ -30,6 +30,7 @@ import sys
 import time
 
 from fdi_monitor import runtime
+from fdi_monitor.nodes.help import help_or_none
 
 
 def expected_values(i: int) -> tuple:
@@ -189,23 +190,15 @@ def _run(factory, argv) -> int:
 
 def talker_main(argv=None) -> int:
     """``smoke_talker`` console script."""
-    from fdi_monitor.nodes.entry import smoke_talker
-
-    return smoke_talker(argv)
-
-
-def _talker_main(argv=None) -> int:
+    if (code := help_or_none(argv, "smoke_talker", "smoke_talker")) is not None:
+        return code
     return _run(Talker, sys.argv if argv is None else argv)
 
 
 def listener_main(argv=None) -> int:
     """``smoke_listener`` console script."""
-    from fdi_monitor.nodes.entry import smoke_listener
-
-    return smoke_listener(argv)
-
-
-def _listener_main(argv=None) -> int:
+    if (code := help_or_none(argv, "smoke_listener", "smoke_listener")) is not None:
+        return code
     return _run(Listener, sys.argv if argv is None else argv)
 
 
