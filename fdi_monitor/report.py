@@ -114,7 +114,8 @@ def load_run(bag: str | Path, plant: str, outputs_bag: str | Path | None = None,
     n_ch = len(obs["fault_units"])
     chan_names: list[str] = []
     ds_t, ds_det, ds_iso, ds_lvl, ds_thr = [], [], [], [], []
-    last_counts: dict[str, str] = {}
+    last_counts: dict[str, int | float] = {}
+    counts_stamp = None
     for stamp, recs in diags:
         recs = [r for r in recs if r.hardware_id == obs["plant"]]
         if len(recs) != n_ch or any(r.level == STALE for r in recs):
@@ -130,8 +131,9 @@ def load_run(bag: str | Path, plant: str, outputs_bag: str | Path | None = None,
             v = next((val for k, val in r.values if k.startswith("threshold")), None)
             thr.append(float(v) if v is not None else np.nan)
         ds_thr.append(thr)
-        last_counts = {k: v for k, v in recs[0].values
+        last_counts = {k: _number(v) for k, v in recs[0].values
                        if k in ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")}
+        counts_stamp = stamp
     order = np.argsort(t_ns, kind="stable")
     t_ns, F, Yt = t_ns[order], F[order], Yt[order]
     run = RunData()
@@ -161,10 +163,20 @@ def load_run(bag: str | Path, plant: str, outputs_bag: str | Path | None = None,
     run.threshold = hold(ds_thr, float, np.nan)
     run.has_output = ~np.isnan(run.fault_est).any(axis=1)
     run.diag_counts = last_counts
+    run.diag_counts_t = None if counts_stamp is None else counts_stamp * 1e-9
     run.plant = plant
     run.fault_units = list(spec.fault_units)
     run.output_units = list(spec.output_units)
     return run
+
+
+def _number(text: str) -> int | float | str:
+    """A DiagnosticStatus value (always a string) as the number it holds."""
+    try:
+        f = float(text)
+    except (TypeError, ValueError):
+        return text
+    return int(f) if f.is_integer() else f
 
 
 def _clean(v: Any) -> Any:
@@ -233,6 +245,8 @@ def summary_of(run: RunData, bag, outputs_bag, grace_s: float = 5.0) -> dict:
         "duration_s": float(run.t[-1] - run.t[0]) if run.t.size > 1 else 0.0,
         "grace_s": grace_s,
         "observer_counters": run.diag_counts,
+        "observer_counters_at_s": getattr(run, "diag_counts_t", None),
+        "units": dict(zip(run.channels, run.fault_units)),
     }
     return _clean(summary)
 
@@ -269,10 +283,85 @@ def _save(plt, fig, path: Path) -> Path:
 
 def _finish_channel_figure(plt, fig, axes, title: str, path: Path, ncol: int = 1) -> Path:
     """Legend on the top panel, time label on the bottom one, title; save and close."""
-    axes[0, 0].legend(loc="upper right", fontsize=7, ncol=ncol)
+    axes[0, 0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=7, ncol=max(ncol, 3),
+                      frameon=False, borderaxespad=0.2)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title)
     return _save(plt, fig, path)
+
+
+def _shade_faults(ax, t: np.ndarray, active: np.ndarray, label: bool = False) -> None:
+    """Light background over the samples where this channel's true fault is active."""
+    from fdi_monitor.metrics import fault_windows
+
+    for k, (a, b) in enumerate(fault_windows(active, t)):
+        ax.axvspan(a, b, color="0.85", lw=0, zorder=0, label="fault active" if label and k == 0 else None)
+
+
+def _zoom_window(run: RunData, j: int) -> tuple[float, float]:
+    """Time span around channel ``j``'s first fault (its onset and end with a margin of a
+    third of its length, at least 0.2 s); no fault on ``j``: the first fault of any channel."""
+    from fdi_monitor.metrics import fault_windows
+
+    t = run.t
+    wins = fault_windows(np.abs(run.fault_true[:, j]) > 1e-12, t)
+    if not wins:
+        wins = fault_windows((np.abs(run.fault_true) > 1e-12).any(axis=1), t)
+    if not wins:
+        mid = 0.5 * (t[0] + t[-1])
+        return mid - 0.5, mid + 0.5
+    a, b = wins[0]
+    b = a + min(b - a, 2.0)          # a long fault: its onset matters most
+    margin = max(0.2, (b - a) / 3.0)
+    return max(t[0], a - margin), min(t[-1], b + margin)
+
+
+def _outputs_figure(plt, run: RunData, step: int, path: Path) -> Path:
+    """Per output: the output error y − ŷ over the whole run (fault windows shaded), and a
+    zoom around the fault of that channel with measured y, estimate ŷ and the true output."""
+    l = min(len(run.channels), run.y.shape[1])
+    t = run.t[::step]
+    fig, axes = plt.subplots(l, 2, figsize=(11, 2.3 * l), squeeze=False,
+                             gridspec_kw={"width_ratios": [3, 2]})
+    has_true = bool(np.isfinite(run.y_true).any())
+    for j in range(l):
+        unit = run.output_units[j]
+        ax = axes[j, 0]
+        _shade_faults(ax, run.t, np.abs(run.fault_true[:, j]) > 1e-12, label=j == 0)
+        ax.plot(t, run.y[::step, j] - run.y_hat[::step, j], lw=0.6, color="C4", label="y − ŷ (measured − estimate)")
+        ax.set_ylabel(f"{run.channels[j]} y − ŷ [{unit}]")
+        ax.grid(alpha=0.3)
+        if j == l - 1:
+            ax.set_xlabel("t [s]")
+        a, b = _zoom_window(run, j)
+        sel = (run.t >= a) & (run.t <= b)
+        zs = max(1, int(sel.sum()) // 4000)
+        tz = run.t[sel][::zs]
+        ax.axvspan(a, b, fill=False, ec="C3", lw=0.8, zorder=3)
+        zx = axes[j, 1]
+        _shade_faults(zx, run.t[sel], np.abs(run.fault_true[sel, j]) > 1e-12)
+        zx.plot(tz, run.y[sel, j][::zs], lw=0.7, color="C0", label="measured y")
+        zx.plot(tz, run.y_hat[sel, j][::zs], lw=0.9, color="C1", label="estimate ŷ")
+        if has_true:
+            zx.plot(tz, run.y_true[sel, j][::zs], lw=0.8, ls="--", color="C2",
+                    label="true output (no noise, no sensor fault)")
+        zx.set_title(f"zoom {a:.3g}–{b:.3g} s (red box)", fontsize=8)
+        zx.set_ylabel(f"{run.channels[j]} [{unit}]")
+        zx.grid(alpha=0.3)
+        if j == l - 1:
+            zx.set_xlabel("t [s]")
+    handles, labels = [], []
+    for ax in (axes[0, 0], axes[0, 1]):
+        h, lb = ax.get_legend_handles_labels()
+        handles += h
+        labels += lb
+    fig.suptitle("Outputs: output error over the run, and a zoom around each fault")
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.legend(handles, labels, loc="upper center", ncol=len(labels), fontsize=7,
+               bbox_to_anchor=(0.5, 0.965), frameon=False)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> list[Path]:
@@ -291,16 +380,7 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     y_units = run.output_units
     files = []
 
-    fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
-    for j in range(min(l, run.y.shape[1])):
-        ax = axes[j, 0]
-        ax.plot(t, run.y[::step, j], lw=0.6, label="measured y")
-        ax.plot(t, run.y_hat[::step, j], lw=0.8, label="estimate ŷ")
-        if np.isfinite(run.y_true).any():
-            ax.plot(t, run.y_true[::step, j], lw=0.6, ls="--", label="fault-free y")
-        ax.set_ylabel(f"{run.channels[j]} [{y_units[j]}]")
-        ax.grid(alpha=0.3)
-    files.append(_finish_channel_figure(plt, fig, axes, "Outputs and output estimates", out_dir / "outputs.png", ncol=3))
+    files.append(_outputs_figure(plt, run, step, out_dir / "outputs.png"))
 
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
     for j in range(l):
@@ -314,9 +394,19 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     fig, axes = plt.subplots(l, 1, figsize=(9, 2.2 * l), sharex=True, squeeze=False)
     for j in range(l):
         ax = axes[j, 0]
-        ax.plot(t, run.evaluation[::step, j], lw=0.7, label="evaluated residual")
-        ax.plot(t, run.threshold[::step, j], lw=1.0, color="r", ls="--", label="± threshold")
-        ax.plot(t, -run.threshold[::step, j], lw=1.0, color="r", ls="--")
+        _shade_faults(ax, run.t, np.abs(run.fault_true[:, j]) > 1e-12, label=j == 0)
+        ev = run.evaluation[::step, j]
+        thr = run.threshold[::step, j]
+        ax.plot(t, ev, lw=0.7, label="evaluated residual")
+        # the evaluation is a magnitude (never negative) for the shipped monitors: one
+        # threshold line; a signed statistic gets the mirrored one too
+        signed = bool(np.nanmin(ev, initial=0.0) < 0) if np.isfinite(ev).any() else False
+        ax.plot(t, thr, lw=0.9, color="r", drawstyle="steps-post",
+                label=("± threshold" if signed else "threshold") + " (as published in the diagnostics)")
+        if signed:
+            ax.plot(t, -thr, lw=0.9, color="r", drawstyle="steps-post")
+        else:
+            ax.set_ylim(bottom=0.0)
         ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
         ax.grid(alpha=0.3)
     files.append(_finish_channel_figure(plt, fig, axes, "Residual evaluation vs thresholds", out_dir / "residuals.png"))
@@ -343,15 +433,18 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
 
 def write_report(bag: str | Path, out_dir: str | Path, plant: str,
                  outputs_bag: str | Path | None = None, summary: dict | None = None,
-                 grace_s: float = 5.0, extra: str = "") -> Path:
-    """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``."""
+                 grace_s: float = 5.0, extra: str = "", run: "RunData | None" = None,
+                 figures: list[Path] | None = None) -> Path:
+    """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``; ``run``
+    and ``figures`` already made by the caller are not made again."""
     out_dir = Path(out_dir)
-    run = load_run(bag, plant, outputs_bag)
+    if run is None:
+        run = load_run(bag, plant, outputs_bag)
     if summary is None:
         summary = summary_of(run, bag, outputs_bag, grace_s)
         (out_dir / "summary.json").parent.mkdir(parents=True, exist_ok=True)
         (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    figs = write_figures(run, out_dir)
+    figs = figures if figures is not None else write_figures(run, out_dir)
     lines = [f"# Fault monitoring report — {plant}", "",
              f"- bag: `{bag}`", f"- observer outputs: `{outputs_bag or bag}`",
              f"- samples: {summary['samples']} ({summary['duration_s']:.1f} s); "
@@ -360,12 +453,23 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
              ""]
     if summary.get("observer_counters"):
         c = summary["observer_counters"]
-        lines.append("- observer input counters: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+        at = summary.get("observer_counters_at_s")
+        when = "" if at is None else (
+            f" as of its last /diagnostics message (t = {at:.3f} s; the samples after it are "
+            f"counted in the next message, which the end of the run leaves unpublished)")
+        lines.append(f"- observer input counters{when}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+        final = summary.get("replay_counters")
+        if final:
+            lines.append("- counters over every sample (the replay; the observer's log says the "
+                         "same at exit): " + ", ".join(f"{k} {final[k]}" for k in c if k in final))
         lines.append("")
+    if summary.get("units"):
+        lines += ["- units (topics, residuals, fault estimates, thresholds): "
+                  + ", ".join(f"{ch} {u}" for ch, u in summary["units"].items()), ""]
     lines += ["## Metrics per channel", "", summary_table(summary), ""]
     if extra:
         lines += [extra, ""]
-    titles = {"outputs.png": "Outputs and output estimates", "faults.png": "Fault estimates vs true faults",
+    titles = {"outputs.png": "Outputs: output error and a zoom around each fault", "faults.png": "Fault estimates vs true faults",
               "residuals.png": "Residual evaluation vs thresholds", "flags.png": "Flags timeline"}
     lines += ["## Figures", ""]
     for f in figs:

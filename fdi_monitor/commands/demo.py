@@ -125,14 +125,18 @@ def run(args) -> int:
     run_data = load_run(bag, plant, rbag)
     summary = summary_of(run_data, bag, rbag, args.grace)
     summary["live_vs_replay"] = cmp
+    summary["replay_counters"] = {k: int(v) for k, v in res.counts.items()}
     summary["demo"] = {"duration_s": duration, "realtime_factor": rtf, "wall_live_s": round(t_live, 2),
                        "wall_replay_s": round(t_replay, 2), "node_exit_codes": codes,
                        "faults": sim["faults"]}
     from fdi_monitor.bag import BagReader
 
     counts = {name: t.message_count for name, t in BagReader(bag).topics.items()}
+    from fdi_monitor.pipeline.config import preset_parameters
+
+    diag_topic = preset_parameters(plant)["diagnostics_topic"]
     summary["recorded_message_counts"] = counts
-    write_figures(run_data, out)
+    figures = write_figures(run_data, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     from fdi_monitor.report import write_report
 
@@ -141,9 +145,13 @@ def run(args) -> int:
              f"{cmp['samples_compared']}\n- max |live − replay| per output: "
              + ", ".join(f"{k} {v:.3g}" for k, v in cmp["max_abs_diff"].items())
              + f"\n- diagnostics identical: {cmp['diagnostics_identical']} "
-               f"({cmp['diagnostics_live']} arrays)\n- recorded messages: "
+               f"({cmp['diagnostics_live']} arrays compared of {counts.get(diag_topic, 0)} recorded on "
+               f"{diag_topic}: the others are STALE statuses and timer reports, published while no "
+               f"sample arrives — before the first and after the last one — which describe "
+               f"silence, not samples, and have no counterpart in a replay)\n- recorded messages: "
              + ", ".join(f"`{k}` {v}" for k, v in sorted(counts.items())))
-    write_report(bag, out, plant, rbag, summary=summary, grace_s=args.grace, extra=extra)
+    write_report(bag, out, plant, rbag, summary=summary, grace_s=args.grace, extra=extra,
+                 run=run_data, figures=figures)
     print()
     print(summary_table(summary, markdown=False))
     print()
