@@ -251,6 +251,18 @@ def summary_of(run: RunData, bag, outputs_bag, grace_s: float = 5.0) -> dict:
     return _clean(summary)
 
 
+METRICS_HELP = """\
+How to read the table: *detection delay* is the mean time from a fault's onset to the first
+ERROR on its channel; *false alarms* count the alarm episodes outside every fault window
+(and its grace period); *missed* counts the fault windows without an alarm. *Isolation
+accuracy* is, over the samples while this channel's fault is active and some fault is
+isolated, the fraction at which the isolated set is exactly the set of active faults: it is
+lowered by a flag that stays on after its own fault ended while another one is active, by a
+second channel flagged alongside the right one, and by a fault that passes through zero
+(a sinusoid: its evaluated residual drops under the threshold, WARN slivers in the flags
+timeline). *Estimate NRMSE* is the RMS error of the fault estimate over the fault window,
+divided by the RMS of the true fault (0 = perfect)."""
+
 _METRIC_COLS = [("detection_delay_s", "detection delay (s)"), ("false_alarms", "false alarms"),
                 ("missed_detections", "missed"), ("isolation_accuracy", "isolation accuracy"),
                 ("estimate_nrmse", "estimate NRMSE")]
@@ -466,7 +478,7 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
     if summary.get("units"):
         lines += ["- units (topics, residuals, fault estimates, thresholds): "
                   + ", ".join(f"{ch} {u}" for ch, u in summary["units"].items()), ""]
-    lines += ["## Metrics per channel", "", summary_table(summary), ""]
+    lines += ["## Metrics per channel", "", summary_table(summary), "", METRICS_HELP, ""]
     if extra:
         lines += [extra, ""]
     titles = {"outputs.png": "Outputs: output error and a zoom around each fault", "faults.png": "Fault estimates vs true faults",

@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +51,19 @@ __all__ = ["main", "OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_obser
            "detection_study", "FAULT_ONSETS"]
 
 _simulate = simulate      # the name bench/_records.py imports
+
+
+def _note_clipping(ax, series, t, what: str) -> None:
+    """Say on the axes when the y-limits cut off part of the curves (and how far they go)."""
+    lo, hi = ax.get_ylim()
+    data = np.concatenate([np.asarray(v, float).ravel() for v in series])
+    data = data[np.isfinite(data)]
+    if data.size == 0 or (data.min() >= lo and data.max() <= hi):
+        return
+    outside = np.flatnonzero(np.any([(np.asarray(v) < lo) | (np.asarray(v) > hi) for v in series], axis=0))
+    span = f", t ≤ {t[outside[-1]]:.1f} s" if outside.size and t[outside[-1]] < 0.5 * t[-1] else ""
+    ax.text(0.99, 0.02, f"y-axis clipped: {what} reaches {data.min():.3g} … {data.max():.3g} N·m{span}",
+            transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.3")
 
 
 def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
@@ -77,6 +92,7 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             lo, hi = float(f[:, j].min()), float(f[:, j].max())
             pad = 0.25 * max(hi - lo, 0.1)
             ax.set_ylim(lo - pad, hi + pad)       # the x̂(0) = 0 transient would dwarf the faults
+            _note_clipping(ax, [est[nm][:, j] for nm in names], t, "start-up transient (x̂(0) = 0)")
             ax.set_xlabel("time (s)")
             ax.set_ylabel(f"f_a{ch} (N·m)")
             ax.set_title(f"Fig. {n}: actuator fault estimation, {ch}-axis, {group}")
@@ -94,6 +110,8 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             ax.set_title(f"Fig. {n}: fault estimation error, {ch}-axis, {group}")
             if group == "PMID":
                 ax.set_ylim(-0.1, 0.1)
+                _note_clipping(ax, [(est[nm] - f)[:, j] for nm in names], t,
+                               "start-up transient and the spikes at the fault jumps")
             ax.legend(loc="best", fontsize=8)
             ax.grid(alpha=0.3)
             save(fig, f"fig{n:02d}_{group.lower()}_error_{ch}.png")
@@ -107,7 +125,7 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             d = np.flatnonzero(bf.detected[:, j])
             if d.size:
                 axs[j].axvline(rec.t[d[0]], color="g", lw=0.8, label=f"first alarm {rec.t[d[0]]:.2f} s")
-            axs[j].set_ylabel(ch)
+            axs[j].set_ylabel(f"{ch}-axis |f̂| (N·m)")
             axs[j].legend(loc="lower right", fontsize=7)
         axs[-1].set_xlabel("time (s)")
         axs[0].set_title("Fig. 13: detection on the actuator channels (PMID q=1, gyro noise)")
@@ -115,10 +133,35 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
     return files
 
 
+def _design_all_explained(model, log, **kw) -> dict:
+    """:func:`design_all`, with cvxpy's "Solution may be inaccurate" turned into what it means
+    for the result: the solver stopped short of its tolerances, and the certificate —
+    every vertex LMI recomputed with numpy from the returned gains — decides whether the
+    design holds."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        designs = design_all(model, **kw)
+    for w in caught:
+        if "inaccurate" not in str(w.message):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    for name, (_, cert) in designs.items():
+        if "inaccurate" in str(cert.status):
+            verdict = ("holds: the design is valid as reported" if cert.feasible
+                       else "FAILS: the design is not certified")
+            log(f"{name}: solver {cert.solver} says {cert.status!r} (cvxpy: \"Solution may be "
+                f"inaccurate\"); the certificate recomputed from the returned gains {verdict} "
+                f"(margin {cert.margin:.3g})")
+    return designs
+
+
 def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
     """Run the seed-001 reproduction and write tables (JSON), figures (PNG) and design files
     into ``out_dir``; returns the summary dictionary."""
     t_start = time.perf_counter()
+
+    def log(msg: str) -> None:   # progress on stderr: the whole run takes tens of seconds
+        print(f"[seed001 {time.perf_counter() - t_start:5.1f} s] {msg}", file=sys.stderr, flush=True)
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     duration = 90.0 if quick else 120.0
@@ -138,7 +181,8 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
         model_info["literal_pd"] = {"buildable": False, "explanation": str(exc), **exc.details}
 
     # -- designs -----------------------------------------------------------------------
-    designs = design_all(model)
+    log("LMI designs (PD, PMID q=1, q=2)")
+    designs = _design_all_explained(model, log)
     design_info = {name: {**cert.to_dict(), "gains_design": g.design} for name, (g, cert) in designs.items()}
 
     # -- eq. (31) runs -----------------------------------------------------------------
@@ -148,6 +192,7 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
     est_nominal = None
     rec_nominal = None
     for case, noise in (("nominal", 0.0), ("gyro_noise_1e-4", 1e-4)):
+        log(f"eq. (31) run, {case}: {duration:g} s simulated, three observers")
         rec = simulate(duration, noise, 1)
         est = {name: run_observer(model, g, rec, params.sample_time).f_hat for name, (g, _) in designs.items()}
         rmse["cases"][case] = {
@@ -164,7 +209,8 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
                     "performance_fault": {"performance": "fault"}}
         rmse["variants"] = {}
         for vname, kw in variants.items():
-            vd = design_all(model, **kw)
+            log(f"design variant {vname}")
+            vd = _design_all_explained(model, log, **kw)
             est = {name: run_observer(model, g, rec_nominal, params.sample_time).f_hat
                    for name, (g, _) in vd.items()}
             rmse["variants"][vname] = {
@@ -178,7 +224,9 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
     model_info["inside_box"] = bool(rmse["cases"]["nominal"]["max_abs_omega"] <= 0.2)
 
     # -- discretisation accuracy --------------------------------------------------------
+    log(f"discretisation study ({fine:g} s)")
     disc = discretisation_study(model, designs, fine)
+    log(f"detection study ({fault_free:g} s fault-free, {10 if quick else 40} start-ups, one faulty run)")
 
     # -- detection -----------------------------------------------------------------------
     detection, ev_cfg, det_runs = detection_study(model, designs["pmid_q1"][0], fault_free, duration,
@@ -202,6 +250,7 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
 
     files = []
     if figures:
+        log("figures")
         files = _figures(out, rec_nominal.t, rec_nominal.fault, est_nominal, det_runs)
     files += write_configs(out, designs=designs, evaluation=ev_cfg, model=model)
 

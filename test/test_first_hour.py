@@ -276,8 +276,10 @@ def test_the_demo_faults_are_stated_in_both_units():
     from fdi_monitor.commands.demo import fault_spec
 
     text = describe_faults("dfim", fault_spec("dfim", 60.0))
-    assert "speed step 10.0 rpm (1.05 rad/s on the topics), 15–25 s" in text
-    assert "i_rd step 3.0 A" in text
+    assert "speed step 10 rpm (1.05 rad/s on the topics), 15–25 s" in text
+    assert "i_rd step 3 A" in text
+    sat = describe_faults("satellite", fault_spec("satellite", 8.0))
+    assert "y ramp slope 0.1875 N·m/s, 2–5.334 s" in sat
 
 
 def test_verdict_names_what_passed_and_what_did_not():

@@ -206,7 +206,7 @@ def describe_faults(plant: str, faults_text: str) -> str:
 
     faults = parse_faults(faults_text)
     if not isinstance(faults, dict):
-        return str(faults)
+        return f"{faults} (a scenario the plant's simulator knows by name)"
     spec = get_plant(plant)
     obs = preset_parameters(plant)
     model_units = list(obs.get("model_fault_units") or [])
@@ -218,19 +218,26 @@ def describe_faults(plant: str, faults_text: str) -> str:
             continue
         j = list(spec.channels).index(name) if name in spec.channels else None
         amp = f.get("amplitude")
+        if amp is None and isinstance(f.get("slope"), (int, float)):
+            amp = f["slope"]
+            size = "slope "
+        else:
+            size = ""
         unit = ""
         if j is not None and j < len(topic_units):
             mu = model_units[j] if j < len(model_units) else topic_units[j]
             tu = topic_units[j]
+            per = "/s" if size else ""
             if isinstance(amp, (int, float)) and mu != tu:
                 k = unit_factor(tu, mu)    # model = k · topic
-                unit = f" {mu} ({amp / k:.3g} {tu} on the topics)"
+                unit = f" {mu}{per} ({amp / k:.3g} {tu}{per} on the topics)"
             else:
-                unit = f" {tu}"
+                unit = f" {tu}{per}"
         end = f.get("end")
         when = (f", {float(f['start']):.4g}–{'∞' if end is None else format(float(end), '.4g')} s"
                 if "start" in f else "")
-        parts.append(f"{name} {f.get('type', '?')} {amp}{unit}{when}")
+        amp_text = f"{amp:.4g}" if isinstance(amp, float) else str(amp)
+        parts.append(f"{name} {f.get('type', '?')} {size}{amp_text}{unit}{when}")
     return "; ".join(parts)
 
 
@@ -253,6 +260,9 @@ def verdict(summary: dict, cmp: dict) -> tuple[bool, str]:
     else:
         good.append("no false alarms")
     ok = not bad
+    iso = [f"{c} {m['isolation_accuracy']:.3g}" for c, m in chans.items()
+           if isinstance(m.get("isolation_accuracy"), (int, float))]
     line = (f"[demo] verdict: {'PASS' if ok else 'NOT ALL PASSED'} — "
-            + "; ".join(good) + ("" if ok else " | failed: " + "; ".join(bad)))
+            + "; ".join(good) + ("" if ok else " | failed: " + "; ".join(bad))
+            + (f" | isolation accuracy (see report.md): {', '.join(iso)}" if iso else ""))
     return ok, line
