@@ -61,7 +61,7 @@ class AugmentedDescriptor:
     Attributes
     ----------
     structure : str
-        ``"pmid"``, ``"pd"`` (corrected, SPEC C.7) or ``"pd_literal"`` (paper (26)-(28)).
+        ``"pmid"``, ``"pd"`` (corrected, docs/method.md §5.7) or ``"pd_literal"`` (paper (26)-(28)).
     q : int
         Number of integral actions (PMID), 1 for PD.
     n, k : int
@@ -93,7 +93,7 @@ class AugmentedDescriptor:
 
 
 def augment_pmid(model: TSDescriptorModel, q: int = 1) -> AugmentedDescriptor:
-    """Augmentation (14)-(15) with ``q ≥ 1`` integral actions (SPEC C.3).
+    """Augmentation (14)-(15) with ``q ≥ 1`` integral actions (docs/method.md §5.3).
 
     ``x̄ = [x; φ_1; …; φ_q]``, ``φ_j = f^{(q−j)}``; ``M̄ = [D̄, G]`` with ``G`` injecting
     ``f^{(q)}`` into ``φ̇_1``.
@@ -124,7 +124,7 @@ def augment_pmid(model: TSDescriptorModel, q: int = 1) -> AugmentedDescriptor:
 
 
 def augment_pd(model: TSDescriptorModel) -> AugmentedDescriptor:
-    """Corrected PD observer structure (SPEC C.7): ``x_a = f``, ``ẋ_a = −x_a + (f + ḟ)``.
+    """Corrected PD observer structure (docs/method.md §5.7): ``x_a = f``, ``ẋ_a = −x_a + (f + ḟ)``.
 
     ``Ē = diag(E, I_k)``, ``Ā_i = [A_i F; 0 −I]``, ``B̄ = [B; 0]``, ``M̄ = diag(D, I_k)``
     (``d̄ = [d; f + ḟ]``), ``C̄ = [C 0]``.
@@ -177,7 +177,7 @@ def literal_pd_check(model: TSDescriptorModel, trials: int = 100, seed: int = 0)
     equation (28) ``S x̂ = ξ + L̄_d y`` cannot be solved for ``x̂``.  The function shows it
     (``rank [Ē; C̄]`` and the smallest singular value of ``S`` over ``trials`` random ``L_d``
     drawn with ``seed``) and raises :class:`DescriptorRankError`; use :func:`augment_pd`
-    (the corrected PD of SPEC C.7) instead.
+    (the corrected PD of docs/method.md §5.7) instead.
 
     Raises
     ------
@@ -196,7 +196,7 @@ def literal_pd_check(model: TSDescriptorModel, trials: int = 100, seed: int = 0)
             f"n̄ = {nb}, because Ē = diag(E, 0) and C̄ = [C 0] have zero columns for the "
             f"auxiliary state x_a = F f. Hence S = Ē + L̄_d C̄ is singular for every L_d "
             f"(smallest singular value of S over {trials} random L_d: {sig:.3g}) and eq. (28) "
-            f"cannot give x̂. Use the corrected PD of SPEC C.7 (augment_pd / structure 'pd').",
+            f"cannot give x̂. Use the corrected PD of docs/method.md §5.7 (augment_pd / structure 'pd').",
             {"rank": r, "n_bar": nb, "min_sigma_S": sig, "trials": int(trials)})
     return None  # pragma: no cover - unreachable for this structure
 
@@ -206,7 +206,7 @@ def literal_pd_check(model: TSDescriptorModel, trials: int = 100, seed: int = 0)
 # ----------------------------------------------------------------------------------------
 def derivative_gain(E: np.ndarray, C: np.ndarray, rho_d: float = 1.0,
                     n_plant: int | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Derivative gain ``L̄_d`` and ``S = Ē + L̄_d C̄`` (SPEC C.4, eqs. 22-23).
+    """Derivative gain ``L̄_d`` and ``S = Ē + L̄_d C̄`` (docs/method.md §5.4, eqs. 22-23).
 
     Singular ``Ē`` (rank m < n̄): ``Ē = U diag(Σ_m, 0) Vᵀ``, ``C̄ V = [C_1 C_2]``,
     ``L̄_d = U [0; ρ_d (C_2ᵀC_2)⁻¹ C_2ᵀ]``; needs ``rank C_2 = n̄ − m`` (impulse observability,
@@ -248,7 +248,7 @@ def derivative_gain(E: np.ndarray, C: np.ndarray, rho_d: float = 1.0,
         L_d = U @ np.vstack([np.zeros((m, p)), low])
         method = "svd (22)-(23)"
     else:
-        # (22) gives L_d = 0 for nonsingular Ē; documented choice [ρ_d C⁺; 0] (SPEC C.4)
+        # (22) gives L_d = 0 for nonsingular Ē; documented choice [ρ_d C⁺; 0] (docs/method.md §5.4)
         n_plant = nb if n_plant is None else int(n_plant)
         L_d = np.zeros((nb, p))
         L_d[:n_plant] = rho_d * np.linalg.pinv(C[:, :n_plant])
@@ -269,7 +269,7 @@ def _finite_gen_eigs(A: np.ndarray, E: np.ndarray) -> np.ndarray:
 
 
 def check_rank_conditions(model: TSDescriptorModel) -> dict:
-    """Conditions (19)-(20) of the paper (SPEC C.5) for the PMID observer.
+    """Conditions (19)-(20) of the paper (docs/method.md §5.5) for the PMID observer.
 
     * (19a) ``rank [E; C] = n`` — needed for S to be nonsingular;
     * (19b) ``rank [sE − A_i; C] = n`` at every finite generalised eigenvalue ``s`` of

@@ -100,7 +100,7 @@ def _is_diag(a: np.ndarray) -> bool:
 
 
 def is_decoupled(model: DecoupledMultiModel, gains: PIGains | None = None) -> bool:
-    """True when the per-channel decoupling of SPEC B.5 applies: every ``A_i``, ``C_i``,
+    """True when the per-channel decoupling of docs/method.md §4.2 applies: every ``A_i``, ``C_i``,
     ``E_i`` and ``M`` square diagonal of the output dimension (and the gains diagonal)."""
     p = model.n_outputs
     if model.n_faults != p or not _is_diag(model.M):
@@ -119,7 +119,7 @@ def is_decoupled(model: DecoupledMultiModel, gains: PIGains | None = None) -> bo
 # ----------------------------------------------------------------------------------------
 @dataclass
 class DescriptorGains:
-    """Gains of a descriptor observer (SPEC C.5): ``S``, ``L̄_d`` and per-rule ``L_p^i``
+    """Gains of a descriptor observer (docs/method.md §5.5): ``S``, ``L̄_d`` and per-rule ``L_p^i``
     (augmented, ``n̄ × p``: rows ``[L_p; L_i^1; …; L_i^q]``), plus the design's ``P``, ``γ``
     and a summary of how they were obtained (``design``)."""
 

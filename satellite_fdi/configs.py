@@ -74,21 +74,9 @@ def write_configs(config_dir, designs: dict | None = None, evaluation: dict | No
              "faults": eq31_scenario().to_spec()}
     (d / "satellite_plant.yaml").write_text(
         "# Satellite plant defaults (docs/method.md §5.1) and the eq. (31) actuator faults (docs/method.md §5.8).\n"
-        + yaml.safe_dump(_plain(plant), sort_keys=False, default_flow_style=None, width=120))
+        + yaml.safe_dump(study.plain(plant), sort_keys=False, default_flow_style=None, width=120))
     files.append("satellite_plant.yaml")
     return files
-
-
-def _plain(obj):
-    import math
-
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, float) and math.isinf(obj):
-        return "inf" if obj > 0 else "-inf"
-    return obj
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -29,7 +29,6 @@ check) for tests; the claims are still checked on it.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -43,7 +42,7 @@ from satellite_fdi.model import CHANNELS, build_ts_model
 from satellite_fdi.params import SatelliteParameters
 from satellite_fdi.study import (FAULT_ONSETS, LABELS, OBSERVERS, RMSE_LIMIT, T_EXCLUDE, T_SKIP,
                                  design_all, detection_study, discretisation_study, fault_rmse,
-                                 run_observer, simulate, ts_exactness)
+                                 plain, run_observer, simulate, ts_exactness)
 
 __all__ = ["main", "OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_observer",
            "detection_study", "FAULT_ONSETS"]
@@ -212,28 +211,9 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
     for name, obj in (("seed001_rmse.json", rmse), ("seed001_design.json", design_info),
                       ("seed001_model.json", model_info), ("seed001_discretisation.json", disc),
                       ("seed001_detection.json", detection), ("seed001_summary.json", summary)):
-        (out / name).write_text(json.dumps(_plain(summary if name == "seed001_summary.json" else obj),
+        (out / name).write_text(json.dumps(plain(summary if name == "seed001_summary.json" else obj),
                                            indent=2, allow_nan=True))
     return summary
-
-
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return obj
 
 
 if __name__ == "__main__":  # pragma: no cover

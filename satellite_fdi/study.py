@@ -7,6 +7,7 @@ docs/method.md §5).
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,7 @@ from satellite_fdi.params import SatelliteParameters
 from satellite_fdi.plant import SatellitePlant
 
 __all__ = ["OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_observer", "detection_study",
-           "FAULT_ONSETS", "simulate", "discretisation_study", "ts_exactness"]
+           "FAULT_ONSETS", "plain", "simulate", "discretisation_study", "ts_exactness"]
 
 #: name -> (structure, q) of the three observers compared (docs/method.md §5.9)
 OBSERVERS = {"pmid_q1": ("pmid", 1), "pmid_q2": ("pmid", 2), "pd": ("pd", 1)}
@@ -204,3 +205,24 @@ def detection_study(model, gains, fault_free_s: float, faulty_s: float, noise: f
     ev_cfg = {"source": "fault_signal", "signal": "lowpass", "tau": tau, "thresholds": thr.tolist(),
               "persistence": {"k": k_req, "n": n_win}}
     return result, ev_cfg, (rec, bf)
+
+
+def plain(obj):
+    """Plain Python for JSON/YAML: numpy arrays and scalars to lists and numbers, complex as
+    ``[re, im]``, non-finite floats as text (``"inf"``, ``"nan"``)."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return obj

@@ -143,6 +143,20 @@ def selection_indices(C: np.ndarray) -> np.ndarray:
     return idx
 
 
+@njit(cache=True, inline="always")
+def affine_step(A, B, D, x, u_k, xn) -> None:
+    """``x ← A x + B u_k + D`` in place (``xn`` is scratch of the same length)."""
+    n = A.shape[0]
+    for a in range(n):
+        s = D[a]
+        for b in range(n):
+            s += A[a, b] * x[b]
+        for q in range(u_k.shape[0]):
+            s += B[a, q] * u_k[q]
+        xn[a] = s
+    x[:] = xn
+
+
 @njit(cache=True)
 def _inject_predict(A, B, D, sel, u, y, x0):
     K = y.shape[0]
@@ -157,14 +171,7 @@ def _inject_predict(A, B, D, sel, u, y, x0):
         # replace the output states by the measurements, then propagate one step
         for j in range(p):
             x[sel[j]] = y[k, j]
-        for a in range(n):
-            s = D[a]
-            for b in range(n):
-                s += A[a, b] * x[b]
-            for q in range(u.shape[1]):
-                s += B[a, q] * u[k, q]
-            xn[a] = s
-        x[:] = xn
+        affine_step(A, B, D, x, u[k], xn)
     return yhat
 
 

@@ -16,7 +16,7 @@ from numba import njit
 from fdi_monitor.metrics import nrmse
 from fdi_monitor.multimodel import DecoupledMultiModel
 
-from .arx import one_step_predict, selection_indices
+from .arx import affine_step, one_step_predict, selection_indices
 
 __all__ = ["one_step_prediction", "free_run", "nrmse_report"]
 
@@ -94,14 +94,7 @@ def _free_run(A, B, D, sel, u, y_meas, x0, centres, alpha, zmin, zmax, is_y, idx
             for i in range(N):
                 s += Vprev[i] * yi[i, j]
             yhat[k, j] = s
-        for a in range(n):
-            s = D[a]
-            for b in range(n):
-                s += A[a, b] * x[b]
-            for q in range(u.shape[1]):
-                s += B[a, q] * u[k, q]
-            xn[a] = s
-        x[:] = xn
+        affine_step(A, B, D, x, u[k], xn)
         if not np.isfinite(x).all() or np.abs(x).max() > 1e15:
             # diverging model (unstable free run): mark the rest as undefined
             yhat[k + 1:, :] = np.nan
