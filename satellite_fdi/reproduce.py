@@ -29,7 +29,6 @@ check) for tests; the claims are still checked on it.
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 import warnings

@@ -150,6 +150,12 @@ class ObserverCore:
         self.gap_fill = bool(gap_fill)
         self.settle_ns = int(round(settle_s * 1e9))
         self._settle_until: int | None = None
+        # per channel: whether an ERROR may be shown again after a hold-off.  The evaluator
+        # may have latched on the monitor's own transient while detection was held off; a
+        # latch that clears by itself would then carry that transient past the hold-off.  So
+        # after a hold-off an ERROR needs fresh evidence: a sample past the hold-off whose
+        # statistic exceeds its threshold (or the channel's level first dropping below ERROR).
+        self._armed: list[bool] = [True] * len(self.channels)
         self._held: tuple | None = None         # (t_ns, u, y) of the last accepted sample
         self._warn: list[tuple[int, str, str] | None] = [None] * nc   # (until_ns, kind, detail)
         self._last_step: Any | None = None
@@ -371,6 +377,8 @@ class ObserverCore:
                 self._warn[c] = (stamp + self.warn_hold_ns, verdict.kind, verdict.detail)
         if step is not None:
             self._last_step = step
+            if not all(self._armed) and t is not None and not self._settling(t):
+                self._rearm(step)
         if stamp is None:
             return Outcome(verdict, step, None, None)
         sig = self._signature(stamp)
@@ -398,7 +406,8 @@ class ObserverCore:
         s = self._last_step
         if s is None:
             return (None, warn)
-        return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn, self._settling(stamp))
+        return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn, self._settling(stamp),
+                tuple(self._armed))
 
     def _settling(self, stamp: int) -> bool:
         """Whether detection is held off at ``stamp`` (after a gap or a re-initialisation)."""
@@ -409,6 +418,17 @@ class ObserverCore:
         # a sensor-fault ERROR: detection is held off for `settle_s` of stamp time
         if self.settle_ns > 0:
             self._settle_until = t_ns + self.settle_ns
+            self._armed = [False] * len(self.channels)
+
+    def _rearm(self, step: Any) -> None:
+        # fresh evidence after a hold-off (see __init__): the statistic above its threshold on
+        # a sample past the hold-off, or the channel no longer at ERROR
+        ev = np.asarray(step.evaluation, float)
+        th = np.asarray(step.threshold, float)
+        lv = np.asarray(step.level)
+        for j in range(len(self._armed)):
+            if not self._armed[j] and (not ev[j] <= th[j] or lv[j] < ERROR):
+                self._armed[j] = True
 
     def compose(self, stamp: int, counters: tuple | None = None) -> list[StatusRecord]:
         """The statuses for ``stamp`` from the current state (one record per channel);
@@ -437,7 +457,7 @@ class ObserverCore:
                 values = [(keys[1 + i], format_value(cols[i][j] * sc)) for i in range(3)]
                 if with_residual:
                     values.insert(0, (keys[0], format_value(res[j] * sc)))
-                if settling and lvl >= ERROR:
+                if (settling or not self._armed[j]) and lvl >= ERROR:
                     lvl, msg = WARN, "fault detection held off while the monitor settles after a gap"
                     values += [("detected", "false"), ("isolated", "false")]
                 else:
