@@ -52,6 +52,10 @@ isolation:
   - [0, 1, 0]
   - [0, 0, 1]
   mode: strong
+validity:      # docs/validity.md: plausibility of every sample, and the identification data's envelope
+  envelope: from_model
+  margin: 0.3    # chosen on design seeds 700-702 (python -m dfim_fdi.validity_study design)
+  hold_s: 1.0
 estimate:
   lowpass_tau: [0.05, 0.2, 0.02]
 provenance:

@@ -67,6 +67,9 @@ SCENARIO = "monitoring"
 # ERROR episode (raw flag: up to 16); the latch only merges episodes, so the false alarms of the
 # calibration and the first-detection delays are unchanged.
 DECISION = {"hysteresis": 0.5, "latch": True, "release_after_s": 1.0}
+# plausibility of every sample and the envelope of the identification data (docs/validity.md;
+# margin and hold time chosen on design seeds 700-702 by `python -m dfim_fdi.validity_study design`)
+VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}
 
 _FACTORS = [1.2, 1.3, 1.5, 2.0]   # safety factors tried per channel, smallest first (leave-one-out)
 
@@ -401,7 +404,8 @@ def monitor_document(observer_cfg: Mapping[str, Any], ev_cfg: Mapping[str, Any],
     doc = {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(CHANNELS),
            "observer": _plain(dict(observer_cfg)),
            "evaluation": _plain({"source": "fault_signal", **DECISION, **dict(ev_cfg)}),
-           "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"}}
+           "isolation": {"signature": np.eye(3, dtype=int).tolist(), "mode": "strong"},
+           "validity": dict(VALIDITY)}
     if estimate_tau is not None:
         doc["estimate"] = {"lowpass_tau": _plain(np.broadcast_to(np.asarray(estimate_tau, float), (3,)).tolist())}
     doc["provenance"] = _plain(dict(provenance))

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
+from fdi_monitor.envelope import IMPLAUSIBLE_MESSAGE, OUTSIDE_MESSAGE
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
 from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
                                          status_message)
@@ -46,9 +47,17 @@ class _Row:
         self._b = batch
         self._k = k
 
+    # MonitorStep's values of the validity fields, for a batch of a monitor without a
+    # ``validity`` section (whose MonitorBatch has None there)
+    _NO_VALIDITY = {"valid": True, "validity_score": 0.0, "validity_variable": None,
+                    "plausible": True, "implausible_detail": "", "implausible_channels": []}
+
     def __getattr__(self, name: str) -> Any:
-        v = getattr(self._b, name)[self._k]
-        if name in ("isolated", "candidates"):
+        col = getattr(self._b, name)
+        if col is None and name in self._NO_VALIDITY:
+            return self._NO_VALIDITY[name]
+        v = col[self._k]
+        if name in ("isolated", "candidates", "implausible_channels"):
             return np.flatnonzero(v).tolist()   # as MonitorStep: fault indices
         return v
 
@@ -407,7 +416,7 @@ class ObserverCore:
         if s is None:
             return (None, warn)
         return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn, self._settling(stamp),
-                tuple(self._armed))
+                tuple(self._armed), bool(getattr(s, "valid", True)), bool(getattr(s, "plausible", True)))
 
     def _settling(self, stamp: int) -> bool:
         """Whether detection is held off at ``stamp`` (after a gap or a re-initialisation)."""
@@ -445,6 +454,12 @@ class ObserverCore:
             res = np.asarray(s.residual, float).tolist()
             cols = [np.asarray(getattr(s, k), float).tolist() for k in ("evaluation", "threshold", "fault_estimate")]
             with_residual = len(res) == len(self.channels)
+            valid = bool(getattr(s, "valid", True))
+            validity_score = float(getattr(s, "validity_score", 0.0))
+            validity_variable = getattr(s, "validity_variable", None)
+            plausible = bool(getattr(s, "plausible", True))
+            implausible_detail = str(getattr(s, "implausible_detail", "") or "")
+            implausible = set(getattr(s, "implausible_channels", ()) or ())
         records = []
         settling = self._settling(stamp)
         for j in range(len(self.channels)):
@@ -464,6 +479,21 @@ class ObserverCore:
                     values += [("detected", format_value(bool(detected[j]))),
                                ("isolated", format_value(j in isolated))]
                     msg = status_message(lvl, j in isolated)
+                if j in implausible:
+                    # a sensor that stays implausible is that sensor's fault (FaultMonitor's
+                    # validity rule set the detection); say why
+                    msg = f"{IMPLAUSIBLE_MESSAGE}: {implausible_detail}" if implausible_detail else IMPLAUSIBLE_MESSAGE
+                elif not valid:
+                    # outside the identification data: sensor-fault ERRORs are not trusted
+                    # there (FaultMonitor lowered them to WARN); the condition is the report
+                    lvl = max(lvl, WARN)
+                    msg = OUTSIDE_MESSAGE if msg == "OK" else f"{OUTSIDE_MESSAGE}; {msg}"
+                    values += [("validity_score", format_value(validity_score)),
+                               ("validity_variable", str(validity_variable))]
+                elif not plausible:
+                    lvl = max(lvl, WARN)
+                    msg = f"implausible sample held: {implausible_detail}" if msg == "OK" else \
+                        f"{msg}; implausible sample held: {implausible_detail}"
             w = self._warn[j] if warn[j] is not None else None
             if w is None and self._must_reset:
                 # the monitor diverged and waits for a valid sample: its numbers mean nothing
