@@ -136,10 +136,11 @@ def _params_file(ws, exe):
 
 # extra ROS arguments so that a node started without --help keeps running until stopped
 _RUN_UNTIL_STOPPED = {
-    "smoke_talker": ["-p", "wait_for_subscribers:=0", "-p", "count:=0",
-                     "-p", "topic:=cli_test/smoke"],
+    # the talker waits for the listener: the listener checks values from the first message on
+    "smoke_talker": ["-p", "wait_for_subscribers:=1", "-p", "start_timeout:=300.0",
+                     "-p", "count:=0", "-p", "topic:=cli_test/smoke"],
     "smoke_listener": ["-p", "expected:=0", "-p", "timeout:=0.0", "-p", "topic:=cli_test/smoke"],
-    "recorder": ["-p", "topic_regex:=/cli_test/.*"],
+    "recorder": ["-p", "topic_regex:=/cli_test/recorded/.*"],   # nothing the others publish
 }
 
 
