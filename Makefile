@@ -6,9 +6,10 @@
 #                   selected; there a missing rclpy is an error, and the ROS-only tests
 #                   (colcon build + the `ros2` command, cross-vendor processes, rosidl type
 #                   hashes) run instead of being skipped.
-# The whole suite runs in both: most of it is backend-independent and takes about as long
-# as the backend-dependent part, so selecting only the latter would save little (measured
-# times in docs/benchmarks.md) and the total stays well under 20 minutes on 2 cores.
+# The whole suite runs in both: a list of the backend-dependent files would go stale as tests
+# are added, and the backend-independent ones (plants, LMIs, identification) are the smaller
+# share of the time. The ROS-only tests add about 3 minutes (2 min 54 s measured on 2 busy
+# cores); `make test-dds` / `make test-ros` run one backend.
 # `make demo-ros` is `make demo` on rclpy and Fast DDS.
 PYTHON     ?= python3
 VENV       ?= .venv
