@@ -53,16 +53,25 @@ __all__ = ["main", "OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_obser
 _simulate = simulate      # the name bench/_records.py imports
 
 
-def _note_clipping(ax, series, t, what: str) -> None:
-    """Say on the axes when the y-limits cut off part of the curves (and how far they go)."""
+def _note_clipping(ax, series, t) -> None:
+    """Say on the axes when the y-limits cut off part of the curves: which part (the
+    start-up transient of x̂(0) = 0, or later transients too) and how far it goes."""
     lo, hi = ax.get_ylim()
-    data = np.concatenate([np.asarray(v, float).ravel() for v in series])
-    data = data[np.isfinite(data)]
-    if data.size == 0 or (data.min() >= lo and data.max() <= hi):
+    data = np.stack([np.asarray(v, float) for v in series])
+    out_hi = np.nan_to_num(data, nan=lo) > hi
+    out_lo = np.nan_to_num(data, nan=hi) < lo
+    outside = np.flatnonzero((out_hi | out_lo).any(axis=0))
+    if outside.size == 0:
         return
-    outside = np.flatnonzero(np.any([(np.asarray(v) < lo) | (np.asarray(v) > hi) for v in series], axis=0))
-    span = f", t ≤ {t[outside[-1]]:.1f} s" if outside.size and t[outside[-1]] < 0.5 * t[-1] else ""
-    ax.text(0.99, 0.02, f"y-axis clipped: {what} reaches {data.min():.3g} … {data.max():.3g} N·m{span}",
+    t_last = float(t[outside[-1]])
+    what = (f"the start-up transient (x̂(0) = 0, t ≤ {t_last:.1g} s)" if t_last < 0.05 * float(t[-1])
+            else "transients (start-up, fault onsets)")
+    reach = []
+    if out_hi.any():
+        reach.append(f"up to {data[out_hi].max():.3g}")
+    if out_lo.any():
+        reach.append(f"down to {data[out_lo].min():.3g}")
+    ax.text(0.99, 0.02, f"y-axis clipped: {what} goes {' and '.join(reach)} N·m",
             transform=ax.transAxes, ha="right", va="bottom", fontsize=7, color="0.3")
 
 
@@ -92,7 +101,7 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             lo, hi = float(f[:, j].min()), float(f[:, j].max())
             pad = 0.25 * max(hi - lo, 0.1)
             ax.set_ylim(lo - pad, hi + pad)       # the x̂(0) = 0 transient would dwarf the faults
-            _note_clipping(ax, [est[nm][:, j] for nm in names], t, "start-up transient (x̂(0) = 0)")
+            _note_clipping(ax, [est[nm][:, j] for nm in names], t)
             ax.set_xlabel("time (s)")
             ax.set_ylabel(f"f_a{ch} (N·m)")
             ax.set_title(f"Fig. {n}: actuator fault estimation, {ch}-axis, {group}")
@@ -110,8 +119,7 @@ def _figures(out: Path, t, f, est: dict, detect=None) -> list[str]:
             ax.set_title(f"Fig. {n}: fault estimation error, {ch}-axis, {group}")
             if group == "PMID":
                 ax.set_ylim(-0.1, 0.1)
-                _note_clipping(ax, [(est[nm] - f)[:, j] for nm in names], t,
-                               "start-up transient and the spikes at the fault jumps")
+                _note_clipping(ax, [(est[nm] - f)[:, j] for nm in names], t)
             ax.legend(loc="best", fontsize=8)
             ax.grid(alpha=0.3)
             save(fig, f"fig{n:02d}_{group.lower()}_error_{ch}.png")
@@ -141,16 +149,17 @@ def _design_all_explained(model, log, **kw) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         designs = design_all(model, **kw)
+    inaccurate = [w for w in caught if "inaccurate" in str(w.message)]
     for w in caught:
-        if "inaccurate" not in str(w.message):
+        if w not in inaccurate:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    for name, (_, cert) in designs.items():
-        if "inaccurate" in str(cert.status):
-            verdict = ("holds: the design is valid as reported" if cert.feasible
-                       else "FAILS: the design is not certified")
-            log(f"{name}: solver {cert.solver} says {cert.status!r} (cvxpy: \"Solution may be "
-                f"inaccurate\"); the certificate recomputed from the returned gains {verdict} "
-                f"(margin {cert.margin:.3g})")
+    if inaccurate or any("inaccurate" in str(c.status) for _, c in designs.values()):
+        verdicts = ", ".join(
+            f"{name} {cert.status} → certificate {'holds' if cert.feasible else 'FAILS'} "
+            f"(margin {cert.margin:.3g})" for name, (_, cert) in designs.items())
+        log(f"cvxpy said \"Solution may be inaccurate\" ({len(inaccurate)}×): the solver stopped "
+            f"short of its tolerances; what counts is the certificate, every vertex LMI "
+            f"recomputed with numpy from the returned gains: {verdicts}")
     return designs
 
 

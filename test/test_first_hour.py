@@ -293,14 +293,76 @@ def test_verdict_names_what_passed_and_what_did_not():
     assert ok and "PASS" in line and "all 2 fault windows detected" in line
 
 
-def test_command_help_has_no_raw_rest_markup():
+def _all_parsers(parser, name="fdi-monitor"):
+    yield name, parser
+    for action in parser._actions:
+        if isinstance(getattr(action, "choices", None), dict):
+            for sub_name, sub in action.choices.items():
+                yield from _all_parsers(sub, f"{name} {sub_name}")
+
+
+def test_command_help_has_no_raw_rest_markup_and_every_option_a_help_text():
     from fdi_monitor.cli import build_parser
 
-    parser = build_parser()
-    sub = next(a for a in parser._actions if hasattr(a, "choices") and isinstance(a.choices, dict))
-    for name, p in sub.choices.items():
+    seen = 0
+    for name, p in _all_parsers(build_parser()):
+        seen += 1
         text = p.format_help()
         assert "``" not in text and ":func:" not in text and ":mod:" not in text, name
         for action in p._actions:
-            if action.option_strings and action.dest not in ("help",):
+            if action.option_strings and action.dest not in ("help", "version"):
                 assert action.help, f"{name} {action.option_strings}: no help text"
+    assert seen > 15
+
+
+def test_report_counters_are_numbers():
+    from fdi_monitor.report import _number
+
+    assert _number("59915") == 59915 and isinstance(_number("59915"), int)
+    assert _number("0.25") == 0.25 and _number("n/a") == "n/a"
+
+
+def test_seed001_figures_say_when_the_y_axis_clips_a_transient():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from satellite_fdi.reproduce import _note_clipping
+
+    t = np.linspace(0.0, 90.0, 9001)
+    err = 0.01 * np.sin(t) + 1.85 * np.exp(-t / 0.1)
+    fig, ax = plt.subplots()
+    ax.plot(t, err)
+    ax.set_ylim(-0.1, 0.1)
+    _note_clipping(ax, [err], t)
+    texts = [x.get_text() for x in ax.texts]
+    assert len(texts) == 1 and "start-up transient" in texts[0] and "up to 1.85 N·m" in texts[0]
+    ax.set_ylim(-2.0, 2.0)
+    for x in list(ax.texts):
+        x.remove()
+    _note_clipping(ax, [err], t)
+    assert ax.texts == [] or len(ax.texts) == 0
+    plt.close(fig)
+
+
+def test_an_inaccurate_solver_status_is_explained_by_the_certificate(monkeypatch):
+    import warnings
+
+    from fdi_monitor.synthesis.certificate import Certificate
+    from satellite_fdi import reproduce
+
+    def fake_design_all(model, **kw):
+        warnings.warn("Solution may be inaccurate. Try another solver, ...")
+        return {"pd": (None, Certificate("descriptor_hinf_disk", "CLARABEL", "optimal_inaccurate",
+                                         True, vertex_max_eig=[-1e-3]))}
+
+    monkeypatch.setattr(reproduce, "design_all", fake_design_all)
+    lines = []
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        reproduce._design_all_explained(None, lines.append)
+    assert not [w for w in seen if "inaccurate" in str(w.message)]   # said once, in words
+    assert len(lines) == 1 and "certificate holds (margin 0.001)" in lines[0]
+    assert "pd optimal_inaccurate" in lines[0]

@@ -42,8 +42,10 @@ def register(subparsers) -> None:
     pi.add_argument("--certificate", type=Path, default=None, help="also write the certificate alone here")
     pi.set_defaults(func=_run_pi)
     ck = sub.add_parser("pi-check", help="certify given PI gains (largest α with a common P)")
-    ck.add_argument("--model", required=True, type=Path)
-    ck.add_argument("--gains", required=True, type=Path)
+    ck.add_argument("--model", required=True, type=Path,
+                    help="decoupled multi-model YAML the gains were designed for")
+    ck.add_argument("--gains", required=True, type=Path,
+                    help="PI gains YAML to certify (as written by `fdi-monitor design pi`)")
     ck.add_argument("--alpha", type=float, default=None, help="check this α (default: bisect the largest)")
     ck.add_argument("--out", type=Path, default=None, help="certificate YAML to write")
     ck.add_argument("--write-into-gains", action="store_true",

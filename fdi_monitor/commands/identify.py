@@ -164,8 +164,10 @@ def _register_bag(plants) -> None:
     b.add_argument("--outputs", nargs="+", default=None, metavar="TOPIC.FIELD", help="model outputs y")
     b.add_argument("--input-names", nargs="+", default=None, help="names of the inputs (default TOPIC.FIELD)")
     b.add_argument("--output-names", nargs="+", default=None, help="names of the outputs (channels)")
-    b.add_argument("--input-units", nargs="+", default=None)
-    b.add_argument("--output-units", nargs="+", default=None)
+    b.add_argument("--input-units", nargs="+", default=None,
+                   help="unit of each input on its topic, e.g. Hz (default: dimensionless)")
+    b.add_argument("--output-units", nargs="+", default=None,
+                   help="unit of each output on its topic, e.g. rad/s A A (default: dimensionless)")
     b.add_argument("--validation-bags", nargs="+", default=None, metavar="BAG", help="held-out bags")
     b.add_argument("--validation-fraction", type=float, default=None, help="time split of a single bag (0.3)")
     b.add_argument("--out", default=None, help="model file to write (YAML)")
@@ -174,8 +176,10 @@ def _register_bag(plants) -> None:
     b.add_argument("--radius", type=float, default=None, help="Chiu radius r_a (0.15)")
     b.add_argument("--target-clusters", type=int, default=None, help="tune r_a to get this many clusters")
     b.add_argument("--coupling", choices=("none", "aic"), default=None, help="cross-output terms (aic)")
-    b.add_argument("--order-method", choices=("rdi", "aic", "fixed"), default=None)
-    b.add_argument("--fixed-order", type=int, nargs="+", default=None)
+    b.add_argument("--order-method", choices=("rdi", "aic", "fixed"), default=None,
+                   help="how the local model orders are chosen (rdi)")
+    b.add_argument("--fixed-order", type=int, nargs="+", default=None,
+                   help="with --order-method fixed: the order of each output")
     b.add_argument("--m-max", type=int, default=None, help="largest order tested (4)")
     b.add_argument("--skip", type=int, default=None, help="warm-up samples excluded from the fit (1000)")
     b.add_argument("--eval-skip", type=float, default=None, help="seconds excluded at the start of validation (1)")
