@@ -84,7 +84,8 @@ def user_error_message(exc: BaseException) -> str | None:
     User errors are the project's own (:class:`~fdi_monitor.bag.BagError`,
     :class:`~fdi_monitor.monitor.MonitorFileError`, ``--ros-args`` and parameter errors:
     all ``ValueError``), ``ValueError`` raised at a boundary, files that do not exist or
-    exist already (``OSError`` with a file name) and invalid YAML.
+    exist already (``OSError``), invalid YAML, and a ``KeyError`` whose message is a
+    sentence (a registry naming the known entries).
     """
     try:
         import yaml
@@ -96,9 +97,12 @@ def user_error_message(exc: BaseException) -> str | None:
         if exc.filename is not None and exc.strerror:
             return f"{exc.filename}: {exc.strerror}"
         return str(exc) or type(exc).__name__
-    if isinstance(exc, KeyError) and exc.args:
-        return str(exc.args[0])
-    if isinstance(exc, (ValueError, KeyError) + yaml_error):
+    if isinstance(exc, KeyError):
+        # a registry's "unknown plant 'x'; known: ..." is a sentence; a bare missing key
+        # (KeyError('foo')) is a bug and keeps its traceback
+        text = str(exc.args[0]) if exc.args else ""
+        return text if " " in text.strip() else None
+    if isinstance(exc, (ValueError,) + yaml_error):
         text = " ".join(str(exc).split())   # one line, whatever the message held
         return text or type(exc).__name__
     return None

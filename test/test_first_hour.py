@@ -366,3 +366,14 @@ def test_an_inaccurate_solver_status_is_explained_by_the_certificate(monkeypatch
     assert not [w for w in seen if "inaccurate" in str(w.message)]   # said once, in words
     assert len(lines) == 1 and "certificate holds (margin 0.001)" in lines[0]
     assert "pd optimal_inaccurate" in lines[0]
+
+
+def test_only_user_mistakes_become_one_line():
+    from fdi_monitor.cli import user_error_message
+
+    assert user_error_message(FileNotFoundError(2, "No such file or directory", "x.yaml")) == \
+        "x.yaml: No such file or directory"
+    assert user_error_message(ValueError("bag b: not an MCAP file\n(detail)")) == "bag b: not an MCAP file (detail)"
+    assert user_error_message(KeyError("unknown plant 'dfm'; known: dfim, satellite")).startswith("unknown plant")
+    assert user_error_message(KeyError("speed")) is None          # a bug: keep the traceback
+    assert user_error_message(TypeError("unsupported operand")) is None
