@@ -316,6 +316,8 @@ def _zoom_window(run: RunData, j: int) -> tuple[float, float]:
     from fdi_monitor.metrics import fault_windows
 
     t = run.t
+    if t.size == 0:
+        return 0.0, 1.0
     wins = fault_windows(np.abs(run.fault_true[:, j]) > 1e-12, t)
     if not wins:
         wins = fault_windows((np.abs(run.fault_true) > 1e-12).any(axis=1), t)

@@ -27,6 +27,7 @@ from pathlib import Path
 #: What the demo writes into --out (and removes there with --force; nothing else).
 OUTPUTS = ("recorded_bag", "replay_bag", "summary.json", "report.md", "*.png", "logs")
 HEARTBEAT_S = 5.0
+IDLE_EXIT_S = 6.0
 _PROGRESS = re.compile(r"progress: (\d+) samples, t = ([0-9.]+) s simulated, ([0-9.]+) samples/s")
 
 def register(subparsers) -> None:
@@ -92,7 +93,9 @@ def run(args) -> int:
     if args.seed is not None:
         sim["seed"] = int(args.seed)
     obs = {"monitor_file": monitor} if monitor else {}
-    live_obs = dict(obs, idle_exit_s=2.0)   # the observer exits once it has drained its input
+    # the observer exits once it has drained its input; on a loaded machine a stalled
+    # simulator can be silent for seconds mid-run, so the silence that ends it is long
+    live_obs = dict(obs, idle_exit_s=IDLE_EXIT_S)
     stack = Stack(plant, sim_params=sim, obs_params=live_obs, record=bag, log_dir=out / "logs")
     print(f"[demo] {plant}: {duration:g} s simulated at ×{rtf:g} real time; recorder, observer and "
           f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
@@ -112,6 +115,16 @@ def run(args) -> int:
         print(f"[demo] error: node exit codes {codes} (logs in {out / 'logs'})", file=sys.stderr)
         return 1
     print(f"[demo] live run done in {t_live:.1f} s; nodes exited cleanly", flush=True)
+    from fdi_monitor.bag import BagReader
+    from fdi_monitor.pipeline.config import preset_parameters
+
+    measurement = preset_parameters(plant)["measurement_topic"]
+    recorded = BagReader(bag).topics.get(measurement)
+    if recorded is None or recorded.message_count == 0:
+        print(f"[demo] error: the recorder got no message on {measurement} although the simulator "
+              f"published (the nodes did not reach each other over DDS); see {out / 'logs'}",
+              file=sys.stderr)
+        return 1
 
     t0 = time.monotonic()
     res = replay_bag(bag, rbag, preset=plant, params=obs)
@@ -129,8 +142,6 @@ def run(args) -> int:
     summary["demo"] = {"duration_s": duration, "realtime_factor": rtf, "wall_live_s": round(t_live, 2),
                        "wall_replay_s": round(t_replay, 2), "node_exit_codes": codes,
                        "faults": sim["faults"]}
-    from fdi_monitor.bag import BagReader
-
     counts = {name: t.message_count for name, t in BagReader(bag).topics.items()}
     from fdi_monitor.pipeline.config import preset_parameters
 
