@@ -1,4 +1,4 @@
-# DFIM fault monitor (issue 4), chosen by `fdi-monitor reproduce seed000`; regenerate with `python -m dfim_fdi.monitor_design`
+# DFIM fault monitor, chosen by `fdi-monitor reproduce seed000 --out DIR`; write it here with `python -m dfim_fdi.monitor_design --from DIR`
 format: fdi_monitor/monitor
 format_version: 1
 channels: [speed, i_rd, i_rq]
@@ -61,5 +61,5 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [400, 401, 402]
-  model_sha256: 011befbfffce8d7c9dbaec23d39efff59ba175a37b1d56c61c329d0d2d2a6d39
+  model_sha256: 973e0c42831113835c094aa004e953ad09061c54f74b545445d1eacf76e01e05
   exported_with: python -m dfim_fdi.monitor_design --from DIR

@@ -1,12 +1,12 @@
 """Seed-001 reproduction: eq. (31) actuator faults on the nonlinear satellite, fuzzy
-descriptor PMID (q = 1, 2) vs corrected PD, and fault detection (SPEC C, D.2).
+descriptor PMID (q = 1, 2) vs corrected PD, and fault detection (docs/method.md §5, §5.9).
 
 ``main(out_dir, quick=False)`` (called by ``fdi-monitor reproduce seed001 --out DIR``) writes
 
 * ``seed001_summary.json`` — every table below plus the claims checked;
 * ``seed001_rmse.json`` — fault RMSE per axis (N·m) for PMID q = 1, q = 2 and PD, over
   ``t ≥ 10 s`` and the same excluding 3 s after each jump (40/60/80 s), noise-free and with
-  gyro noise σ = 10⁻⁴ rad/s (SPEC D.2 table), plus (full runs) the design variants ρ_d = 0,
+  gyro noise σ = 10⁻⁴ rad/s (docs/method.md §5.9 table), plus (full runs) the design variants ρ_d = 0,
   r = 5 and z = fault error;
 * ``seed001_design.json`` — LMI certificates (γ, recomputed vertex-LMI eigenvalues, poles,
   gain norms, synthesis time);
@@ -45,7 +45,7 @@ from satellite_fdi.model import CHANNELS, build_ts_model
 from satellite_fdi.params import SatelliteParameters
 from satellite_fdi.study import (FAULT_ONSETS, LABELS, OBSERVERS, RMSE_LIMIT, T_EXCLUDE, T_SKIP,
                                  design_all, detection_study, discretisation_study, fault_rmse,
-                                 run_observer, simulate, ts_exactness)
+                                 plain, run_observer, simulate, ts_exactness)
 
 __all__ = ["main", "OBSERVERS", "LABELS", "design_all", "fault_rmse", "run_observer",
            "detection_study", "FAULT_ONSETS"]
@@ -211,7 +211,7 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
                                      for name, e in est.items()}}
         if case == "nominal":
             est_nominal, rec_nominal = est, rec
-    # design variants of SPEC D.2 (noise-free run): pure PMI (ρ_d = 0), smaller disk, z = fault
+    # design variants of docs/method.md §5.9 (noise-free run): pure PMI (ρ_d = 0), smaller disk, z = fault
     # error only.  Full runs only (each needs three more LMI solves).
     if not quick:
         variants = {"rho_d_0": {"rho_d": 0.0}, "radius_5": {"radius": 5.0},
@@ -270,28 +270,9 @@ def main(out_dir, quick: bool = False, figures: bool = True) -> dict:
     for name, obj in (("seed001_rmse.json", rmse), ("seed001_design.json", design_info),
                       ("seed001_model.json", model_info), ("seed001_discretisation.json", disc),
                       ("seed001_detection.json", detection), ("seed001_summary.json", summary)):
-        (out / name).write_text(json.dumps(_plain(summary if name == "seed001_summary.json" else obj),
+        (out / name).write_text(json.dumps(plain(summary if name == "seed001_summary.json" else obj),
                                            indent=2, allow_nan=True))
     return summary
-
-
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return obj
 
 
 if __name__ == "__main__":  # pragma: no cover

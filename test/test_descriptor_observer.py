@@ -1,4 +1,4 @@
-"""Generic descriptor machinery (SPEC C.3-C.7) on a system with a truly singular E.
+"""Generic descriptor machinery (docs/method.md §5.3, §5.7) on a system with a truly singular E.
 
 The textbook example is the series RLC circuit in descriptor form (the standard first
 example of descriptor-system texts, e.g. Dai 1989, *Singular Control Systems*, §1.1):
@@ -248,9 +248,14 @@ def test_shipped_observers_satisfy_the_observer_protocol():
 
     cfg = Path(__file__).resolve().parent.parent / "config"
     kinds = set()
-    for name in ("satellite_monitor.yaml", "dfim_monitor.yaml"):
+    # every registered kind is shipped in one of the monitor files (the Kalman speed channel
+    # in the opt-in file, where channel_mix combines it with the PI multiobserver)
+    for name in ("satellite_monitor.yaml", "dfim_monitor.yaml", "dfim_monitor_speed_kf.yaml"):
         obs = load_monitor(cfg / name).observer
         assert isinstance(obs, Observer), name
         kinds.add(obs.kind)
-    assert kinds == set(registered_kinds()) == {"descriptor", "pi_multiobserver"}
+        for part in getattr(obs, "observers", ()):
+            assert isinstance(part, Observer), name
+            kinds.add(part.kind)
+    assert kinds == set(registered_kinds()) == {"descriptor", "pi_multiobserver", "kalman_bias", "channel_mix"}
     assert not isinstance(object(), Observer)

@@ -14,7 +14,7 @@ from fdi_monitor.cli import main
 from fdi_monitor.workflow.calibrate import count_alarms, poisson_interval, thresholds_for_rate
 from fdi_monitor.workflow.identify import WorkflowError, check_excitation
 from fdi_monitor.workflow.records import align, parse_signal, read_record, signals_from_spec
-from fdi_monitor.workflow.columns import TopicColumns
+from fdi_monitor.bag import TopicColumns
 from fdi_monitor.workflow.validate import Injection, parse_injection
 
 
@@ -88,14 +88,14 @@ def test_alignment_hold_and_interpolation():
     ns = 1_000_000
     ys = np.arange(0, 20) * 2 * ns               # outputs every 2 ms
     us = np.arange(0, 10) * 4 * ns + ns          # inputs every 4 ms, offset 1 ms
-    y = TopicColumns("/y", "t", ys, ys, (ys / ns)[:, None].astype(float))
-    u = TopicColumns("/u", "t", us, us, np.arange(10.0)[:, None])
+    y = TopicColumns("/y", "t", ("v",), ys, ys, (ys / ns)[:, None].astype(float))
+    u = TopicColumns("/u", "t", ("v",), us, us, np.arange(10.0)[:, None])
     r = align("b", [(sig_u, u)], [(sig_y, y)])
     # base = output stamps from the first input on (1 ms) to the last input (37 ms): 2, 4, ..., 36
     assert np.allclose(r.t, np.arange(0, 18) * 0.002)
     assert np.allclose(r.u[:, 0], ((np.arange(2, 37, 2) - 1) // 4))     # zero-order hold
     assert r.notes["resampled"] == {"/u.vector.x": "zero-order hold"}
-    y2 = TopicColumns("/y2", "t", us, us, (us / ns)[:, None].astype(float))
+    y2 = TopicColumns("/y2", "t", ("v",), us, us, (us / ns)[:, None].astype(float))
     r2 = align("b", [(sig_u, u)], [(sig_y, y), (parse_signal("/y2.vector.x"), y2)])
     assert np.allclose(r2.y[:, 1], r2.y[:, 0])                             # linear in time: exact
 
@@ -141,3 +141,17 @@ def test_read_record_matches_simulation(bags):
     run = ImSimulator(seed=11).run(24.0)
     assert rec.sample_time == pytest.approx(0.002)
     assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)
+
+
+def test_config_file_and_time_split(bags, tmp_path):
+    cfg = {"bags": [bags[0]], "inputs": list(INPUTS),
+           "outputs": [{"topic": "/im/measurement", "field": "vector.x", "name": "speed", "unit": "rad/s"},
+                       {"topic": "/im/measurement", "field": "vector.y", "name": "i_s", "unit": "A"}],
+           "validation_fraction": 0.25, "out": str(tmp_path / "m.yaml"), "report": str(tmp_path / "r.json"),
+           "options": {"radius": 0.6, "coupling": "none", "skip": 500}}
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["identify", "bag", "--config", str(tmp_path / "cfg.yaml")]) == 0
+    rep = json.loads((tmp_path / "r.json").read_text())
+    assert rep["split"] == {"by": "time", "fraction": 0.25, "cut_s": pytest.approx(18.0)}
+    assert rep["validation"]["samples"] == 3000 and rep["identification"]["samples"] == 9000
+    assert [o["name"] for o in rep["outputs"]] == ["speed", "i_s"]

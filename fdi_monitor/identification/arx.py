@@ -1,6 +1,6 @@
 """ARX local-model structures, their regressors and their state-space realisation.
 
-Output ``j`` of a local model is an affine ARX equation of order ``n_j`` (SPEC A.5–A.6, with
+Output ``j`` of a local model is an affine ARX equation of order ``n_j`` (docs/method.md §3.2, §3.3, with
 the published first-order case ``n_j = 1``)::
 
     y_j(k) = Σ_{l=1..n_j} a_{j,l} y_j(k−l) + Σ_{m∈S_j} Σ_{l=1..n_j} a_{j,l,m} y_m(k−l)
@@ -143,6 +143,20 @@ def selection_indices(C: np.ndarray) -> np.ndarray:
     return idx
 
 
+@njit(cache=True, inline="always")
+def affine_step(A, B, D, x, u_k, xn) -> None:
+    """``x ← A x + B u_k + D`` in place (``xn`` is scratch of the same length)."""
+    n = A.shape[0]
+    for a in range(n):
+        s = D[a]
+        for b in range(n):
+            s += A[a, b] * x[b]
+        for q in range(u_k.shape[0]):
+            s += B[a, q] * u_k[q]
+        xn[a] = s
+    x[:] = xn
+
+
 @njit(cache=True)
 def _inject_predict(A, B, D, sel, u, y, x0):
     K = y.shape[0]
@@ -157,14 +171,7 @@ def _inject_predict(A, B, D, sel, u, y, x0):
         # replace the output states by the measurements, then propagate one step
         for j in range(p):
             x[sel[j]] = y[k, j]
-        for a in range(n):
-            s = D[a]
-            for b in range(n):
-                s += A[a, b] * x[b]
-            for q in range(u.shape[1]):
-                s += B[a, q] * u[k, q]
-            xn[a] = s
-        x[:] = xn
+        affine_step(A, B, D, x, u[k], xn)
     return yhat
 
 

@@ -1,5 +1,5 @@
 """Prediction and simulation of a :class:`~fdi_monitor.multimodel.DecoupledMultiModel` on
-measured data, and the NRMSE figures of SPEC A.8 / A.11.5.
+measured data, and the NRMSE figures of docs/method.md §3.5, §3.
 
 * **one-step-ahead**: every local model predicts ``ŷ_i(k | k−1)`` from the measured past
   (:func:`fdi_monitor.identification.arx.one_step_predict`), blended with the validities of
@@ -16,7 +16,7 @@ from numba import njit
 from fdi_monitor.metrics import nrmse
 from fdi_monitor.multimodel import DecoupledMultiModel
 
-from .arx import one_step_predict, selection_indices
+from .arx import affine_step, one_step_predict, selection_indices
 
 __all__ = ["one_step_prediction", "free_run", "nrmse_report"]
 
@@ -94,14 +94,7 @@ def _free_run(A, B, D, sel, u, y_meas, x0, centres, alpha, zmin, zmax, is_y, idx
             for i in range(N):
                 s += Vprev[i] * yi[i, j]
             yhat[k, j] = s
-        for a in range(n):
-            s = D[a]
-            for b in range(n):
-                s += A[a, b] * x[b]
-            for q in range(u.shape[1]):
-                s += B[a, q] * u[k, q]
-            xn[a] = s
-        x[:] = xn
+        affine_step(A, B, D, x, u[k], xn)
         if not np.isfinite(x).all() or np.abs(x).max() > 1e15:
             # diverging model (unstable free run): mark the rest as undefined
             yhat[k + 1:, :] = np.nan
@@ -135,7 +128,7 @@ def free_run(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray | None = N
 
 def nrmse_report(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray, skip: int = 1000,
                  free_run_sources: tuple[str, ...] = ("own", "measured")) -> dict:
-    """NRMSE per output (SPEC A.8) over samples ``k >= skip``: ``one_step`` and
+    """NRMSE per output (docs/method.md §3.5) over samples ``k >= skip``: ``one_step`` and
     ``free_run`` (validities from own output) plus ``free_run_measured_validity``.
 
     Returns ``{"one_step": {name: v}, "free_run": {...}, ..., "predictions": {...}}``; a

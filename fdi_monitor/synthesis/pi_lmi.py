@@ -1,6 +1,6 @@
-"""LMI gain synthesis for the PI multiobserver (seed 000 eqs. 17–19, SPEC B.5, D.1).
+"""LMI gain synthesis for the PI multiobserver ([DFIM] eqs. 17–19, docs/method.md §4.2, §4).
 
-Augmented error dynamics (SPEC B.3–B.4): ``e_a(k+1) = (A_a − K_a C_a(k)) e_a(k) + [0; I] Δf(k)``
+Augmented error dynamics (docs/method.md §4.1): ``e_a(k+1) = (A_a − K_a C_a(k)) e_a(k) + [0; I] Δf(k)``
 with ``A_a = [A E; 0 I]``, ``C_a(k) = Σ_i V_i C_{a,i}``, vertex matrices
 ``C_{a,i} = [0 … C_i … 0, M]`` and ``K_a = [K_P; K_I]``.
 
@@ -23,14 +23,14 @@ Designs (all return ``(PIGains, Certificate)``):
 :func:`check_gains`
     Largest α for which given gains (e.g. the published ones, eq. 36) admit a common ``P``.
 
-Necessary bound (SPEC B.5, new finding): at vertex ``i`` the states of the other local models
+Necessary bound (docs/method.md §4.2, new finding): at vertex ``i`` the states of the other local models
 are unobservable, so their eigenvalues stay in the closed loop and LMI (17) is feasible only
 if ``α < (1 − max_j ρ(A_j)²)/2`` (:func:`necessary_alpha_bound`).  Requests above it raise
 :class:`SynthesisError` with the bound in the message; the paper's "0 < α < 0.5" is
 infeasible for its own models (bound 9.995·10⁻⁴).
 
 When every ``A_i``, ``C_i``, ``E_i`` and ``M`` is square diagonal, the problem splits into one
-small problem per output channel (state ``(x_{1,c} … x_{N,c}, f_c)``, SPEC B.5); each is solved
+small problem per output channel (state ``(x_{1,c} … x_{N,c}, f_c)``, docs/method.md §4.2); each is solved
 separately and the certificate is recomputed with numpy on the *full* augmented system from
 the assembled gains and block-assembled ``P``.
 
@@ -55,10 +55,10 @@ from fdi_monitor.synthesis.certificate import Certificate, SynthesisError, lmi_m
 __all__ = ["necessary_alpha_bound", "augmented_system", "channel_systems", "design_decay",
            "design_h2", "check_gains", "disturbance_input", "max_decay_rate", "decay_certificate_eigs",
            "certified_decay_rate", "closed_loop_vertices", "h2_norms", "AugmentedSystem",
-           "PAPER_ALPHA_NOTE"]
+           "PAPER_ALPHA_NOTE", "design_h2_sensor_faults"]
 
 PAPER_ALPHA_NOTE = ("the paper's '0 < α < 0.5' is infeasible for its own (published) local models, "
-                    "whose bound is (1 − 0.999²)/2 = 9.995e-4 (SPEC B.5, D.1)")
+                    "whose bound is (1 − 0.999²)/2 = 9.995e-4 (docs/method.md §4.2, §4)")
 MARGIN = 1e-7          # strict-inequality margin (times I) in the LMIs
 SOLVERS = ("CLARABEL", "SCS")
 
@@ -83,7 +83,7 @@ class AugmentedSystem:
 # Problem construction
 # ----------------------------------------------------------------------------------------
 def necessary_alpha_bound(model: DecoupledMultiModel) -> tuple[float, float, int]:
-    """``((1 − max_j ρ(A_j)²)/2, max_j ρ(A_j), argmax j)`` (SPEC B.5).  With one local model
+    """``((1 − max_j ρ(A_j)²)/2, max_j ρ(A_j), argmax j)`` (docs/method.md §4.2).  With one local model
     every state is observable at the single vertex and the bound is 0.5."""
     rhos = [lm.spectral_radius() for lm in model.models]
     j = int(np.argmax(rhos))
@@ -93,7 +93,7 @@ def necessary_alpha_bound(model: DecoupledMultiModel) -> tuple[float, float, int
 
 
 def augmented_system(model: DecoupledMultiModel) -> AugmentedSystem:
-    """The full augmented system of SPEC B.3."""
+    """The full augmented system of docs/method.md §4.1."""
     st = model.stacked()
     n, l = st["A"].shape[0], model.n_faults
     Aa = np.block([[st["A"], st["E"]], [np.zeros((l, n)), np.eye(l)]])
@@ -104,10 +104,10 @@ def augmented_system(model: DecoupledMultiModel) -> AugmentedSystem:
 
 
 def channel_systems(model: DecoupledMultiModel) -> list[AugmentedSystem]:
-    """Per-channel problems when the model decouples (SPEC B.5): channel c has state
+    """Per-channel problems when the model decouples (docs/method.md §4.2): channel c has state
     ``(x_{1,c} … x_{N,c}, f_c)``, ``A_c = [diag(a_{i,c})  e_c; 0 1]``, ``C_{c,i} = [c_{i,c} e_iᵀ, m_c]``."""
     if not is_decoupled(model):
-        raise ValueError("channel_systems: the model is not channel-diagonal (SPEC B.5)")
+        raise ValueError("channel_systems: the model is not channel-diagonal (docs/method.md §4.2)")
     N, p = model.n_models, model.n_outputs
     out = []
     for c in range(p):
@@ -190,7 +190,7 @@ def certified_decay_rate(sys: AugmentedSystem, Ka: np.ndarray, P: np.ndarray) ->
 
 def disturbance_input(sys: AugmentedSystem, Ka: np.ndarray, w_v: float,
                       w_x: np.ndarray | None = None) -> np.ndarray:
-    """``B_w`` of the H2 design: ``[[0; I], −w_v K_a]`` (SPEC B.5), or with a state-disturbance
+    """``B_w`` of the H2 design: ``[[0; I], −w_v K_a]`` (docs/method.md §4.2), or with a state-disturbance
     weight ``w_x`` (one per model state, zeros allowed) ``[[0; I], [diag(w_x); 0], −w_v K_a]``."""
     cols = [sys.Bd]
     if w_x is not None:
@@ -342,7 +342,7 @@ def _bound_message(model: DecoupledMultiModel, what: str, channel_bounds: Sequen
     bound, rho, j = necessary_alpha_bound(model)
     msg = (f"{what}: a necessary condition is α < (1 − max_j ρ(A_j)²)/2 = {bound:.6g} for this model "
            f"(max_j ρ(A_j) = {rho:.6g}, local model index {j}, 0-based); at vertex i the states of the other local models "
-           f"are unobservable, so their eigenvalues stay in the closed loop (SPEC B.5)")
+           f"are unobservable, so their eigenvalues stay in the closed loop (docs/method.md §4.2)")
     if channel_bounds is not None:
         msg += "; per-channel bounds " + ", ".join(f"{b:.6g}" for b in channel_bounds)
     return msg + ". Note: " + PAPER_ALPHA_NOTE
@@ -362,7 +362,7 @@ def _bisect(prob: _DecayProblem, hi: float, rtol: float, solvers) -> tuple[float
     if not res[0]:
         return -1.0, res
     lo, best = 0.0, res
-    # The necessary bound is often tight (SPEC D.1): try just below it first.
+    # The necessary bound is often tight (docs/method.md §4): try just below it first.
     top = hi * (1.0 - rtol)
     r = prob.solve(top, solvers)
     if r[0]:
@@ -447,14 +447,14 @@ def max_decay_rate(model: DecoupledMultiModel, per_channel: str | bool = "auto",
 def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | str = "max",
                  alpha_fraction: float | None = None, per_channel: str | bool = "auto",
                  rtol: float = 1e-4, solvers: Sequence[str] = SOLVERS) -> tuple[PIGains, Certificate]:
-    """Feasibility design of LMI (17) with decay rate α (SPEC B.5).
+    """Feasibility design of LMI (17) with decay rate α (docs/method.md §4.2).
 
     Parameters
     ----------
     alpha : float, sequence of float (one per channel) or "max"
         Requested decay rate; ``"max"`` bisects for the largest feasible α (per channel).
     alpha_fraction : float in (0, 1], optional
-        Use this fraction of the bisected maximum (e.g. 0.5 as in SPEC B.11).
+        Use this fraction of the bisected maximum (e.g. 0.5 as in docs/method.md §4.9).
     per_channel : "auto", True or False
         Solve one small problem per output channel when the structure decouples.
     rtol : float
@@ -519,7 +519,7 @@ def design_decay(model: DecoupledMultiModel, alpha: float | Sequence[float] | st
 
 def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
     """``w_x`` (number, or one number per stacked model state) → vector of length n, or None
-    when every weight is zero (the plain SPEC B.5 design)."""
+    when every weight is zero (the plain docs/method.md §4.2 design)."""
     n = int(sum(model.state_dims))
     arr = np.asarray(w_x, dtype=float)
     if arr.ndim == 0:
@@ -534,8 +534,9 @@ def _state_weight(model: DecoupledMultiModel, w_x) -> np.ndarray | None:
 
 def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
               per_channel: str | bool = "auto", margin: float = MARGIN,
-              solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0) -> tuple[PIGains, Certificate]:
-    """H2 design of SPEC B.5 (the default way to choose gains).
+              solvers: Sequence[str] = SOLVERS, w_x: float | Sequence[float] = 0.0,
+              formulation: str = "auto") -> tuple[PIGains, Certificate]:
+    """H2 design of docs/method.md §4.2 (the default way to choose gains).
 
     Minimises a common-``P`` bound ``trace Z`` on the H2 norm from ``w = [Δf; w_v v]`` to the
     fault-estimation error ``z = ε`` over all vertices::
@@ -547,7 +548,7 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
 
     Extension (``w_x > 0``, not in the paper): a state disturbance ``d`` — model error,
     unmeasured load — enters the local-model states, ``x(k+1) = A x + B u + D + E f + d``, so
-    the error dynamics of SPEC B.4 become::
+    the error dynamics of docs/method.md §4.1 become::
 
         e_a(k+1) = (A_a − K_a C_{a,i}) e_a(k) + [0; I] Δf(k) + [I_n; 0] w_x d(k) − K_a w_v v(k)
 
@@ -555,33 +556,46 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
     same LMIs (still linear in ``P, G, Z``).  With ``w_x = 0`` this is exactly the design above.
     A state disturbance is best corrected in the states, so the optimum has ``K_P ≠ 0``
     (measurement-corrected, Kalman-like gains); for ``w_x = 0`` and exact models ``K_P = 0``
-    (SPEC B.5's structural fact).
+    (docs/method.md §4.2's structural fact).
 
     Parameters
     ----------
     w_v : float
         ``σ_v/σ_Δf``: sensor-noise std over fault-increment std; larger → slower, less noisy
-        fault estimates (SPEC D.1: ``w_v = 10`` gives ``K_I ≈ 0.099`` with ``M = 0.2 I``).
+        fault estimates (docs/method.md §4: ``w_v = 10`` gives ``K_I ≈ 0.099`` with ``M = 0.2 I``).
     alpha : float
         Optional decay rate imposed at the same time (``0``: stability only); must respect
         the necessary bound.
     w_x : float or sequence of float
         ``σ_d/σ_Δf``: state-disturbance std over fault-increment std, one number for every
         model state or one per stacked model state (``Σ n_i`` numbers, local model 1 first);
-        ``0`` (default) = SPEC B.5.
+        ``0`` (default) = docs/method.md §4.2.
+
+    formulation : "auto", "sensor_faults" or "full"
+        ``"sensor_faults"``: the closed-form optimum of :func:`design_h2_sensor_faults` (only
+        when every ``E_i = 0``, ``w_x = 0`` and ``α = 0``); ``"full"``: the LMIs above;
+        ``"auto"`` (default): the closed form when it applies to a coupled model, else the LMIs.
 
     The certificate (``extra``: ``P``, ``Z``, ``w_x``) is recomputed with numpy from the
     returned gains: ``vertex_max_eig`` < 0 ⇔ the LMIs hold at every vertex.
     """
-    import cvxpy as cp
 
     t0 = time.perf_counter()
     if not (w_v > 0 and math.isfinite(w_v)):
         raise SynthesisError(f"`w_v` = {w_v}: expected a positive ratio σ_v/σ_Δf")
     if not (alpha >= 0 and math.isfinite(alpha)):
         raise SynthesisError(f"`alpha` = {alpha}: must be a decay rate ≥ 0")
+    if formulation not in ("auto", "sensor_faults", "full"):
+        raise SynthesisError(f"`formulation` = {formulation!r}: expected 'auto', 'sensor_faults' or 'full'")
     wx_full = _state_weight(model, w_x)
     use = _want_channels(model, per_channel)
+    structured = alpha == 0 and wx_full is None and _sensor_faults_only(model)
+    if formulation == "sensor_faults" and not structured:
+        raise SynthesisError("`formulation` = 'sensor_faults' needs E_i = 0 for every local model, w_x = 0 "
+                             "and alpha = 0")
+    if formulation == "sensor_faults" or (formulation == "auto" and structured and not use):
+        return design_h2_sensor_faults(model, w_v=w_v)
+    import cvxpy as cp
     systems = _systems(model, use)
     bounds = [_channel_bound(s) if use else necessary_alpha_bound(model)[0] for s in systems]
     if alpha >= min(bounds):
@@ -680,6 +694,104 @@ def design_h2(model: DecoupledMultiModel, w_v: float = 10.0, alpha: float = 0.0,
                 f"the solver's answer violates the strict LMIs even after re-solving P for the returned gains)")
         raise SynthesisError(_bound_message(model, what, bounds if use else None) if alpha > 0 else what)
     gains = PIGains(K_P=[np.asarray(k) for k in KP], K_I=np.asarray(KI), method="pi_h2",
+                    certificate=cert.to_dict())
+    return gains, cert
+
+
+def _sensor_faults_only(model: DecoupledMultiModel) -> bool:
+    """Every ``E_i = 0``: the faults act on the outputs only (sensor faults)."""
+    return all(lm.E.size == 0 or not np.any(lm.E) for lm in model.models)
+
+
+def design_h2_sensor_faults(model: DecoupledMultiModel, w_v: float = 10.0,
+                            rel_slack: Sequence[float] | float = (1e-5, 1e-4, 1e-3),
+                            ) -> tuple[PIGains, Certificate]:
+    """The H2 design of :func:`design_h2` in closed form for sensor faults (every ``E_i = 0``,
+    no state disturbance, ``α = 0``), for any output coupling.
+
+    With ``E_i = 0`` the state error is driven by nothing but the gain ``K_P`` itself
+    (``e_x(k+1) = (A − K_P C_i) e_x − K_P (M e_f + w_v v)``, zero in the H2 sense when
+    ``K_P = 0``), so at every frozen vertex the optimal estimator of ``f`` is the Kalman
+    predictor of the fault channel alone, ``f(k+1) = f(k) + Δf``, ``y_f = M f + w_v v``::
+
+        Π = Π − Π Mᵀ (M Π Mᵀ + w_v² I)⁻¹ M Π + I   (DARE),   K_I = Π Mᵀ (M Π Mᵀ + w_v² I)⁻¹,  K_P = 0
+
+    and its squared H2 norm ``trace Π`` is the same at every vertex.  Since the common-``P``
+    bound ``trace Z`` of the LMIs can never be below the largest frozen-vertex H2² norm,
+    ``trace Π`` is a lower bound on the LMI optimum; the certificate below attains it up to a
+    relative slack ``ε`` (the first of ``rel_slack`` that certifies: a smaller slack needs a
+    larger β, and below ~10⁻⁵ the certificate drowns in rounding), so these gains are the LMI
+    problem's optimum (the reported ``optimality_gap`` is the relative distance of ``trace Z``
+    to the bound).
+
+    Certificate (no solver): ``P = blkdiag(β X, (1 + ε) P_f)`` with ``Aᵀ X A − X = −I`` (the
+    stacked local models, all Schur), ``A_fᵀ P_f A_f − P_f = −I`` (``A_f = I − K_I M``), and
+    ``β`` doubled until the H2 LMIs hold at every vertex; ``Z = B_wᵀ P B_w + 10⁻⁷ I``.
+    Everything is recomputed with numpy (``vertex_max_eig``).
+
+    Raises
+    ------
+    SynthesisError
+        Some ``E_i ≠ 0``, a local model not Schur stable, or no DARE solution (``M`` not of full
+        column rank).
+    """
+    t0 = time.perf_counter()
+    if not _sensor_faults_only(model):
+        raise SynthesisError("design_h2_sensor_faults: some E_i ≠ 0 (faults enter the states); use the LMIs")
+    full = augmented_system(model)
+    n, p, l = full.n_state, model.n_outputs, model.n_faults
+    M = np.asarray(model.M, dtype=float)
+    R = w_v ** 2 * np.eye(p)
+    try:
+        Pi = scipy.linalg.solve_discrete_are(np.eye(l), M.T, np.eye(l), R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise SynthesisError(f"design_h2_sensor_faults: no stabilising DARE solution for M ({exc})") from None
+    Pi = 0.5 * (Pi + Pi.T)
+    KI = Pi @ M.T @ np.linalg.inv(M @ Pi @ M.T + R)
+    Ka = np.vstack([np.zeros((n, p)), KI])
+    A = full.Aa[:n, :n]
+    rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
+    if rho >= 1.0:
+        raise SynthesisError(f"design_h2_sensor_faults: a local model is not Schur stable (ρ = {rho:.6g})")
+    X = scipy.linalg.solve_discrete_lyapunov(A.T, np.eye(n)) if n else np.zeros((0, 0))
+    Af = np.eye(l) - KI @ M
+    Pf = scipy.linalg.solve_discrete_lyapunov(Af.T, np.eye(l))
+    Bw = disturbance_input(full, Ka, w_v)
+    slacks = [float(rel_slack)] if np.ndim(rel_slack) == 0 else [float(e) for e in rel_slack]
+    ok = False
+    for eps in slacks:
+        beta = 1.0
+        while beta < 1e12:
+            P = scipy.linalg.block_diag(beta * X, (1.0 + eps) * 0.5 * (Pf + Pf.T))
+            Z = Bw.T @ P @ Bw
+            Z = 0.5 * (Z + Z.T) + 10 * MARGIN * np.eye(Z.shape[0])
+            eigs = _h2_eigs(full, Ka, P, Z, w_v, 0.0)
+            if max(eigs) < 0.0:
+                ok = True
+                break
+            beta *= 2.0
+        if ok:
+            break
+    lower = float(np.trace(Pi))
+    norms = h2_norms(full, Ka, w_v)
+    extra = {"w_v": w_v, "w_x": None, "alpha_imposed": 0.0, "per_channel": False,
+             "formulation": "sensor faults (E_i = 0, w_x = 0, alpha = 0): K_P = 0, K_I from the fault-channel DARE",
+             "necessary_alpha_bound": necessary_alpha_bound(model)[0],
+             "certified_alpha": certified_decay_rate(full, Ka, P),
+             "h2_bound": float(math.sqrt(max(np.trace(Z), 0.0))), "h2_lower_bound": math.sqrt(lower),
+             "optimality_gap": float((np.trace(Z) - lower) / lower), "beta": beta, "slack": eps,
+             "vertex_h2_norm": norms, "vertex_spectral_radius": _spectral_radii(full, Ka),
+             "runtime_s": time.perf_counter() - t0, "P": P.tolist(), "Z": Z.tolist(),
+             "certificate_source": "constructed P (numpy), no solver"}
+    cert = Certificate(method="pi_h2", solver="scipy.linalg.solve_discrete_are", status="optimal" if ok else
+                       "certificate_failed", feasible=bool(ok), vertex_max_eig=[float(e) for e in eigs],
+                       alpha=extra["certified_alpha"], gamma=extra["h2_bound"], objective=float(np.trace(Z)),
+                       extra=extra)
+    if not ok:
+        raise SynthesisError(f"design_h2_sensor_faults: no certificate found (recomputed max eig {max(eigs):.3g} "
+                             f"with β = {beta:.3g}); use formulation='full'")
+    KP, KI_ = _split_gains(model, Ka)
+    gains = PIGains(K_P=[np.asarray(k) for k in KP], K_I=np.asarray(KI_), method="pi_h2",
                     certificate=cert.to_dict())
     return gains, cert
 
