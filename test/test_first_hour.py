@@ -377,3 +377,10 @@ def test_only_user_mistakes_become_one_line():
     assert user_error_message(KeyError("unknown plant 'dfm'; known: dfim, satellite")).startswith("unknown plant")
     assert user_error_message(KeyError("speed")) is None          # a bug: keep the traceback
     assert user_error_message(TypeError("unsupported operand")) is None
+
+
+def test_reproduce_ends_with_one_line_saying_which_claims_hold():
+    from fdi_monitor.commands.reproduce import result_line
+
+    line = result_line("seed001", "/tmp/r", {"claims": {"a": True, "b": False}, "runtime_s": 25.4})
+    assert line == "reproduce seed001: results in /tmp/r; claims checked: 1 of 2 hold (not: b); 25 s"

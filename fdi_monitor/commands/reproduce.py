@@ -57,4 +57,20 @@ def run(args) -> int:
         print(f"fdi-monitor reproduce {args.target}: {exc}", file=sys.stderr)
         return 2
     # an entry point may return an exit code or its results (anything else = success)
+    if isinstance(rc, dict):
+        print(result_line(args.target, args.out, rc), flush=True)
     return rc if isinstance(rc, int) and not isinstance(rc, bool) else 0
+
+
+def result_line(target: str, out, result: dict) -> str:
+    """One closing line: where the results are, and which of the checked claims hold."""
+    line = f"reproduce {target}: results in {out}"
+    claims = result.get("claims")
+    if isinstance(claims, dict) and claims:
+        failed = [k for k, v in claims.items() if not v]
+        line += f"; claims checked: {len(claims) - len(failed)} of {len(claims)} hold"
+        if failed:
+            line += " (not: " + ", ".join(failed) + ")"
+    if isinstance(result.get("runtime_s"), (int, float)):
+        line += f"; {result['runtime_s']:.0f} s"
+    return line
