@@ -411,14 +411,18 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
         _shade_faults(ax, run.t, np.abs(run.fault_true[:, j]) > 1e-12, label=j == 0)
         ev = run.evaluation[::step, j]
         thr = run.threshold[::step, j]
-        ax.plot(t, ev, lw=0.7, label="evaluated residual")
+        ax.plot(t, ev, lw=0.7, color="C0", label="evaluated residual", zorder=3)
         # the evaluation is a magnitude (never negative) for the shipped monitors: one
         # threshold line; a signed statistic gets the mirrored one too
         signed = bool(np.nanmin(ev, initial=0.0) < 0) if np.isfinite(ev).any() else False
-        ax.plot(t, thr, lw=0.9, color="r", drawstyle="steps-post",
-                label=("± threshold" if signed else "threshold") + " (as published in the diagnostics)")
+        # the adaptive threshold rises at every input step: a light band under it (the
+        # region that is not an alarm) reads better than a dense line of spikes
+        label = ("within ± threshold" if signed else "below threshold") + " (threshold as published in the diagnostics)"
+        ax.fill_between(t, -thr if signed else 0.0, thr, step="post", color="r", alpha=0.13, lw=0,
+                        label=label)
+        ax.plot(t, thr, lw=0.5, color="r", alpha=0.8, drawstyle="steps-post")
         if signed:
-            ax.plot(t, -thr, lw=0.9, color="r", drawstyle="steps-post")
+            ax.plot(t, -thr, lw=0.5, color="r", alpha=0.8, drawstyle="steps-post")
         else:
             ax.set_ylim(bottom=0.0)
         ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
