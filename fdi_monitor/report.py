@@ -456,6 +456,7 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
     """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``; ``run``
     and ``figures`` already made by the caller are not made again."""
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     if run is None:
         run = load_run(bag, plant, outputs_bag)
     if summary is None:
@@ -478,8 +479,11 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
         lines.append(f"- observer input counters{when}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
         final = summary.get("replay_counters")
         if final:
+            # the diagnostics say "gaps" for the guard's "gap" counter
+            name = {"gaps": "gap"}
             lines.append("- counters over every sample (the replay; the observer's log says the "
-                         "same at exit): " + ", ".join(f"{k} {final[k]}" for k in c if k in final))
+                         "same at exit): " + ", ".join(f"{k} {final[name.get(k, k)]}" for k in c
+                                                       if name.get(k, k) in final))
         lines.append("")
     if summary.get("units"):
         lines += ["- units (topics, residuals, fault estimates, thresholds): "

@@ -384,3 +384,19 @@ def test_reproduce_ends_with_one_line_saying_which_claims_hold():
 
     line = result_line("seed001", "/tmp/r", {"claims": {"a": True, "b": False}, "runtime_s": 25.4})
     assert line == "reproduce seed001: results in /tmp/r; claims checked: 1 of 2 hold (not: b); 25 s"
+
+
+def test_report_says_when_the_counters_were_taken_and_gives_the_final_ones(tmp_path):
+    from fdi_monitor.report import write_report
+
+    summary = {"samples": 60000, "duration_s": 60.0, "samples_with_output": 60000, "grace_s": 5.0,
+               "observer_counters": {"accepted": 59915, "rejected": 0, "gaps": 0},
+               "observer_counters_at_s": 59.915, "replay_counters": {"accepted": 60000, "rejected": 0, "gap": 0},
+               "units": {"speed": "rad/s", "i_rd": "A"},
+               "channels": {"speed": {"detection_delay_s": 0.05, "false_alarms": 0, "missed_detections": 0,
+                                      "isolation_accuracy": 1.0, "estimate_nrmse": 0.1}}}
+    text = write_report("bag", tmp_path / "r", "dfim", summary=summary, run=object(), figures=[]).read_text()
+    assert "as of its last /diagnostics message (t = 59.915 s" in text and "accepted 59915" in text
+    assert "counters over every sample" in text and "accepted 60000, rejected 0, gaps 0" in text
+    assert "units (topics, residuals, fault estimates, thresholds): speed rad/s, i_rd A" in text
+    assert "Isolation\naccuracy* is" in text or "*Isolation" in text
