@@ -316,6 +316,8 @@ def _zoom_window(run: RunData, j: int) -> tuple[float, float]:
     from fdi_monitor.metrics import fault_windows
 
     t = run.t
+    if t.size == 0:
+        return 0.0, 1.0
     wins = fault_windows(np.abs(run.fault_true[:, j]) > 1e-12, t)
     if not wins:
         wins = fault_windows((np.abs(run.fault_true) > 1e-12).any(axis=1), t)
@@ -409,14 +411,18 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
         _shade_faults(ax, run.t, np.abs(run.fault_true[:, j]) > 1e-12, label=j == 0)
         ev = run.evaluation[::step, j]
         thr = run.threshold[::step, j]
-        ax.plot(t, ev, lw=0.7, label="evaluated residual")
+        ax.plot(t, ev, lw=0.7, color="C0", label="evaluated residual", zorder=3)
         # the evaluation is a magnitude (never negative) for the shipped monitors: one
         # threshold line; a signed statistic gets the mirrored one too
         signed = bool(np.nanmin(ev, initial=0.0) < 0) if np.isfinite(ev).any() else False
-        ax.plot(t, thr, lw=0.9, color="r", drawstyle="steps-post",
-                label=("± threshold" if signed else "threshold") + " (as published in the diagnostics)")
+        # the adaptive threshold rises at every input step: a light band under it (the
+        # region that is not an alarm) reads better than a dense line of spikes
+        label = ("within ± threshold" if signed else "below threshold") + " (threshold as published in the diagnostics)"
+        ax.fill_between(t, -thr if signed else 0.0, thr, step="post", color="r", alpha=0.13, lw=0,
+                        label=label)
+        ax.plot(t, thr, lw=0.5, color="r", alpha=0.8, drawstyle="steps-post")
         if signed:
-            ax.plot(t, -thr, lw=0.9, color="r", drawstyle="steps-post")
+            ax.plot(t, -thr, lw=0.5, color="r", alpha=0.8, drawstyle="steps-post")
         else:
             ax.set_ylim(bottom=0.0)
         ax.set_ylabel(f"{run.channels[j]} [{units[j]}]")
@@ -450,6 +456,7 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
     """Figures + ``report.md`` (+ ``summary.json`` if not given) in ``out_dir``; ``run``
     and ``figures`` already made by the caller are not made again."""
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     if run is None:
         run = load_run(bag, plant, outputs_bag)
     if summary is None:
@@ -472,8 +479,11 @@ def write_report(bag: str | Path, out_dir: str | Path, plant: str,
         lines.append(f"- observer input counters{when}: " + ", ".join(f"{k} {v}" for k, v in c.items()))
         final = summary.get("replay_counters")
         if final:
+            # the diagnostics say "gaps" for the guard's "gap" counter
+            name = {"gaps": "gap"}
             lines.append("- counters over every sample (the replay; the observer's log says the "
-                         "same at exit): " + ", ".join(f"{k} {final[k]}" for k in c if k in final))
+                         "same at exit): " + ", ".join(f"{k} {final[name.get(k, k)]}" for k in c
+                                                       if name.get(k, k) in final))
         lines.append("")
     if summary.get("units"):
         lines += ["- units (topics, residuals, fault estimates, thresholds): "
