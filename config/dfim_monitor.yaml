@@ -43,9 +43,9 @@ evaluation:
   thresholds: [0.5839650975070158, 0.7289924825569125, 0.24466591421983166]
   # latch: holds an ERROR across the gaps of a fault near the detection limit, clears by itself
   # after release_after_s at or below hysteresis x threshold (dfim_fdi.monitor_design.DECISION)
-  hysteresis: 0.5
+  hysteresis: 0.8
   latch: true
-  release_after_s: 1.0
+  release_after_s: 1.5
 isolation:
   signature:
   - [1, 0, 0]

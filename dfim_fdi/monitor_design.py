@@ -66,7 +66,7 @@ SCENARIO = "monitoring"
 # (610, 611): the smallest release time for which every detected persistent design fault gave one
 # ERROR episode (raw flag: up to 16); the latch only merges episodes, so the false alarms of the
 # calibration and the first-detection delays are unchanged.
-DECISION = {"hysteresis": 0.5, "latch": True, "release_after_s": 1.0}
+DECISION = {"hysteresis": 0.8, "latch": True, "release_after_s": 1.5}   # docs/detection.md §1
 # plausibility of every sample and the envelope of the identification data (docs/validity.md;
 # margin and hold time chosen on design seeds 700-702 by `python -m dfim_fdi.validity_study design`)
 VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}

@@ -98,9 +98,20 @@ def _finite_state(obj) -> bool:
     return True
 
 
-def test_fuzzed_values_never_leave_the_monitor_blind_and_a_later_fault_is_detected():
+@pytest.mark.parametrize("screened", [True, False], ids=["plausibility", "divergence_only"])
+def test_fuzzed_values_never_leave_the_monitor_blind_and_a_later_fault_is_detected(screened):
+    """With the shipped monitor the plausibility check holds the absurd values; without it
+    (a monitor file with no ``validity`` section) the divergence rule is the safety net."""
     rng = np.random.default_rng(7)
-    app = _app()
+    if screened:
+        app = _app()
+    else:
+        from fdi_monitor.monitor import load_monitor
+        from fdi_monitor.resources import config_path
+
+        mon = load_monitor(config_path("dfim_monitor.yaml"))
+        mon.validity = None
+        app = ObserverApp(ObserverConfig.from_params(preset_parameters("dfim")), monitor=mon)
     clean = _dfim(30, 3000)
     # first a clean second, then values from a fuzzer (increasing stamps)
     _offer_block(app, {k: v[:1000] for k, v in clean.items()})
@@ -119,11 +130,19 @@ def test_fuzzed_values_never_leave_the_monitor_blind_and_a_later_fault_is_detect
                     n_nonfinite_state += 1
                     assert all(r.level >= WARN for r in app.core.last_statuses)
                     assert all(r.level >= WARN for r in app.core.compose(app.core.last_stamp))
-    assert app.core.guard.counts["diverged"] > 0
+    if screened:
+        assert app.core.guard.counts["diverged"] == 0   # nothing absurd reached the observer
+    else:
+        assert app.core.guard.counts["diverged"] > 0
     # clean data with a 10 rpm speed-sensor bias from 4 s on: detected and isolated
     block = _dfim(31, 8000, {"speed": {"type": "step", "amplitude": 10.0, "start": 4.0}})
     outs = _offer_block(app, block, t0_ns=3000 * MS)
     t_err = [o.stamp_ns for o in outs if o.statuses is not None and o.statuses[0].level == ERROR]
+    if screened:
+        # the fuzz's plausible-but-wrong values (scaled by up to ±5) do reach the observer; once
+        # they stop, the monitor may report the wrong values' aftermath for a while (it was a
+        # sensor fault) but then nothing until the injected fault (docs/reliability.md)
+        t_err = [t for t in t_err if t > 3000 * MS + 2500 * MS]
     assert t_err, "the fault after the fuzz was not detected"
     assert 3000 * MS + 4000 * MS <= t_err[0] <= 3000 * MS + 6000 * MS
     speed = [o.statuses[0] for o in outs if o.statuses is not None and o.stamp_ns == t_err[0]][0]

@@ -156,6 +156,11 @@ class ObserverCore:
         self.state_limit = float(state_limit)
         self._bound: float | None = None        # state_limit × scale, set at the first reset
         self._must_reset = False                # the monitor diverged: reset at the next sample
+        # a monitor with a plausibility check screens its own input (implausible values are
+        # held and reported, a persistent one as that sensor's fault: docs/validity.md), so only
+        # its state and outputs count for divergence, not the raw sample
+        guard = getattr(monitor, "validity", None)
+        self._screened = getattr(guard, "plausibility", None) is not None
         self.gap_fill = bool(gap_fill)
         self.settle_ns = int(round(settle_s * 1e9))
         self._settle_until: int | None = None
@@ -191,7 +196,8 @@ class ObserverCore:
                 self._hold_off(verdict.t_ns)
         step = self.monitor.step(verdict.t_ns * 1e-9, u, y)
         self._held = (verdict.t_ns, u, y)
-        diverged = self._diverged(u, y, step.x_hat, step.evaluation, step.threshold, step.fault_estimate)
+        sample = () if self._screened else (u, y)
+        diverged = self._diverged(*sample, step.x_hat, step.evaluation, step.threshold, step.fault_estimate)
         out = self._book(verdict, step)
         return self._book_divergence(out) if diverged else out
 
@@ -338,7 +344,8 @@ class ObserverCore:
         rows = np.asarray(booked)
         parts = [np.abs(np.asarray(a, float))[rows].reshape(rows.size, -1)
                  for a in (batch.x_hat, batch.evaluation, batch.threshold, batch.fault_estimate)]
-        parts += [np.abs(U).reshape(rows.size, -1), np.abs(Y).reshape(rows.size, -1)]
+        if not self._screened:
+            parts += [np.abs(U).reshape(rows.size, -1), np.abs(Y).reshape(rows.size, -1)]
         m = np.max(np.concatenate(parts, axis=1), axis=1)
         bad = np.flatnonzero(~(m <= self._bound))
         return int(bad[0]) if bad.size else None
