@@ -77,7 +77,7 @@ def test_rclpy_bytes_equal_dds_backend_bytes():
     from rclpy.serialization import deserialize_message, serialize_message
 
     from fdi_monitor.runtime import dds_msgs
-    from fdi_monitor.runtime.dds_node import _serialize
+    from fdi_monitor.runtime.dds import serialize as _serialize
     from fdi_monitor.runtime.rclpy_backend import get_message_class
 
     ours = dds_msgs.DiagnosticArray(status=[dds_msgs.DiagnosticStatus(

@@ -183,12 +183,6 @@ def _descriptor_step(xi, U, Y, fmem, imem, out):
         out[o + i] = W[0, i]
 
 
-@njit(cache=True, fastmath=False)
-def _descriptor_step_flat(xi, u, y, fmem, imem, out):
-    """:func:`_descriptor_step` for one sample given as vectors ``u`` (m,), ``y`` (p,)."""
-    _descriptor_step(xi, u.reshape((1, u.shape[0])), y.reshape((1, y.shape[0])), fmem, imem, out)
-
-
 _STEP_CLASS: list = []
 
 
@@ -366,25 +360,6 @@ class DescriptorObserver:
         _descriptor_step(self._xi, U, Y, fmem, imem, out)
         f = out[sf]
         return ObserverStep(out[sx], out[sy], f, out[sr], f.copy(), out[sw])
-
-    @property
-    def flat_layout(self) -> tuple | None:
-        """``(size, slices)`` of :meth:`step_into`'s buffer: its length and the slices of
-        ``x_hat, y_hat, f_hat, residual, fault_signal, validities`` in it (``f_hat`` and
-        ``fault_signal`` are the same numbers); None without the fused step."""
-        if self._step_args is None:
-            return None
-        size, sx, sy, sr, sf, sw = self._step_args[1]
-        return size, (sx, sy, sf, sr, sf, sw)
-
-    def step_into(self, u: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
-        """:meth:`step` writing the fields of its result into ``out`` (layout
-        :attr:`flat_layout`): the same compiled call, without the result object.  ``u``
-        (m,) and ``y`` (p,) must be C-contiguous float64 vectors of the right sizes."""
-        if not self._started:
-            self._start(y)
-        fmem, imem = self._step_args[0]
-        _descriptor_step_flat(self._xi, u, y, fmem, imem, out)
 
     def run_batch(self, U, Y):
         """All samples at once (same kernel, same numbers as the step loop); continues from the

@@ -497,23 +497,6 @@ class PIMultiObserver:
         s = self._sl
         return ObserverStep(buf[s[0]], buf[s[1]], buf[s[2]], buf[s[3]], buf[s[4]], buf[s[5]])
 
-    @property
-    def flat_layout(self) -> tuple | None:
-        """``(size, slices)`` of :meth:`step_into`'s buffer: its length and the slices of
-        ``x_hat, y_hat, f_hat, residual, fault_signal, validities`` in it; None when
-        :meth:`step_into` is not available (``validity='given'``, the reference backend)."""
-        if self._given or self._ref:
-            return None
-        return self._buflen, self._sl
-
-    def step_into(self, u: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
-        """:meth:`step` writing the fields of its :class:`ObserverStep` into ``out`` (layout
-        :attr:`flat_layout`) instead of returning them: the same kernel call, without the
-        result object (a per-sample caller that reads a few numbers).  ``u`` and ``y`` must
-        be C-contiguous float64 vectors; ``out`` a fresh float64 buffer of the layout's size."""
-        if self._kstep(self._mem, u, y, out):
-            self._size_error(u, y, self._vg_dummy)
-
     def _size_error(self, u, y, vg):
         m = self.model
         for name, size, arr in (("u", m.n_inputs, u), ("y", m.n_outputs, y), ("validities", m.n_models, vg)):
