@@ -17,7 +17,6 @@ from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
-from fdi_monitor.envelope import IMPLAUSIBLE_MESSAGE, OUTSIDE_MESSAGE
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
 from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
                                          status_message)
@@ -467,6 +466,9 @@ class ObserverCore:
             plausible = bool(getattr(s, "plausible", True))
             implausible_detail = str(getattr(s, "implausible_detail", "") or "")
             implausible = set(getattr(s, "implausible_channels", ()) or ())
+            if implausible or not valid or not plausible:
+                # the envelope module compiles kernels: imported only when it has something to say
+                from fdi_monitor.envelope import IMPLAUSIBLE_MESSAGE, OUTSIDE_MESSAGE
         records = []
         settling = self._settling(stamp)
         for j in range(len(self.channels)):
