@@ -7,7 +7,6 @@ latches are still set at the end of a run.  Usage: ``python bench/design_latch.p
 """
 import sys
 import numpy as np, yaml
-from pathlib import Path
 from dfim_fdi import robustness as rb
 from fdi_monitor.monitor import monitor_from_config
 from fdi_monitor.resources import config_path

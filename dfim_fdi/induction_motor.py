@@ -49,6 +49,7 @@ import numpy as np
 from numba import njit
 
 from fdi_monitor.faults import FaultScenario, scenario_from_spec
+from fdi_monitor.plaindata import check_number_fields
 
 from .excitation import SignalSpec, make_signal
 
@@ -108,22 +109,9 @@ class ImParameters:
     step: float = 100e-6
 
     def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ValueError(f"ImParameters.{f.name} = {v!r}: must be a finite number")
-        for name in ("R_s", "R_r", "L_ls", "L_lr", "L_m", "J", "f_rate", "sample_time", "step"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"ImParameters.{name} = {getattr(self, name)}: must be > 0")
-        for name in ("f_v", "K_vf", "V_0", "current_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"ImParameters.{name} = {getattr(self, name)}: must be >= 0")
-        for name in ("N_p", "encoder_window"):
-            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
-                raise ValueError(f"ImParameters.{name} = {getattr(self, name)}: must be a positive integer")
-        n = self.sample_time / self.step
-        if abs(n - round(n)) > 1e-9 * n or round(n) < 1:
-            raise ValueError(f"ImParameters.step = {self.step}: must divide sample_time = {self.sample_time}")
+        check_number_fields(self, positive=("R_s", "R_r", "L_ls", "L_lr", "L_m", "J", "f_rate", "sample_time", "step"),
+                            nonnegative=("f_v", "K_vf", "V_0", "current_noise"),
+                            positive_int=("N_p", "encoder_window"), divides=("step", "sample_time"))
 
     @property
     def substeps(self) -> int:

@@ -39,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from fdi_monitor.faults import FaultScenario, scenario_from_spec
+from fdi_monitor.plaindata import check_number_fields
 
 from .excitation import SignalSpec, make_signal
 
@@ -129,25 +130,12 @@ class DfimParameters:
     step: float = 100e-6
 
     def __post_init__(self):
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ValueError(f"DfimParameters.{f.name} = {v!r}: must be a finite number")
-        for name in ("R_s", "R_r", "L_s", "L_r", "M_sr", "J_t", "f_s", "V_rmax", "f_r_max",
-                     "sample_time", "step"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"DfimParameters.{name} = {getattr(self, name)}: must be > 0")
-        for name in ("f_t", "K_vf", "V_0", "K_p", "K_i"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"DfimParameters.{name} = {getattr(self, name)}: must be >= 0")
-        if int(self.N_p) != self.N_p or self.N_p < 1:
-            raise ValueError(f"DfimParameters.N_p = {self.N_p}: must be a positive integer")
+        check_number_fields(self, positive=("R_s", "R_r", "L_s", "L_r", "M_sr", "J_t", "f_s", "V_rmax", "f_r_max",
+                                            "sample_time", "step"),
+                            nonnegative=("f_t", "K_vf", "V_0", "K_p", "K_i"), positive_int=("N_p",))
         if self.M_sr ** 2 >= self.L_s * self.L_r:
             raise ValueError(f"DfimParameters.M_sr = {self.M_sr}: need M_sr² < L_s·L_r (σ > 0)")
-        n = self.sample_time / self.step
-        if abs(n - round(n)) > 1e-9 * n or round(n) < 1:
-            raise ValueError(f"DfimParameters.step = {self.step}: must divide sample_time = "
-                             f"{self.sample_time} into a whole number of RK4 steps")
+        check_number_fields(self, divides=("step", "sample_time"))
 
     @property
     def substeps(self) -> int:

@@ -176,7 +176,6 @@ def score_run(cond: Mapping[str, Any], run: Mapping[str, np.ndarray], out: Mappi
         if win:
             span[:, j] = (t >= win[0][0]) & (t <= win[-1][1])
     grace = GRACE + hold_s
-    any_span = span.any(axis=1)
     ends = [metrics.fault_windows(span[:, j], t) for j in range(span.shape[1])]
     around = np.zeros_like(span)   # fault window + grace, per channel
     for j, w in enumerate(ends):

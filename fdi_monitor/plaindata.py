@@ -64,6 +64,40 @@ def as_vector(value: Any, name: str, length: int | None, *,
     return arr
 
 
+def check_number_fields(obj: Any, positive: tuple[str, ...] = (), nonnegative: tuple[str, ...] = (),
+                        positive_int: tuple[str, ...] = (), divides: tuple[str, str] | None = None) -> None:
+    """Validate the numeric fields of a parameter dataclass, naming the bad one.
+
+    Every dataclass field must be a finite number (not a bool); ``positive`` ones > 0,
+    ``nonnegative`` ones >= 0, ``positive_int`` ones whole numbers >= 1; with
+    ``divides = (step, period)``, ``step`` must divide ``period`` into a whole number of steps.
+
+    Raises
+    ------
+    ValueError
+        ``"<Class>.<field> = <value>: <what was expected>"``.
+    """
+    from dataclasses import fields
+
+    cls = type(obj).__name__
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise ValueError(f"{cls}.{f.name} = {v!r}: must be a finite number")
+    for names, ok, what in ((positive, lambda v: v > 0, "must be > 0"),
+                            (nonnegative, lambda v: v >= 0, "must be >= 0"),
+                            (positive_int, lambda v: int(v) == v and v >= 1, "must be a positive integer")):
+        for name in names:
+            if not ok(getattr(obj, name)):
+                raise ValueError(f"{cls}.{name} = {getattr(obj, name)}: {what}")
+    if divides is not None:
+        step, period = divides
+        n = getattr(obj, period) / getattr(obj, step)
+        if abs(n - round(n)) > 1e-9 * n or round(n) < 1:
+            raise ValueError(f"{cls}.{step} = {getattr(obj, step)}: must divide {period} = "
+                             f"{getattr(obj, period)} into a whole number of integration steps")
+
+
 def to_plain(obj: Any) -> Any:
     """Recursively turn numpy arrays/scalars (and complex numbers, as ``[re, im]``) into
     plain Python so that ``yaml.safe_dump`` and ``json`` accept the result."""

@@ -391,7 +391,6 @@ def write_figures(run: RunData, out_dir: Path, decimate: int | None = None) -> l
     t = run.t[::step]
     l = len(run.channels)
     units = run.fault_units
-    y_units = run.output_units
     files = []
 
     files.append(_outputs_figure(plt, run, step, out_dir / "outputs.png"))
