@@ -97,8 +97,12 @@ def run(args) -> int:
     # simulator can be silent for seconds mid-run, so the silence that ends it is long
     live_obs = dict(obs, idle_exit_s=IDLE_EXIT_S)
     stack = Stack(plant, sim_params=sim, obs_params=live_obs, record=bag, log_dir=out / "logs")
+    from fdi_monitor import runtime
+
+    # the nodes choose their backend as this process does (same environment)
     print(f"[demo] {plant}: {duration:g} s simulated at ×{rtf:g} real time; recorder, observer and "
-          f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback)", flush=True)
+          f"simulator as 3 processes (ROS_DOMAIN_ID={stack.env['ROS_DOMAIN_ID']}, loopback); "
+          f"{runtime.describe_backend()}", flush=True)
     print(f"[demo] faults: {describe_faults(plant, sim['faults'])}", flush=True)
     stack.start()
     beat = _Heartbeat(out / "logs" / "simulator.log", duration, t_start)

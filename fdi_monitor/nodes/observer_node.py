@@ -238,6 +238,7 @@ def main(argv: Sequence[str] | None = None, preset: str | None = None) -> int:
     from fdi_monitor import runtime
 
     runtime.init(args=list(sys.argv if argv is None else argv))
+    runtime.announce_backend(preset + "_observer" if preset else "observer")
     try:
         node = ObserverNode(preset)
         # Everything loaded so far (numpy, numba, the monitor, the middleware: ~10⁵ objects)

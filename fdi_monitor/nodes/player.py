@@ -197,6 +197,7 @@ def main(args: Sequence[str] | None = None) -> int:
     except runtime.RosArgsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    runtime.announce_backend("bag_player")
     code = 0
     try:
         node = runtime.create_node("bag_player")

@@ -467,6 +467,7 @@ def main(args: Sequence[str] | None = None) -> int:
     except runtime.RosArgsError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    runtime.announce_backend("recorder")
     # Our own SIGINT/SIGTERM handlers: the runtime's would make the executor return in the
     # middle of a batch of taken samples; ours only set a flag, the loop below stops
     # between two spins, then drains the middleware before closing the bag.

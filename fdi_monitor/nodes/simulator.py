@@ -71,6 +71,16 @@ class SimulatorNode:
         self.pub_true = node.create_publisher(vec, p["truth_output_topic"], depth)
         self.pub_fault = node.create_publisher(vec, p["truth_fault_topic"], depth)
         self._vec_cls = vec
+        # simulated time the ROS way: /clock, for nodes with use_sim_time (ROS 2's clock QoS:
+        # best effort, keep-last 1, which reliable and best-effort subscribers both match)
+        period = float(p["clock_period_s"])
+        if period < 0:
+            raise ValueError(f"parameter `clock_period_s` = {period!r}: must be ≥ 0")
+        self._clock_every = max(1, int(round(period * 1e9 / self.ts_ns))) if period > 0 else 0
+        self._clock_cls = runtime.message_class("rosgraph_msgs/msg/Clock") if period > 0 else None
+        self.pub_clock = (node.create_publisher(self._clock_cls, "/clock",
+                                                runtime.qos.QoSProfile(reliability="best_effort", depth=1))
+                          if period > 0 else None)
         self.log = node.get_logger()
         self.published = 0
 
@@ -100,6 +110,10 @@ class SimulatorNode:
             self.pub_meas.publish(self._layout_message("y", t_ns, block["y"][i]))
             self.pub_true.publish(self._vec(t_ns, block["y_true"][i]))
             self.pub_fault.publish(self._vec(t_ns, block["faults"][i]))
+            if self._clock_every and (k0 + i) % self._clock_every == 0:
+                clock = self._clock_cls()
+                clock.clock.sec, clock.clock.nanosec = divmod(t_ns, 1_000_000_000)
+                self.pub_clock.publish(clock)
         self.published += block["t"].shape[0]
 
     def _wait_for_subscribers(self, should_stop) -> None:
@@ -170,6 +184,7 @@ def main(argv: Sequence[str] | None = None, preset: str | None = None) -> int:
     from fdi_monitor import runtime
 
     runtime.init(args=list(sys.argv if argv is None else argv))
+    runtime.announce_backend(preset + "_simulator" if preset else "simulator")
     try:
         node = SimulatorNode(preset)
         return node.run(should_stop=lambda: not runtime.ok())

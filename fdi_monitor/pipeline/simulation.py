@@ -29,6 +29,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "truth_fault_topic": ("/truth/fault", "True faults per channel (SI)."),
     "frame_id": ("", "header.frame_id of every message."),
     "qos_depth": (0, "Publisher history: 0 = reliable keep-all (a slow subscriber slows the simulator down instead of losing samples), N = reliable keep-last N."),
+    "clock_period_s": (0.01, "Publish the simulated time on /clock (rosgraph_msgs/Clock, best effort, keep-last 1) every this much simulated time, s, for nodes run with use_sim_time (0: no /clock)."),
 }
 
 

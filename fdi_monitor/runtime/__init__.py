@@ -278,6 +278,12 @@ def describe_backend() -> str:
     return _get_backend().describe()
 
 
+def announce_backend(who: str) -> None:
+    """Print ``"<who>: backend: ..."`` (:func:`describe_backend`) on stdout: the first line of
+    every node, so that a log always says which middleware it ran on."""
+    print(f"{who}: {describe_backend()}", flush=True)
+
+
 def wait_for_acknowledgments(publisher, timeout_s: float) -> bool:
     """Block until every matched reliable subscription acknowledged what ``publisher`` wrote.
 
