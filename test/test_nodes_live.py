@@ -136,7 +136,11 @@ def test_bad_input_and_stale_over_dds(observer_process):
                     msgs_by_kind.setdefault(kind, set()).add(r.name.split(": ")[-1])
     # NaN on y warns channel y only; the stamp problems and malformed bytes warn all channels
     assert msgs_by_kind["non_finite"] == {"y"}
-    for kind in ("duplicate", "out_of_order", "malformed", "reinitialised"):
+    # malformed bytes are judged by the node itself only on the DDS backend, which hands it raw
+    # payloads; under rclpy the middleware deserialises first, and the sample is rejected for
+    # what the node then finds in it (still counted among the rejected below)
+    dds = runtime.backend() == "dds"
+    for kind in ("duplicate", "out_of_order", "reinitialised") + (("malformed",) if dds else ()):
         assert msgs_by_kind[kind] == {"x", "y", "z"}, kind
     # the STALE statuses carry the final counters
     last = [rs for st, rs in diags if rs and all(r.level == dg.STALE for r in rs)][-1][0]

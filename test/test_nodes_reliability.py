@@ -61,13 +61,17 @@ def test_time_and_silence_over_dds(observer_process):
                 pub_y.publish(m)
 
         def stream(t0_ns, seconds, **kw):
-            """Send at about 500 Hz for `seconds` of wall time; returns the next stamp."""
-            t_ns, end = t0_ns, time.monotonic() + seconds
-            while time.monotonic() < end:
-                for _ in range(10):
+            """Send at 500 Hz of wall time (the satellite's rate) for `seconds`; returns the next
+            stamp.  Paced by the clock: spin_once returns early when messages wait, so a loop
+            paced by it would send as fast as the middleware takes them."""
+            t_ns, start = t0_ns, time.monotonic()
+            n = 0
+            while time.monotonic() < start + seconds:
+                while n < int((time.monotonic() - start) / (TS_NS * 1e-9)):
                     send(t_ns, **kw)
                     t_ns += TS_NS
-                runtime.spin_once(node, timeout_sec=0.02)
+                    n += 1
+                runtime.spin_once(node, timeout_sec=0.01)
             return t_ns
 
         def since(t_wall):

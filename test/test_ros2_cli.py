@@ -32,7 +32,7 @@ CLI_DIR_ENV = "FDI_MONITOR_ROS2_CLI"      # overrides where the ros2 CLI sources
 BIN = Path(sys.executable).parent
 
 # setup.py's executables (``ros2 run fdi_monitor <name>``)
-EXECUTABLES = ["dfim_simulator", "dfim_observer", "satellite_simulator", "satellite_observer",
+EXECUTABLES = ["observer", "simulator", "dfim_simulator", "dfim_observer", "satellite_simulator", "satellite_observer",
                "recorder", "bag_player", "smoke_talker", "smoke_listener", "fdi-monitor"]
 
 

@@ -43,7 +43,7 @@ def test_type_hash_equals_rosidl(ros_type):
 
 
 def test_all_message_types_are_checked():
-    assert set(TYPE_INFO) == set(dds_msgs.MESSAGE_TYPES) and len(TYPE_INFO) == 20
+    assert set(TYPE_INFO) == set(dds_msgs.MESSAGE_TYPES) and len(TYPE_INFO) == 21   # 20 + rosgraph_msgs/Clock
 
 
 @pytest.mark.parametrize("ros_type", sorted(TYPE_INFO))
