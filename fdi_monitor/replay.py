@@ -13,9 +13,10 @@ agree sample for sample (test_replay.py, the demo).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -170,7 +171,8 @@ def _samples_of_bag(app: ObserverApp, bag: str | Path) -> list[Sample]:
 def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | None = None,
                params: dict | None = None, params_file: str | Path | None = None,
                monitor_file: str | Path | None = None, monitor: Any = None,
-               node_name: str | None = None, compression: str = "zstd") -> ReplayResult:
+               node_name: str | None = None, compression: str = "zstd",
+               progress: Callable[[str], None] | None = None) -> ReplayResult:
     """Replay ``bag`` through the observer pipeline; write ``out`` (a bag directory) if given.
 
     Parameters
@@ -190,6 +192,9 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | 
         An already built monitor (tests); overrides ``monitor_file``.
     node_name : str, optional
         Status names ``"<node_name>: <channel>"`` (default as the live node's).
+    progress : callable, optional
+        Called with one line per stage (decoded, monitored) and about every 5 s while the
+        output bag is written: a long replay is never silent.
 
     Raises
     ------
@@ -202,19 +207,25 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | 
     cfg = ObserverConfig.from_params(observer_params(preset, params_file, node_name, overrides))
     name = node_name or (f"{preset}_observer" if preset else "observer")
     app = ObserverApp(cfg, monitor=monitor, node_name=name)
+    say = progress or (lambda line: None)
+    t0 = time.monotonic()
     samples = _samples_of_bag(app, bag)
+    say(f"decoded {len(samples)} input samples in {time.monotonic() - t0:.1f} s")
     U = np.zeros((len(samples), len(app.u_map)))
     Y = np.zeros((len(samples), len(app.y_map)))
     for k, s in enumerate(samples):
         if s.u is not None:
             U[k] = s.u
             Y[k] = s.y
+    t1 = time.monotonic()
     outcomes = app.core.process_batch([s.t_ns for s in samples], U, Y,
                                       [(s.problem, s.detail, s.bad_outputs) for s in samples])
-    return _collect(app, outcomes, out, compression)
+    say(f"monitored {len(samples)} samples in {time.monotonic() - t1:.1f} s")
+    return _collect(app, outcomes, out, compression, say)
 
 
-def _collect(app: ObserverApp, outcomes, out, compression: str) -> ReplayResult:
+def _collect(app: ObserverApp, outcomes, out, compression: str,
+             say: Callable[[str], None] = lambda line: None) -> ReplayResult:
     cfg = app.config
     rows: dict[str, list] = {k: [] for k in OUTPUT_KEYS}
     t_acc, det, lev, thr = [], [], [], []
@@ -240,11 +251,12 @@ def _collect(app: ObserverApp, outcomes, out, compression: str) -> ReplayResult:
         diagnostics=diags, counts=dict(app.core.guard.counts), channels=app.channels,
         topics={k: getattr(cfg, k + "_topic") for k in OUTPUT_KEYS} | {"diagnostics": cfg.diagnostics_topic})
     if out is not None:
-        res.out_path = write_output_bag(out, app, outcomes, compression)
+        res.out_path = write_output_bag(out, app, outcomes, compression, say)
     return res
 
 
-def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: str = "zstd") -> Path:
+def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: str = "zstd",
+                     say: Callable[[str], None] = lambda line: None) -> Path:
     """Write what the live node would have published, each message logged at its stamp,
     encoded by the DDS backend's message classes."""
     from fdi_monitor.bag import BagWriter
@@ -260,7 +272,12 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
     vec = msgs.geometry_msgs.Vector3Stamped
     ch = {k: w.add_topic(getattr(cfg, k + "_topic"), vec, offered) for k in OUTPUT_KEYS}
     ch_diag = w.add_topic(cfg.diagnostics_topic, msgs.diagnostic_msgs.DiagnosticArray, offered)
-    for oc in outcomes:
+    t_last = t0 = time.monotonic()
+    for i, oc in enumerate(outcomes):
+        if time.monotonic() - t_last >= 5.0:
+            t_last = time.monotonic()
+            say(f"writing the output bag: {i} of {len(outcomes)} samples "
+                f"({i / max(t_last - t0, 1e-9):.0f} samples/s)")
         if oc.statuses is not None:
             w.write(ch_diag, oc.stamp_ns, to_msg(oc.statuses, oc.stamp_ns, msgs).serialize())
         values = app.outputs_of(oc)

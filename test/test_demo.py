@@ -78,6 +78,8 @@ def test_replay_is_deterministic_and_commands_work(demo_run, tmp_path):
     r = subprocess.run([sys.executable, "-m", "fdi_monitor.cli", "replay", str(bag), "--plant", plant,
                         "--out", str(tmp_path / "again")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+    # a long replay is never silent: a line per stage on stderr
+    assert "decoded " in r.stderr and "monitored " in r.stderr, r.stderr
     a = read_observer_outputs(out / "replay_bag", plant)
     b = read_observer_outputs(tmp_path / "again", plant)
     for key in ("estimate", "residual", "fault", "evaluation"):

@@ -131,7 +131,8 @@ def run(args) -> int:
         return 1
 
     t0 = time.monotonic()
-    res = replay_bag(bag, rbag, preset=plant, params=obs)
+    res = replay_bag(bag, rbag, preset=plant, params=obs,
+                     progress=lambda line: print(f"[demo] replay: {line}", flush=True))
     cmp = compare_outputs(bag, rbag, plant)
     t_replay = time.monotonic() - t0
     print(f"[demo] replay: {res.t_ns.size} samples in {t_replay:.1f} s; live == replay: "

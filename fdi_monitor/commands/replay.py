@@ -44,7 +44,8 @@ def run(args) -> int:
     print(f"replaying {reader.message_count} messages ({reader.duration_ns / 1e9:.1f} s) of "
           f"{args.bag} ...", file=sys.stderr, flush=True)
     res = replay_bag(args.bag, args.out, preset=args.plant, params_file=params_file,
-                     monitor_file=config)
+                     monitor_file=config,
+                     progress=lambda line: print(f"  {line}", file=sys.stderr, flush=True))
     wall = time.monotonic() - t0
     info = {"out": str(res.out_path), "samples": int(res.t_ns.size),
             "diagnostics": len(res.diagnostics), "counters": res.counts,
