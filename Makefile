@@ -60,7 +60,7 @@ test-dds: venv
 test-ros: venv-ros
 	FDI_MONITOR_BACKEND=rclpy $(BIN_ROS)/python $(PYTEST)
 
-bench: venv
+bench: venv venv-ros
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
