@@ -19,7 +19,7 @@ PYTHON_ROS ?= $(PYTHON)
 VENV_ROS   ?= .venv-ros
 BIN_ROS    := $(VENV_ROS)/bin
 OUT        ?= out
-PYTEST     := -m pytest -q test
+PYTEST     := -m pytest -q -rs test
 
 # Loopback-only discovery for everything these targets start (tests, demo, benchmarks).
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
