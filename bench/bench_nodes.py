@@ -115,11 +115,13 @@ def _stop(p: subprocess.Popen) -> None:
 
 
 def _vector3_cdr(msgs, sec: int, ns: int, frame: str, x: float, y: float, z: float) -> bytes:
-    """A Vector3Stamped as CDR bytes, encoded by the DDS backend's message class."""
+    """A Vector3Stamped as CDR bytes, encoded by the active backend's message class."""
+    from fdi_monitor import runtime
+
     m = msgs.geometry_msgs.Vector3Stamped()
     m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, ns, frame
     m.vector.x, m.vector.y, m.vector.z = x, y, z
-    return m.serialize()
+    return runtime.serialize_message(m)
 
 
 class Feeder:
@@ -144,7 +146,9 @@ class Feeder:
         self.wr.header.stamp.sec, self.wr.header.stamp.nanosec = sec, ns
         self.imu.header.stamp.sec, self.imu.header.stamp.nanosec = sec, ns
         self.imu.angular_velocity.x = 0.01 * np.sin(k * 1e-3)
-        return self.wr.serialize(), self.imu.serialize()
+        from fdi_monitor import runtime
+
+        return runtime.serialize_message(self.wr), runtime.serialize_message(self.imu)
 
 
 def _cpu_seconds(pid: int) -> float | None:
