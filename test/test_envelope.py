@@ -11,7 +11,7 @@ from fdi_monitor.monitor import FaultMonitor, MonitorFileError, load_monitor
 from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
 from fdi_monitor.resources import config_path
 
-pi = pytest.importorskip("fdi_monitor.observers.pi_multiobserver")
+from fdi_monitor.observers import pi_multiobserver as pi
 
 TS = 1e-3
 

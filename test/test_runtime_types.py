@@ -11,7 +11,7 @@ import pytest
 from fdi_monitor import runtime
 from fdi_monitor.runtime import _make_typeinfo, dds_msgs
 
-rosbags_typesys = pytest.importorskip("rosbags.typesys")
+import rosbags.typesys as rosbags_typesys
 STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
 ROSIDL_HASHES = _make_typeinfo.rosidl_hash_store()   # rosbags hashes char as CHAR, rosidl as UINT8
 
@@ -78,7 +78,7 @@ def test_type_info_available_by_name():
 
 
 def test_numpy_and_tuple_values_are_serialised_like_lists():
-    np = pytest.importorskip("numpy")
+    import numpy as np
     from fdi_monitor.runtime.dds import serialize as _serialize
 
     a = dds_msgs.Float64MultiArray(data=np.array([1.0, 2.5, -3.0]))

@@ -15,8 +15,8 @@ import pytest
 from fdi_monitor import runtime
 from fdi_monitor.runtime import dds_msgs
 
-rosbags_typesys = pytest.importorskip("rosbags.typesys")
-Nodetype = pytest.importorskip("rosbags.interfaces").Nodetype
+import rosbags.typesys as rosbags_typesys
+from rosbags.interfaces import Nodetype
 STORE = rosbags_typesys.get_typestore(rosbags_typesys.Stores.ROS2_JAZZY)
 
 _DTYPES = {"float64": "<f8", "float32": "<f4", "uint8": "u1", "char": "u1", "byte": "u1",
