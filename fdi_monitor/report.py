@@ -55,8 +55,11 @@ class RunData:
 
 
 def _read(bag, topics: set, topic: str, paths: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Stamps (ns) and the fields ``paths`` of every message of ``topic`` (none if absent)."""
-    from fdi_monitor.replay import read_columns
+    """Stamps (ns) and the fields ``paths`` of every message of ``topic`` (none if absent).
+
+    The bag layer's column reader (a codec generated from the bag's message definitions): the
+    report only reads, so it needs none of the replay's per-message judging of bad input."""
+    from fdi_monitor.bag import read_columns
 
     if topic not in topics:
         return np.zeros(0, np.int64), np.zeros((0, len(paths)))
