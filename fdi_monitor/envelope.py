@@ -723,14 +723,15 @@ def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: An
             raise error("`validity.envelope` = from_model: the observer's model has no `envelope` section "
                         "(identify it again, or backfill the section: docs/validity.md)")
     else:
-        import yaml
         from pathlib import Path
+
+        from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml
 
         path = Path(base_dir) / str(src)
         try:
-            doc = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise error(f"`validity.envelope`: cannot read {path} ({exc})") from None
+            doc = safe_load_yaml(path, "`validity.envelope` file")
+        except ConfigFileError as exc:
+            raise error(str(exc)) from None
         section = doc.get("envelope", doc) if isinstance(doc, Mapping) else doc
     try:
         env = None if section is None else OperatingEnvelope.from_dict(section)

@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
-import yaml
 
 from fdi_monitor.evaluation import FaultEstimateFilter, ResidualEvaluator, SignatureIsolator
 from fdi_monitor.plaindata import check_header
@@ -368,13 +367,13 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
 
 def load_monitor(path: str | Path, observer: Any = None) -> FaultMonitor:
     """Load a monitor file (``fdi_monitor/monitor`` v1); relative paths are relative to it."""
+    from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml
+
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise MonitorFileError(f"{path}: not valid YAML ({exc})") from None
-    except OSError as exc:
-        raise MonitorFileError(f"{path}: cannot read ({exc.strerror})") from None
+        data = safe_load_yaml(path, "monitor file")
+    except ConfigFileError as exc:
+        raise MonitorFileError(str(exc)) from None
     try:
         return monitor_from_config(data, path.parent, observer=observer)
     except MonitorFileError as exc:

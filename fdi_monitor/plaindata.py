@@ -153,13 +153,19 @@ def check_header(d: Any, what: str, fmt: str, version: int, required: tuple[str,
 
 def load_yaml(path: str | Path, build: Callable[[Any], T], *,
               error: type[Exception] = ValueError) -> T:
-    """Parse the YAML file at ``path`` and return ``build(data)``; invalid YAML and ``error``
-    raised by ``build`` come back as ``error`` prefixed with the path (OS errors propagate)."""
+    """Parse the YAML file at ``path`` within the bounds of
+    :func:`fdi_monitor.yamlsafe.safe_load_yaml` (size, aliases, expanded nodes) and return
+    ``build(data)``; invalid or unbounded YAML and ``error`` raised by ``build`` come back as
+    ``error`` prefixed with the path; a missing file raises ``FileNotFoundError``."""
+    from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml
+
     path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(2, "No such file or directory", str(path))
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML ({exc})") from None
+        data = safe_load_yaml(path, "file")
+    except ConfigFileError as exc:
+        raise error(str(exc)) from None
     try:
         return build(data)
     except error as exc:

@@ -154,9 +154,9 @@ def safe_load_yaml(path, what: str, *, max_bytes: int = DEFAULT_MAX_BYTES,
     try:
         size = path.stat().st_size
     except FileNotFoundError:
-        raise ConfigFileError(f"{where}: no such file") from None
+        raise ConfigFileError(f"{where}: cannot read (no such file)") from None
     except OSError as exc:
-        raise ConfigFileError(f"{where}: cannot be read ({exc.strerror})") from None
+        raise ConfigFileError(f"{where}: cannot read ({exc.strerror})") from None
     if not path.is_file():
         raise ConfigFileError(f"{where}: not a regular file")
     if size > max_bytes:
@@ -165,7 +165,7 @@ def safe_load_yaml(path, what: str, *, max_bytes: int = DEFAULT_MAX_BYTES,
         with path.open("rb") as stream:
             data = stream.read(max_bytes + 1)   # the file may have grown since stat
     except OSError as exc:
-        raise ConfigFileError(f"{where}: cannot be read ({exc.strerror})") from None
+        raise ConfigFileError(f"{where}: cannot read ({exc.strerror})") from None
     if len(data) > max_bytes:
         raise ConfigFileError(f"{where}: larger than the limit of {max_bytes} bytes")
     try:

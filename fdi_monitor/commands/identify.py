@@ -187,11 +187,11 @@ def _register_bag(plants) -> None:
 
 
 def _bag_settings(a) -> dict:
-    import yaml
+    from fdi_monitor.yamlsafe import safe_load_yaml
 
     cfg: dict = {}
     if a.config:
-        cfg = yaml.safe_load(open(a.config)) or {}
+        cfg = safe_load_yaml(a.config, "--config") or {}
         if not isinstance(cfg, dict):
             raise ValueError(f"--config {a.config}: expected a mapping")
     flag = {"bags": a.bags or None, "inputs": a.inputs, "outputs": a.outputs, "input_names": a.input_names,

@@ -172,17 +172,14 @@ class Stack:
     def check_files(self) -> None:
         """Before any child starts: the parameters file and the observer's monitor file
         exist and parse (one-line ``FileNotFoundError`` / ``ValueError`` otherwise)."""
-        import yaml
-
         from fdi_monitor.resources import user_file
+        from fdi_monitor.runtime.rosargs import PARAMS_FILE_MAX_BYTES
+        from fdi_monitor.yamlsafe import safe_load_yaml
 
         if self.params_file is not None:
             self.params_file = user_file(self.params_file, "--params-file")
-            try:
-                data = yaml.safe_load(Path(self.params_file).read_text())
-            except yaml.YAMLError as exc:
-                raise ValueError(f"--params-file {self.params_file}: not valid YAML "
-                                 f"({' '.join(str(exc).split())})") from None
+            # the same bounds the nodes' --params-file parser applies (ConfigFileError)
+            data = safe_load_yaml(self.params_file, "--params-file", max_bytes=PARAMS_FILE_MAX_BYTES)
             if not isinstance(data, dict):
                 raise ValueError(f"--params-file {self.params_file}: expected a mapping "
                                  f"node name → {{ros__parameters: ...}}")
@@ -190,7 +187,9 @@ class Stack:
         if monitor:
             from fdi_monitor.pipeline.config import resolve_config_file
 
-            self.obs_params = dict(self.obs_params, monitor_file=str(resolve_config_file(monitor)))
+            resolved = resolve_config_file(monitor)
+            safe_load_yaml(resolved, "monitor file")   # fail here, in one line, not in a child
+            self.obs_params = dict(self.obs_params, monitor_file=str(resolved))
 
     def _log(self, name: str) -> Path | None:
         return None if self.log_dir is None else Path(self.log_dir) / f"{name}.log"

@@ -127,9 +127,9 @@ class ArxModel:
 
     @classmethod
     def load(cls, path: str | Path) -> "ArxModel":
-        import yaml
+        from fdi_monitor.yamlsafe import safe_load_yaml
 
-        return cls.from_dict(yaml.safe_load(Path(path).read_text()))
+        return cls.from_dict(safe_load_yaml(path, "ARX model file"))
 
     def steady_output(self, u: np.ndarray) -> np.ndarray:
         """Equilibrium output for a constant input ``u``: ``(I − Σ A_i)⁻¹ (Σ B_i u + c)``."""

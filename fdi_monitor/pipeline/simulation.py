@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import yaml
+from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml_text
 
 __all__ = ["PARAMETERS", "preset_parameters", "parse_faults", "make_plant"]
 
@@ -59,9 +59,9 @@ def parse_faults(text: Any) -> Any:
     if text.strip().isidentifier():
         return text.strip()
     try:
-        data = yaml.safe_load(text) if text.strip() else {}
-    except yaml.YAMLError as exc:
-        raise ValueError(f"parameter `faults`: not valid YAML ({exc})") from None
+        data = safe_load_yaml_text(text, "parameter `faults`") if text.strip() else {}
+    except ConfigFileError as exc:
+        raise ValueError(str(exc)) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

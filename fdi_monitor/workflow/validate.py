@@ -205,9 +205,9 @@ def validate_from_bags(monitor_path: str | Path, bags: Sequence[str | Path], inj
     """Load the monitor, read the bags with its recorded signal mapping, validate."""
     from fdi_monitor.monitor import load_monitor
 
-    import yaml
+    from fdi_monitor.yamlsafe import safe_load_yaml
 
-    doc = yaml.safe_load(Path(monitor_path).read_text())
+    doc = safe_load_yaml(monitor_path, "monitor file")
     io = ((doc or {}).get("provenance") or {}).get("io")
     if not io:
         raise WorkflowError(f"{monitor_path}: no signal mapping (provenance `io`); calibrate it with "
