@@ -77,15 +77,19 @@ class ObserverNode:
         self.stale = StaleTracker(float(cfg.stale_timeout_s), n_streams=len(app.topics))
         self._stale_logged = False
         self._last_diag = time.monotonic()
+        self._unreadable: set[tuple[str, str, str]] = set()
+        self._pending_unreadable: list[tuple[str, str]] = []
         for stream, topic in enumerate(app.topics):
             cls = runtime.message_class(app.expected_types[stream])
+            unreadable = (lambda kind, detail, t=topic: self._on_unreadable(t, kind, detail))
             if hasattr(cls, "deserialize"):
                 # the DDS backend's IDL classes decode their own bytes: taking the bytes and
                 # decoding here turns an undecodable sample into a counted input problem
                 node.create_subscription(cls, topic, lambda d, s=stream, c=cls: self._on_raw(s, c, d),
-                                         in_qos, raw=True)
+                                         in_qos, raw=True, on_incompatible=unreadable)
             else:
-                node.create_subscription(cls, topic, lambda m, s=stream: self._on_msg(s, m), in_qos)
+                node.create_subscription(cls, topic, lambda m, s=stream: self._on_msg(s, m), in_qos,
+                                         on_incompatible=unreadable)
         self._period = float(cfg.stale_check_period_s)
         node.create_timer(self._period, self._on_timer)
         self._wrong_types: set[tuple[str, str]] = set()
@@ -137,6 +141,8 @@ class ObserverNode:
         b[1] += len(buf)
         b[2] = max(b[2], len(buf))
         self._emit_all(self.app.process(buf))
+        if self._pending_unreadable:
+            self._report_unreadable()
 
     # ------------------------------------------------------------------ output
     def _emit_all(self, outcomes) -> None:
@@ -217,6 +223,39 @@ class ObserverNode:
                     # a live-only event (a bag holds no trace of it): no sample counted
                     self._emit_all([self.app.core.note_problem(
                         "wrong_type", f"a publisher of {t} on {topic} (expected {want}): its messages cannot be received")])
+
+    #: Names under which the middleware's reports are counted and shown in /diagnostics.
+    _UNREADABLE_KINDS = {"incompatible_qos": "incompatible_qos", "incompatible_type": "incompatible_type",
+                         "lost": "dropped_by_middleware"}
+
+    def _on_unreadable(self, topic: str, kind: str, detail: str) -> None:
+        """A publisher the input subscription on ``topic`` cannot read (QoS, data
+        representation, type structure), or data the middleware dropped: reported once per
+        (topic, kind, publisher) as an input problem with the middleware's reason.  Another
+        type name is left to :meth:`_check_graph` (``wrong_type``, once per topic and type)."""
+        shown = self._UNREADABLE_KINDS.get(kind)
+        if shown is None or (topic, kind, detail) in self._unreadable:
+            return
+        self._unreadable.add((topic, kind, detail))
+        self.log.warn(f"input problem ({shown}): {topic}: {detail}")
+        self._pending_unreadable.append((shown, f"{topic}: {detail}"))
+        self._flush()
+        self._report_unreadable()
+
+    def _report_unreadable(self) -> None:
+        # Statuses need a time base (the inputs' stamps): a publisher found before the first
+        # sample is reported with it.  Each report is published at once, even when the
+        # previous one had the same kind, so that every reason reaches /diagnostics; like the
+        # timer's, these statuses are not a sample's (a bag holds no trace of the event).
+        core = self.app.core
+        while self._pending_unreadable and core.last_stamp is not None:
+            kind, detail = self._pending_unreadable.pop(0)
+            outcome = core.note_problem(kind, detail)
+            stamp = outcome.stamp_ns if outcome.stamp_ns is not None else core.last_stamp
+            records = core.compose(stamp)
+            for r in records:
+                r.values.append(TIMER_REPORT)
+            self._publish_statuses(records, stamp)
 
     # ------------------------------------------------------------------ end
     def summary(self) -> str:

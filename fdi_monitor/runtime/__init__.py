@@ -14,6 +14,13 @@ Usage (identical under both backends; see docs/runtime.md)::
     runtime.spin(node)                               # returns on Ctrl-C / SIGTERM
     runtime.shutdown()
 
+What a subscription cannot read is reported the same way on both backends: pass
+``on_incompatible=f`` to ``create_subscription`` and ``f(kind, detail)`` is called, in the
+thread that spins, once per publisher the subscription cannot match (``kind``
+``"incompatible_qos"``, ``"wrong_type"``, ``"incompatible_type"``) and per kind of data the
+middleware dropped (``"lost"``); DDS backend: :mod:`fdi_monitor.runtime.dds.events`,
+rclpy: rclpy's QoS event callbacks (``rclpy_backend.ReadProblemEvents``).
+
 Backend selection happens at :func:`init` (or the first call that needs a backend):
 ``FDI_MONITOR_BACKEND=rclpy`` or ``=dds`` forces one; otherwise rclpy if it imports, else
 DDS.  Environment: ``ROS_DOMAIN_ID`` (0-232), ``ROS_AUTOMATIC_DISCOVERY_RANGE``

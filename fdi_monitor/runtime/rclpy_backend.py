@@ -7,6 +7,8 @@ Only these things are adapted, everything else is plain ``rclpy.node.Node``:
 * ``create_publisher`` / ``create_subscription`` accept :class:`fdi_monitor.runtime.qos.QoSProfile`
   (converted to ``rclpy.qos.QoSProfile``), a profile name or an int depth; a reliable
   publisher blocks while its history is full instead of raising (see :class:`Publisher`);
+  ``create_subscription(..., on_incompatible=f)`` reports what the subscription cannot read
+  as the DDS backend does (:class:`ReadProblemEvents`, from rclpy's QoS events);
 * ``check_parameter_overrides`` reports overrides nobody declared (rclpy ignores them);
 * errors in ``--ros-args`` and parameter values raise the project's :class:`RosArgsError` /
   :class:`ParameterError` (one line, as on the DDS backend) instead of rclpy's exceptions;
@@ -20,6 +22,7 @@ It is exercised by ``test/test_runtime_rclpy.py``, which is skipped where rclpy 
 from __future__ import annotations
 
 import importlib
+import inspect
 import signal
 import threading
 import time
@@ -145,9 +148,25 @@ class Node(rclpy.node.Node):
         kwargs.setdefault("publisher_class", Publisher)
         return super().create_publisher(msg_type, topic, to_rclpy_qos(qos_profile), **kwargs)
 
-    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
-        return super().create_subscription(msg_type, topic, callback, to_rclpy_qos(qos_profile),
-                                           **kwargs)
+    def create_subscription(self, msg_type, topic, callback, qos_profile, *, on_incompatible=None,
+                            **kwargs):
+        """rclpy's ``create_subscription``; ``on_incompatible(kind, detail)`` (as on the DDS
+        backend) is called once per publisher the subscription cannot read and per kind of
+        data the middleware dropped, from rclpy's QoS events (:class:`ReadProblemEvents`)."""
+        qos = to_rclpy_qos(qos_profile)
+        events = None
+        if on_incompatible is not None:
+            if not callable(on_incompatible):
+                raise TypeError(f"create_subscription on {topic!r}: on_incompatible must be callable")
+            if kwargs.get("event_callbacks") is not None:
+                raise TypeError(f"create_subscription on {topic!r}: give on_incompatible or "
+                                "event_callbacks, not both")
+            events = ReadProblemEvents(self, msg_type, qos, on_incompatible)
+            kwargs["event_callbacks"] = events.callbacks()
+        sub = super().create_subscription(msg_type, topic, callback, qos, **kwargs)
+        if events is not None:
+            events.topic_name = sub.topic_name
+        return sub
 
     def check_parameter_overrides(self, declared_elsewhere=()) -> None:
         for pname in getattr(self, "_parameter_overrides", {}):
@@ -155,6 +174,92 @@ class Node(rclpy.node.Node):
                 raise ParameterError(f"unknown parameter '{pname}' for node "
                                      f"'{self.get_fully_qualified_name()}'; declared parameters: "
                                      f"{sorted(self._parameters)}")
+
+
+class ReadProblemEvents:
+    """rclpy's subscription QoS events turned into ``on_incompatible(kind, detail)`` calls,
+    one per publisher and kind (the contract of the DDS backend's ``ReadProblems``).
+
+    * ``incompatible_qos`` (rmw's requested-incompatible-QoS event): every publisher of the
+      topic whose QoS ``rclpy.qos.qos_check_compatible`` finds incompatible with the
+      subscription's is reported with rclpy's reason and its GID; if the graph does not
+      show it yet, the event's last incompatible policy is reported instead;
+    * ``incompatible_type`` (rmw's incompatible-type event, where the RMW has it): a
+      publisher with another type name is ``wrong_type``, one with the same name and another
+      type hash ``incompatible_type``;
+    * ``message_lost`` (rmw's message-lost event, where the RMW has it): counted in
+      :attr:`lost`, reported once as ``lost``.
+
+    The events are taken by the executor like any other callback, so ``on_incompatible``
+    runs in the thread that spins.
+    """
+
+    def __init__(self, node, msg_type, qos, on_incompatible):
+        self._node = node
+        self._qos = qos
+        self._type = _ros_type_name(msg_type)
+        self._callback = on_incompatible
+        self._seen: set = set()
+        self.topic_name = None
+        self.lost = 0
+
+    def callbacks(self):
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        kwargs = {"incompatible_qos": self._on_qos, "message_lost": self._on_lost}
+        if "incompatible_type" in inspect.signature(SubscriptionEventCallbacks).parameters:
+            kwargs["incompatible_type"] = self._on_type
+        return SubscriptionEventCallbacks(**kwargs)
+
+    def _report(self, kind: str, detail: str) -> None:
+        if (kind, detail) not in self._seen:
+            self._seen.add((kind, detail))
+            self._callback(kind, detail)
+
+    def _publishers(self):
+        if self.topic_name is None:
+            return []
+        try:
+            return list(self._node.get_publishers_info_by_topic(self.topic_name))
+        except Exception:  # noqa: BLE001 - graph introspection is best effort
+            return []
+
+    def _on_qos(self, status) -> None:
+        from rclpy.qos import QoSCompatibility, qos_check_compatible, qos_policy_name_from_kind
+
+        found = False
+        for info in self._publishers():
+            try:
+                compatibility, reason = qos_check_compatible(info.qos_profile, self._qos)
+            except Exception:  # noqa: BLE001 - a profile rcl cannot judge
+                continue
+            if compatibility == QoSCompatibility.ERROR:
+                found = True
+                self._report("incompatible_qos", f"publisher {bytes(info.endpoint_gid).hex()}: "
+                             f"{' '.join(reason.split())}")
+        if not found:
+            policy = qos_policy_name_from_kind(status.last_policy_kind)
+            self._report("incompatible_qos", f"a publisher offers an incompatible {policy} policy")
+
+    def _on_type(self, _status) -> None:
+        found = False
+        for info in self._publishers():
+            if info.topic_type != self._type:
+                found = True
+                self._report("wrong_type", f"publisher {bytes(info.endpoint_gid).hex()}: type "
+                             f"{info.topic_type}, expected {self._type}")
+        if not found:
+            self._report("incompatible_type", f"a publisher of {self._type} of another structure "
+                         "(the middleware's incompatible-type event)")
+
+    def _on_lost(self, status) -> None:
+        self.lost += int(status.total_count_change)
+        self._report("lost", "messages lost inside the middleware (message-lost event)")
+
+
+def _ros_type_name(msg_type) -> str:
+    module = msg_type.__module__.split(".")     # geometry_msgs.msg._vector3_stamped
+    return f"{module[0]}/{module[1]}/{msg_type.__name__}"
 
 
 def _check_ros_args(args) -> None:

@@ -136,7 +136,9 @@ class ReadProblems:
     events : list of (str, str)
         ``(kind, detail)`` in the order found; ``kind`` is ``"incompatible_qos"``
         (a writer whose QoS or data representation the reader cannot accept),
-        ``"incompatible_type"`` (a writer of the same topic whose type does not match) or
+        ``"wrong_type"`` (a writer of the same topic with another type name),
+        ``"incompatible_type"`` (a writer of the same topic and type name whose type
+        structure does not match) or
         ``"lost"`` (samples DDS dropped before delivery, e.g. payloads that do not
         deserialise); each distinct ``(kind, detail)`` appears once.
     lost : int

@@ -9,8 +9,10 @@ collected per subscription and reported once each with the reason
   accept (best effort towards a reliable reader, volatile towards transient local, a
   longer deadline) or whose data representation is XCDR2 only (ROS 2 readers use XCDR1);
   Cyclone's requested-incompatible-QoS status triggers the check at once;
-* ``incompatible_type``: a publisher of the topic with another type name, another ROS type
-  hash, or (neither announced differently) another XTypes type, so that DDS does not match;
+* ``wrong_type``: a publisher of the topic with another type name;
+* ``incompatible_type``: a publisher of the topic with the same type name but another ROS
+  type hash, or (neither announced differently) another XTypes type: a type of the same
+  name and another structure, which DDS does not match;
 * ``lost``: samples Cyclone's sample-lost status counts, samples a best-effort reader
   rejected (a reliable reader's rejection is flow control: the writer sends them again),
   and payloads that do not deserialise (counted by the subscription).
@@ -83,7 +85,7 @@ def unmatched_reason(sub, type_name: str, offered_qos, type_hash: str, type_ids=
     ours = sub.msg_type
     if type_name != ours.__idl_typename__.replace(".", "::"):
         shown = demangle_type(type_name) or type_name
-        return "incompatible_type", f"type {shown}, expected {ours.__ros_type__}"
+        return "wrong_type", f"type {shown}, expected {ours.__ros_type__}"
     if type_hash and type_hash != ours.__type_hash__:
         return "incompatible_type", (f"type hash {type_hash} differs from {ours.__type_hash__} "
                                      f"({ours.__ros_type__} of another structure)")

@@ -220,14 +220,22 @@ class Node:
         return pub
 
     def create_subscription(self, msg_type, topic: str, callback, qos_profile, *,
-                            callback_group=None, event_callbacks=None, raw: bool = False) -> Subscription:
-        """A :class:`Subscription` calling ``callback(msg)`` (``raw=True``: the CDR bytes)."""
+                            callback_group=None, event_callbacks=None, raw: bool = False,
+                            on_incompatible=None) -> Subscription:
+        """A :class:`Subscription` calling ``callback(msg)`` (``raw=True``: the CDR bytes).
+
+        ``on_incompatible(kind, detail)``: called once per publisher the subscription cannot
+        read and per kind of data dropped (:attr:`Subscription.incompatible_events`), in the
+        thread that spins; the same keyword exists on the rclpy backend."""
         self._check_alive()
+        if on_incompatible is not None and not callable(on_incompatible):
+            raise TypeError(f"create_subscription on {topic!r}: on_incompatible must be callable")
         _check_msg_type(msg_type, "create_subscription")
         if not callable(callback):
             raise TypeError(f"create_subscription on {topic!r}: callback must be callable")
         sub = Subscription(self, msg_type, self.resolve_topic_name(topic), callback,
                            qos_mod.as_profile(qos_profile), raw)
+        sub.on_incompatible = on_incompatible
         self._subscriptions.append(sub)
         self._context.publish_graph()
         self._notify_executor()
