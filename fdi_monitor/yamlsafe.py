@@ -154,7 +154,7 @@ def safe_load_yaml(path, what: str, *, max_bytes: int = DEFAULT_MAX_BYTES,
     try:
         size = path.stat().st_size
     except FileNotFoundError:
-        raise ConfigFileError(f"{where}: cannot read (no such file)") from None
+        raise ConfigFileError(f"{where}: no such file, cannot read it") from None
     except OSError as exc:
         raise ConfigFileError(f"{where}: cannot read ({exc.strerror})") from None
     if not path.is_file():
