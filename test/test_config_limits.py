@@ -162,3 +162,20 @@ def test_fdi_monitor_commands_exit_2_with_one_line(tmp_path):
     assert rc == 2 and len(err.strip().splitlines()) == 1, (rc, out, err)
     assert "params.yaml" in err and "alias" in err
     assert resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss < CHILD_RSS_LIMIT_KB
+
+
+def test_bag_metadata_and_qos_strings_are_bounded(tmp_path):
+    """A bag comes from anywhere: its metadata.yaml and the QoS strings inside it are
+    parsed within the same alias bounds (a BagError / ValueError naming the problem)."""
+    from fdi_monitor.bag.errors import BagError
+    from fdi_monitor.bag.metadata import load_metadata
+    from fdi_monitor.bag.qos import parse_qos_profiles
+
+    meta = tmp_path / "metadata.yaml"
+    meta.write_text(_bomb("rosbag2_bagfile_information: {version: 5}"))
+    with pytest.raises(BagError, match="aliases"):
+        load_metadata(meta)
+    with pytest.raises(ConfigFileError, match="aliases"):
+        parse_qos_profiles(_bomb())
+    with pytest.raises(FileNotFoundError):
+        load_metadata(tmp_path / "missing" / "metadata.yaml")

@@ -130,11 +130,15 @@ def load_metadata(path: Path) -> dict:
     """
     from .errors import BagError
 
+    from fdi_monitor.yamlsafe import ConfigFileError, safe_load_yaml
+
     path = Path(path)
+    path.stat()   # a missing file stays FileNotFoundError
     try:
-        data = yaml.load(path.read_text(encoding="utf-8"),
-                         Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        # a bag comes from anywhere: its metadata is read within the configuration files'
+        # bounds (size, aliases, expanded nodes)
+        data = safe_load_yaml(path, "bag metadata")
+    except (ConfigFileError, UnicodeDecodeError) as err:
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise BagError(f"{path}: not a YAML file ({first})") from None
     if not isinstance(data, dict) or "rosbag2_bagfile_information" not in data:

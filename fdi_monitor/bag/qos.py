@@ -177,8 +177,12 @@ def _dump_yaml(profiles: tuple, version: int) -> str:
 @lru_cache(maxsize=256)
 def _load_yaml(text: str | bytes) -> Any:
     # Every topic of a bag carries its QoS as a YAML string, mostly the same one: parse
-    # each distinct text once, with libyaml when PyYAML has it.
-    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    # each distinct text once, within the configuration files' alias bounds (a bag comes
+    # from anywhere)
+    from fdi_monitor.yamlsafe import safe_load_yaml_text
+
+    return safe_load_yaml_text(text.decode("utf-8") if isinstance(text, bytes) else text,
+                               "offered_qos_profiles")
 
 
 def parse_qos_profiles(value: Any) -> list[QosProfile]:
