@@ -233,9 +233,15 @@ class ObserverCore:
         _reset_monitor(self.monitor, u, y)
 
     def _diverged(self, *arrays) -> bool:
-        # not (m <= bound) is also true for a NaN: a non-finite state always counts
-        m = max(float(np.max(np.abs(a))) if np.size(a) else 0.0 for a in arrays)
-        return not (m <= self._bound)
+        # not (m <= bound) is also true for a NaN: a non-finite state always counts.  The
+        # array methods, not np.max: this runs on every sample, and the wrapper's dispatch
+        # cost more than the reduction of these few numbers
+        bound = self._bound
+        for a in arrays:
+            a = np.asarray(a)
+            if a.size and not (np.abs(a).max() <= bound):
+                return True
+        return False
 
     def _book_divergence(self, out: Outcome, counters: tuple | None = None) -> Outcome:
         self._must_reset = True
@@ -478,9 +484,10 @@ class ObserverCore:
                 lvl = int(level[j])
                 sc = float(self.fault_scale[j])
                 keys = self._keys[j]
-                values = [(keys[1 + i], format_value(cols[i][j] * sc)) for i in range(3)]
+                # the floats' text of format_value, without its type dispatch (per sample)
+                values = [(keys[1 + i], f"{cols[i][j] * sc:.9g}") for i in range(3)]
                 if with_residual:
-                    values.insert(0, (keys[0], format_value(res[j] * sc)))
+                    values.insert(0, (keys[0], f"{res[j] * sc:.9g}"))
                 if (settling or not self._armed[j]) and lvl >= ERROR:
                     lvl, msg = WARN, "fault detection held off while the monitor settles after a gap"
                     values += [("detected", "false"), ("isolated", "false")]
