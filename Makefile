@@ -6,10 +6,12 @@
 #                   selected; there a missing rclpy is an error, and the ROS-only tests
 #                   (colcon build + the `ros2` command, cross-vendor processes, rosidl type
 #                   hashes) run instead of being skipped.
-# The whole suite runs in both: a list of the backend-dependent files would go stale as tests
-# are added, and the backend-independent ones (plants, LMIs, identification) are the smaller
-# share of the time. The ROS-only tests add about 3 minutes (2 min 54 s measured on 2 busy
-# cores); `make test-dds` / `make test-ros` run one backend.
+# Every test module runs on the DDS backend; the rclpy run leaves out the modules that the DDS
+# run recorded as never touching the middleware (no backend call, no subprocess) and passing
+# in full, while their files are unchanged (test/conftest.py): plants, LMIs, identification
+# run once, everything that can depend on the middleware runs on both. No list to keep: the
+# record is made anew by every DDS run. `make test-dds` / `make test-ros` run one backend
+# (test-ros alone, with no record, runs everything).
 # `make demo-ros` is `make demo` on rclpy and Fast DDS.
 PYTHON     ?= python3
 VENV       ?= .venv
