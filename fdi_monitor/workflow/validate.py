@@ -7,8 +7,9 @@ result.  Reported per fault: detection delay of its own channel, whether it was 
 (the monitor's isolated fault set contains it during the window), and the NRMSE of the
 fault estimate against the injected fault; per bag: false alarms outside the fault windows
 (plus a grace of ``grace_s``).  Per channel: the minimal detectable step, the smallest
-amplitude (bisection between 0 and the first detected amplitude of a doubling search) that
-is detected within ``mdf_window_s`` on every bag.
+amplitude that is detected within ``mdf_window_s`` on every bag: a doubling (or, when the
+starting amplitude is already detected, halving) search brackets it within a factor of 2, then
+a bisection narrows the bracket.
 
 **Limitation.**  In closed loop a real sensor fault also reaches the controller, which then
 moves the plant; offline injection adds the fault to the recorded outputs and leaves the
@@ -151,15 +152,27 @@ def minimal_detectable(monitor, records: Sequence[Record], channels: Sequence[st
                     return False
             return True
         a = float(initial[j]) if initial is not None else float(np.std(np.vstack([r.y[:, j] for r in records]))) or 1.0
-        hi = a
-        for _ in range(20):
-            if detected_everywhere(hi):
-                break
-            hi *= 2
+        # bracket [lo, hi] = [hi/2, hi] first (doubling up, or halving down when the first
+        # amplitude is already detected), so that the bisection's resolution is relative to
+        # the answer, not to the starting amplitude (a signal's spread can be 100x its MDF)
+        hi, lo = a, None
+        if detected_everywhere(hi):
+            for _ in range(30):
+                if not detected_everywhere(hi / 2):
+                    lo = hi / 2
+                    break
+                hi /= 2
+            else:
+                lo = 0.0
         else:
-            out[ch] = None
-            continue
-        lo = 0.0
+            for _ in range(20):
+                hi *= 2
+                if detected_everywhere(hi):
+                    lo = hi / 2
+                    break
+            else:
+                out[ch] = None
+                continue
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
             if detected_everywhere(mid):
