@@ -308,8 +308,15 @@ def shipped_monitor_in_topic_units(out_dir: str | Path, shipped: str | Path | No
     model_path = (shipped.parent / obs["model"])
     model = yaml.safe_load(model_path.read_text())
     s = _output_scale(model["output_units"], TOPIC_UNITS)
-    write_yaml(out_dir / "shipped_multimodel_si.yaml", _scaled_model(model, s, TOPIC_UNITS),
-               f"{model_path.name} with outputs in {', '.join(TOPIC_UNITS)} (dfim_fdi.bag_rebuild)")
+    io = {"inputs": [{"topic": INPUT_TOPIC, "field": "vector.x", "name": "f_r", "unit": "Hz"}],
+          "outputs": [{"topic": MEASUREMENT_TOPIC, "field": f"vector.{a}", "name": c, "unit": u}
+                      for a, c, u in zip("xyz", CHANNELS, TOPIC_UNITS)]}
+    si_model = _scaled_model(model, s, TOPIC_UNITS)
+    # the bags' mapping, as `identify bag` records it: `calibrate` can then read bags for this model
+    si_model["provenance"] = dict(si_model.get("provenance") or {}, io=io)
+    write_yaml(out_dir / "shipped_multimodel_si.yaml", si_model,
+               f"{model_path.name} with outputs in {', '.join(TOPIC_UNITS)} and the bags' signal mapping "
+               "(dfim_fdi.bag_rebuild)")
     S, Si = np.diag(s), np.diag(1.0 / s)
     g = dict(obs["gains"])
     if g.get("K_P") is not None:
@@ -326,9 +333,6 @@ def shipped_monitor_in_topic_units(out_dir: str | Path, shipped: str | Path | No
     doc["evaluation"] = ev
     if isinstance(doc.get("validity"), Mapping) and doc["validity"].get("plausibility"):
         raise ValueError(f"{shipped}: explicit plausibility limits: their units are not converted here")
-    io = {"inputs": [{"topic": INPUT_TOPIC, "field": "vector.x", "name": "f_r", "unit": "Hz"}],
-          "outputs": [{"topic": MEASUREMENT_TOPIC, "field": f"vector.{a}", "name": c, "unit": u}
-                      for a, c, u in zip("xyz", CHANNELS, TOPIC_UNITS)]}
     doc["provenance"] = dict(doc.get("provenance") or {}, io=io,
                              units_changed_from=str(shipped), output_scale=s.tolist())
     path = out_dir / "shipped_monitor_si.yaml"
@@ -366,6 +370,44 @@ def check_equivalence(si_monitor: str | Path, bag: str | Path, shipped: str | Pa
     return {"samples": int(n), "max_relative_difference": rel, "detections_identical": same}
 
 
+def with_shipped_evaluation(monitor_path: str | Path, calibration_bags: Sequence[str | Path],
+                            out_path: str | Path, skip_s: float = 1.0) -> Path:
+    """A diagnostic, not a workflow step: the observer of ``monitor_path`` (a monitor written by
+    ``fdi-monitor calibrate``) with the *shipped* monitor's evaluation recipe instead of fixed
+    thresholds — its variant of :data:`dfim_fdi.monitor_design.VARIANTS` (low pass and
+    activity-adaptive threshold ``h_j(k) = base_j + gain_j·a(k)``, safety factor per channel by
+    leave-one-bag-out), calibrated by :func:`dfim_fdi.monitor_design.calibrate_variant` on the
+    same calibration bags, with the shipped decision latch.  Shows how much of the gap to the
+    shipped monitor the workflow's fixed thresholds account for."""
+    from fdi_monitor import observers
+    from fdi_monitor.plaindata import to_plain, write_yaml
+    from fdi_monitor.resources import config_path
+    from fdi_monitor.workflow.records import parse_signal, read_record
+
+    from . import monitor_design as md
+
+    monitor_path, out_path = Path(monitor_path), Path(out_path)
+    doc = yaml.safe_load(monitor_path.read_text())
+    io = doc["provenance"]["io"]
+    inputs, outputs = [parse_signal(d) for d in io["inputs"]], [parse_signal(d) for d in io["outputs"]]
+    records = [read_record(b, inputs, outputs) for b in calibration_bags]
+    observer = observers.create(doc["observer"], monitor_path.parent)
+    signals = [md.observe(observer, {"u": r.u, "y": r.y})["fault_signal"] for r in records]
+    variant_name = yaml.safe_load(config_path("dfim_monitor.yaml").read_text())["provenance"]["variant"]
+    info: dict = {}
+    ev = md.calibrate_variant(md.VARIANTS[variant_name], signals, [r.u for r in records],
+                              records[0].sample_time, skip=skip_s, info=info)
+    doc["evaluation"] = to_plain({"source": "fault_signal", **md.DECISION, **ev})
+    doc["provenance"] = dict(doc["provenance"], evaluation={
+        "made_by": "dfim_fdi.bag_rebuild.with_shipped_evaluation", "variant": variant_name,
+        "calibration_bags": [str(b) for b in calibration_bags], "info": to_plain(info)})
+    if out_path.resolve().parent != monitor_path.resolve().parent:
+        raise ValueError(f"`out_path` {out_path}: must be next to {monitor_path} (relative model and gains)")
+    write_yaml(out_path, doc, f"{monitor_path.name} with the shipped monitor's evaluation ({variant_name}); "
+                              "a diagnostic of dfim_fdi.bag_rebuild")
+    return out_path
+
+
 # ------------------------------------------------------------------------------------------
 # scoring and the table
 # ------------------------------------------------------------------------------------------
@@ -382,39 +424,47 @@ def _ratio(a, b):
     return a / b
 
 
+COLUMNS = (("bag", "**bag-built** (workflow)"),
+           ("bag_adaptive", "bag-built observer, shipped evaluation (diagnostic)"),
+           ("shipped_model", "shipped model, workflow gains and evaluation (diagnostic)"),
+           ("shipped", "**shipped** monitor"))
+
+
 def comparison_table(results: Mapping) -> tuple[str, dict]:
-    """The markdown table of a rebuild's ``results`` (see :func:`main`) and the ratios."""
+    """The markdown table of a rebuild's ``results`` (see :func:`main`) and the ratios
+    bag-built / shipped per channel and quantity (None: one of the two did not detect)."""
     rows, ratios = [], {}
     mdf = results["mdf"]
+    who = [w for w, _ in COLUMNS]
+
     def fmt(v, digits=3):
         return "—" if v is None else f"{v:.{digits}g}"
-    head = ("| channel | quantity | bag-built | shipped | ratio bag/shipped |\n|---|---|---|---|---|")
+    head = ("| channel | quantity | " + " | ".join(label for _, label in COLUMNS)
+            + " | ratio bag-built / shipped |\n|---|---|" + "---|" * (len(COLUMNS) + 1))
     for j, ch in enumerate(CHANNELS):
         unit = TOPIC_UNITS[j]
         for mult in results["multiples"]:
             key = f"{mult:g}x"
-            db = results["bag"]["delays"][key][j]
-            ds = results["shipped"]["delays"][key][j]
-            r = _ratio(db["mean"], ds["mean"])
+            d = [results[w]["delays"][key][j] for w in who]
+            r = _ratio(d[0]["mean"], d[-1]["mean"])
             ratios.setdefault(ch, {})[f"delay_{key}"] = r
             size = mult * SHIPPED_MDF_SI[j]
-            rows.append(f"| {ch} | delay, step {size:.3g} {unit} ({key} shipped MDF): mean (max) s; detected | "
-                        f"{fmt(db['mean'])} ({fmt(db['max'])}); {db['detected']}/{db['runs']} | "
-                        f"{fmt(ds['mean'])} ({fmt(ds['max'])}); {ds['detected']}/{ds['runs']} | {fmt(r)} |")
+            cells = " | ".join(f"{fmt(x['mean'])} ({fmt(x['max'])}); {x['detected']}/{x['runs']}" for x in d)
+            rows.append(f"| {ch} | delay (s), step {size:.3g} {unit} = {key} the shipped MDF: mean (max); "
+                        f"detected | {cells} | {fmt(r)} |")
         if mdf.get("bag") is not None:
-            mb, ms = mdf["bag"].get(ch), mdf["shipped"].get(ch)
-            ab = None if mb is None else mb["amplitude"]
-            as_ = None if ms is None else ms["amplitude"]
-            r = _ratio(ab, as_)
+            amp = [None if (mdf[w] or {}).get(ch) is None else mdf[w][ch]["amplitude"] for w in who]
+            r = _ratio(amp[0], amp[-1])
             ratios.setdefault(ch, {})["mdf"] = r
-            extra = "" if ch != "speed" or ab is None or as_ is None else \
-                f" (= {ab * RPM_PER_RAD_S:.3g} / {as_ * RPM_PER_RAD_S:.3g} rpm)"
-            rows.append(f"| {ch} | minimal detectable step ({unit}, within 5 s on every held-out bag){extra} | "
-                        f"{fmt(ab)} | {fmt(as_)} | {fmt(r)} |")
+            if ch == "speed":
+                cells = " | ".join("—" if x is None else f"{x:.3g} ({x * RPM_PER_RAD_S:.3g} rpm)" for x in amp)
+            else:
+                cells = " | ".join(fmt(x) for x in amp)
+            rows.append(f"| {ch} | minimal detectable step ({unit}; within 5 s on every held-out bag) | "
+                        f"{cells} | {fmt(r)} |")
     fa = results["false_alarms"]
-    rows.append(f"| all | false alarms on held-out fault-free bags | {fa['bag']['alarms']} in "
-                f"{fa['bag']['hours'] * 60:.3g} min | {fa['shipped']['alarms']} in {fa['shipped']['hours'] * 60:.3g} min "
-                f"| — |")
+    cells = " | ".join(f"{fa[w]['alarms']} in {fa[w]['hours'] * 60:.3g} min" for w in who)
+    rows.append(f"| all | false alarms, held-out fault-free bags | {cells} | — |")
     return head + "\n" + "\n".join(rows), ratios
 
 
@@ -494,12 +544,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not eq["detections_identical"] or eq["max_relative_difference"] > 1e-6:
         print("python -m dfim_fdi.bag_rebuild: the rad/s shipped monitor differs from the original", file=sys.stderr)
         return 1
+    # the shipped model with the workflow's gains and evaluation: separates what the model
+    # contributes to the gap from what the evaluation (fixed vs activity-adaptive thresholds) does
+    mid_gains, mid = out / "shipped_model_gains.yaml", out / "shipped_model_workflow_monitor.yaml"
+    si_model = out / "shipped_multimodel_si.yaml"
+    for name, args in (("design", ["design", "pi", "--model", str(si_model), "--out", str(mid_gains)]),
+                       ("calibrate", ["calibrate", "--model", str(si_model), "--gains", str(mid_gains), "--bags",
+                                      *bags["calibration"], "--far", f"{a.far:g}", "--tau", f"{a.tau:g}",
+                                      "--block", f"{plan.block_s:g}", "--out", str(mid)])):
+        if run(name, args) != 0:
+            return 1
+    adaptive = with_shipped_evaluation(monitor, bags["calibration"] if len(bags["calibration"]) > 1
+                                       else bags["calibration"] + bags["identification"],
+                                       out / "dfim_bag_monitor_shipped_evaluation.yaml")
+    say(f"[bag_rebuild] diagnostic: {adaptive} (bag-built observer, the shipped evaluation recipe)")
     held = bags["heldout"]
     end = plan.bag_s
     results: dict = {"plan": plan.__dict__, "bags": bags, "multiples": list(multiples), "equivalence": eq,
                      "far_target_per_hour": a.far, "tau": a.tau, "shipped_mdf_si": list(SHIPPED_MDF_SI),
-                     "bag": {"delays": {}}, "shipped": {"delays": {}}, "false_alarms": {}, "mdf": {}}
-    for who, path in (("bag", monitor), ("shipped", shipped)):
+                     "false_alarms": {}, "mdf": {}}
+    for who, path in (("bag", monitor), ("bag_adaptive", adaptive), ("shipped_model", mid), ("shipped", shipped)):
+        results[who] = {"delays": {}, "monitor": str(path)}
         # fault-free pass: validate needs an injection; a zero step over the last 0.5 s
         rep = out / f"validate_{who}_faultfree.json"
         if run("validate", ["validate", "--monitor", str(path), "--bags", *held, "--inject",
@@ -521,7 +586,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if mdf and k == 0:
                 results["mdf"][who] = r.get("minimal_detectable_step")
     if not mdf:
-        results["mdf"] = {"bag": None, "shipped": None}
+        results["mdf"] = {w: None for w, _ in COLUMNS}
     table, ratios = comparison_table(results)
     results["ratios"] = ratios
     times["total_s"] = time.monotonic() - t0
