@@ -433,39 +433,48 @@ COLUMNS = (("bag", "**bag-built** (workflow)"),
 def comparison_table(results: Mapping) -> tuple[str, dict]:
     """The markdown table of a rebuild's ``results`` (see :func:`main`) and the ratios
     bag-built / shipped per channel and quantity (None: one of the two did not detect)."""
-    rows, ratios = [], {}
+    rows, ratios, diag_ratios = [], {}, {}
     mdf = results["mdf"]
     who = [w for w, _ in COLUMNS]
 
     def fmt(v, digits=3):
         return "—" if v is None else f"{v:.{digits}g}"
     head = ("| channel | quantity | " + " | ".join(label for _, label in COLUMNS)
-            + " | ratio bag-built / shipped |\n|---|---|" + "---|" * (len(COLUMNS) + 1))
+            + " | ratio bag-built / shipped | ratio diagnostic (bag-built observer) / shipped |\n|---|---|"
+            + "---|" * (len(COLUMNS) + 2))
     for j, ch in enumerate(CHANNELS):
         unit = TOPIC_UNITS[j]
         for mult in results["multiples"]:
             key = f"{mult:g}x"
             d = [results[w]["delays"][key][j] for w in who]
             r = _ratio(d[0]["mean"], d[-1]["mean"])
+            r2 = _ratio(d[1]["mean"], d[-1]["mean"])
             ratios.setdefault(ch, {})[f"delay_{key}"] = r
+            diag_ratios.setdefault(ch, {})[f"delay_{key}"] = r2
             size = mult * SHIPPED_MDF_SI[j]
             cells = " | ".join(f"{fmt(x['mean'])} ({fmt(x['max'])}); {x['detected']}/{x['runs']}" for x in d)
             rows.append(f"| {ch} | delay (s), step {size:.3g} {unit} = {key} the shipped MDF: mean (max); "
-                        f"detected | {cells} | {fmt(r)} |")
+                        f"detected | {cells} | {fmt(r)} | {fmt(r2)} |")
         if mdf.get("bag") is not None:
             amp = [None if (mdf[w] or {}).get(ch) is None else mdf[w][ch]["amplitude"] for w in who]
             r = _ratio(amp[0], amp[-1])
+            r2 = _ratio(amp[1], amp[-1])
             ratios.setdefault(ch, {})["mdf"] = r
+            diag_ratios.setdefault(ch, {})["mdf"] = r2
             if ch == "speed":
                 cells = " | ".join("—" if x is None else f"{x:.3g} ({x * RPM_PER_RAD_S:.3g} rpm)" for x in amp)
             else:
                 cells = " | ".join(fmt(x) for x in amp)
             rows.append(f"| {ch} | minimal detectable step ({unit}; within 5 s on every held-out bag) | "
-                        f"{cells} | {fmt(r)} |")
+                        f"{cells} | {fmt(r)} | {fmt(r2)} |")
     fa = results["false_alarms"]
     cells = " | ".join(f"{fa[w]['alarms']} in {fa[w]['hours'] * 60:.3g} min" for w in who)
-    rows.append(f"| all | false alarms, held-out fault-free bags | {cells} | — |")
-    return head + "\n" + "\n".join(rows), ratios
+    rows.append(f"| all | false alarms, held-out fault-free bags | {cells} | — | — |")
+    cells = " | ".join(" / ".join(str(n) for n in results[w].get("false_alarms_with_faults", [])) for w in who)
+    rows.append(f"| all | alarms outside the fault windows (+2 s) in the runs with faults, "
+                f"{' / '.join(f'{m:g}x' for m in results['multiples'])} | {cells} | — | — |")
+    return head + "\n" + "\n".join(rows), {"bag_built": ratios, "diagnostic_bag_observer_shipped_evaluation":
+                                            diag_ratios}
 
 
 def _summaries(report: Mapping) -> list[dict]:
@@ -595,12 +604,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     (out / "table.md").write_text(table + "\n")
     say("")
     say(table)
-    flat = [v for ch in ratios.values() for v in ch.values()]
-    worst = max((v for v in flat if v is not None), default=None)
     say("")
-    say(f"[bag_rebuild] worst ratio bag-built/shipped {('—' if worst is None else f'{worst:.3g}')} (target ≤ 1.5); "
-        f"{sum(v is None for v in flat)} undefined (not detected by one of them); wall times "
-        f"{results['wall_s']}; wrote {out / 'table.md'}, {out / 'results.json'}")
+    for label, key in (("bag-built", "bag_built"), ("diagnostic", "diagnostic_bag_observer_shipped_evaluation")):
+        flat = [v for ch in ratios[key].values() for v in ch.values()]
+        worst = max((v for v in flat if v is not None), default=None)
+        say(f"[bag_rebuild] {label}/shipped: worst ratio {('—' if worst is None else f'{worst:.3g}')} "
+            f"(target ≤ 1.5), {sum(v is None for v in flat)} of {len(flat)} undefined (not detected)")
+    say(f"[bag_rebuild] wall times {results['wall_s']}; wrote {out / 'table.md'}, {out / 'results.json'}")
     return 0
 
 
