@@ -60,7 +60,11 @@ def test_bag_built_monitor_detects_isolates_and_stays_quiet(rebuild):
     assert shipped["injections"] == rep["injections"]
     assert [p["bag"] for p in shipped["per_bag"]] == [p["bag"] for p in rep["per_bag"]]
     table = (out / "table.md").read_text()
-    assert "ratio bag/shipped" in table and "false alarms" in table
+    assert "ratio bag-built / shipped" in table and "false alarms" in table
+    # the diagnostic monitors were scored the same way
+    for who in ("bag_adaptive", "shipped_model"):
+        diag = json.loads((out / f"validate_{who}_20x.json").read_text())
+        assert diag["injections"] == rep["injections"]
 
 
 def test_shipped_monitor_in_topic_units_is_the_same_monitor(rebuild, tmp_path):
