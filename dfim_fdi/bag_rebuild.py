@@ -23,8 +23,11 @@ monitor: ``python -m dfim_fdi.bag_rebuild --out DIR [--minutes M] [--quick]``.
    fault-free pass (false alarms), then sensor steps on speed, i_rd, i_rq at 1×, 2× and 5× the
    shipped monitor's minimal detectable sizes (0.48 rpm, 0.22 A, 0.11 A), one channel at a time
    in separate windows of each bag, and the minimal detectable step per channel.
-5. Print one table: per channel the delays and minimal detectable steps of both monitors and
-   their ratio (target ≤ 1.5), and the false alarms (docs/dfim_from_bags.md).
+5. Two diagnostic monitors scored the same way show where a gap comes from: the bag-built
+   observer with the shipped evaluation recipe (:func:`with_shipped_evaluation`), and the
+   shipped model through the workflow's ``design`` and ``calibrate``.
+6. Print one table: per channel the delays and minimal detectable steps of every monitor and
+   the ratios to the shipped one (target ≤ 1.5), and the false alarms (docs/dfim_from_bags.md).
 
 Bags already complete in ``DIR/bags`` are reused (delete them to record again).
 """
@@ -85,9 +88,27 @@ class Plan:
 
 
 def plan_for(minutes: float, quick: bool = False) -> Plan:
-    """``minutes`` of held-out fault-free data (and as much for calibration) in 90 s bags;
-    ``quick``: short bags for a test (one calibration and one held-out bag of 20 s, two
-    clusters, 2 s blocks for the tail fit, no minimal-detectable search)."""
+    """The bags of one rebuild.
+
+    Parameters
+    ----------
+    minutes : float
+        Held-out fault-free minutes, and as many for calibration, in 90 s bags (at least 2 of
+        each); identification 120 s, its validation 60 s.
+    quick : bool
+        Short bags for a test instead: 24 s identification (its last 30 % validates), one
+        calibration and one held-out bag of 20 s, two clusters, 1 s blocks for the tail fit,
+        no minimal-detectable search.
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    ValueError
+        ``minutes`` is not positive or needs more seeds than :data:`SEEDS` holds.
+    """
     if quick:
         return Plan(24.0, 0.0, 20.0, 1, 1, ((3.0, 6.0), (9.0, 12.0), (15.0, 18.0)), block_s=1.0,
                     target_clusters=2, mdf=False, quick=True)
@@ -144,6 +165,22 @@ def record_bag(path: str | Path, seed: int, duration: float, scenario: str = "mo
     """Record one fault-free bag through the nodes: the ``dfim_simulator`` node publishing
     ``duration`` simulated seconds (``faults: {}``, ``scenario``, ``seed``) to the ``recorder``
     node, two OS processes over DDS on loopback (``ROS_DOMAIN_ID`` of this environment).
+
+    Parameters
+    ----------
+    path : path
+        Bag directory to write (replaced if it exists).
+    seed, duration, scenario
+        The simulator node's ``seed``, ``duration_s`` (s) and ``scenario`` parameters.
+    log_dir : path, optional
+        Where the two nodes' logs go (default: ``path.parent / "logs"``).
+    timeout_s : float, optional
+        Longest wall time for the simulator (default 300 s + 20 × ``duration``).
+
+    Returns
+    -------
+    Path
+        ``path``.
 
     The simulator waits for the recorder's subscriptions, publishes as fast as it can
     (reliable keep-all: a slow recorder slows it down, no sample is lost) and waits for
@@ -344,8 +381,26 @@ def shipped_monitor_in_topic_units(out_dir: str | Path, shipped: str | Path | No
 def check_equivalence(si_monitor: str | Path, bag: str | Path, shipped: str | Path | None = None,
                       seconds: float = 20.0) -> dict:
     """Run the shipped monitor on a bag's data in its own units (rpm) and the topic-unit monitor
-    on the same data in rad/s; returns the largest relative difference of the statistic and
-    whether the detections and isolations agree on every sample."""
+    on the same data in rad/s.
+
+    Parameters
+    ----------
+    si_monitor : path
+        Written by :func:`shipped_monitor_in_topic_units`.
+    bag : path
+        A bag with the mapped topics.
+    shipped : path, optional
+        The original monitor (default ``config/dfim_monitor.yaml``).
+    seconds : float
+        Length of the stretch compared, from the bag's start.
+
+    Returns
+    -------
+    dict
+        ``samples``, ``max_relative_difference`` (of the statistic ``s·e_rpm`` against
+        ``e_rad/s``, relative to its largest value) and ``detections_identical`` (detections
+        and isolations equal on every sample).
+    """
     from fdi_monitor.monitor import load_monitor
     from fdi_monitor.resources import config_path
     from fdi_monitor.workflow.records import parse_signal, read_record
@@ -486,7 +541,10 @@ def _summaries(report: Mapping) -> list[dict]:
 def main(argv: Sequence[str] | None = None) -> int:
     from fdi_monitor.cli import main as cli
 
-    ap = argparse.ArgumentParser(prog="python -m dfim_fdi.bag_rebuild", description=__doc__.split("\n")[0],
+    ap = argparse.ArgumentParser(prog="python -m dfim_fdi.bag_rebuild",
+                                 description="Rebuild the DFIM monitor from bags recorded through the simulator and "
+                                             "recorder nodes (identify bag, design pi, calibrate) and score it against "
+                                             "the shipped monitor with fdi-monitor validate on held-out bags.",
                                  epilog="docs/dfim_from_bags.md", formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, type=Path, help="output directory (bags/, models, reports, table.md)")
     ap.add_argument("--minutes", type=float, default=10.0,
