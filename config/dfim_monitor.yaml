@@ -56,6 +56,19 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
   envelope: from_model
   margin: 0.3    # chosen on design seeds 700-702 (python -m dfim_fdi.validity_study design)
   hold_s: 1.0
+  # the unmeasured load moves the i_rd and i_rq fault signals along one direction: ERRORs it explains
+  # are WARN "outside model validity" (docs/validity.md; chosen on design seeds 610, 611 by
+  # `python bench/design_load_rule.py`, dfim_fdi.monitor_design.LOAD_RULE)
+  disturbance:
+    name: load (unmeasured)
+    direction: [0.0, -0.974, -0.2267]
+    tau: 0.05
+    noise_perp: 0.0967
+    consistency: 1.5
+    cone: 0.3
+    bound: 2.35
+    hold_s: 1.5
+    level: 0.8
 estimate:
   lowpass_tau: [0.05, 0.2, 0.02]
 provenance:

@@ -135,17 +135,23 @@ def simulate_many(jobs: Sequence[Mapping[str, Any]], processes: int | None = Non
 
 
 def monitor_run(monitor, run: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The monitor's batch path on a record, with the evaluator's decision details: the
-    observer's ``run_batch``, :meth:`ResidualEvaluator.batch` (``detected``, ``raw``, ``level``,
-    ``episodes``, ``duty``) and the reported estimate, from a warm start."""
+    """The monitor's batch path on a record, from a warm start: :meth:`FaultMonitor.run_batch`
+    (levels after the monitor's validity rules, the reported estimate) and the evaluator's
+    decision details (:meth:`ResidualEvaluator.batch`: ``raw``, ``episodes``, ``duty``).
+    ``detected`` is the sensor-fault ERROR (level 2) that a node publishes; ``latched`` the
+    evaluator's detection before the validity rules."""
+    t = run.get("t")
+    t = np.arange(len(run["y"]), dtype=float) * monitor.sample_time if t is None else t
+    monitor.reset(run["u"][0], run["y"][0])
+    mb = monitor.run_batch(t, run["u"], run["y"])
     monitor.reset(run["u"][0], run["y"][0])
     obs = monitor.observer.run_batch(run["u"], run["y"])
     sig = np.asarray(getattr(obs, monitor.source))
     ev = monitor.evaluator.batch(sig, run["u"])
-    fs = np.asarray(obs.fault_signal)
-    est = fs if monitor.estimate is None else monitor.estimate.batch(fs)
-    return {"detected": ev.detected, "raw": ev.raw, "level": ev.level, "episodes": ev.episodes,
-            "duty": ev.duty, "estimate": est, "fault_signal": fs}
+    level = np.asarray(mb.level)
+    return {"detected": level == 2, "latched": ev.detected, "raw": ev.raw, "level": level,
+            "episodes": ev.episodes, "duty": ev.duty, "estimate": np.asarray(mb.fault_estimate),
+            "fault_signal": np.asarray(mb.fault_signal)}
 
 
 def _rises(x: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ from numba import njit
 from fdi_monitor.plaindata import as_matrix, as_vector
 
 __all__ = ["Assessment", "AssessmentBatch", "OperatingEnvelope", "ValidityGate", "ValidityGuard",
-           "guard_from_config", "EnvelopeError", "ENVELOPE_KIND", "OUTSIDE_MESSAGE", "IMPLAUSIBLE_MESSAGE"]
+           "guard_from_config", "DisturbanceRule", "EnvelopeError", "ENVELOPE_KIND", "OUTSIDE_MESSAGE", "IMPLAUSIBLE_MESSAGE"]
 
 ENVELOPE_KIND = "data_envelope"
 ENVELOPE_VERSION = 1
@@ -565,6 +565,201 @@ class ValidityGate:
 
 
 # ------------------------------------------------------------------------------------------
+# an unmeasured input with a known direction in the fault signals (the DFIM's load)
+# ------------------------------------------------------------------------------------------
+@njit(cache=True)
+def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone, bound, hold, level,
+                 v, ep, up, out_level, out_suspended, out_proj):
+    """Shared kernel of :meth:`DisturbanceRule.step` and :meth:`DisturbanceRule.batch`.
+
+    ``v`` (p,) the low-passed fault signal; ``ep`` (p,) 1 while channel ``j`` is in a detection
+    episode; ``up`` (p,) samples left of channel ``j``'s ERROR after its last exceedance the
+    disturbance does not explain (0: none, the ERROR is lowered)."""
+    K, p = FS.shape
+    for k in range(K):
+        a = 0.0
+        for j in range(p):
+            v[j] += alpha * (FS[k, j] - v[j])
+            a += direction[j] * v[j]
+        out_proj[k] = a
+        sus = False
+        for j in range(p):
+            lv = L[k, j]
+            if direction[j] == 0.0 or not D[k, j]:
+                ep[j] = 0
+                up[j] = 0
+            else:
+                ep[j] = 1
+                if S[k, j] > level * T[k, j]:
+                    # the disturbance fitted to this channel and to those not under an
+                    # unexplained alarm of their own (a faulty sensor says nothing of it)
+                    num = 0.0
+                    den = 0.0
+                    for i in range(p):
+                        if direction[i] != 0.0 and (i == j or up[i] == 0):
+                            num += direction[i] * v[i]
+                            den += direction[i] * direction[i]
+                    aj = num / den
+                    perp = 0.0
+                    for i in range(p):
+                        if direction[i] != 0.0 and (i == j or up[i] == 0):
+                            e = v[i] - aj * direction[i]
+                            perp += e * e
+                    explained = aj > 0.0 and aj <= bound and math.sqrt(perp) <= consistency * noise_perp + cone * aj
+                    if not explained:
+                        up[j] = hold + 1
+                if up[j] > 0:
+                    up[j] -= 1
+                if up[j] == 0 and lv == 2:
+                    lv = 1
+                    sus = True
+            out_level[k, j] = lv
+        out_suspended[k] = sus
+
+
+class DisturbanceRule:
+    """Sensor-fault ERRORs that an unmeasured input explains are reported as outside validity.
+
+    An unmeasured input (the DFIM's load torque) moves the observer's fault signals along a
+    fixed direction ``d`` (unit, ``d_j = 0`` on the channels it does not reach), identified on
+    fault-free data.  Per sample, with ``v`` the fault signal low-passed with ``tau``:
+
+    * projection ``a = dᵀ v`` (positive: the disturbance beyond the model's operating point)
+      and the unexplained part ``e = ‖P (v − a d)‖`` over the channels of ``d``;
+    * *explained* when ``0 < a ≤ bound`` and ``e ≤ consistency · noise_perp + cone · a``
+      (``noise_perp``: the fault-free standard deviation of ``e``; ``cone``: the direction's
+      spread over the disturbance's range, the plant being nonlinear);
+    * a detection of a channel ``j`` of ``d`` (latched detection set) is ERROR from a sample
+      whose statistic exceeds ``level`` × its threshold while not explained, and stays ERROR
+      until ``hold_s`` has passed without such a sample (or the detection ends; ``level`` and
+      ``hold_s`` are best the latch's hysteresis and release time, so that the two agree); otherwise its
+      level ERROR is lowered to WARN ("outside model validity", variable ``name``).  For that
+      test the disturbance is fitted to channel ``j`` and to the channels of ``d`` that have no
+      unexplained ERROR of their own (``a_j``, ``e_j`` as above over that subset), so a load
+      seen on i_rq during an i_rd sensor fault is still the load's.  ``detected`` and the
+      isolation are kept raw.
+
+    Cost, by construction: a sensor fault of a channel of ``d`` whose fault-signal vector lies
+    along ``+d`` (within ``consistency · noise_perp``) and below ``bound`` is indistinguishable
+    from the disturbance and raises WARN, not ERROR: with ``c_j = √(1 − d_j²) − cone·|d_j|``, a
+    fault ``f`` on channel ``j`` of the sign that makes ``a > 0`` is explained up to
+    ``|f| = consistency · noise_perp / c_j`` (every size below ``bound/|d_j|`` if ``c_j ≤ 0``;
+    docs/validity.md).
+
+    Parameters
+    ----------
+    direction : sequence of float
+        ``d`` (p,), normalised here; at least one non-zero entry.
+    sample_time, tau : float
+        Sample time and low-pass time constant (s, > 0).
+    noise_perp, consistency, bound : float
+        Positive.
+    cone : float
+        ≥ 0 (default 0).
+    hold_s : float
+        ERROR hold after the last unexplained exceedance (s, ≥ 0; default 1.5).
+    level : float
+        Exceedance level as a fraction of the threshold, in (0, 1] (default 1).
+    name : str
+        Variable reported as having left the model's validity.
+
+    Raises
+    ------
+    ValueError
+        Naming the bad argument.
+    """
+
+    def __init__(self, direction, sample_time: float, tau: float, noise_perp: float, consistency: float,
+                 bound: float, name: str = "disturbance", cone: float = 0.0, hold_s: float = 1.5,
+                 level: float = 1.0):
+        d = np.asarray(direction, dtype=float).reshape(-1)
+        if d.size == 0 or not np.all(np.isfinite(d)) or not np.any(d != 0):
+            raise ValueError(f"`disturbance.direction` = {d.tolist()}: expected finite numbers, not all zero")
+        for nm, val in (("sample_time", sample_time), ("disturbance.tau", tau),
+                        ("disturbance.noise_perp", noise_perp), ("disturbance.consistency", consistency),
+                        ("disturbance.bound", bound)):
+            if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"`{nm}` = {val!r}: expected a positive number")
+        if isinstance(cone, bool) or not (isinstance(cone, (int, float)) and math.isfinite(cone) and cone >= 0):
+            raise ValueError(f"`disturbance.cone` = {cone!r}: expected a number >= 0")
+        self.cone = float(cone)
+        if isinstance(hold_s, bool) or not (isinstance(hold_s, (int, float)) and math.isfinite(hold_s) and hold_s >= 0):
+            raise ValueError(f"`disturbance.hold_s` = {hold_s!r}: expected seconds >= 0")
+        self.hold_s = float(hold_s)
+        self.hold_n = int(round(self.hold_s / float(sample_time)))
+        if isinstance(level, bool) or not (isinstance(level, (int, float)) and 0 < level <= 1):
+            raise ValueError(f"`disturbance.level` = {level!r}: expected a fraction of the threshold in (0, 1]")
+        self.level = float(level)
+        self.direction = d / np.linalg.norm(d)
+        self.p = d.size
+        self.sample_time, self.tau = float(sample_time), float(tau)
+        self.alpha = self.sample_time / (self.tau + self.sample_time)
+        self.noise_perp, self.consistency, self.bound = float(noise_perp), float(consistency), float(bound)
+        self.name = str(name)
+        self._v = np.zeros(self.p)
+        self._ep = np.zeros(self.p, dtype=np.int64)
+        self._up = np.zeros(self.p, dtype=np.int64)
+
+    def reset(self) -> None:
+        self._v[:] = 0.0
+        self._ep[:] = 0
+        self._up[:] = 0
+
+    def get_state(self) -> dict:
+        return {"v": self._v.tolist(), "episode": self._ep.tolist(), "unexplained": self._up.tolist()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        self._v[:] = np.asarray(state["v"], dtype=float).reshape(self.p)
+        self._ep[:] = np.asarray(state["episode"], dtype=np.int64).reshape(self.p)
+        self._up[:] = np.asarray(state["unexplained"], dtype=np.int64).reshape(self.p)
+
+    def batch(self, fault_signal, statistic, threshold, detected, level):
+        """Arrays (K, p) → ``(level (K, p), suspended (K,) bool, projection a (K,))``;
+        continues from the current state."""
+        FS = np.ascontiguousarray(fault_signal, dtype=float)
+        if FS.ndim != 2 or FS.shape[1] != self.p:
+            raise ValueError(f"`fault_signal`: shape {FS.shape}, expected (K, {self.p})")
+        S = np.ascontiguousarray(statistic, dtype=float).reshape(FS.shape)
+        T = np.ascontiguousarray(threshold, dtype=float).reshape(FS.shape)
+        D = np.ascontiguousarray(detected, dtype=np.bool_).reshape(FS.shape)
+        L = np.ascontiguousarray(level).reshape(FS.shape)
+        out_level = np.empty_like(L)
+        sus = np.empty(FS.shape[0], dtype=np.bool_)
+        proj = np.empty(FS.shape[0])
+        _disturbance(FS, S, T, D, L, self.direction, self.alpha, self.noise_perp, self.consistency, self.cone,
+                     self.bound, self.hold_n, self.level, self._v, self._ep, self._up, out_level, sus, proj)
+        return out_level, sus, proj
+
+    def step(self, fault_signal, statistic, threshold, detected, level):
+        """One sample (the batch kernel on a block of one): ``(level (p,), suspended, a)``."""
+        lv, sus, proj = self.batch(np.reshape(fault_signal, (1, -1)), np.reshape(statistic, (1, -1)),
+                                   np.reshape(threshold, (1, -1)), np.reshape(detected, (1, -1)),
+                                   np.reshape(level, (1, -1)))
+        return lv[0], bool(sus[0]), float(proj[0])
+
+    def to_config(self) -> dict:
+        return {"name": self.name, "direction": self.direction.tolist(), "tau": self.tau,
+                "noise_perp": self.noise_perp, "consistency": self.consistency, "cone": self.cone, "bound": self.bound,
+                "hold_s": self.hold_s, "level": self.level}
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any], sample_time: float) -> "DisturbanceRule":
+        """From a ``validity.disturbance`` section: ``{name, direction, tau, noise_perp,
+        consistency, cone, bound, hold_s, level}`` (``name``, ``cone``, ``hold_s``, ``level``
+        optional)."""
+        if not isinstance(cfg, Mapping):
+            raise ValueError(f"`disturbance`: expected a mapping, got {type(cfg).__name__}")
+        keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level"}
+        unknown = set(cfg) - keys
+        missing = keys - {"name", "cone", "hold_s", "level"} - set(cfg)
+        if unknown or missing:
+            raise ValueError(f"`disturbance`: unknown key(s) {sorted(unknown)}, missing {sorted(missing)}")
+        return cls(cfg["direction"], sample_time, cfg["tau"], cfg["noise_perp"], cfg["consistency"], cfg["bound"],
+                   cfg.get("name", "disturbance"), cfg.get("cone", 0.0), cfg.get("hold_s", 1.5),
+                   cfg.get("level", 1.0))
+
+
+# ------------------------------------------------------------------------------------------
 # the monitor's use of both: one object, the same rule in step and batch
 # ------------------------------------------------------------------------------------------
 # the status messages of the two conditions (for the diagnostics of a node)
@@ -598,13 +793,21 @@ class ValidityGuard:
     n_channels : int
         Evaluated channels; implausible output ``j`` is evaluated channel ``j`` (only when
         the monitor evaluates one channel per output, as both shipped monitors do).
+    disturbance : DisturbanceRule or None
+        ERRORs an unmeasured input explains are lowered to WARN (after the envelope's rule,
+        before the plausibility's); while it lowers one the monitor is *not valid*, with
+        ``validity_variable`` the rule's name and ``validity_score = a / bound``.
     """
 
     def __init__(self, envelope: OperatingEnvelope | None, gate: ValidityGate | None,
-                 plausibility: Any = None, n_channels: int = 0):
+                 plausibility: Any = None, n_channels: int = 0, disturbance: DisturbanceRule | None = None):
         if envelope is not None and gate is None:
             raise ValueError("`gate`: required with an envelope")
+        if disturbance is not None and disturbance.p != int(n_channels):
+            raise ValueError(f"`disturbance.direction`: {disturbance.p} entries, the monitor evaluates "
+                             f"{n_channels} channels")
         self.envelope, self.gate, self.plausibility = envelope, gate, plausibility
+        self.disturbance = disturbance
         self.n_channels = int(n_channels)
         self._map_faulty = plausibility is not None and plausibility.p == self.n_channels
 
@@ -613,16 +816,21 @@ class ValidityGuard:
             self.gate.reset()
         if self.plausibility is not None:
             self.plausibility.reset()
+        if self.disturbance is not None:
+            self.disturbance.reset()
 
     def get_state(self) -> dict:
         return {"gate": None if self.gate is None else self.gate.get_state(),
-                "plausibility": None if self.plausibility is None else self.plausibility.get_state()}
+                "plausibility": None if self.plausibility is None else self.plausibility.get_state(),
+                "disturbance": None if self.disturbance is None else self.disturbance.get_state()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         if self.gate is not None:
             self.gate.set_state(state["gate"])
         if self.plausibility is not None:
             self.plausibility.set_state(state["plausibility"])
+        if self.disturbance is not None and state.get("disturbance") is not None:
+            self.disturbance.set_state(state["disturbance"])
 
     # -- step ----------------------------------------------------------------------------
     def step_input(self, u: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
@@ -644,6 +852,13 @@ class ValidityGuard:
         ms.plausible, ms.implausible_detail = not detail, detail
         if not valid and np.any(ms.level == 2):
             ms.level = np.where(ms.level == 2, 1, ms.level).astype(ms.level.dtype)
+        if self.disturbance is not None:
+            lv, suspended, proj = self.disturbance.step(ms.fault_signal, ms.evaluation, ms.threshold, ms.detected,
+                                                        ms.level)
+            ms.level = lv
+            if suspended:
+                ms.valid, ms.validity_variable = False, self.disturbance.name
+                ms.validity_score = max(ms.validity_score, proj / self.disturbance.bound)
         if faulty and self._map_faulty:
             ms.implausible_channels = list(faulty)
             det = np.array(ms.detected, dtype=bool)
@@ -684,6 +899,15 @@ class ValidityGuard:
         mb.implausible_detail = info["detail"]
         mb.plausible = mb.implausible_detail == ""
         L = np.where((~valid[:, None]) & (mb.level == 2), 1, mb.level).astype(mb.level.dtype)
+        if self.disturbance is not None:
+            L, suspended, proj = self.disturbance.batch(mb.fault_signal, mb.evaluation, mb.threshold, mb.detected, L)
+            if suspended.any():
+                mb.valid = valid = valid & ~suspended
+                var = np.array(mb.validity_variable, dtype=object)
+                var[suspended] = self.disturbance.name
+                mb.validity_variable = var
+                mb.validity_score = np.where(suspended, np.maximum(info["score"], proj / self.disturbance.bound),
+                                             info["score"])
         F = info["faulty"]
         mb.implausible_channels = F
         if F.any():
@@ -702,7 +926,8 @@ def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: An
 
     ``{envelope: from_model | <model or envelope file> | null, margin: 0.1, hold_s: 1.0,
     release: 0.9, plausibility: {span_factor: 10, rate_factor: 10, persist: 20,
-    channels: {<name>: {range: [lo, hi], max_rate: r}}} | null}``.  ``from_model`` reads the
+    channels: {<name>: {range: [lo, hi], max_rate: r}}} | null, disturbance: {name, direction,
+    tau, noise_perp, consistency, cone, bound, hold_s, level} | null}`` (:class:`DisturbanceRule`).  ``from_model`` reads the
     ``envelope`` section of the observer's model; a path (relative to ``base_dir``) a YAML file
     that is a model file with such a section or an envelope section itself.  The plausibility
     limits come from the same envelope's data (docs/validity.md)."""
@@ -710,7 +935,7 @@ def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: An
         return None
     if not isinstance(cfg, Mapping):
         raise error(f"`validity`: expected a mapping, got {type(cfg).__name__}")
-    unknown = set(cfg) - {"envelope", "margin", "hold_s", "release", "plausibility"}
+    unknown = set(cfg) - {"envelope", "margin", "hold_s", "release", "plausibility", "disturbance"}
     if unknown:
         raise error(f"`validity`: unknown key(s) {sorted(unknown)}")
     src = cfg.get("envelope", "from_model")
@@ -740,9 +965,10 @@ def guard_from_config(cfg: Mapping[str, Any] | None, observer: Any, base_dir: An
         gate = None if env is None else ValidityGate(ts, float(cfg.get("hold_s", 1.0)),
                                                      float(cfg.get("release", 0.9)))
         plaus = _plausibility_from_config(cfg.get("plausibility", {}), env, model, ts)
+        dist = None if cfg.get("disturbance") is None else DisturbanceRule.from_config(cfg["disturbance"], ts)
+        return ValidityGuard(env, gate, plaus, n_channels, dist)
     except (EnvelopeError, ValueError, TypeError) as exc:
         raise error(f"`validity`: {exc}") from None
-    return ValidityGuard(env, gate, plaus, n_channels)
 
 
 def _plausibility_from_config(cfg: Any, env: OperatingEnvelope | None, model: Any, sample_time: float):

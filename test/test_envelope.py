@@ -282,3 +282,125 @@ def test_shipped_dfim_monitor_with_validity_step_equals_batch_outside_and_on_abs
         assert (s.valid, s.validity_score, s.validity_variable, s.implausible_detail) == \
             (b[k].valid, b[k].validity_score, b[k].validity_variable, b[k].implausible_detail)
         assert np.array_equal(s.level, b.level[k]) and np.array_equal(s.x_hat, b.x_hat[k])
+
+
+# -- an unmeasured input of known direction (the DFIM's load) -------------------------------
+def _rule(**kw):
+    from fdi_monitor.envelope import DisturbanceRule
+
+    args = dict(direction=[0.0, 2.0, 1.0], sample_time=TS, tau=0.005, noise_perp=0.05, consistency=2.0,
+                bound=3.0, name="load")
+    args.update(kw)
+    return DisturbanceRule(**args)
+
+
+def _rule_record():
+    """Fault signals (K, 3): a disturbance along +d (0–2 s), a fault on channel 1 alone
+    (3–5 s), the disturbance's direction but negative (6–8 s), along +d beyond the bound
+    (9–10 s); statistic |fs|, threshold 0.5, detected while above it."""
+    t = np.arange(11000) * TS
+    d = np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)
+    fs = np.zeros((t.size, 3))
+    fs[t < 2.0] = 1.5 * d
+    fs[(t >= 3.0) & (t < 5.0), 1] = 1.0
+    fs[(t >= 6.0) & (t < 8.0)] = -1.5 * d
+    fs[t >= 9.0] = 4.0 * d
+    S = np.abs(fs)
+    T = np.full_like(S, 0.5)
+    D = S > T
+    L = np.where(D, 2, 0).astype(np.int8)
+    return t, fs, S, T, D, L
+
+
+def test_disturbance_rule_lowers_only_what_the_disturbance_explains_and_step_equals_batch():
+    t, fs, S, T, D, L = _rule_record()
+    rule = _rule()
+    lv, sus, proj = rule.batch(fs, S, T, D, L)
+    settled = lambda a, b: (t >= a + 0.05) & (t < b)       # after the 5 ms low pass has settled
+    # along +d, inside the bound: WARN on the channels the disturbance reaches, the monitor not valid
+    assert (lv[settled(0.0, 2.0)][:, 1:] == 1).all() and sus[settled(0.0, 2.0)].all()
+    # a single-channel fault (off the direction), the negative direction, beyond the bound: ERROR
+    for a, b in ((3.0, 5.0), (6.0, 8.0), (9.0, 11.0)):
+        m = settled(a, b)
+        assert (lv[m][D[m]] == 2).all() and not sus[m].any(), (a, b)
+    # channel 0 is not reached by the disturbance: never changed
+    assert np.array_equal(lv[:, 0], L[:, 0])
+    # once an episode had an unexplained exceedance it stays ERROR to its end (one ERROR episode)
+    fs2 = fs.copy()
+    fs2[(t >= 3.0) & (t < 5.0)] = 0.0
+    fs2[(t >= 3.0) & (t < 3.5), 1] = 1.0                  # unexplained first ...
+    fs2[(t >= 3.5) & (t < 5.0)] = 1.5 * np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)   # ... then load-like
+    S2 = np.abs(fs2)
+    D2 = S2 > T
+    L2 = np.where(D2, 2, 0).astype(np.int8)
+    rule.reset()
+    lv2, _, _ = rule.batch(fs2, S2, T, D2, L2)
+    assert (lv2[(t >= 3.01) & (t < 5.0), 1] == 2).all()
+    # step == batch, across a state round trip
+    rule.reset()
+    half = 5000
+    first = [rule.step(fs[k], S[k], T[k], D[k], L[k]) for k in range(half)]
+    state = rule.get_state()
+    other = _rule()
+    other.set_state(state)
+    second = [other.step(fs[k], S[k], T[k], D[k], L[k]) for k in range(half, len(t))]
+    steps = first + second
+    assert np.array_equal(np.array([s[0] for s in steps]), lv)
+    assert [s[1] for s in steps] == sus.tolist()
+    np.testing.assert_allclose([s[2] for s in steps], proj, rtol=0, atol=1e-12)
+
+
+def test_disturbance_rule_configuration_errors_name_the_key():
+    from fdi_monitor.envelope import DisturbanceRule
+
+    cfg = _rule().to_config()
+    again = DisturbanceRule.from_config(cfg, TS).to_config()
+    assert np.allclose(again.pop("direction"), cfg["direction"], rtol=0, atol=1e-15)
+    assert again == {k: v for k, v in cfg.items() if k != "direction"}
+    for bad, match in (({"direction": [0, 0, 0]}, "direction"), ({"bound": -1.0}, "bound"),
+                       ({"cone": -0.1}, "cone"), ({"tau": 0.0}, "tau")):
+        with pytest.raises(ValueError, match=match):
+            DisturbanceRule.from_config({**cfg, **bad}, TS)
+    with pytest.raises(ValueError, match="missing"):
+        DisturbanceRule.from_config({k: v for k, v in cfg.items() if k != "noise_perp"}, TS)
+    with pytest.raises(ValueError, match="unknown"):
+        DisturbanceRule.from_config({**cfg, "gain": 1.0}, TS)
+    with pytest.raises(ValueError, match="3 entries"):
+        ValidityGuard(None, None, None, 2, _rule())
+
+
+def _dfim_run(load, faults=None, seed=610, duration=20.0):
+    from dfim_fdi import robustness as rb
+
+    job = {"seed": seed, "duration": duration, "faults": faults or {}, "noise_std": list(rb._NOISE),
+           "speed_ref": None, "load": load}
+    return rb.simulate(job)
+
+
+def test_shipped_dfim_monitor_reports_the_load_beyond_its_data_as_outside_validity():
+    """At +50 % mean load (design seed 610) the current channels' sensor-fault ERRORs are the
+    load's: without the load rule they are there; with it none, and the monitor says which
+    variable; a current-sensor step of the other sign is still ERROR at once."""
+    from dfim_fdi import robustness as rb
+
+    shipped = load_monitor(config_path("dfim_monitor.yaml"))
+    assert shipped.validity.disturbance is not None and shipped.validity.disturbance.name == "load (unmeasured)"
+    doc = yaml.safe_load(config_path("dfim_monitor.yaml").read_text())
+    doc["validity"].pop("disturbance")
+    from fdi_monitor.monitor import monitor_from_config
+
+    without = monitor_from_config(doc, config_path("dfim_monitor.yaml").parent)
+    run = _dfim_run(rb._LOAD_PLUS50)
+    late = run["t"] >= 1.0
+    plain = rb.monitor_run(without, run)
+    ruled = rb.monitor_run(shipped, run)
+    assert plain["detected"][late][:, 1:].any()
+    assert not ruled["detected"][late].any() and (ruled["level"][late][:, 1:] == 1).any()
+    shipped.reset(run["u"][0], run["y"][0])
+    b = shipped.run_batch(run["t"], run["u"], run["y"])
+    assert (b.validity_variable[~b.valid] == "load (unmeasured)").any()
+    faulted = _dfim_run(rb._LOAD_PLUS50, rb._step(1, 5 * rb.MDF[1], start=4.0, end=14.0))
+    out = rb.monitor_run(shipped, faulted)
+    first = np.flatnonzero(out["detected"][:, 1])
+    assert first.size and 4.0 <= faulted["t"][first[0]] < 6.0
+    assert not out["detected"][faulted["t"] >= 1.0][:, [0, 2]].any()

@@ -58,3 +58,23 @@ def test_a_sensor_that_stays_implausible_is_that_sensors_fault():
     # the monitor stayed finite: once the sensor is back, the speed channel recovers
     late = [recs for t, recs in st if t >= 3.8e9]
     assert late and all(r.level < ERROR for recs in late for r in recs)
+
+
+def test_an_unmeasured_load_beyond_the_data_is_reported_not_alarmed():
+    """+50 % mean load (the load rule of docs/validity.md): WARN 'outside model validity' naming
+    the load, no sensor-fault ERROR; live == batch."""
+    from dfim_fdi import robustness as rb
+    from dfim_fdi.plant import DfimSimulator
+    from dfim_fdi.registration import DfimAdapter
+
+    adapter = DfimAdapter(610, "monitoring", {}, None)
+    adapter.sim = DfimSimulator(seed=610, scenario="monitoring", load=rb._LOAD_PLUS50)
+    block = adapter.next_block(12000)
+    for live in (True, False):
+        ts, outs = _feed(block, live)
+        st = _statuses(outs)
+        assert not any(r.level >= ERROR for t, recs in st if t >= 1e9 for r in recs)
+        load = [dict(r.values) for t, recs in st for r in recs
+                if r.level == WARN and r.message.startswith("outside model validity")]
+        assert load and all(v["validity_variable"] == "load (unmeasured)" for v in load)
+    assert _statuses(_feed(block, True)[1]) == _statuses(_feed(block, False)[1])
