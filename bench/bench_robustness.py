@@ -76,7 +76,8 @@ def check_targets(summary: list[dict], out_of_range: tuple[str, ...] = ()) -> li
     res = []
     ff = [r for r in summary if r["kind"] == "fault_free" and not any(k in r["name"] for k in out_of_range)]
     bad = [f"{r['name']}: {r['error_episodes_per_10min']:.2f}" for r in ff if (r["error_episodes_per_10min"] or 0) > 0]
-    res.append(("0 ERROR episodes outside faults (fault-free, calibrated range and noise)", not bad, "; ".join(bad)))
+    res.append(("0 ERROR episodes outside faults in every fault-free condition" if not out_of_range else
+                "0 ERROR episodes outside faults (fault-free, calibrated range and noise)", not bad, "; ".join(bad)))
     oor = [r for r in summary if r["kind"] == "fault_free" and any(k in r["name"] for k in out_of_range)]
     if oor:
         res.append(("(reported) ERROR episodes per 10 min, operating point out of range", True,
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes,
                              conds=rb.conditions(args.quick) + cost_conditions(args.quick))
         summ = rb.summarise(rows)
-        ok &= _report("DFIM", summ, check_targets(summ, out_of_range=("load",)), print)
+        ok &= _report("DFIM", summ, check_targets(summ), print)
         if out is not None:
             (out / "robustness_dfim.json").write_text(json.dumps({"monitor": args.monitor, "seeds": list(seeds),
                                                                   "summary": summ, "rows": rows}, indent=1,

@@ -45,7 +45,7 @@ evaluation:
   # after release_after_s at or below hysteresis x threshold (dfim_fdi.monitor_design.DECISION)
   hysteresis: 0.8
   latch: true
-  release_after_s: 1.5
+  release_after_s: 3.0
 isolation:
   signature:
   - [1, 0, 0]
@@ -67,7 +67,7 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     consistency: 1.5
     cone: 0.3
     bound: 2.35
-    hold_s: 1.5
+    hold_s: 3.0
     level: 0.8
 estimate:
   lowpass_tau: [0.05, 0.2, 0.02]

@@ -60,13 +60,13 @@ B10_FREQUENCIES = (0.05, 0.04, 0.03)  # Hz
 ONSET = 5.0
 SCENARIO = "monitoring"
 
-# Decision defaults written into every monitor file (evaluation keys, docs/detection.md): a
-# latch that clears by itself after 1 s at or below half the threshold.  Chosen by
-# dfim_fdi.robustness.choose_release_after on the design seeds dfim_fdi.robustness.DESIGN_SEEDS
-# (610, 611): the smallest release time for which every detected persistent design fault gave one
-# ERROR episode (raw flag: up to 16); the latch only merges episodes, so the false alarms of the
-# calibration and the first-detection delays are unchanged.
-DECISION = {"hysteresis": 0.8, "latch": True, "release_after_s": 1.5}   # docs/detection.md §1
+# Decision defaults written into every monitor file (evaluation keys, docs/detection.md §1): a
+# latch that clears by itself after 3.0 s at or below 0.8 × the threshold.  Chosen by
+# bench/design_latch.py on design seeds 610-613: the shortest release time for which every
+# persistent design fault of at least 2x the minimal detectable size gave one ERROR episode and
+# no latch was still set at a run's end (release lag <= 3.2 s); the latch only merges episodes,
+# so the false alarms of the calibration and the first-detection delays are unchanged.
+DECISION = {"hysteresis": 0.8, "latch": True, "release_after_s": 3.0}   # docs/detection.md §1
 # plausibility of every sample and the envelope of the identification data (docs/validity.md;
 # margin and hold time chosen on design seeds 700-702 by `python -m dfim_fdi.validity_study design`)
 VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}
@@ -74,7 +74,7 @@ VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}
 # "The load"); chosen by design_load_rule on the design seeds dfim_fdi.robustness.DESIGN_SEEDS (610, 611):
 # `python bench/design_load_rule.py`
 LOAD_RULE = {"name": "load (unmeasured)", "direction": [0.0, -0.974, -0.2267], "tau": 0.05,
-             "noise_perp": 0.0967, "consistency": 1.5, "cone": 0.3, "bound": 2.35, "hold_s": 1.5, "level": 0.8}
+             "noise_perp": 0.0967, "consistency": 1.5, "cone": 0.3, "bound": 2.35, "hold_s": 3.0, "level": 0.8}
 VALIDITY["disturbance"] = LOAD_RULE
 
 _FACTORS = [1.2, 1.3, 1.5, 2.0]   # safety factors tried per channel, smallest first (leave-one-out)

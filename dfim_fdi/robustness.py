@@ -189,7 +189,9 @@ def score_run(cond: Mapping[str, Any], run: Mapping[str, np.ndarray], out: Mappi
             around[:, j] |= (t >= a) & (t <= b + grace)
     any_around = around.any(axis=1)
     D, R, L = out["detected"], out["raw"], out["level"]
-    rises = _rises(D)
+    # an ERROR already on when scoring starts (latched during the warm start) counts as an
+    # episode at the first scored sample: a latch that never lets go is not "no episode"
+    rises = _rises(D & valid[:, None])
     outside = valid & ~any_around
     minutes_out = float(outside.sum()) * (t[1] - t[0]) / 60.0
     fa_episodes = int(rises[outside].sum())
