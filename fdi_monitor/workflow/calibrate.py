@@ -1,8 +1,21 @@
 """Thresholds from fault-free bags for a target false-alarm rate in alarms per hour.
 
 The monitor is the PI multiobserver of a model and its gains, a low pass on the fault signal
-``M f̂`` (the statistic ``s_j(k) = |LPF_τ(M f̂)_j|``), fixed thresholds and the diagonal
-signature of paper [DFIM] Table 3 (each residual isolates its own sensor).
+``M f̂`` (the statistic ``s_j(k) = |LPF_τ(M f̂)_j|``), thresholds and the diagonal
+signature of paper [DFIM] Table 3 (each residual isolates its own sensor).  Two kinds of
+threshold:
+
+* ``fixed``: ``h_j`` constant;
+* ``activity``: ``h_j(k) = c_j (b_j + g_j a_j(k))`` (:class:`fdi_monitor.evaluation.thresholds.
+  ActivityThreshold`), ``a_j`` the input-activity envelope -- the largest rate of change of the
+  smoothed inputs, peak-held with exponential decay ``τ_d,j`` -- so that the threshold rises
+  while the input moves (the model-mismatch transients of every input step reach ``M f̂``) and
+  falls back to the noise floor in steady state (docs/method.md §4.10).  The *shape*
+  ``b_j + g_j a_j`` is the tightest affine envelope above the fault-free statistic
+  (:func:`~fdi_monitor.evaluation.thresholds.calibrate_activity`, a linear programme, ``b_j`` at
+  least the median of ``s_j``), with the decay ``τ_d,j`` chosen per channel from a grid as the one
+  giving the lowest mean envelope; the *scale* ``c_j`` is the rate threshold below applied to
+  the normalised statistic ``z_j = s_j / (b_j + g_j a_j)`` (an alarm ``s_j > h_j`` is ``z_j > c_j``).
 
 **Threshold for a rate.**  An alarm is a rising edge of any channel's detection.  The target
 rate ``λ`` (alarms/hour) is shared equally among the ``p`` channels (``λ/p`` each; the
@@ -14,7 +27,8 @@ exceeds with probability ``(λ/p) · block_s / 3600``, ``h_j = G_j⁻¹(1 − λ
 -- never below the largest fault-free value seen (zero alarms on the calibration data).
 
 **Cross-validation.**  With several bags, each bag in turn is held out, the thresholds are
-calibrated on the others and the alarms of the held-out bag are counted; the achieved rate
+calibrated on the others (for ``activity`` the envelope, its decays and its scale) and the
+alarms of the held-out bag are counted; the achieved rate
 is ``A / H`` (alarms over held-out hours) with an exact Poisson 95 % interval
 (``χ²`` quantiles, Garwood).  The thresholds written are those calibrated on every bag.
 """
@@ -30,8 +44,14 @@ import numpy as np
 from .identify import WorkflowError
 from .records import Record, RecordError, Signal, parse_signal, read_record
 
-__all__ = ["CalibrationOutput", "calibrate_from_bags", "calibrate_records", "thresholds_for_rate",
+__all__ = ["CalibrationOutput", "ActivitySettings", "THRESHOLD_KINDS", "calibrate_from_bags", "calibrate_records",
+           "calibrate_monitor", "thresholds_for_rate", "activity_thresholds_for_rate", "activity_envelopes",
            "count_alarms", "poisson_interval", "monitor_document", "signals_of_model", "statistics"]
+
+THRESHOLD_KINDS = ("fixed", "activity")
+# envelope decays tried per channel (s): geometric, from a few low-pass constants to seconds, so
+# that short and long model-mismatch transients both find a decay that follows them
+DECAY_GRID_S = (0.05, 0.1, 0.2, 0.4, 0.8, 1.6)
 
 
 def poisson_interval(count: int, hours: float, level: float = 0.95) -> tuple[float, float]:
@@ -85,6 +105,124 @@ def thresholds_for_rate(stats: Sequence[np.ndarray], sample_time: float, rate_pe
     return thr, {"block_s": block_s, "blocks": int(len(B)), "exceedance_per_block": q, "fits": fits}
 
 
+@dataclass(frozen=True)
+class ActivitySettings:
+    """How the activity envelope ``a_j(k)`` of an ``activity`` threshold is formed.
+
+    Parameters
+    ----------
+    inputs : sequence of int
+        Input components (indices into ``u``) whose rate of change is the activity; the
+        envelope takes the largest of them, in their own units per second.
+    smooth_tau : float or None
+        First-order smoother (s) on the inputs before differencing, against input jitter;
+        None: five sample periods.
+    decay_grid : sequence of float
+        Envelope decays ``τ_d`` (s) tried per channel (:data:`DECAY_GRID_S`).
+    floor_quantile : float
+        The envelope's base is at least this quantile of the fault-free statistic (a noise
+        floor for a record without activity).
+    """
+
+    inputs: tuple[int, ...] = (0,)
+    smooth_tau: float | None = None
+    decay_grid: tuple[float, ...] = DECAY_GRID_S
+    floor_quantile: float = 0.5
+
+    def checked(self, n_inputs: int, sample_time: float) -> "ActivitySettings":
+        """These settings with ``smooth_tau`` resolved; raises WorkflowError on a bad value."""
+        inputs = tuple(int(i) for i in self.inputs)
+        if not inputs or any(i < 0 or i >= n_inputs for i in inputs):
+            raise WorkflowError(f"`activity inputs` = {list(inputs)}: expected indices of the model's "
+                                f"{n_inputs} input(s)")
+        smooth = 5.0 * sample_time if self.smooth_tau is None else float(self.smooth_tau)
+        if not (smooth >= 0 and np.isfinite(smooth)):
+            raise WorkflowError(f"`activity smooth` = {self.smooth_tau}: expected a non-negative number of seconds")
+        grid = tuple(float(d) for d in self.decay_grid)
+        if not grid or any(not (d > 0 and np.isfinite(d)) for d in grid):
+            raise WorkflowError(f"`decay grid` = {list(self.decay_grid)}: expected positive seconds")
+        if not 0 <= self.floor_quantile < 1:
+            raise WorkflowError(f"`floor_quantile` = {self.floor_quantile}: expected a quantile in [0, 1)")
+        return ActivitySettings(inputs, smooth, grid, float(self.floor_quantile))
+
+
+def activity_envelopes(records: Sequence[Record], settings: ActivitySettings, n_channels: int,
+                       skip_s: float) -> dict[float, list[np.ndarray]]:
+    """Per decay of ``settings.decay_grid``, the activity envelope (K, p) of each record, first
+    ``skip_s`` dropped: the values the monitor's :class:`ActivityThreshold` computes from a reset."""
+    from fdi_monitor.evaluation.thresholds import ActivityThreshold
+
+    out: dict[float, list[np.ndarray]] = {}
+    for d in settings.decay_grid:
+        envs = []
+        for r in records:
+            thr = ActivityThreshold(np.ones(n_channels), np.zeros(n_channels), r.sample_time, inputs=settings.inputs,
+                                    smooth_tau=settings.smooth_tau, decay_tau=d)
+            envs.append(thr.activity(r.u)[int(round(skip_s / r.sample_time)):])
+        out[d] = envs
+    return out
+
+
+def _activity_envelope_shape(stats: Sequence[np.ndarray], envs: Mapping[float, Sequence[np.ndarray]],
+                             floor_quantile: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Per channel the decay and the LP envelope ``b + g·a`` with the lowest mean over the records."""
+    from fdi_monitor.evaluation.thresholds import calibrate_activity
+
+    p = stats[0].shape[1]
+    best = np.full(p, np.inf)
+    base, gain, decay = np.zeros(p), np.zeros(p), np.zeros(p)
+    objective = {}
+    for d, a in envs.items():
+        b, g = calibrate_activity(stats, list(a), factor=1.0, floor_quantile=floor_quantile)
+        mean_env = b + g * np.concatenate(list(a)).mean(axis=0)
+        objective[str(d)] = mean_env.tolist()
+        better = mean_env < best
+        best[better], base[better], gain[better], decay[better] = mean_env[better], b[better], g[better], d
+    return base, gain, decay, objective
+
+
+def _select(envs: Mapping[float, Sequence[np.ndarray]], decay: np.ndarray, index: int) -> np.ndarray:
+    """Record ``index``'s envelope with column ``j`` taken at decay ``decay[j]``."""
+    return np.column_stack([envs[float(d)][index][:, j] for j, d in enumerate(decay)])
+
+
+def activity_thresholds_for_rate(stats: Sequence[np.ndarray], envs: Mapping[float, Sequence[np.ndarray]],
+                                 sample_time: float, rate_per_hour: float, block_s: float = 10.0,
+                                 floor_quantile: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Activity-adaptive thresholds ``h_j(k) = c_j (b_j + g_j a_j(k))`` for a total rate.
+
+    Parameters
+    ----------
+    stats : list of (K_i, p) arrays
+        Fault-free statistics of the records.
+    envs : mapping decay (s) -> list of (K_i, p) arrays
+        The records' activity envelopes for each decay tried (:func:`activity_envelopes`).
+    sample_time, rate_per_hour, block_s
+        As :func:`thresholds_for_rate`.
+    floor_quantile : float
+        Lower bound of ``b_j`` as a quantile of ``s_j``.
+
+    Returns
+    -------
+    base, gain, decay : ndarray (p,)
+        ``c_j b_j``, ``c_j g_j`` and the chosen ``τ_d,j`` (s).
+    info : dict
+        Envelope objective per decay, the scale ``c_j`` and its tail fit.
+
+    Notes
+    -----
+    The shape is the tightest envelope of the statistic (module docstring); the scale is
+    :func:`thresholds_for_rate` on ``z_j = s_j / (b_j + g_j a_j)``, so the rate target, the
+    Gumbel extrapolation and the never-below-the-largest-value rule are those of fixed thresholds.
+    """
+    base, gain, decay, objective = _activity_envelope_shape(stats, envs, floor_quantile)
+    z = [s / (base[None, :] + gain[None, :] * _select(envs, decay, i)) for i, s in enumerate(stats)]
+    scale, fit = thresholds_for_rate(z, sample_time, rate_per_hour, block_s)
+    info = {"decay_tau": decay.tolist(), "envelope_base": base.tolist(), "envelope_gain": gain.tolist(),
+            "mean_envelope_per_decay": objective, "scale": scale.tolist(), "tail_fit_of_normalised": fit}
+    return scale * base, scale * gain, decay, info
+
+
 def signals_of_model(model) -> tuple[list[Signal], list[Signal]]:
     """The ``TOPIC.FIELD`` mapping recorded in a model identified from bags."""
     io = (model.provenance or {}).get("io")
@@ -95,14 +233,24 @@ def signals_of_model(model) -> tuple[list[Signal], list[Signal]]:
 
 
 def monitor_document(model_path: str | Path, gains_path: str | Path, channels: Sequence[str], tau: float,
-                     thresholds: Sequence[float], base_dir: str | Path, provenance: Mapping | None = None) -> dict:
-    """A ``fdi_monitor/monitor`` v1 mapping; model and gains paths relative to ``base_dir``."""
+                     thresholds: Sequence[float], base_dir: str | Path, provenance: Mapping | None = None,
+                     adaptive: Mapping | None = None) -> dict:
+    """A ``fdi_monitor/monitor`` v1 mapping; model and gains paths relative to ``base_dir``.
+
+    ``adaptive`` (optional): ``{gain, inputs, smooth_tau, decay_tau}`` of an activity-adaptive
+    threshold, ``thresholds`` then being its base (the form ``load_monitor`` reads)."""
     rel = lambda p: os.path.relpath(Path(p).resolve(), Path(base_dir).resolve())  # noqa: E731
     p = len(channels)
+    evaluation = {"source": "fault_signal", "signal": "lowpass", "tau": float(tau),
+                  "thresholds": [float(h) for h in thresholds]}
+    if adaptive:
+        evaluation["adaptive"] = {"inputs": [int(i) for i in adaptive["inputs"]],
+                                  "smooth_tau": float(adaptive["smooth_tau"]),
+                                  "decay_tau": [float(d) for d in adaptive["decay_tau"]],
+                                  "gain": [float(g) for g in adaptive["gain"]]}
     return {"format": "fdi_monitor/monitor", "format_version": 1, "channels": list(channels),
             "observer": {"kind": "pi_multiobserver", "model": rel(model_path), "gains": rel(gains_path)},
-            "evaluation": {"source": "fault_signal", "signal": "lowpass", "tau": float(tau),
-                           "thresholds": [float(h) for h in thresholds]},
+            "evaluation": evaluation,
             "isolation": {"signature": np.eye(p, dtype=int).tolist(), "mode": "strong"},
             "provenance": dict(provenance or {})}
 
@@ -119,25 +267,93 @@ def statistics(monitor, records: Sequence[Record], skip_s: float) -> list[np.nda
 
 @dataclass
 class CalibrationOutput:
+    """The monitor document to write, the report, the thresholds (the base of an activity
+    threshold) and, for ``activity``, the ``adaptive`` section (else None)."""
+
     document: dict
     report: dict
     thresholds: np.ndarray
+    adaptive: dict | None = None
+
+
+def _fold_alarms(stat: np.ndarray, level: np.ndarray) -> tuple[int, np.ndarray]:
+    """Alarms of ``stat`` (K, p) against a threshold (p,) or (K, p) (rising edges, as count_alarms)."""
+    level = np.asarray(level, dtype=float)
+    if level.ndim == 1:
+        return count_alarms(stat, level)
+    return count_alarms(stat / level, np.ones(stat.shape[1]))
 
 
 def calibrate_records(monitor, records: Sequence[Record], rate_per_hour: float, *, skip_s: float = 1.0,
-                      block_s: float = 10.0) -> tuple[np.ndarray, dict]:
-    """Thresholds on all records and the leave-one-record-out check."""
+                      block_s: float = 10.0, threshold: str = "fixed",
+                      activity: ActivitySettings | None = None) -> tuple[np.ndarray, dict]:
+    """Thresholds on all records and the leave-one-record-out check.
+
+    Parameters
+    ----------
+    monitor : FaultMonitor
+        The monitor whose statistic is calibrated (its own thresholds are not used).
+    records : sequence of Record
+        Fault-free records.
+    rate_per_hour : float
+        Target false-alarm rate, alarms per hour.
+    skip_s, block_s : float
+        Warm-up dropped at the start of each record; block length of the tail fit (s).
+    threshold : {"fixed", "activity"}
+        Kind of threshold (module docstring).
+    activity : ActivitySettings, optional
+        Envelope settings of ``activity`` (default: :class:`ActivitySettings` on input 0),
+        already :meth:`ActivitySettings.checked`.
+
+    Returns
+    -------
+    thresholds : ndarray (p,)
+        Fixed thresholds, or the base ``c_j b_j`` of the activity thresholds.
+    info : dict
+        Tail fit, cross-validation folds and the achieved rate; for ``activity`` also
+        ``adaptive`` (``gain``, ``inputs``, ``smooth_tau``, ``decay_tau``: the monitor file's section).
+
+    Raises
+    ------
+    WorkflowError
+        Unknown ``threshold`` kind, too little data or a target rate <= 0.
+    """
+    if threshold not in THRESHOLD_KINDS:
+        raise WorkflowError(f"`threshold` = {threshold!r}: expected one of {', '.join(THRESHOLD_KINDS)}")
     ts = records[0].sample_time
     stats = statistics(monitor, records, skip_s)
-    thr, fit = thresholds_for_rate(stats, ts, rate_per_hour, block_s)
+    p = stats[0].shape[1]
+    if threshold == "activity":
+        settings = activity or ActivitySettings().checked(records[0].u.shape[1], ts)
+        envs = activity_envelopes(records, settings, p, skip_s)
+
+        def calibrate(idx):
+            part = {d: [e[k] for k in idx] for d, e in envs.items()}
+            b, g, dec, fit = activity_thresholds_for_rate([stats[k] for k in idx], part, ts, rate_per_hour,
+                                                          block_s, settings.floor_quantile)
+            return b, {"gain": g, "decay_tau": dec}, fit
+
+        def level(i, thr, extra):   # the threshold h_j(k) on record i
+            return thr[None, :] + extra["gain"][None, :] * _select(envs, extra["decay_tau"], i)
+    else:
+        def calibrate(idx):
+            thr, fit = thresholds_for_rate([stats[k] for k in idx], ts, rate_per_hour, block_s)
+            return thr, {}, fit
+
+        def level(i, thr, extra):
+            return thr
+
+    thr, extra, fit = calibrate(range(len(stats)))
     cv = []
     if len(records) >= 2:
         for i, r in enumerate(records):
-            rest = [s for k, s in enumerate(stats) if k != i]
-            thr_i, _ = thresholds_for_rate(rest, ts, rate_per_hour, block_s)
-            total, per_ch = count_alarms(stats[i], thr_i)
-            cv.append({"bag": r.bag, "hours": stats[i].shape[0] * ts / 3600, "alarms": total,
-                       "alarms_per_channel": per_ch.tolist(), "thresholds": thr_i.tolist()})
+            thr_i, extra_i, _ = calibrate([k for k in range(len(stats)) if k != i])
+            total, per_ch = _fold_alarms(stats[i], level(i, thr_i, extra_i))
+            fold = {"bag": r.bag, "hours": stats[i].shape[0] * ts / 3600, "alarms": total,
+                    "alarms_per_channel": per_ch.tolist(), "thresholds": thr_i.tolist()}
+            if extra_i:
+                fold.update({k: v.tolist() for k, v in extra_i.items()})
+            cv.append(fold)
         A = sum(c["alarms"] for c in cv)
         H = sum(c["hours"] for c in cv)
         lo, hi = poisson_interval(A, H)
@@ -145,36 +361,91 @@ def calibrate_records(monitor, records: Sequence[Record], rate_per_hour: float, 
                     "target_in_ci95": bool(lo <= rate_per_hour <= hi) or (A == 0 and rate_per_hour <= hi)}
     else:
         achieved = {"note": "one bag: no held-out bag to check the rate on; record at least two"}
-    info = {"target_rate_per_hour": rate_per_hour, "thresholds": thr.tolist(), "tail_fit": fit,
-            "calibration_hours": float(sum(s.shape[0] for s in stats) * ts / 3600),
+    info = {"threshold": threshold, "target_rate_per_hour": rate_per_hour, "thresholds": thr.tolist(),
+            "tail_fit": fit, "calibration_hours": float(sum(s.shape[0] for s in stats) * ts / 3600),
             "cross_validation": {"folds": cv, "achieved": achieved}, "skip_s": skip_s}
+    if threshold == "activity":
+        info["adaptive"] = {"inputs": list(settings.inputs), "smooth_tau": settings.smooth_tau,
+                            "decay_tau": extra["decay_tau"].tolist(), "gain": extra["gain"].tolist()}
+        info["activity_floor_quantile"] = settings.floor_quantile
+        info["decay_grid"] = list(settings.decay_grid)
     return thr, info
+
+
+def calibrate_monitor(model_path: str | Path, gains_path: str | Path, records: Sequence[Record],
+                      rate_per_hour: float, out_path: str | Path, inputs: Sequence[Signal],
+                      outputs: Sequence[Signal], *, tau: float = 0.1, skip_s: float = 1.0, block_s: float = 10.0,
+                      threshold: str = "fixed", activity: ActivitySettings | None = None,
+                      bags: Sequence[str] | None = None) -> CalibrationOutput:
+    """The monitor of a model and gains with thresholds calibrated on fault-free ``records``
+    for ``rate_per_hour`` (:func:`calibrate_records`); the document is meant to be written at
+    ``out_path`` (model and gains paths relative to it).
+
+    Raises
+    ------
+    WorkflowError
+        A record's sample time differs from the model's, bad activity settings, too little
+        data, or a target rate <= 0.
+    """
+    from fdi_monitor.monitor import monitor_from_config
+    from fdi_monitor.multimodel import DecoupledMultiModel
+
+    if threshold not in THRESHOLD_KINDS:
+        raise WorkflowError(f"`threshold` = {threshold!r}: expected one of {', '.join(THRESHOLD_KINDS)}")
+    if not records:
+        raise WorkflowError("no fault-free records given")
+    model = DecoupledMultiModel.load(model_path)
+    channels = [s.name or s.label for s in outputs]
+    for r in records:
+        if abs(r.sample_time - model.sample_time) > 1e-6 * model.sample_time:
+            raise WorkflowError(f"bag {r.bag}: sample time {r.sample_time:g} s, the model's is {model.sample_time:g} s")
+    if threshold == "activity":
+        activity = (activity or ActivitySettings()).checked(records[0].u.shape[1], model.sample_time)
+    base = Path(out_path).parent
+    doc = monitor_document(model_path, gains_path, channels, tau, [1e300] * len(channels), base)
+    monitor = monitor_from_config(doc, base)
+    thr, info = calibrate_records(monitor, records, rate_per_hour, skip_s=skip_s, block_s=block_s,
+                                  threshold=threshold, activity=activity)
+    adaptive = info.get("adaptive")
+    io = {"inputs": [s.to_dict() for s in inputs], "outputs": [s.to_dict() for s in outputs]}
+    method = "gumbel block maxima" if adaptive is None else \
+        "activity envelope (linear programme) scaled by gumbel block maxima of the normalised statistic"
+    bag_names = [str(b) for b in (bags if bags is not None else [r.bag for r in records])]
+    doc = monitor_document(model_path, gains_path, channels, tau, thr, base,
+                           {"io": io, "calibration": {"bags": bag_names, "target_rate_per_hour": rate_per_hour,
+                                                      "tau": tau, "threshold": threshold, "method": method,
+                                                      "achieved": info["cross_validation"]["achieved"]}},
+                           adaptive=adaptive)
+    report = {"monitor": str(out_path), "model": str(model_path), "gains": str(gains_path), "channels": channels,
+              "tau": tau, **info}
+    return CalibrationOutput(doc, report, thr, adaptive)
 
 
 def calibrate_from_bags(model_path: str | Path, gains_path: str | Path, bags: Sequence[str | Path],
                         rate_per_hour: float, out_path: str | Path, *, tau: float = 0.1, skip_s: float = 1.0,
                         block_s: float = 10.0, inputs: Sequence[Signal] | None = None,
-                        outputs: Sequence[Signal] | None = None,
+                        outputs: Sequence[Signal] | None = None, threshold: str = "fixed",
+                        activity: ActivitySettings | None = None,
                         progress: Callable[[str], None] | None = None) -> CalibrationOutput:
-    """Build the monitor of a model and gains, calibrate its thresholds on fault-free bags
-    for ``rate_per_hour`` and return the monitor document (to be written at ``out_path``)
-    and the report.
+    """Build the monitor of a model and gains, calibrate its thresholds (``threshold`` kind
+    ``fixed`` or ``activity``) on fault-free bags for ``rate_per_hour`` and return the monitor
+    document (to be written at ``out_path``) and the report (:func:`calibrate_monitor`).
 
     Raises
     ------
     WorkflowError
-        Missing mapping, unreadable bags, too little data, or a target rate <= 0.
+        Missing mapping, unreadable bags, too little data, bad activity settings, or a target
+        rate <= 0.
     """
-    from fdi_monitor.monitor import monitor_from_config
     from fdi_monitor.multimodel import DecoupledMultiModel
 
     say = progress or (lambda s: None)
     if not bags:
         raise WorkflowError("no fault-free bags given")
-    model = DecoupledMultiModel.load(model_path)
+    if threshold not in THRESHOLD_KINDS:
+        raise WorkflowError(f"`threshold` = {threshold!r}: expected one of {', '.join(THRESHOLD_KINDS)}")
     if inputs is None or outputs is None:
-        inputs, outputs = signals_of_model(model)
-    channels = [s.name or s.label for s in outputs]
+        inputs, outputs = signals_of_model(DecoupledMultiModel.load(model_path))
     try:
         records = []
         for b in bags:
@@ -182,19 +453,7 @@ def calibrate_from_bags(model_path: str | Path, gains_path: str | Path, bags: Se
             records.append(read_record(b, inputs, outputs))
     except RecordError as exc:
         raise WorkflowError(str(exc)) from None
-    for r in records:
-        if abs(r.sample_time - model.sample_time) > 1e-6 * model.sample_time:
-            raise WorkflowError(f"bag {r.bag}: sample time {r.sample_time:g} s, the model's is {model.sample_time:g} s")
-    base = Path(out_path).parent
-    doc = monitor_document(model_path, gains_path, channels, tau, [1e300] * len(channels), base)
-    monitor = monitor_from_config(doc, base)
-    say("calibrating")
-    thr, info = calibrate_records(monitor, records, rate_per_hour, skip_s=skip_s, block_s=block_s)
-    io = {"inputs": [s.to_dict() for s in inputs], "outputs": [s.to_dict() for s in outputs]}
-    doc = monitor_document(model_path, gains_path, channels, tau, thr, base,
-                           {"io": io, "calibration": {"bags": [str(b) for b in bags], "target_rate_per_hour":
-                                                      rate_per_hour, "tau": tau, "method": "gumbel block maxima",
-                                                      "achieved": info["cross_validation"]["achieved"]}})
-    report = {"monitor": str(out_path), "model": str(model_path), "gains": str(gains_path), "channels": channels,
-              "tau": tau, **info}
-    return CalibrationOutput(doc, report, thr)
+    say(f"calibrating ({threshold} thresholds)")
+    return calibrate_monitor(model_path, gains_path, records, rate_per_hour, out_path, inputs, outputs, tau=tau,
+                             skip_s=skip_s, block_s=block_s, threshold=threshold, activity=activity,
+                             bags=[str(b) for b in bags])
