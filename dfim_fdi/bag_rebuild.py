@@ -13,7 +13,9 @@ monitor: ``python -m dfim_fdi.bag_rebuild --out DIR [--minutes M] [--quick]``.
    accepted or tuned on; the held-out bags are never used to choose anything.
 2. **Build** the monitor with the public commands only: ``fdi-monitor identify bag``
    (the shipped model's identification settings), ``design pi`` (H2, closed form),
-   ``calibrate --far`` on the calibration bags.
+   ``calibrate --far --threshold activity`` on the calibration bags (thresholds that rise with
+   input activity, with the shipped monitor's 0.05 s low pass); the same calibration with
+   ``--threshold fixed`` (0.1 s) is scored too.
 3. **The shipped monitor in topic units.**  ``config/dfim_monitor.yaml`` works in rpm while
    the bags carry SI (rad/s, REP 103) and ``fdi-monitor validate`` reads fields as they are;
    :func:`shipped_monitor_in_topic_units` rewrites the same monitor for rad/s (an exact change
@@ -25,7 +27,8 @@ monitor: ``python -m dfim_fdi.bag_rebuild --out DIR [--minutes M] [--quick]``.
    in separate windows of each bag, and the minimal detectable step per channel.
 5. Two diagnostic monitors scored the same way show where a gap comes from: the bag-built
    observer with the shipped evaluation recipe (:func:`with_shipped_evaluation`), and the
-   shipped model through the workflow's ``design`` and ``calibrate``.
+   shipped model through the workflow's ``design`` and ``calibrate`` (same threshold kind as
+   the bag-built monitor).
 6. Print one table: per channel the delays and minimal detectable steps of every monitor and
    the ratios to the shipped one (target ≤ 1.5), and the false alarms (docs/dfim_from_bags.md).
 
@@ -479,7 +482,8 @@ def _ratio(a, b):
     return a / b
 
 
-COLUMNS = (("bag", "**bag-built** (workflow)"),
+COLUMNS = (("bag", "**bag-built** (workflow, activity thresholds)"),
+           ("bag_fixed", "bag-built, fixed thresholds (workflow)"),
            ("bag_adaptive", "bag-built observer, shipped evaluation (diagnostic)"),
            ("shipped_model", "shipped model, workflow gains and evaluation (diagnostic)"),
            ("shipped", "**shipped** monitor"))
@@ -488,48 +492,60 @@ COLUMNS = (("bag", "**bag-built** (workflow)"),
 def comparison_table(results: Mapping) -> tuple[str, dict]:
     """The markdown table of a rebuild's ``results`` (see :func:`main`) and the ratios
     bag-built / shipped per channel and quantity (None: one of the two did not detect)."""
-    rows, ratios, diag_ratios = [], {}, {}
+    rows, ratios, fixed_ratios, diag_ratios = [], {}, {}, {}
     mdf = results["mdf"]
-    who = [w for w, _ in COLUMNS]
+    columns = [(w, label) for w, label in COLUMNS if w in results]
+    who = [w for w, _ in columns]
+    ib, i_ship = who.index("bag"), who.index("shipped")
+    i_fix = who.index("bag_fixed") if "bag_fixed" in who else None
+    i_diag = who.index("bag_adaptive")
 
     def fmt(v, digits=3):
         return "—" if v is None else f"{v:.{digits}g}"
-    head = ("| channel | quantity | " + " | ".join(label for _, label in COLUMNS)
-            + " | ratio bag-built / shipped | ratio diagnostic (bag-built observer) / shipped |\n|---|---|"
-            + "---|" * (len(COLUMNS) + 2))
+    ratio_heads = ["ratio bag-built / shipped"] + (["ratio fixed / shipped"] if i_fix is not None else []) + \
+        ["ratio diagnostic (bag-built observer) / shipped"]
+    head = ("| channel | quantity | " + " | ".join(label for _, label in columns) + " | " + " | ".join(ratio_heads)
+            + " |\n|---|---|" + "---|" * (len(columns) + len(ratio_heads)))
+
+    def ratio_cells(values, key, ch):
+        out = []
+        for i, store in ((ib, ratios), (i_fix, fixed_ratios), (i_diag, diag_ratios)):
+            if i is None:
+                continue
+            r = _ratio(values[i], values[i_ship])
+            store.setdefault(ch, {})[key] = r
+            out.append(fmt(r))
+        return " | ".join(out)
     for j, ch in enumerate(CHANNELS):
         unit = TOPIC_UNITS[j]
         for mult in results["multiples"]:
             key = f"{mult:g}x"
             d = [results[w]["delays"][key][j] for w in who]
-            r = _ratio(d[0]["mean"], d[-1]["mean"])
-            r2 = _ratio(d[1]["mean"], d[-1]["mean"])
-            ratios.setdefault(ch, {})[f"delay_{key}"] = r
-            diag_ratios.setdefault(ch, {})[f"delay_{key}"] = r2
+            rc = ratio_cells([x["mean"] for x in d], f"delay_{key}", ch)
             size = mult * SHIPPED_MDF_SI[j]
             cells = " | ".join(f"{fmt(x['mean'])} ({fmt(x['max'])}); {x['detected']}/{x['runs']}" for x in d)
             rows.append(f"| {ch} | delay (s), step {size:.3g} {unit} = {key} the shipped MDF: mean (max); "
-                        f"detected | {cells} | {fmt(r)} | {fmt(r2)} |")
+                        f"detected | {cells} | {rc} |")
         if mdf.get("bag") is not None:
             amp = [None if (mdf[w] or {}).get(ch) is None else mdf[w][ch]["amplitude"] for w in who]
-            r = _ratio(amp[0], amp[-1])
-            r2 = _ratio(amp[1], amp[-1])
-            ratios.setdefault(ch, {})["mdf"] = r
-            diag_ratios.setdefault(ch, {})["mdf"] = r2
+            rc = ratio_cells(amp, "mdf", ch)
             if ch == "speed":
                 cells = " | ".join("—" if x is None else f"{x:.3g} ({x * RPM_PER_RAD_S:.3g} rpm)" for x in amp)
             else:
                 cells = " | ".join(fmt(x) for x in amp)
             rows.append(f"| {ch} | minimal detectable step ({unit}; within 5 s on every held-out bag) | "
-                        f"{cells} | {fmt(r)} | {fmt(r2)} |")
+                        f"{cells} | {rc} |")
     fa = results["false_alarms"]
     cells = " | ".join(f"{fa[w]['alarms']} in {fa[w]['hours'] * 60:.3g} min" for w in who)
-    rows.append(f"| all | false alarms, held-out fault-free bags | {cells} | — | — |")
+    dashes = " | ".join("—" for _ in ratio_heads)
+    rows.append(f"| all | false alarms, held-out fault-free bags | {cells} | {dashes} |")
     cells = " | ".join(" / ".join(str(n) for n in results[w].get("false_alarms_with_faults", [])) for w in who)
     rows.append(f"| all | alarms outside the fault windows (+2 s) in the runs with faults, "
-                f"{' / '.join(f'{m:g}x' for m in results['multiples'])} | {cells} | — | — |")
-    return head + "\n" + "\n".join(rows), {"bag_built": ratios, "diagnostic_bag_observer_shipped_evaluation":
-                                            diag_ratios}
+                f"{' / '.join(f'{m:g}x' for m in results['multiples'])} | {cells} | {dashes} |")
+    out = {"bag_built": ratios, "diagnostic_bag_observer_shipped_evaluation": diag_ratios}
+    if i_fix is not None:
+        out["bag_built_fixed"] = fixed_ratios
+    return head + "\n" + "\n".join(rows), out
 
 
 def _summaries(report: Mapping) -> list[dict]:
@@ -550,7 +566,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=10.0,
                     help="held-out fault-free minutes, and as many for calibration, in 90 s bags (default 10)")
     ap.add_argument("--far", type=float, default=0.1, help="calibration target, alarms per hour (default 0.1)")
-    ap.add_argument("--tau", type=float, default=0.1, help="calibrate --tau: low pass of the fault signal, s (0.1)")
+    ap.add_argument("--threshold", choices=("activity", "fixed"), default="activity",
+                    help="calibrate --threshold of the bag-built monitor (default activity)")
+    ap.add_argument("--activity-tau", type=float, default=0.05,
+                    help="calibrate --tau with activity thresholds: low pass of the fault signal, s (0.05, the "
+                         "shipped monitor's)")
+    ap.add_argument("--tau", type=float, default=0.1, help="calibrate --tau with fixed thresholds, s (0.1)")
+    ap.add_argument("--no-fixed", action="store_true",
+                    help="with --threshold activity, do not also calibrate and score the fixed-threshold monitor")
     ap.add_argument("--quick", action="store_true",
                     help="short bags (24 s identification, 20 s calibration and held-out), 2 clusters, no "
                          "minimal-detectable search: the end-to-end test")
@@ -587,6 +610,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return rc
 
     model, gains, monitor = out / "dfim_bag_model.yaml", out / "dfim_bag_gains.yaml", out / "dfim_bag_monitor.yaml"
+    fixed_monitor = out / "dfim_bag_monitor_fixed.yaml"
+    tau = a.activity_tau if a.threshold == "activity" else a.tau
+
+    def calibrate_args(model_path: Path, gains_path: Path, kind: str, out_path: Path) -> list[str]:
+        return ["calibrate", "--model", str(model_path), "--gains", str(gains_path), "--bags", *bags["calibration"],
+                "--far", f"{a.far:g}", "--threshold", kind,
+                "--tau", f"{(a.activity_tau if kind == 'activity' else a.tau):g}", "--block", f"{plan.block_s:g}",
+                "--out", str(out_path)]
+    score_fixed = a.threshold == "activity" and not a.no_fixed
     ident = ["identify", "bag", *bags["identification"], "--inputs", *INPUTS, "--outputs", *OUTPUTS,
              "--input-names", "f_r", "--input-units", "Hz", "--output-names", *CHANNELS,
              "--output-units", *TOPIC_UNITS, *IDENTIFY_OPTIONS, "--out", str(model),
@@ -597,9 +629,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         ident += ["--target-clusters", str(plan.target_clusters)]
     steps = [("identify", ident),
              ("design", ["design", "pi", "--model", str(model), "--out", str(gains)]),
-             ("calibrate", ["calibrate", "--model", str(model), "--gains", str(gains), "--bags",
-                            *bags["calibration"], "--far", f"{a.far:g}", "--tau", f"{a.tau:g}",
-                            "--block", f"{plan.block_s:g}", "--out", str(monitor)])]
+             ("calibrate", calibrate_args(model, gains, a.threshold, monitor))]
+    if score_fixed:
+        steps.append(("calibrate", calibrate_args(model, gains, "fixed", fixed_monitor)))
     for name, args in steps:
         if run(name, args) != 0:
             return 1
@@ -616,9 +648,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     mid_gains, mid = out / "shipped_model_gains.yaml", out / "shipped_model_workflow_monitor.yaml"
     si_model = out / "shipped_multimodel_si.yaml"
     for name, args in (("design", ["design", "pi", "--model", str(si_model), "--out", str(mid_gains)]),
-                       ("calibrate", ["calibrate", "--model", str(si_model), "--gains", str(mid_gains), "--bags",
-                                      *bags["calibration"], "--far", f"{a.far:g}", "--tau", f"{a.tau:g}",
-                                      "--block", f"{plan.block_s:g}", "--out", str(mid)])):
+                       ("calibrate", calibrate_args(si_model, mid_gains, a.threshold, mid))):
         if run(name, args) != 0:
             return 1
     adaptive = with_shipped_evaluation(monitor, bags["calibration"] if len(bags["calibration"]) > 1
@@ -628,9 +658,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     held = bags["heldout"]
     end = plan.bag_s
     results: dict = {"plan": plan.__dict__, "bags": bags, "multiples": list(multiples), "equivalence": eq,
-                     "far_target_per_hour": a.far, "tau": a.tau, "shipped_mdf_si": list(SHIPPED_MDF_SI),
+                     "far_target_per_hour": a.far, "threshold": a.threshold, "tau": tau,
+                     "tau_fixed": a.tau if score_fixed else None, "shipped_mdf_si": list(SHIPPED_MDF_SI),
                      "false_alarms": {}, "mdf": {}}
-    for who, path in (("bag", monitor), ("bag_adaptive", adaptive), ("shipped_model", mid), ("shipped", shipped)):
+    scored = [("bag", monitor)] + ([("bag_fixed", fixed_monitor)] if score_fixed else []) + \
+        [("bag_adaptive", adaptive), ("shipped_model", mid), ("shipped", shipped)]
+    for who, path in scored:
         results[who] = {"delays": {}, "monitor": str(path)}
         # fault-free pass: validate needs an injection; a zero step over the last 0.5 s
         rep = out / f"validate_{who}_faultfree.json"
@@ -653,7 +686,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if mdf and k == 0:
                 results["mdf"][who] = r.get("minimal_detectable_step")
     if not mdf:
-        results["mdf"] = {w: None for w, _ in COLUMNS}
+        results["mdf"] = {w: None for w, _ in scored}
     table, ratios = comparison_table(results)
     results["ratios"] = ratios
     times["total_s"] = time.monotonic() - t0
@@ -663,7 +696,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     say("")
     say(table)
     say("")
-    for label, key in (("bag-built", "bag_built"), ("diagnostic", "diagnostic_bag_observer_shipped_evaluation")):
+    for label, key in (("bag-built", "bag_built"), ("bag-built fixed", "bag_built_fixed"),
+                       ("diagnostic", "diagnostic_bag_observer_shipped_evaluation")):
+        if key not in ratios:
+            continue
         flat = [v for ch in ratios[key].values() for v in ch.values()]
         worst = max((v for v in flat if v is not None), default=None)
         say(f"[bag_rebuild] {label}/shipped: worst ratio {('—' if worst is None else f'{worst:.3g}')} "
