@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
+from fdi_monitor.bag import BagWriter
+from fdi_monitor.bag.columns import encode_columns
 from fdi_monitor.cli import main
 from fdi_monitor.evaluation.thresholds import ActivityThreshold
 from fdi_monitor.monitor import load_monitor
@@ -22,7 +24,7 @@ from fdi_monitor.workflow.records import Record, Signal
 TS = 0.01
 GAIN = np.array([1.0, 2.0])            # static gain of both plant and model
 A_PLANT, A_MODEL = np.array([0.97, 0.95]), np.array([0.95, 0.92])
-INPUTS = [Signal("/u", "data", "u", "V")]
+INPUTS = [Signal("/u", "vector.x", "u", "V")]
 OUTPUTS = [Signal("/y", "vector.x", "y0", "m"), Signal("/y", "vector.y", "y1", "m")]
 RATE = 0.5   # alarms per hour
 
@@ -142,3 +144,37 @@ def test_activity_settings_are_checked_at_the_boundary(files):
     with pytest.raises(WorkflowError, match="threshold"):
         calibrate_monitor(files / "model.yaml", files / "gains.yaml", rec, RATE, files / "m.yaml", INPUTS, OUTPUTS,
                           threshold="adaptive")
+
+
+def _write_bag(path, record: Record) -> str:
+    """``record`` as a rosbag2 MCAP bag: /u (vector.x) and /y (vector.x, vector.y), stamped."""
+    stamp = 1_700_000_000 * 10**9 + np.round(record.t * 1e9).astype(np.int64)
+    with BagWriter(path) as w:
+        for topic, values, fields in (("/u", record.u, ("vector.x",)), ("/y", record.y, ("vector.x", "vector.y"))):
+            c = w.add_topic(topic, "geometry_msgs/msg/Vector3Stamped")
+            for t, d in zip(stamp, encode_columns("geometry_msgs/msg/Vector3Stamped", "", stamp, values, fields)):
+                w.write(c, int(t), d)
+    return str(path)
+
+
+def test_the_command_writes_an_activity_monitor_from_bags(files, capsys):
+    bags = [_write_bag(files / f"bag_{s}", _record(s, 40.0)) for s in (10, 11)]
+    out = files / "cli_monitor.yaml"
+    args = ["calibrate", "--model", str(files / "model.yaml"), "--gains", str(files / "gains.yaml"), "--bags", *bags,
+            "--far", "1", "--block", "2", "--tau", "0.05", "--out", str(out)]
+    # the model of this test carries no bag mapping: the command says so
+    assert main([*args, "--threshold", "activity"]) == 2
+    assert "signal mapping" in capsys.readouterr().err
+    model = DecoupledMultiModel.load(files / "model.yaml")
+    model.provenance = {"io": {"inputs": [s.to_dict() for s in INPUTS], "outputs": [s.to_dict() for s in OUTPUTS]}}
+    model.save(files / "model.yaml")
+    assert main([*args, "--threshold", "activity", "--activity-inputs", "u", "--decay-grid", "0.2", "0.8"]) == 0
+    printed = capsys.readouterr().out
+    assert "activity thresholds base" in printed and "held-out (leave one bag out)" in printed
+    ev = yaml.safe_load(out.read_text())["evaluation"]
+    assert set(ev["adaptive"]["decay_tau"]) <= {0.2, 0.8} and min(ev["adaptive"]["gain"]) > 0
+    assert isinstance(load_monitor(out).evaluator.threshold, ActivityThreshold)
+    assert main([*args, "--threshold", "activity", "--activity-inputs", "v"]) == 2
+    assert "not an input" in capsys.readouterr().err
+    assert main(args) == 0                      # the default stays fixed
+    assert "adaptive" not in yaml.safe_load(out.read_text())["evaluation"]

@@ -52,6 +52,11 @@ THRESHOLD_KINDS = ("fixed", "activity")
 # envelope decays tried per channel (s): geometric, from a few low-pass constants to seconds, so
 # that short and long model-mismatch transients both find a decay that follows them
 DECAY_GRID_S = (0.05, 0.1, 0.2, 0.4, 0.8, 1.6)
+# the envelope's linear programme keeps the largest statistic in each of this many activity
+# bins: a coarser envelope than every sample would give, but never a looser guarantee, since
+# the rate scale c_j is at least the largest normalised value seen; it bounds the cost per fit
+# (an hour at 1 kHz is 3.6 million samples per channel)
+ENVELOPE_POINTS = 2000
 
 
 def poisson_interval(count: int, hours: float, level: float = 0.95) -> tuple[float, float]:
@@ -173,7 +178,7 @@ def _activity_envelope_shape(stats: Sequence[np.ndarray], envs: Mapping[float, S
     base, gain, decay = np.zeros(p), np.zeros(p), np.zeros(p)
     objective = {}
     for d, a in envs.items():
-        b, g = calibrate_activity(stats, list(a), factor=1.0, floor_quantile=floor_quantile)
+        b, g = calibrate_activity(stats, list(a), factor=1.0, floor_quantile=floor_quantile, max_points=ENVELOPE_POINTS)
         mean_env = b + g * np.concatenate(list(a)).mean(axis=0)
         objective[str(d)] = mean_env.tolist()
         better = mean_env < best
