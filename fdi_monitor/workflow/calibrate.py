@@ -116,9 +116,9 @@ class ActivitySettings:
 
     Parameters
     ----------
-    inputs : sequence of int
+    inputs : sequence of int or None
         Input components (indices into ``u``) whose rate of change is the activity; the
-        envelope takes the largest of them, in their own units per second.
+        envelope takes the largest of them, in their own units per second.  None: all.
     smooth_tau : float or None
         First-order smoother (s) on the inputs before differencing, against input jitter;
         None: five sample periods.
@@ -129,14 +129,14 @@ class ActivitySettings:
         floor for a record without activity).
     """
 
-    inputs: tuple[int, ...] = (0,)
+    inputs: tuple[int, ...] | None = None
     smooth_tau: float | None = None
     decay_grid: tuple[float, ...] = DECAY_GRID_S
     floor_quantile: float = 0.5
 
     def checked(self, n_inputs: int, sample_time: float) -> "ActivitySettings":
         """These settings with ``smooth_tau`` resolved; raises WorkflowError on a bad value."""
-        inputs = tuple(int(i) for i in self.inputs)
+        inputs = tuple(range(n_inputs)) if self.inputs is None else tuple(int(i) for i in self.inputs)
         if not inputs or any(i < 0 or i >= n_inputs for i in inputs):
             raise WorkflowError(f"`activity inputs` = {list(inputs)}: expected indices of the model's "
                                 f"{n_inputs} input(s)")
@@ -307,7 +307,7 @@ def calibrate_records(monitor, records: Sequence[Record], rate_per_hour: float, 
     threshold : {"fixed", "activity"}
         Kind of threshold (module docstring).
     activity : ActivitySettings, optional
-        Envelope settings of ``activity`` (default: :class:`ActivitySettings` on input 0),
+        Envelope settings of ``activity`` (default: :class:`ActivitySettings`, every input),
         already :meth:`ActivitySettings.checked`.
 
     Returns
