@@ -473,14 +473,14 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0
        ``out_dir/dfim_arx8.yaml``.
     2. Bias random-walk intensities for a 63 % step response in ``tau_b`` (s, per channel).
        The default (0.1 s speed, 0.03 s currents) was chosen on the design records of
-       :mod:`dfim_fdi.robustness` (seeds 610, 611) and the B.10 design runs (400–402): with
+       :mod:`dfim_fdi.robustness` (seeds 610, 611) and the §4.8-scenario design runs (400–402; docs/method.md): with
        0.1 s on every channel, current faults at 5× their minimal detectable size leaked into
        the speed bias estimate (cross flags); faster current biases absorb them.
     3. Speed evaluation: low pass ``tau_eval`` and the activity-adaptive threshold of the base
        monitor's variant, calibrated on :data:`CALIB_SEEDS`; the safety factor is the smallest
        of :data:`SPEED_FACTORS` that the calibration's leave-one-out accepts and for which the
        fault-free *design* records (:data:`SPEED_DESIGN_FREE_SEEDS`) raise no speed alarm.
-    4. The reported estimate's speed low pass by :func:`choose_estimate_tau` on the B.10 design
+    4. The reported estimate's speed low pass by :func:`choose_estimate_tau` on the §4.8-scenario design
        runs (:data:`DESIGN_FAULT_SEEDS`).
 
     Returns ``{"document": monitor mapping, "design": {...}}`` (not written: see
@@ -535,7 +535,7 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b=(0
     ev["adaptive"] = dict(ev_base["adaptive"], gain=[ev_s["adaptive"]["gain"][0]] + list(ev_base["adaptive"]["gain"][1:]),
                           decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(ev_base["adaptive"]["decay_tau"][1:]))
     # the reported estimate's low pass of the new speed signal: the reproduction's protocol
-    # (B.10 single-fault design runs, DESIGN_FAULT_SEEDS), currents unchanged
+    # (§4.8-scenario single-fault design runs, DESIGN_FAULT_SEEDS), currents unchanged
     djobs = design_fault_jobs(DESIGN_FAULT_SEEDS, 40.0)
     druns = simulate_many(djobs, processes)
     for j, r in zip(djobs, druns):

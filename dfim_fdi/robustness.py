@@ -21,7 +21,7 @@ defaults (:func:`choose_release_after`); the two seed sets never meet.
 
 Command lines: ``python bench/bench_robustness.py [--quick] [--monitor FILE] [--out DIR]`` (the
 matrix); ``python -m dfim_fdi.robustness [--monitor FILE] [--mdf speed]`` (a monitor file on the
-reproduction's protocol: held-out false alarms, B.10 delays, minimal detectable faults).
+reproduction's protocol: held-out false alarms, delays on the fault scenarios of docs/method.md §4.8, minimal detectable faults).
 """
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ def conditions(quick: bool = False) -> list[dict]:
     add("steps all 5x", "simultaneous",
         {ch: {"type": "step", "amplitude": 5.0 * MDF[j], "start": ONSET, "end": end} for j, ch in enumerate(CHANNELS)})
     add("step i_rq 5x, noise x2", "step", _step(2, 5.0 * MDF[2], end=end), noise=tuple(2 * v for v in _NOISE))
-    # the reproduction's speed sinusoid (B.10 amplitude and frequency) during a current step
+    # the reproduction's speed sinusoid (amplitude and frequency of docs/method.md §4.8) during a current step
     add("speed sinusoid + i_rd step", "sinusoid",
         {"speed": {"type": "sinusoid", "amplitude": md.B10_AMPLITUDES[0], "frequency_hz": md.B10_FREQUENCIES[0],
                    "start": ONSET, "end": end},
@@ -408,9 +408,9 @@ def choose_estimate_edge(monitor_path: str | Path, runs: Sequence[Mapping], cond
 def reproduction_figures(monitor_path: str | Path, mdf_channels: Sequence[int] = (0,), processes: int | None = None,
                          bisection_steps: int = 7, log=print) -> dict[str, Any]:
     """A monitor file on the reproduction's protocol (docs/seed000.md): ERROR episodes on the
-    held-out fault-free records (:data:`monitor_design.HELDOUT_SEEDS`, 10 min), B.10 delays and
+    held-out fault-free records (:data:`monitor_design.HELDOUT_SEEDS`, 10 min), §4.8-scenario delays and
     false/cross-flag episodes on the fault seeds (:data:`monitor_design.FAULT_SEEDS`), and the
-    minimal detectable B.10 amplitude of ``mdf_channels`` (bisection in log amplitude, detected
+    minimal detectable §4.8-scenario amplitude of ``mdf_channels`` (bisection in log amplitude, detected
     in every realisation within one period, as ``reproduce.minimal_detectable``)."""
     import yaml
 
