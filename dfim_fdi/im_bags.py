@@ -1,68 +1,171 @@
-"""Record the induction-motor bench into rosbag2 bags, in the message types of the DFIM nodes.
+"""Record the induction-motor bench into rosbag2 bags through the nodes, over DDS on loopback.
 
-Topics (``geometry_msgs/msg/Vector3Stamped``, SI units, one stamp per sample, stamps from
-``t0_ns``)::
+Each bag is one run of two OS processes: the generic ``simulator`` node streaming the
+registered plant ``im`` (:class:`dfim_fdi.registration.ImAdapter`; parameters ``seed``,
+``scenario`` = load profile and series stator resistor, ``faults``, ``duration_s``) and the
+``recorder`` node writing what it receives, as a drive with an encoder and Hall sensors
+and ``ros2 bag record`` would.  Topics (``geometry_msgs/msg/Vector3Stamped``, SI units,
+stamps = simulation time ``k·T_s`` from 0)::
 
     /im/measurement     vector.x = Ω (rad/s, encoder), vector.y = |i_s| (A, Hall), z = 0
     /im/input           vector.x = f (Hz, applied inverter frequency), vector.y = V_s (V)
-    /im/truth/fault     vector.x, vector.y = injected sensor faults (rad/s, A)
+    /im/truth/output    fault- and noise-free Ω, |i_s|
+    /im/truth/fault     injected sensor faults (rad/s, A)
 
-The bag is what a recorder subscribed to a drive publishing these topics would write; the
-workflow (:mod:`fdi_monitor.workflow`) reads nothing else.  ``python -m dfim_fdi.im_bags``
-writes a set of fault-free bags.
+The workflow (:mod:`fdi_monitor.workflow`) reads nothing but these bags.  The simulator
+publishes as fast as the recorder takes the samples (reliable keep-all: a slow subscriber
+slows the publisher down, nothing is lost); :func:`record_bag` checks that every sample
+arrived.  ``python -m dfim_fdi.im_bags --out DIR --seeds 1 2 3`` writes a set of fault-free
+bags (``ROS_DOMAIN_ID`` from the environment).
 """
 from __future__ import annotations
 
 import argparse
+import os
+import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import numpy as np
+from .registration import IM_TOPICS
 
-from .induction_motor import ImRun, ImSimulator
+__all__ = ["MEASUREMENT_TOPIC", "INPUT_TOPIC", "TRUTH_FAULT_TOPIC", "TRUTH_OUTPUT_TOPIC", "INPUTS", "OUTPUTS",
+           "node_environment", "record_bag", "record_bags", "faults_parameter"]
 
-__all__ = ["MEASUREMENT_TOPIC", "INPUT_TOPIC", "TRUTH_FAULT_TOPIC", "write_run", "record_bags", "INPUTS",
-           "OUTPUTS"]
-
-MEASUREMENT_TOPIC = "/im/measurement"
-INPUT_TOPIC = "/im/input"
-TRUTH_FAULT_TOPIC = "/im/truth/fault"
+MEASUREMENT_TOPIC = IM_TOPICS["measurement"]
+INPUT_TOPIC = IM_TOPICS["input"]
+TRUTH_OUTPUT_TOPIC = IM_TOPICS["truth_output"]
+TRUTH_FAULT_TOPIC = IM_TOPICS["truth_fault"]
 INPUTS = (f"{INPUT_TOPIC}.vector.x",)
 OUTPUTS = (f"{MEASUREMENT_TOPIC}.vector.x", f"{MEASUREMENT_TOPIC}.vector.y")
-_TYPE = "geometry_msgs/msg/Vector3Stamped"
+SAMPLE_TIME = 2e-3
+#: Simulated seconds per wall second asked of the simulator: far above what the nodes
+#: reach, so it publishes as fast as reliable delivery to the recorder allows.
+AS_FAST_AS_POSSIBLE = 1000.0
 
 
-def write_run(run: ImRun, path: str | Path, t0_ns: int = 1_700_000_000_000_000_000,
-              frame_id: str = "im") -> Path:
-    """Write one simulated run as a bag directory at ``path`` (must not exist)."""
-    from fdi_monitor.bag import BagWriter, encode_columns
+def node_environment(domain_id: int | None = None) -> dict:
+    """This process's environment for the node processes: discovery on loopback only
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless set), ``ROS_DOMAIN_ID`` =
+    ``domain_id`` if given, else the environment's, else a random one in 100–200."""
+    from fdi_monitor.commands.launch import loopback_env
+
+    return loopback_env(domain_id)
+
+
+def faults_parameter(faults: Mapping | None) -> str:
+    """The simulator's ``faults`` parameter (YAML flow text) of a mapping channel → spec."""
+    import yaml
+
+    return yaml.safe_dump(dict(faults or {}), default_flow_style=True, width=10_000).strip()
+
+
+def _check_exit(node, code) -> None:
+    if code != 0:
+        raise RuntimeError(f"{node.name} exited with code {code}: {node.last_line() or 'no output'} "
+                           f"(log {node.log_path})")
+
+
+def record_bag(path: str | Path, seed: int, duration: float, *, scenario: str | Mapping = "bench",
+               faults: Mapping | None = None, env: dict | None = None, log_dir: str | Path | None = None,
+               realtime_factor: float = AS_FAST_AS_POSSIBLE, timeout_s: float | None = None) -> Path:
+    """Record one run of the bench at ``path`` (must not exist) through simulator and recorder
+    nodes, each its own OS process.
+
+    Parameters
+    ----------
+    path : path
+        Bag directory to write.
+    seed : int
+        The simulator's ``seed`` (load, resistor and dither realisation, noise).
+    duration : float
+        Simulated seconds (``duration_s``).
+    scenario : str or mapping
+        The simulator's ``scenario`` (:meth:`dfim_fdi.induction_motor.ImScenario.from_parameter`).
+    faults : mapping, optional
+        Sensor faults channel → spec (none: a fault-free bag).
+    env : dict, optional
+        Environment of the nodes (default :func:`node_environment`).
+    log_dir : path, optional
+        Node logs ``<log_dir>/<bag name>.<node>.log`` (default: beside the bag).
+    realtime_factor : float
+        Simulated seconds per wall second.
+    timeout_s : float, optional
+        Longest wall time for the simulator (default 120 s + 5 ms per sample).
+
+    Returns
+    -------
+    Path
+        The bag directory.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` exists.
+    RuntimeError
+        A node failed or timed out, or the bag lacks samples (the message names the node
+        and its last log line, or the counts).
+    """
+    from fdi_monitor.bag import BagReader
+    from fdi_monitor.commands.launch import NodeProcess, node_command
 
     path = Path(path)
-    stamps = t0_ns + np.round(run.t * 1e9).astype(np.int64)
-    xyz = ("vector.x", "vector.y")
-    payloads = {   # topic → one CDR message per sample, encoded column-wise by the bag codec
-        INPUT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.column_stack([run.u[:, 0], run.voltage]), xyz),
-        MEASUREMENT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.asarray(run.y)[:, :2], xyz),
-        TRUTH_FAULT_TOPIC: encode_columns(_TYPE, frame_id, stamps, np.asarray(run.faults)[:, :2], xyz),
-    }
-    with BagWriter(path) as w:
-        channels = {topic: w.add_topic(topic, _TYPE) for topic in (MEASUREMENT_TOPIC, INPUT_TOPIC, TRUTH_FAULT_TOPIC)}
-        for k, s in enumerate(stamps.tolist()):
-            for topic in (INPUT_TOPIC, MEASUREMENT_TOPIC, TRUTH_FAULT_TOPIC):
-                w.write(channels[topic], s, payloads[topic][k])
+    if path.exists():
+        raise FileExistsError(f"record_bag: {path} exists")
+    if isinstance(scenario, Mapping):
+        scenario = faults_parameter(scenario)
+    logs = Path(log_dir) if log_dir is not None else path.parent
+    env = node_environment() if env is None else env
+    topics = [MEASUREMENT_TOPIC, INPUT_TOPIC, TRUTH_OUTPUT_TOPIC, TRUTH_FAULT_TOPIC]
+    recorder = NodeProcess("recorder", node_command("recorder", params={"output": str(path), "topics": topics},
+                                                    node_name=f"recorder_{path.name}"),
+                           logs / f"{path.name}.recorder.log")
+    simulator = NodeProcess("simulator", node_command("simulator", params={
+        "plant": "im", "seed": int(seed), "scenario": str(scenario), "faults": faults_parameter(faults),
+        "duration_s": float(duration), "realtime_factor": float(realtime_factor),
+        # the recorder subscribes to all four topics before the first sample goes out
+        "wait_for_subscribers": 1, "wait_for_truth_subscribers": 1, "wait_timeout_s": 90.0,
+        "start_delay_s": 0.3, "linger_s": 0.2}), logs / f"{path.name}.simulator.log")
+    recorder.start(env)
+    simulator.start(env)
+    expected = int(round(float(duration) / SAMPLE_TIME))
+    limit = timeout_s if timeout_s is not None else 120.0 + 0.005 * expected   # 5 ms per sample: a loaded machine
+    try:
+        deadline = time.monotonic() + limit
+        while simulator.alive():
+            if not recorder.alive():
+                raise RuntimeError(f"recorder exited early (code {recorder.proc.returncode}): "
+                                   f"{recorder.last_line() or 'no output'}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"simulator for {path} still running after {limit:.0f} s "
+                                   f"(log {simulator.log_path})")
+            time.sleep(0.1)
+        _check_exit(simulator, simulator.stop())
+        _check_exit(recorder, recorder.stop())   # SIGINT: drains, closes the bag
+    finally:
+        for node in (simulator, recorder):
+            if node.alive():
+                node.stop(timeout=10.0)
+    counts = {t: (BagReader(path).topics[t].message_count if t in BagReader(path).topics else 0) for t in topics}
+    if any(n != expected for n in counts.values()):
+        raise RuntimeError(f"bag {path}: expected {expected} messages per topic, got {counts}")
     return path
 
 
-def record_bags(out_dir: str | Path, seeds: Sequence[int], duration: float,
-                faults: Mapping | None = None, prefix: str = "im") -> list[Path]:
-    """Simulate one run per seed (default scenario: APRBS frequency, load and series resistor)
-    and write ``out_dir/<prefix>_<seed>``; returns the bag paths."""
+def record_bags(out_dir: str | Path, seeds: Sequence[int], duration: float, prefix: str = "im", *,
+                scenario: str | Mapping = "bench", faults: Mapping | None = None, env: dict | None = None,
+                progress=None) -> list[Path]:
+    """One bag ``out_dir/<prefix>_<seed>`` per seed, recorded one after the other by
+    :func:`record_bag` (node logs in ``out_dir/logs``); returns the bag paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    env = node_environment() if env is None else env
     paths = []
     for seed in seeds:
-        run = ImSimulator(seed=int(seed), faults=faults).run(duration)
-        paths.append(write_run(run, out_dir / f"{prefix}_{int(seed)}"))
+        t = time.perf_counter()
+        paths.append(record_bag(out_dir / f"{prefix}_{int(seed)}", int(seed), duration, scenario=scenario,
+                                faults=faults, env=env, log_dir=out_dir / "logs"))
+        if progress is not None:
+            progress(f"recorded {paths[-1]} ({duration:g} s simulated) in {time.perf_counter() - t:.1f} s")
     return paths
 
 
@@ -70,11 +173,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dfim_fdi.im_bags", description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, help="directory for the bags")
     ap.add_argument("--seeds", type=int, nargs="+", required=True, help="one bag per seed")
-    ap.add_argument("--duration", type=float, default=120.0, help="seconds per bag (120)")
+    ap.add_argument("--duration", type=float, default=120.0, help="simulated seconds per bag (120)")
     ap.add_argument("--prefix", default="im")
+    ap.add_argument("--scenario", default="bench", help="the simulator's `scenario` parameter (load profile, "
+                    "series stator resistor): 'bench' or a YAML mapping")
     a = ap.parse_args(argv)
-    for p in record_bags(a.out, a.seeds, a.duration, prefix=a.prefix):
-        print(p)
+    env = node_environment()
+    print(f"nodes on ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}"
+          f"{'' if os.environ.get('ROS_DOMAIN_ID') else ' (random: set ROS_DOMAIN_ID to choose)'}, loopback")
+    record_bags(a.out, a.seeds, a.duration, prefix=a.prefix, scenario=a.scenario, env=env, progress=print)
     return 0
 
 

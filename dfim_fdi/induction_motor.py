@@ -269,6 +269,40 @@ class ImScenario:
                 "r_ext": self.r_ext.to_dict()}
 
     @classmethod
+    def from_parameter(cls, value: Any) -> "ImScenario":
+        """The simulator node's ``scenario`` parameter: ``"bench"`` (the defaults above), or
+        YAML text of a mapping with any of ``frequency``, ``load``, ``r_ext`` (each a
+        :class:`~dfim_fdi.excitation.SignalSpec` mapping; the others keep their defaults),
+        e.g. ``"{load: {kind: constant, value: 2.5}, r_ext: {kind: aprbs, low: 0, high: 1.5}}"``.
+
+        Raises
+        ------
+        ValueError
+            Another name, text that is not YAML, or a mapping with unknown keys or fields.
+        """
+        import yaml
+
+        if isinstance(value, Mapping):
+            return cls.from_dict(value)
+        text = str(value).strip()
+        if text in ("", "bench"):
+            return cls()
+        if text.isidentifier():
+            raise ValueError(f"parameter `scenario` = {text!r}: the induction motor knows 'bench' or a "
+                             "YAML mapping of frequency / load / r_ext signal specs")
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"parameter `scenario`: not valid YAML ({' '.join(str(exc).split())})") from None
+        if not isinstance(data, Mapping):
+            raise ValueError(f"parameter `scenario` = {text!r}: expected a mapping of frequency / load / "
+                             "r_ext signal specs")
+        try:
+            return cls.from_dict(data)
+        except TypeError as exc:    # an unknown SignalSpec field
+            raise ValueError(f"parameter `scenario`: {exc}") from None
+
+    @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ImScenario":
         base = cls()
         unknown = set(d) - {"frequency", "load", "r_ext"}
@@ -326,6 +360,10 @@ class ImSimulator:
     >>> run = ImSimulator(seed=1).run(2.0)
     >>> run.y.shape
     (1000, 2)
+    >>> sim = ImSimulator(seed=1)          # the same run as a stream (the simulator node's way)
+    >>> a, b = sim.advance(300), sim.advance(700)
+    >>> bool(np.array_equal(np.vstack([a.y, b.y]), run.y))
+    True
     """
 
     def __init__(self, params: ImParameters | None = None, scenario: ImScenario | Mapping | None = None,
@@ -348,49 +386,91 @@ class ImSimulator:
         if isinstance(seed, bool) or int(seed) != seed or seed < 0:
             raise ValueError(f"`seed` = {seed!r}: must be a non-negative integer")
         self.seed = int(seed)
+        self.reset()
 
     def describe(self) -> dict:
         return {"simulator": "dfim_fdi.induction_motor.ImSimulator", "seed": self.seed,
                 "params": self.params.to_dict(), "scenario": self.scenario.to_dict(),
                 "faults": self.faults.to_spec()}
 
-    def run(self, duration: float) -> ImRun:
-        """Simulate ``duration`` seconds from the steady state of the first sample's inputs."""
-        duration = float(duration)
-        if not (duration > 0 and math.isfinite(duration)):
-            raise ValueError(f"`duration` = {duration!r}: must be a positive number of seconds")
+    def reset(self) -> None:
+        """Back to t = 0: fresh signal, noise and encoder streams of ``seed``, the machine at
+        the steady state of the first inputs."""
         p = self.params
         Ts = p.sample_time
-        K = int(round(duration / Ts))
         W = int(p.encoder_window)
         seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(self.seed).spawn(5)]
-        fcmd = make_signal(self.scenario.frequency, seeds[0], Ts).next_block(K + W)
-        tlev = make_signal(self.scenario.load, seeds[1], Ts).next_block(K + W)
-        rext = make_signal(self.scenario.r_ext, seeds[2], Ts).next_block(K + W)
-        rng = np.random.default_rng(seeds[3])
+        self._signals = [make_signal(self.scenario.frequency, seeds[0], Ts),
+                         make_signal(self.scenario.load, seeds[1], Ts),
+                         make_signal(self.scenario.r_ext, seeds[2], Ts)]
+        self._rng = np.random.default_rng(seeds[3])
         theta0 = float(np.random.default_rng(seeds[4]).uniform(0, TWO_PI))
+        self._p = p.as_array()
         # W samples before t = 0 fill the encoder window; the machine starts at steady state
-        x = steady_state(p, float(fcmd[0]), float(tlev[0]), float(rext[0]))
-        x[5] = theta0
-        fstate = np.array([float(fcmd[0])])
-        out = np.empty((K + W, 8))
-        _simulate(x, fstate, p.as_array(), fcmd, tlev, rext, out)
-        counts = np.floor(out[:, 3] * (COUNTS_PER_REV / TWO_PI))
+        fcmd, tlev, rext = (s.next_block(W) for s in self._signals)
+        self._x = steady_state(p, float(fcmd[0]), float(tlev[0]), float(rext[0]))
+        self._x[5] = theta0
+        self._fstate = np.array([float(fcmd[0])])
+        out = np.empty((W, 8))
+        _simulate(self._x, self._fstate, self._p, fcmd, tlev, rext, out)
+        self._counts = np.floor(out[:, 3] * (COUNTS_PER_REV / TWO_PI))   # the last W encoder counts
+        self._cycles = 0.0     # electrical angle of the dq frame at the next sample, in turns
+        self._k = 0            # index of the next sample
+
+    def advance(self, n_samples: int) -> ImRun:
+        """The next ``n_samples`` samples (continues the stream; ``run`` = ``reset`` + one
+        ``advance``, and any split of a run into blocks gives the same numbers).
+
+        Raises
+        ------
+        ValueError
+            ``n_samples`` is not a positive integer.
+        """
+        if isinstance(n_samples, bool) or int(n_samples) != n_samples or n_samples < 1:
+            raise ValueError(f"`n_samples` = {n_samples!r}: must be a positive integer")
+        K = int(n_samples)
+        p = self.params
+        Ts = p.sample_time
+        W = int(p.encoder_window)
+        fcmd, tlev, rext = (s.next_block(K) for s in self._signals)
+        out = np.empty((K, 8))
+        _simulate(self._x, self._fstate, self._p, fcmd, tlev, rext, out)
+        counts = np.concatenate([self._counts, np.floor(out[:, 3] * (COUNTS_PER_REV / TWO_PI))])
+        # the M method: count difference over the last W samples (the encoder's speed lags
+        # the true speed by half the window)
         speed = (counts[W:] - counts[:-W]) * (TWO_PI / (COUNTS_PER_REV * W * Ts))
-        o = out[W:]
-        t = np.arange(K) * Ts
+        self._counts = counts[-W:]
+        t = (self._k + np.arange(K)) * Ts
         # Hall sensors on phases a, b; i_c = −i_a − i_b (balanced star), αβ from a and b
-        ang = TWO_PI * np.concatenate([[0.0], np.cumsum(o[:-1, 0]) * Ts])   # electrical angle of the frame
-        i_alpha = o[:, 4] * np.cos(ang) - o[:, 5] * np.sin(ang)
-        i_beta = o[:, 4] * np.sin(ang) + o[:, 5] * np.cos(ang)
-        i_a = i_alpha + p.current_noise * rng.standard_normal(K)
-        i_b = (-0.5 * i_alpha + (math.sqrt(3) / 2) * i_beta) + p.current_noise * rng.standard_normal(K)
+        # electrical angle of the dq frame (turns, summed sample by sample from t = 0, so that
+        # any split into blocks adds in the same order and gives the same bits)
+        turns = np.cumsum(np.concatenate([[self._cycles], out[:, 0] * Ts]))
+        self._cycles = float(turns[-1])
+        turns = turns[:-1]
+        ang = TWO_PI * turns
+        i_alpha = out[:, 4] * np.cos(ang) - out[:, 5] * np.sin(ang)
+        i_beta = out[:, 4] * np.sin(ang) + out[:, 5] * np.cos(ang)
+        noise = p.current_noise * self._rng.standard_normal((K, 2))
+        i_a = i_alpha + noise[:, 0]
+        i_b = (-0.5 * i_alpha + (math.sqrt(3) / 2) * i_beta) + noise[:, 1]
         m_alpha = i_a
         m_beta = (i_a + 2.0 * i_b) / math.sqrt(3)
         i_mag = np.hypot(m_alpha, m_beta)
-        y_true = np.column_stack([o[:, 2], np.hypot(o[:, 4], o[:, 5])])
+        y_true = np.column_stack([out[:, 2], np.hypot(out[:, 4], out[:, 5])])
         faults = self.faults.evaluate(t)
         y = np.column_stack([speed, i_mag]) + faults
-        return ImRun(t=t, u=o[:, 0:1].copy(), y=y, y_true=y_true, faults=faults, voltage=o[:, 1].copy(),
-                     load_torque=o[:, 7].copy(), load_level=tlev[W:].copy(), r_ext=rext[W:].copy(),
-                     T_em=o[:, 6].copy(), i_s=o[:, 4:6].copy(), meta={**self.describe(), "duration": duration})
+        self._k += K
+        return ImRun(t=t, u=out[:, 0:1].copy(), y=y, y_true=y_true, faults=faults, voltage=out[:, 1].copy(),
+                     load_torque=out[:, 7].copy(), load_level=tlev.copy(), r_ext=rext.copy(),
+                     T_em=out[:, 6].copy(), i_s=out[:, 4:6].copy(), meta=self.describe())
+
+    def run(self, duration: float) -> ImRun:
+        """Simulate ``duration`` seconds (``round(duration/T_s)`` samples) from t = 0, from the
+        steady state of the first sample's inputs."""
+        duration = float(duration)
+        if not (duration > 0 and math.isfinite(duration)):
+            raise ValueError(f"`duration` = {duration!r}: must be a positive number of seconds")
+        self.reset()
+        run = self.advance(max(1, int(round(duration / self.params.sample_time))))
+        run.meta["duration"] = duration
+        return run

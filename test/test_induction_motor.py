@@ -97,3 +97,53 @@ def test_bad_arguments_are_named():
         ImSimulator().run(0.0)
     with pytest.raises(ValueError, match="pull-out"):
         steady_state(ImParameters(), 20.0, 60.0)
+
+
+def test_the_stream_gives_the_run_in_any_blocks():
+    run = ImSimulator(seed=7).run(3.0)
+    sim = ImSimulator(seed=7)
+    parts = [sim.advance(n) for n in (1, 99, 400, 1000)]
+    for key in ("y", "u", "y_true", "faults"):
+        assert np.array_equal(np.concatenate([getattr(p, key) for p in parts]), getattr(run, key)), key
+    assert np.array_equal(np.concatenate([p.t for p in parts]), run.t)
+    sim.reset()
+    assert np.array_equal(sim.advance(1500).y, run.y)
+    with pytest.raises(ValueError, match="n_samples"):
+        sim.advance(0)
+
+
+def test_scenario_parameter_sets_load_and_resistor():
+    assert ImScenario.from_parameter("bench") == ImScenario()
+    sc = ImScenario.from_parameter("{load: {kind: constant, value: 2.5}, r_ext: {kind: constant, value: 1.0}}")
+    assert sc.load == SignalSpec("constant", value=2.5) and sc.frequency == ImScenario().frequency
+    run = ImSimulator(scenario=sc, seed=1).run(1.0)
+    assert np.all(run.load_level == 2.5) and np.all(run.r_ext == 1.0)
+    with pytest.raises(ValueError, match="scenario"):
+        ImScenario.from_parameter("monitoring")
+    with pytest.raises(ValueError, match="unknown key"):
+        ImScenario.from_parameter("{torque: {kind: constant}}")
+    with pytest.raises(ValueError, match="scenario"):
+        ImScenario.from_parameter("{load: {kind: constant, bogus: 1}}")
+
+
+def test_registered_plant_streams_the_bench_for_the_simulator_node():
+    from dfim_fdi.registration import ImAdapter
+    from fdi_monitor.pipeline.simulation import make_plant, preset_parameters
+
+    params = dict(preset_parameters("im"), seed=5, duration_s=1.0,
+                  faults="{i_s: {type: step, amplitude: 0.5, start: 0.2, end: 0.4}}")
+    spec, plant = make_plant(params)
+    assert spec.name == "im" and isinstance(plant, ImAdapter) and plant.sample_time == 0.002
+    assert params["measurement_topic"] == "/im/measurement" and spec.measurement.fields == ("vector.x", "vector.y")
+    blocks = [plant.next_block(100) for _ in range(5)]
+    run = ImSimulator(seed=5, faults={"i_s": {"type": "step", "amplitude": 0.5, "start": 0.2, "end": 0.4}}).run(1.0)
+    y = np.concatenate([b["y"] for b in blocks])
+    u = np.concatenate([b["u"] for b in blocks])
+    assert np.array_equal(y, run.y) and np.array_equal(u[:, 0], run.u[:, 0]) and np.array_equal(u[:, 1], run.voltage)
+    assert np.concatenate([b["faults"] for b in blocks])[150, 1] == 0.5
+    quiet = ImAdapter(seed=5, noise_std=[0.0, 0.0]).next_block(50)
+    assert np.allclose(quiet["y"][:, 1], quiet["y_true"][:, 1], atol=1e-9)
+    with pytest.raises(ValueError, match="noise_std"):
+        ImAdapter(noise_std=[1.0, 0.03])
+    with pytest.raises(ValueError, match="faults"):
+        ImAdapter(faults="section6")

@@ -1,15 +1,21 @@
-"""The own-plant workflow end to end on the induction motor, through bags only:
-record fault-free bags → identify bag → design pi → calibrate → validate (section 6 faults).
+"""The own-plant workflow end to end on the induction motor, through nodes and bags only
+(``python -m dfim_fdi.im_proof --quick``): fault-free bags recorded by the ``recorder`` node
+from the generic ``simulator`` node (separate processes, DDS on loopback) → identify bag →
+design pi → calibrate → validate (section 6 faults injected) → the generic ``observer`` node
+running the calibrated monitor from parameters only on the section 6 fault scenario, live.
 
-Short bags (seconds) and few clusters keep it to about a minute; the full-size run and its
-figures are in docs/own_plant.md."""
+Short bags (20 s) and two clusters keep it to about a minute on a quiet machine; the
+full-size run and its figures are in docs/own_plant.md."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from dfim_fdi.im_bags import INPUTS, OUTPUTS, record_bags
+from dfim_fdi import im_proof
+from dfim_fdi.im_bags import INPUTS, OUTPUTS
+from fdi_monitor.bag import BagReader
 from fdi_monitor.cli import main
 from fdi_monitor.workflow.calibrate import count_alarms, poisson_interval, thresholds_for_rate
 from fdi_monitor.workflow.identify import WorkflowError, check_excitation
@@ -19,55 +25,88 @@ from fdi_monitor.workflow.validate import Injection, parse_injection
 
 
 @pytest.fixture(scope="module")
-def bags(tmp_path_factory):
-    d = tmp_path_factory.mktemp("im_bags")
-    return [str(p) for p in record_bags(d, [11, 12, 13], 24.0)]
+def proof(tmp_path_factory):
+    out = tmp_path_factory.mktemp("im_proof")
+    assert im_proof.main(["--out", str(out), "--quick"]) == 0
+    return out, json.loads((out / "summary.json").read_text())
 
 
-def _identify_args(bags, out, extra=()):
-    return ["identify", "bag", bags[0], bags[1], "--validation-bags", bags[2],
-            "--inputs", *INPUTS, "--outputs", *OUTPUTS, "--output-names", "speed", "i_s",
-            "--output-units", "rad/s", "A", "--input-names", "f", "--input-units", "Hz",
-            "--out", str(out / "model.yaml"), "--report", str(out / "id.json"), *extra]
+@pytest.fixture(scope="module")
+def bags(proof):
+    out, _ = proof
+    return [str(out / "bags" / name) for name in ("ident_11", "valid_12", "calib_13")]
 
 
-def test_pipeline_end_to_end(bags, tmp_path, capsys):
-    out = tmp_path
-    assert main(_identify_args(bags, out, ["--target-clusters", "2", "--skip", "500",
-                                           "--plots", str(out / "plots")])) == 0
-    rep = json.loads((out / "id.json").read_text())
-    assert rep["model"]["n_models"] == 2
-    assert rep["split"]["by"] == "bag" and rep["validation"]["bags"] == [bags[2]]
+def test_pipeline_end_to_end_through_the_nodes(proof):
+    out, s = proof
+    plan = im_proof.QUICK
+    # identify: the requested clusters, both models fit the validation bag
+    rep = json.loads((out / "identify.json").read_text())
+    assert rep["model"]["n_models"] == plan.clusters == s["identify"]["n_models"]
+    assert rep["split"]["by"] == "bag" and rep["validation"]["bags"] == [str(out / "bags" / "valid_12")]
     for kind in ("one_step", "free_run"):
         for which in ("multimodel", "global"):
             assert all(0 < v < 0.2 for v in rep["nrmse"][kind][which].values())
     assert (out / "plots" / "identification_validation.png").stat().st_size > 10_000
-    assert main(["design", "pi", "--model", str(out / "model.yaml"), "--out", str(out / "gains.yaml")]) == 0
-    assert main(["calibrate", "--model", str(out / "model.yaml"), "--gains", str(out / "gains.yaml"),
-                 "--bags", *bags, "--far", "1", "--out", str(out / "monitor.yaml"), "--block", "2"]) == 0
-    cal = json.loads((out / "monitor.json").read_text())
+    # calibrate: leave-one-bag-out over the three calibration bags
+    cal = json.loads((out / "im_monitor.json").read_text())
     folds = cal["cross_validation"]["folds"]
     assert len(folds) == 3 and all(f["hours"] > 0 for f in folds)
     lo, hi = cal["cross_validation"]["achieved"]["ci95_per_hour"]
     assert lo <= cal["cross_validation"]["achieved"]["rate_per_hour"] <= hi
-    doc = yaml.safe_load((out / "monitor.yaml").read_text())
+    doc = yaml.safe_load((out / "im_monitor.yaml").read_text())
     assert doc["channels"] == ["speed", "i_s"]
-    # section 6 scenario, compressed in time: current sensor then speed sensor
-    report = out / "val.json"
-    assert main(["validate", "--monitor", str(out / "monitor.yaml"), "--bags", bags[2],
-                 "--inject", "i_s:step:0.6:4:8", "speed:step:6:14:19", "--report", str(report),
-                 "--plots", str(out / "vplots")]) == 0
-    v = json.loads(report.read_text())
+    # validate: the compressed section 6 scenario injected into the held-out bag
+    v = json.loads((out / "validate.json").read_text())
     faults = v["per_bag"][0]["faults"]
-    assert [f["detected"] for f in faults] == [True, True]
-    assert all(f["isolated"] for f in faults)
+    assert [f["channel"] for f in faults] == ["i_s", "speed"]
+    assert [f["detected"] for f in faults] == [True, True] and all(f["isolated"] for f in faults)
     assert all(f["delay_s"] < f["end"] - f["start"] for f in faults)   # detected inside the window
     assert all(f["wrongly_isolated_fraction"] < 0.1 for f in faults)
     mdf = v["minimal_detectable_step"]
     assert 0 < mdf["speed"]["amplitude"] < 12 and 0 < mdf["i_s"]["amplitude"] < 0.6
     assert "controller" in v["limitation"]
-    printed = capsys.readouterr().out
-    assert "detected 1/1, isolated 1/1" in printed
+    # live: the generic observer node on the simulator's fault scenario, scored from the bag
+    live = s["live"]
+    assert live["samples"] == live["outputs"] == round(plan.duration / 2e-3)
+    assert live["counters"]["rejected"] == 0
+    for ch in ("speed", "i_s"):
+        m = live["channels"][ch]
+        assert m["fault_windows"] == 1 and m["missed_detections"] == 0 and m["false_alarms"] == 0
+        assert m["isolation_accuracy"] > 0.9                  # Table 3: only its own residual fires
+        # open loop: the live run and the offline injection into the same realisation agree
+        assert m["detection_delay_s"] == pytest.approx(live["offline_same_seed"][ch]["delay_s"], abs=2.5e-3)
+
+
+def test_observer_ran_from_parameters_only(proof):
+    out, s = proof
+    obs = s["live"]["observer_parameters"]
+    # everything the node needs comes from the monitor file's recorded signal mapping
+    assert obs["measurement_topic"] == "/im/measurement" and obs["measurement_fields"] == ["vector.x", "vector.y"]
+    assert obs["input_topic"] == "/im/input" and obs["input_fields"] == ["vector.x"]
+    assert obs["measurement_units"] == ["rad/s", "A"] and obs["input_units"] == ["Hz"]
+    log = (out / "bags" / "logs" / "live.observer.log").read_text()
+    assert "observer: backend" in log and "0 rejected" in log
+    cmd = im_proof.observer_command_line(obs)
+    assert cmd.startswith("observer --ros-args -p monitor_file:=") and "plant_module" not in cmd
+    live = BagReader(out / "live_bag").topics
+    n = round(im_proof.QUICK.duration / 2e-3)
+    for topic in ("/im/observer/fault_estimate", "/im/observer/evaluation", "/im/measurement"):
+        assert live[topic].message_count == n
+    assert live["/diagnostics"].message_count > 0
+
+
+def test_bags_recorded_through_the_nodes_are_the_simulation(proof):
+    out, _ = proof
+    from dfim_fdi.induction_motor import ImSimulator
+
+    rec = read_record(out / "bags" / "ident_11", signals_from_spec(INPUTS), signals_from_spec(OUTPUTS))
+    run = ImSimulator(seed=11).run(im_proof.QUICK.duration)
+    assert rec.sample_time == pytest.approx(0.002) and rec.notes["gaps"] == 0
+    assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)   # nothing lost or changed on the way
+    topics = BagReader(out / "bags" / "ident_11").topics
+    assert set(topics) == {"/im/measurement", "/im/input", "/im/truth/output", "/im/truth/fault"}
+    assert "recorded 40000 messages on 4 topics" in (out / "bags" / "logs" / "ident_11.recorder.log").read_text()
 
 
 def test_clear_errors(bags, tmp_path, capsys):
@@ -134,15 +173,6 @@ def test_threshold_for_rate_extrapolates_and_counts():
         thresholds_for_rate(stats, ts, 0.0)
 
 
-def test_read_record_matches_simulation(bags):
-    rec = read_record(bags[0], signals_from_spec(INPUTS), signals_from_spec(OUTPUTS))
-    from dfim_fdi.induction_motor import ImSimulator
-
-    run = ImSimulator(seed=11).run(24.0)
-    assert rec.sample_time == pytest.approx(0.002)
-    assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)
-
-
 def test_config_file_and_time_split(bags, tmp_path):
     cfg = {"bags": [bags[0]], "inputs": list(INPUTS),
            "outputs": [{"topic": "/im/measurement", "field": "vector.x", "name": "speed", "unit": "rad/s"},
@@ -152,6 +182,6 @@ def test_config_file_and_time_split(bags, tmp_path):
     (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
     assert main(["identify", "bag", "--config", str(tmp_path / "cfg.yaml")]) == 0
     rep = json.loads((tmp_path / "r.json").read_text())
-    assert rep["split"] == {"by": "time", "fraction": 0.25, "cut_s": pytest.approx(18.0)}
-    assert rep["validation"]["samples"] == 3000 and rep["identification"]["samples"] == 9000
+    assert rep["split"] == {"by": "time", "fraction": 0.25, "cut_s": pytest.approx(15.0)}
+    assert rep["validation"]["samples"] == 2500 and rep["identification"]["samples"] == 7500
     assert [o["name"] for o in rep["outputs"]] == ["speed", "i_s"]
