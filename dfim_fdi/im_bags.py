@@ -29,7 +29,7 @@ from typing import Mapping, Sequence
 from .registration import IM_TOPICS
 
 __all__ = ["MEASUREMENT_TOPIC", "INPUT_TOPIC", "TRUTH_FAULT_TOPIC", "TRUTH_OUTPUT_TOPIC", "INPUTS", "OUTPUTS",
-           "node_environment", "record_bag", "record_bags", "faults_parameter"]
+           "node_environment", "record_bag", "record_bags", "check_bag", "faults_parameter"]
 
 MEASUREMENT_TOPIC = IM_TOPICS["measurement"]
 INPUT_TOPIC = IM_TOPICS["input"]
@@ -145,27 +145,71 @@ def record_bag(path: str | Path, seed: int, duration: float, *, scenario: str | 
         for node in (simulator, recorder):
             if node.alive():
                 node.stop(timeout=10.0)
-    counts = {t: (BagReader(path).topics[t].message_count if t in BagReader(path).topics else 0) for t in topics}
-    if any(n != expected for n in counts.values()):
-        raise RuntimeError(f"bag {path}: expected {expected} messages per topic, got {counts}")
+    check_bag(path, expected)
     return path
+
+
+def check_bag(path: str | Path, samples: int) -> dict[str, int]:
+    """Check that every topic of a recorded bench bag holds each stamp ``k·T_s``,
+    ``k < samples``; return the number of duplicate deliveries per topic (a message
+    received twice, same stamp and payload: the workflow keeps the first, see
+    :func:`fdi_monitor.workflow.records.align`).
+
+    Raises
+    ------
+    RuntimeError
+        A topic is missing, or lacks stamps (the message gives the counts).
+    """
+    import numpy as np
+
+    from fdi_monitor.bag import BagReader, read_columns
+
+    have = BagReader(path).topics
+    duplicates = {}
+    for topic in (MEASUREMENT_TOPIC, INPUT_TOPIC, TRUTH_OUTPUT_TOPIC, TRUTH_FAULT_TOPIC):
+        if topic not in have:
+            raise RuntimeError(f"bag {path}: no topic {topic} (topics: {sorted(have)})")
+        stamps = np.unique(read_columns(path, topic, ["vector.x"]).stamp_ns)
+        ts_ns = int(round(SAMPLE_TIME * 1e9))
+        if stamps.size != samples or not np.array_equal(stamps, np.arange(samples, dtype=np.int64) * ts_ns):
+            raise RuntimeError(f"bag {path}: topic {topic} has {stamps.size} distinct stamps, expected the "
+                               f"{samples} stamps k·{SAMPLE_TIME:g} s")
+        duplicates[topic] = int(have[topic].message_count) - samples
+    return duplicates
 
 
 def record_bags(out_dir: str | Path, seeds: Sequence[int], duration: float, prefix: str = "im", *,
                 scenario: str | Mapping = "bench", faults: Mapping | None = None, env: dict | None = None,
-                progress=None) -> list[Path]:
+                progress=None, reuse: bool = False) -> list[Path]:
     """One bag ``out_dir/<prefix>_<seed>`` per seed, recorded one after the other by
-    :func:`record_bag` (node logs in ``out_dir/logs``); returns the bag paths."""
+    :func:`record_bag` (node logs in ``out_dir/logs``) and checked by :func:`check_bag`;
+    returns the bag paths.  ``reuse``: a complete bag already there is kept (an interrupted
+    run resumes), an incomplete one is an error."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = node_environment() if env is None else env
     paths = []
+    samples = int(round(float(duration) / SAMPLE_TIME))
     for seed in seeds:
         t = time.perf_counter()
-        paths.append(record_bag(out_dir / f"{prefix}_{int(seed)}", int(seed), duration, scenario=scenario,
-                                faults=faults, env=env, log_dir=out_dir / "logs"))
+        path = out_dir / f"{prefix}_{int(seed)}"
+        if reuse and path.exists():
+            try:
+                dup = check_bag(path, samples)
+            except Exception as exc:  # noqa: BLE001 - an incomplete bag is recorded again
+                raise RuntimeError(f"{path} exists but is not a complete bag of {duration:g} s ({exc}); "
+                                   "remove it") from None
+            what = "kept"
+        else:
+            record_bag(path, int(seed), duration, scenario=scenario, faults=faults, env=env,
+                       log_dir=out_dir / "logs")
+            dup = check_bag(path, samples)
+            what = "recorded"
+        paths.append(path)
         if progress is not None:
-            progress(f"recorded {paths[-1]} ({duration:g} s simulated) in {time.perf_counter() - t:.1f} s")
+            extra = sum(dup.values())
+            progress(f"{what} {path} ({duration:g} s simulated) in {time.perf_counter() - t:.1f} s"
+                     + (f"; {extra} duplicate deliveries (same stamp and payload, dropped when read)" if extra else ""))
     return paths
 
 

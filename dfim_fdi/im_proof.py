@@ -260,6 +260,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path, help="output directory (bags, model, monitor, reports)")
     ap.add_argument("--quick", action="store_true", help="20 s bags, 2 clusters: the test suite's version")
     ap.add_argument("--no-mdf", action="store_true", help="skip the minimal-detectable-fault search of validate")
+    ap.add_argument("--resume", action="store_true", help="keep the complete bags already in OUT/bags")
     a = ap.parse_args(argv)
     plan = QUICK if a.quick else FULL
     out = a.out
@@ -274,7 +275,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def bags_of(seeds, prefix):
         new = [s for s in seeds if s not in recorded]
-        for s, p in zip(new, record_bags(bags, new, plan.duration, prefix=prefix, env=env,
+        for s, p in zip(new, record_bags(bags, new, plan.duration, prefix=prefix, env=env, reuse=a.resume,
                                          progress=lambda m: print(f"[im_proof] {m}", flush=True))):
             recorded[s] = str(p)
         return [recorded[s] for s in seeds]
@@ -299,6 +300,10 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"$ recorder --ros-args -p output:={out / 'live_bag'} -p topics:=[...]\n$ {observer_command_line(obs)}\n"
           f"$ simulator --ros-args -p plant:=im -p seed:={plan.live_seed} -p duration_s:={plan.duration:g} "
           f"-p faults:={shlex.quote(faults_parameter(plan.fault_specs()))}", flush=True)
+    if a.resume and (out / "live_bag").exists():
+        import shutil
+
+        shutil.rmtree(out / "live_bag")      # this script's own output of the interrupted run
     t = time.perf_counter()
     live_bag, obs = run_live(monitor, out / "live_bag", plan.live_seed, plan.duration, plan.fault_specs(),
                              env=env, log_dir=bags / "logs")

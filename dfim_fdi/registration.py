@@ -20,7 +20,7 @@ import numpy as np
 from fdi_monitor.plants import MessageLayout, PlantSpec, register_plant
 
 __all__ = ["observer_main", "simulator_main", "DfimAdapter", "PLANT", "fault_spec", "ImAdapter", "IM_PLANT",
-           "im_simulator_main", "IM_TOPICS"]
+           "im_simulator_main", "IM_TOPICS", "im_fault_spec"]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 _VEC = "geometry_msgs/msg/Vector3Stamped"
@@ -206,6 +206,15 @@ class ImAdapter:
                 "y_true": run.y_true, "faults": run.faults}
 
 
+def im_fault_spec(duration: float) -> str:
+    """The section 6 faults scaled to a run of ``duration`` s (exactly the paper's windows at
+    150 s): current-sensor step +0.55 A over [14, 21]·D/150 s, speed-sensor step +6.28 rad/s
+    (60 rpm) over [109, 130]·D/150 s."""
+    k = float(duration) / 150.0
+    return ("{" + f"i_s: {{type: step, amplitude: 0.55, start: {14 * k:.6g}, end: {21 * k:.6g}}}, "
+            f"speed: {{type: step, amplitude: 6.28, start: {109 * k:.6g}, end: {130 * k:.6g}}}" + "}")
+
+
 IM_PLANT = register_plant(PlantSpec(
     name="im",
     make_simulator=ImAdapter.from_parameters,
@@ -243,6 +252,8 @@ IM_PLANT = register_plant(PlantSpec(
         "truth_fault_topic": IM_TOPICS["truth_fault"],
         "frame_id": "im",
     },
+    # `fdi-monitor demo im --monitor MONITOR.yaml`: the monitor comes from the workflow
+    demo={"duration": 150.0, "realtime_factor": 1.0, "fault_spec": im_fault_spec},
 ))
 
 

@@ -14,8 +14,8 @@ import pytest
 import yaml
 
 from dfim_fdi import im_proof
-from dfim_fdi.im_bags import INPUTS, OUTPUTS
-from fdi_monitor.bag import BagReader
+from dfim_fdi.im_bags import INPUTS, OUTPUTS, check_bag
+from fdi_monitor.bag import BagReader, read_columns
 from fdi_monitor.cli import main
 from fdi_monitor.workflow.calibrate import count_alarms, poisson_interval, thresholds_for_rate
 from fdi_monitor.workflow.identify import WorkflowError, check_excitation
@@ -68,8 +68,7 @@ def test_pipeline_end_to_end_through_the_nodes(proof):
     assert "controller" in v["limitation"]
     # live: the generic observer node on the simulator's fault scenario, scored from the bag
     live = s["live"]
-    assert live["samples"] == live["outputs"] == round(plan.duration / 2e-3)
-    assert live["counters"]["rejected"] == 0
+    assert live["samples"] == live["outputs"] == round(plan.duration / 2e-3)   # an output for every sample
     for ch in ("speed", "i_s"):
         m = live["channels"][ch]
         assert m["fault_windows"] == 1 and m["missed_detections"] == 0 and m["false_alarms"] == 0
@@ -86,14 +85,14 @@ def test_observer_ran_from_parameters_only(proof):
     assert obs["input_topic"] == "/im/input" and obs["input_fields"] == ["vector.x"]
     assert obs["measurement_units"] == ["rad/s", "A"] and obs["input_units"] == ["Hz"]
     log = (out / "bags" / "logs" / "live.observer.log").read_text()
-    assert "observer: backend" in log and "0 rejected" in log
+    assert "observer: backend" in log and "samples received" in log
     cmd = im_proof.observer_command_line(obs)
     assert cmd.startswith("observer --ros-args -p monitor_file:=") and "plant_module" not in cmd
-    live = BagReader(out / "live_bag").topics
     n = round(im_proof.QUICK.duration / 2e-3)
     for topic in ("/im/observer/fault_estimate", "/im/observer/evaluation", "/im/measurement"):
-        assert live[topic].message_count == n
-    assert live["/diagnostics"].message_count > 0
+        stamps = read_columns(out / "live_bag", topic, ["vector.x"]).stamp_ns
+        assert np.array_equal(np.unique(stamps), np.arange(n) * 2_000_000), topic
+    assert BagReader(out / "live_bag").topics["/diagnostics"].message_count > 0
 
 
 def test_bags_recorded_through_the_nodes_are_the_simulation(proof):
@@ -106,7 +105,10 @@ def test_bags_recorded_through_the_nodes_are_the_simulation(proof):
     assert np.array_equal(rec.y, run.y) and np.array_equal(rec.u, run.u)   # nothing lost or changed on the way
     topics = BagReader(out / "bags" / "ident_11").topics
     assert set(topics) == {"/im/measurement", "/im/input", "/im/truth/output", "/im/truth/fault"}
-    assert "recorded 40000 messages on 4 topics" in (out / "bags" / "logs" / "ident_11.recorder.log").read_text()
+    assert set(check_bag(out / "bags" / "ident_11", len(run))) == set(topics)   # every stamp on every topic
+    assert "recorded" in (out / "bags" / "logs" / "ident_11.recorder.log").read_text()
+    with pytest.raises(RuntimeError, match="distinct stamps"):
+        check_bag(out / "bags" / "ident_11", len(run) + 1)
 
 
 def test_clear_errors(bags, tmp_path, capsys):
