@@ -180,11 +180,13 @@ def check_bag(path: str | Path, samples: int) -> dict[str, int]:
 
 def record_bags(out_dir: str | Path, seeds: Sequence[int], duration: float, prefix: str = "im", *,
                 scenario: str | Mapping = "bench", faults: Mapping | None = None, env: dict | None = None,
-                progress=None, reuse: bool = False) -> list[Path]:
+                progress=None, reuse: bool = False, retries: int = 1) -> list[Path]:
     """One bag ``out_dir/<prefix>_<seed>`` per seed, recorded one after the other by
     :func:`record_bag` (node logs in ``out_dir/logs``) and checked by :func:`check_bag`;
     returns the bag paths.  ``reuse``: a complete bag already there is kept (an interrupted
-    run resumes), an incomplete one is an error."""
+    run resumes), an incomplete one is an error.  A recording that lost samples is renamed
+    ``<name>.incompleteN``, reported through ``progress`` and recorded again, up to
+    ``retries`` times."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = node_environment() if env is None else env
@@ -201,10 +203,24 @@ def record_bags(out_dir: str | Path, seeds: Sequence[int], duration: float, pref
                                    "remove it") from None
             what = "kept"
         else:
-            record_bag(path, int(seed), duration, scenario=scenario, faults=faults, env=env,
-                       log_dir=out_dir / "logs")
-            dup = check_bag(path, samples)
             what = "recorded"
+            for attempt in range(1 + retries):
+                try:
+                    record_bag(path, int(seed), duration, scenario=scenario, faults=faults, env=env,
+                               log_dir=out_dir / "logs")
+                    dup = check_bag(path, samples)
+                    break
+                except RuntimeError as exc:
+                    if attempt == retries:
+                        raise
+                    # said, kept aside and recorded again: a lost sample is a fact about the
+                    # transport under load, not something the workflow should paper over
+                    failed = path.with_name(f"{path.name}.incomplete{attempt + 1}")
+                    if path.exists():
+                        path.rename(failed)
+                    if progress is not None:
+                        progress(f"{path}: {exc}; kept as {failed.name}, recording again")
+                    what = "recorded again"
         paths.append(path)
         if progress is not None:
             extra = sum(dup.values())

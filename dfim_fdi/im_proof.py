@@ -79,8 +79,8 @@ SECTION6 = {"i_s": (0.55, 14.0, 21.0), "speed": (6.28, 109.0, 130.0)}
 FULL = Plan(duration=150.0, ident=(1, 2), valid=(3,), calib=tuple(range(101, 107)),
             heldout=tuple(range(201, 213)), live_seed=201, faults=SECTION6, clusters=8, far=0.1)
 # seconds, not minutes: a smoke test of the chain, not a measurement
-QUICK = Plan(duration=20.0, ident=(11,), valid=(12,), calib=(11, 12, 13), heldout=(14,), live_seed=14,
-             faults={"i_s": (0.6, 4.0, 8.0), "speed": (6.0, 12.0, 17.0)}, clusters=2, far=1.0, block_s=2.0,
+QUICK = Plan(duration=20.0, ident=(11,), valid=(12,), calib=(11, 12), heldout=(14,), live_seed=14,
+             faults={"i_s": (0.6, 4.0, 8.0), "speed": (6.0, 12.0, 17.0)}, clusters=2, far=1.0, block_s=1.0,
              skip=500)
 
 
@@ -164,12 +164,12 @@ def run_live(monitor_path: str | Path, bag: str | Path, seed: int, duration: flo
               obs["residual_topic"], obs["fault_topic"], obs["evaluation_topic"], "/diagnostics"]
     recorder = NodeProcess("recorder", node_command("recorder", params={"output": str(bag), "topics": topics},
                                                     node_name="im_live_recorder"), logs / "live.recorder.log")
-    observer = NodeProcess("observer", node_command("observer", params=dict(obs, idle_exit_s=3.0),
+    observer = NodeProcess("observer", node_command("observer", params=dict(obs, idle_exit_s=2.0),
                                                     node_name="im_observer"), logs / "live.observer.log")
     simulator = NodeProcess("simulator", node_command("simulator", params={
         "plant": "im", "seed": int(seed), "faults": faults_parameter(faults), "duration_s": float(duration),
         "realtime_factor": 1000.0, "wait_for_subscribers": 2, "wait_for_truth_subscribers": 1,
-        "wait_timeout_s": 90.0, "start_delay_s": 1.0, "linger_s": 0.2}), logs / "live.simulator.log")
+        "wait_timeout_s": 90.0, "start_delay_s": 0.5, "linger_s": 0.2}), logs / "live.simulator.log")
     nodes = (recorder, observer, simulator)
     for n in nodes:
         n.start(env)

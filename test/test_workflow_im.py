@@ -34,7 +34,7 @@ def proof(tmp_path_factory):
 @pytest.fixture(scope="module")
 def bags(proof):
     out, _ = proof
-    return [str(out / "bags" / name) for name in ("ident_11", "valid_12", "calib_13")]
+    return [str(out / "bags" / name) for name in ("ident_11", "valid_12", "heldout_14")]
 
 
 def test_pipeline_end_to_end_through_the_nodes(proof):
@@ -48,10 +48,10 @@ def test_pipeline_end_to_end_through_the_nodes(proof):
         for which in ("multimodel", "global"):
             assert all(0 < v < 0.2 for v in rep["nrmse"][kind][which].values())
     assert (out / "plots" / "identification_validation.png").stat().st_size > 10_000
-    # calibrate: leave-one-bag-out over the three calibration bags
+    # calibrate: leave-one-bag-out over the calibration bags
     cal = json.loads((out / "im_monitor.json").read_text())
     folds = cal["cross_validation"]["folds"]
-    assert len(folds) == 3 and all(f["hours"] > 0 for f in folds)
+    assert len(folds) == len(plan.calib) == 2 and all(f["hours"] > 0 for f in folds)
     lo, hi = cal["cross_validation"]["achieved"]["ci95_per_hour"]
     assert lo <= cal["cross_validation"]["achieved"]["rate_per_hour"] <= hi
     doc = yaml.safe_load((out / "im_monitor.yaml").read_text())
