@@ -20,7 +20,8 @@ nodes and bags only: ``python -m dfim_fdi.im_proof --out DIR [--quick]``.
 Section 6 scenario: current-sensor fault 14–21 s, speed-sensor fault 109–130 s (steps of
 +0.55 A ≈ 20 % of the current and +6.28 rad/s = 60 rpm = 10 % of the speed: the paper gives
 no amplitudes).  ``--quick`` shortens everything (20 s bags, two clusters, the scenario
-compressed to 4–8 s and 12–17 s) for the test suite.
+compressed to 4–8 s and 12–17 s) for the test suite; ``--resume`` keeps the complete bags of
+an interrupted run.
 
 Every workflow step is a command of the ``fdi-monitor`` CLI and every node a separate
 process; nothing reads the simulator except through the bags.  Writes ``DIR/summary.json``
@@ -241,13 +242,16 @@ def table(summary: Mapping) -> str:
              f"{val['false_alarm_hours']:.3g} h; " + "; ".join(
                  f"{d['channel']} detected {d['detected']}/{val['runs']} isolated {d['isolated']}/{val['runs']} "
                  f"delay mean {_fmt(d['mean'])} s max {_fmt(d['max'])} s" for d in val["faults"]),
-             "both faults detected, each residual sensitive to one sensor (Table 3)")]
+             "both faults detected, each residual sensitive to one sensor (Table 3)"),
+            ("minimal detectable step", ", ".join(f"{ch} {_fmt(a)}" for ch, a in
+                                                   val["minimal_detectable_step"].items()) or "not searched", "-")]
     for ch, m in live["channels"].items():
         lo = live["offline_same_seed"].get(ch, {})
         rows.append((f"live, observer node: {ch}",
                      f"delay {_fmt(m['detection_delay_s'])} s (offline on the same bag: {_fmt(lo.get('delay_s'))} s), "
-                     f"missed {m['missed_detections']}, false alarms {m['false_alarms']}, Table 3 isolation "
-                     f"{_fmt(m['isolation_accuracy'])} of the window, estimate NRMSE {_fmt(m['estimate_nrmse'])}",
+                     f"missed {m['missed_detections']}, false alarms {m['false_alarms']}, isolation decisions in the "
+                     f"window naming {ch} alone (Table 3) {_fmt(m['isolation_accuracy'])}, estimate NRMSE "
+                     f"{_fmt(m['estimate_nrmse'])}",
                      live["paper"].get(ch, "-")))
     width = max(len(r[0]) for r in rows)
     lines = [f"{'step':<{width}} | result | paper [DFIM] section 6"]
