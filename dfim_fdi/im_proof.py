@@ -207,9 +207,14 @@ def score_live(bag: str | Path, obs: Mapping[str, Any], grace_s: float = 2.0) ->
     truth is the simulator's fault topic."""
     from fdi_monitor.report import evaluate_run, load_run
 
+    import numpy as np
+
     run = load_run(bag, "im", observer_params=dict(obs))
     metrics = evaluate_run(run, grace_s=grace_s)
-    return {"samples": int(run.t.size), "outputs": int(run.has_output.sum()), "channels": metrics,
+    # a message the recorder received twice (same stamp and payload) is one sample
+    stamps, first = np.unique(run.t_ns, return_index=True)
+    return {"samples": int(stamps.size), "outputs": int(run.has_output[first].sum()),
+            "duplicate_truth_messages": int(run.t_ns.size - stamps.size), "channels": metrics,
             "counters": dict(run.diag_counts)}
 
 

@@ -68,7 +68,9 @@ def test_pipeline_end_to_end_through_the_nodes(proof):
     assert "controller" in v["limitation"]
     # live: the generic observer node on the simulator's fault scenario, scored from the bag
     live = s["live"]
-    assert live["samples"] == live["outputs"] == round(plan.duration / 2e-3)   # an output for every sample
+    log = (out / "bags" / "logs" / "live.observer.log").read_text()[-1500:]
+    # an output for every sample (reliable keep-all end to end)
+    assert live["samples"] == live["outputs"] == round(plan.duration / 2e-3), (live, log)
     for ch in ("speed", "i_s"):
         m = live["channels"][ch]
         assert m["fault_windows"] == 1 and m["missed_detections"] == 0 and m["false_alarms"] == 0
@@ -91,7 +93,8 @@ def test_observer_ran_from_parameters_only(proof):
     n = round(im_proof.QUICK.duration / 2e-3)
     for topic in ("/im/observer/fault_estimate", "/im/observer/evaluation", "/im/measurement"):
         stamps = read_columns(out / "live_bag", topic, ["vector.x"]).stamp_ns
-        assert np.array_equal(np.unique(stamps), np.arange(n) * 2_000_000), topic
+        missing = np.setdiff1d(np.arange(n) * 2_000_000, stamps)
+        assert missing.size == 0 and np.unique(stamps).size == n, (topic, missing[:5] * 1e-9, missing.size)
     assert BagReader(out / "live_bag").topics["/diagnostics"].message_count > 0
 
 
