@@ -2,32 +2,41 @@
 
 ``fdi-monitor replay BAG --plant dfim [--config MONITOR] [--params-file FILE] --out OUT``
 
-The bag is read directly (no middleware): each input topic is decoded to columns (stamps,
-log times, the mapped fields; :func:`read_columns`), the messages are paired and checked
-in the order the recorder received them by the same :class:`~fdi_monitor.pipeline.ObserverApp`
-the live node uses, and the accepted samples go through the monitor's *batch* path
-(:meth:`~fdi_monitor.pipeline.ObserverCore.process_batch`).  The output bag holds the topics
-the live node publishes (output estimate, residual, fault estimate, evaluation,
-``/diagnostics``), each message logged at its header stamp, so a live run and its replay
-agree sample for sample (test_replay.py, the demo).
+The bag is read directly (no middleware) and in columns: the input topics are decoded in
+one pass by the bag layer's column reader (:func:`fdi_monitor.bag.read_topic_columns`:
+stamps, log times, the mapped fields), the messages are paired and checked in the order
+the recorder received them with the semantics of the
+:class:`~fdi_monitor.pipeline.ObserverApp` the live node uses, and all samples go through
+the observer core's batch path at once
+(:meth:`~fdi_monitor.pipeline.ObserverCore.process_columns`: the guard, the monitor's
+``run_batch`` and the status bookkeeping of the live node, in columns).  The output bag
+holds the topics the live node publishes (output estimate, residual, fault estimate,
+evaluation, ``/diagnostics``), each message logged at its header stamp and encoded column
+by column (:func:`fdi_monitor.bag.encode_columns`), so a live run and its replay agree
+sample for sample (test_replay.py, the demo).
+
+Messages the column reader cannot decode are handed, with their bytes, to the DDS
+backend's message class the live node decodes with: what it refuses is a ``malformed``
+sample with the live node's text, what it accepts goes on as the live node's message.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import numpy as np
 
 from fdi_monitor.pipeline import (OUTPUT_KEYS, ObserverApp, ObserverConfig, PARAMETERS, Sample,
-                                  normalise_type, preset_parameters)
-from fdi_monitor.pipeline.mapping import Extracted, FieldError, compile_path
+                                  preset_parameters)
+from fdi_monitor.pipeline.app import normalise_type
 from fdi_monitor.pipeline.status import STALE, StatusRecord, from_msg, to_msg
 
-__all__ = ["TopicColumns", "read_columns", "ReplayResult", "replay_bag", "observer_params",
+__all__ = ["ReplayResult", "ReplayInputs", "read_inputs", "replay_bag", "observer_params",
            "write_output_bag", "read_observer_outputs", "compare_outputs", "decode"]
 
+_VEC_TYPE = "geometry_msgs/msg/Vector3Stamped"
 _VEC_FIELDS = ("vector.x", "vector.y", "vector.z")
 
 
@@ -36,67 +45,6 @@ def decode(type_name: str, data: bytes) -> Any:
     from fdi_monitor.runtime.dds_msgs import get_message_class
 
     return get_message_class(normalise_type(type_name)).deserialize(bytes(data))
-
-
-@dataclass
-class TopicColumns:
-    """One topic of a bag as columns.
-
-    ``stamp_ns`` (K,) header stamps, ``log_time_ns`` (K,) receive times, ``values``
-    (K, n_fields) the requested fields (NaN where a message could not be read);
-    ``type`` the topic's message type; ``errors`` row → ``(kind, detail)`` for the
-    messages that could not be read (``malformed``: undecodable; ``missing_field``,
-    ``wrong_length``, ``not_a_number``: a field)."""
-
-    stamp_ns: np.ndarray
-    log_time_ns: np.ndarray
-    values: np.ndarray
-    type: str = ""
-    errors: dict[int, tuple[str, str]] = field(default_factory=dict)
-
-
-def read_columns(bag: str | Path, topic: str, fields: Sequence[str]) -> TopicColumns:
-    """Decode every message of ``topic`` to columns (see :class:`TopicColumns`).
-
-    Per message with the DDS backend's message classes; the one place the replay decodes
-    input topics, so a faster column reader can replace it.
-
-    Raises
-    ------
-    ValueError
-        The bag has no topic ``topic`` (the message lists its topics).
-    """
-    from fdi_monitor.bag import BagReader
-
-    reader = BagReader(bag)
-    if topic not in reader.topics:
-        raise ValueError(f"replay: bag {bag} has no topic {topic} (topics: {sorted(reader.topics)})")
-    type_name = normalise_type(reader.topics[topic].type)
-    getters = [compile_path(f) for f in fields]
-    stamps, logs, rows = [], [], []
-    errors: dict[int, tuple[str, str]] = {}
-    nan_row = [float("nan")] * len(getters)
-    for i, rec in enumerate(reader.records([topic])):
-        logs.append(rec.log_time)
-        try:
-            msg = decode(type_name, rec.data)
-            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        except Exception as exc:  # noqa: BLE001 - counted and reported, like live
-            stamps.append(0)
-            rows.append(nan_row)
-            errors[i] = ("malformed", f"undecodable {type_name} on {topic}: {exc}")
-            continue
-        stamps.append(stamp)
-        try:
-            rows.append([float(g(msg)) for g in getters])
-        except FieldError as exc:
-            rows.append(nan_row)
-            errors[i] = ("wrong_length" if "out of range" in str(exc) else "missing_field", str(exc))
-        except (TypeError, ValueError):
-            rows.append(nan_row)
-            errors[i] = ("not_a_number", "a mapped field is not a number")
-    return TopicColumns(np.array(stamps, dtype=np.int64), np.array(logs, dtype=np.int64),
-                        np.array(rows, dtype=float).reshape(len(rows), len(getters)), type_name, errors)
 
 
 def observer_params(preset: str | None, params_file: str | Path | None = None,
@@ -117,6 +65,210 @@ def observer_params(preset: str | None, params_file: str | Path | None = None,
 
 
 @dataclass
+class ReplayInputs:
+    """The samples of a bag for the observer core, in columns (see :func:`read_inputs`).
+
+    ``t_ns`` (K,) stamps, ``has_stamp`` (K,) whether a sample has one, ``U`` (K, m) and
+    ``Y`` (K, p) values in model units, ``problems`` sample index → ``(kind, detail,
+    bad_outputs)`` for the samples with a problem (as :class:`~fdi_monitor.pipeline.Sample`);
+    ``vectorised`` whether the pairing was judged in bulk (else message by message)."""
+
+    t_ns: np.ndarray
+    has_stamp: np.ndarray
+    U: np.ndarray
+    Y: np.ndarray
+    problems: dict[int, tuple[str, str, tuple[int, ...]]]
+    vectorised: bool = True
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+
+@dataclass
+class _Stream:
+    """One input topic of the bag: the columns of its messages and what became of the ones
+    the column reader could not decode."""
+
+    stream: int
+    log_ns: np.ndarray
+    stamp_ns: np.ndarray
+    values: np.ndarray
+    malformed: dict[int, Sample]          # row → the live node's malformed sample
+    decoded: dict[int, Any]               # row → message decoded by the backend instead
+    wrong_type: Sample | None = None      # every message: a wrong type on the topic
+
+
+def _read_streams(app: ObserverApp, bag: str | Path) -> list[_Stream]:
+    from fdi_monitor.bag import BagReader, read_topic_columns
+
+    cfg = app.config
+    if app.single:
+        plan = [(0, cfg.measurement_topic, tuple(app.y_map.fields) + tuple(app.u_map.fields))]
+    else:
+        plan = [(0, cfg.measurement_topic, app.y_map.fields), (1, cfg.input_topic, app.u_map.fields)]
+    topics = BagReader(bag).topics
+    wanted, wrong = {}, {}
+    for stream, topic, fields in plan:
+        if topic not in topics:
+            raise ValueError(f"replay: bag {bag} has no topic {topic} (topics: {sorted(topics)})")
+        type_name = normalise_type(topics[topic].type)
+        want = app.expected_types[stream]
+        if type_name != want:
+            # as the live node: every message of a wrong type is rejected, unread
+            wrong[topic] = Sample(None, None, None, "wrong_type",
+                                  f"message of type {type_name} on {app.topic_of(stream)}, expected {want}")
+            fields = ()
+        wanted[topic] = tuple(fields)
+    cols = read_topic_columns(bag, wanted, undecodable="report")
+    out = []
+    for stream, topic, _ in plan:
+        c = cols[topic]
+        malformed, decoded = {}, {}
+        if topic not in wrong:
+            for row, (_why, data) in c.undecodable.items():
+                try:       # the live node's decoder has the last word on these bytes
+                    decoded[row] = decode(c.type_name, data)
+                except Exception as exc:  # noqa: BLE001 - counted and reported, like live
+                    malformed[row] = app.malformed(stream, app.expected_types[stream], exc)
+        out.append(_Stream(stream, c.log_time_ns, c.stamp_ns, c.values, malformed, decoded,
+                           wrong.get(topic)))
+    return out
+
+
+def read_inputs(app: ObserverApp, bag: str | Path) -> ReplayInputs:
+    """Every input message of ``bag`` → the samples the live node's pairing makes of them,
+    in the order the recorder received the messages (log time, then measurement first).
+
+    Pairing by stamp is judged in bulk when each stream's stamps increase strictly, both
+    streams carry the same stamps and no message would wait longer than the pairing window
+    or beyond its queue (a clean recording): every pair then completes when its second
+    message arrives, as :class:`~fdi_monitor.pipeline.PairSync` does.  Otherwise each
+    message goes through the app's pairing one by one.
+
+    Raises
+    ------
+    ValueError
+        The bag lacks an input topic (the message lists the bag's topics).
+    """
+    streams = _read_streams(app, bag)
+    fast = _pair_in_bulk(app, streams)
+    return fast if fast is not None else _pair_one_by_one(app, streams)
+
+
+def _merged_order(streams: list[_Stream]) -> np.ndarray:
+    """(N, 2) ``(stream, row)`` of every message in receive order (log time, stream)."""
+    order = np.concatenate([np.stack([s.log_ns, np.full(s.log_ns.size, s.stream), np.arange(s.log_ns.size)],
+                                     axis=1) for s in streams])
+    order = order[np.lexsort((order[:, 1], order[:, 0]))] if order.size else order.reshape(0, 3)
+    return order[:, 1:]
+
+
+def _samples_in_columns(app: ObserverApp, pos: np.ndarray, t: np.ndarray, yrows: np.ndarray,
+                        urows: np.ndarray, extra: dict[int, Sample]) -> ReplayInputs:
+    """Samples completing at receive positions ``pos`` (stamps ``t``, topic values) plus
+    ``extra`` (receive position → sample of a malformed message), in receive order."""
+    Y = yrows * app.y_map.scales
+    U = urows * app.u_map.scales
+    problems: dict[int, tuple] = {}
+    bad = np.flatnonzero(~(np.isfinite(Y).all(axis=1) & np.isfinite(U).all(axis=1)))
+    n = len(pos)
+    order = np.argsort(np.concatenate([pos, np.fromiter(extra, np.int64, len(extra))]), kind="stable")
+    inverse = np.empty(len(order), np.int64)
+    inverse[order] = np.arange(len(order))
+    t_all = np.concatenate([t, np.zeros(len(extra), np.int64)])[order]
+    has = np.concatenate([np.ones(n, bool), np.zeros(len(extra), bool)])[order]
+    m, p = U.shape[1], Y.shape[1]
+    U_all = np.concatenate([U, np.zeros((len(extra), m))])[order]
+    Y_all = np.concatenate([Y, np.zeros((len(extra), p))])[order]
+    for i in bad:          # the exact problem and text of the pair (ObserverApp.combine)
+        smp = app.combine(int(t[i]), app.y_map.convert(yrows[i]), app.u_map.convert(urows[i]))
+        problems[int(inverse[i])] = (smp.problem, smp.detail, smp.bad_outputs)
+    for j, smp in enumerate(extra.values()):
+        problems[int(inverse[n + j])] = (smp.problem, smp.detail, smp.bad_outputs)
+    return ReplayInputs(t_all, has, U_all, Y_all, problems)
+
+
+def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | None:
+    """The samples of a clean recording without the message-by-message pairing (see
+    :func:`read_inputs`); None when the recording is not clean."""
+    if any(s.decoded or s.wrong_type is not None for s in streams):
+        return None
+    order = _merged_order(streams)
+    where = {}                      # (stream, row) → receive position, for the malformed
+    for s in streams:
+        for row, smp in s.malformed.items():
+            where[(s.stream, row)] = smp
+    extra = {}
+    if where:
+        for p, (st, row) in enumerate(order.tolist()) if where else ():
+            smp = where.get((st, row))
+            if smp is not None:
+                extra[p] = smp
+    good = [np.setdiff1d(np.arange(s.log_ns.size), np.fromiter(s.malformed, np.int64, len(s.malformed)))
+            for s in streams]
+    if app.single:
+        s, rows = streams[0], good[0]
+        pos = np.flatnonzero(~np.isin(np.arange(len(order)), list(extra)))
+        n_y = len(app.y_map)
+        return _samples_in_columns(app, pos, s.stamp_ns[rows], s.values[rows, :n_y], s.values[rows, n_y:], extra)
+    ty, tu = streams[0].stamp_ns[good[0]], streams[1].stamp_ns[good[1]]
+    if ty.size != tu.size or not np.array_equal(ty, tu) or (ty.size > 1 and not np.all(np.diff(ty) > 0)):
+        return None
+    # receive position of each good message; messages of each stream counted before it
+    position = [np.empty(s.log_ns.size, np.int64) for s in streams]
+    for st in (0, 1):
+        sel = order[:, 0] == st
+        position[st][order[sel, 1]] = np.flatnonzero(sel)
+    pos_y, pos_u = position[0][good[0]], position[1][good[1]]
+    sync = app.sync
+    for mine, theirs in ((pos_y, pos_u), (pos_u, pos_y)):
+        # partners delivered before each message of `mine` (the other stream's count)
+        n_other = np.searchsorted(theirs, mine)
+        i = np.arange(mine.size)
+        waiting = n_other <= i              # the partner is not there yet: it waits
+        first_waiting = np.minimum(n_other, mine.size - 1)
+        too_old = ty[first_waiting] < ty - sync.window_ns
+        if np.any(waiting & (too_old | (i - n_other + 1 > sync.max_pending))):
+            return None
+    pos = np.maximum(pos_y, pos_u)           # a pair completes with its second message
+    return _samples_in_columns(app, pos, ty, streams[0].values[good[0]], streams[1].values[good[1]], extra)
+
+
+def _pair_one_by_one(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs:
+    """Message by message through the app's pairing (any recording)."""
+    by_stream = {s.stream: s for s in streams}
+    samples: list[Sample] = []
+    n_y = len(app.y_map)
+    for stream, i in _merged_order(streams).tolist():
+        s = by_stream[stream]
+        if s.wrong_type is not None:
+            samples.append(s.wrong_type)
+        elif i in s.malformed:
+            samples.append(s.malformed[i])
+        elif i in s.decoded:
+            samples += app.samples_from_message(stream, s.decoded[i])
+        elif app.single:
+            row = s.values[i]
+            samples.append(app.combine(int(s.stamp_ns[i]), app.y_map.convert(row[:n_y]),
+                                       app.u_map.convert(row[n_y:])))
+        else:
+            samples += app.samples(stream, int(s.stamp_ns[i]), app.mapping(stream).convert(s.values[i]))
+    K = len(samples)
+    U = np.zeros((K, len(app.u_map)))
+    Y = np.zeros((K, len(app.y_map)))
+    problems = {}
+    for k, smp in enumerate(samples):
+        if smp.u is not None:
+            U[k] = smp.u
+            Y[k] = smp.y
+        if smp.problem is not None:
+            problems[k] = (smp.problem, smp.detail, smp.bad_outputs)
+    t = np.fromiter((0 if smp.t_ns is None else smp.t_ns for smp in samples), np.int64, K)
+    has = np.fromiter((smp.t_ns is not None for smp in samples), bool, K)
+    return ReplayInputs(t, has, U, Y, problems, vectorised=False)
+
+
+@dataclass
 class ReplayResult:
     """What a replay computed (arrays over the *accepted* samples unless noted)."""
 
@@ -130,42 +282,7 @@ class ReplayResult:
     channels: tuple[str, ...]
     out_path: Path | None = None
     topics: dict[str, str] = field(default_factory=dict)   # output key → topic
-
-
-def _samples_of_bag(app: ObserverApp, bag: str | Path) -> list[Sample]:
-    """Every input message of ``bag`` through the app's pairing, in log-time order."""
-    cfg = app.config
-    if app.single:
-        plan = [(0, cfg.measurement_topic, tuple(app.y_map.fields) + tuple(app.u_map.fields))]
-    else:
-        plan = [(0, cfg.measurement_topic, app.y_map.fields), (1, cfg.input_topic, app.u_map.fields)]
-    cols = [(stream, read_columns(bag, topic, fields)) for stream, topic, fields in plan]
-    order = np.concatenate([np.stack([c.log_time_ns, np.full(c.log_time_ns.size, s),
-                                      np.arange(c.log_time_ns.size)], axis=1) for s, c in cols])
-    order = order[np.lexsort((order[:, 1], order[:, 0]))] if order.size else order.reshape(0, 3)
-    by_stream = dict(cols)
-    n_y = len(app.y_map)
-    samples: list[Sample] = []
-    for _, stream, i in order.tolist():
-        c = by_stream[stream]
-        want = app.expected_types[stream]
-        if c.type != want:
-            samples.append(Sample(None, None, None, "wrong_type",
-                                  f"message of type {c.type} on {app.topic_of(stream)}, expected {want}"))
-            continue
-        err = c.errors.get(i)
-        if err is not None and err[0] == "malformed":
-            samples.append(Sample(None, None, None, *err))
-            continue
-        t_ns, row = int(c.stamp_ns[i]), c.values[i]
-        if app.single:
-            y, u = ((Extracted(None, *err),) * 2 if err is not None else
-                    (app.y_map.convert(row[:n_y]), app.u_map.convert(row[n_y:])))
-            samples.append(app.combine(t_ns, y, u))
-        else:
-            ex = Extracted(None, *err) if err is not None else app.mapping(stream).convert(row)
-            samples += app.samples(stream, t_ns, ex)
-    return samples
+    seconds: dict[str, float] = field(default_factory=dict)   # wall time per stage
 
 
 def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | None = None,
@@ -193,8 +310,14 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | 
     node_name : str, optional
         Status names ``"<node_name>: <channel>"`` (default as the live node's).
     progress : callable, optional
-        Called with one line per stage (decoded, monitored) and about every 5 s while the
-        output bag is written: a long replay is never silent.
+        Called with one line per stage (decoded, monitored, written): a long replay is
+        never silent.
+
+    Returns
+    -------
+    ReplayResult
+        With ``seconds`` the wall time of each stage (``read``, ``monitor``, ``collect``,
+        ``write``).
 
     Raises
     ------
@@ -208,58 +331,66 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, *, preset: str | 
     name = node_name or (f"{preset}_observer" if preset else "observer")
     app = ObserverApp(cfg, monitor=monitor, node_name=name)
     say = progress or (lambda line: None)
-    t0 = time.monotonic()
-    samples = _samples_of_bag(app, bag)
-    say(f"decoded {len(samples)} input samples in {time.monotonic() - t0:.1f} s")
-    U = np.zeros((len(samples), len(app.u_map)))
-    Y = np.zeros((len(samples), len(app.y_map)))
-    for k, s in enumerate(samples):
-        if s.u is not None:
-            U[k] = s.u
-            Y[k] = s.y
-    t1 = time.monotonic()
-    outcomes = app.core.process_batch([s.t_ns for s in samples], U, Y,
-                                      [(s.problem, s.detail, s.bad_outputs) for s in samples])
-    say(f"monitored {len(samples)} samples in {time.monotonic() - t1:.1f} s")
-    return _collect(app, outcomes, out, compression, say)
-
-
-def _collect(app: ObserverApp, outcomes, out, compression: str,
-             say: Callable[[str], None] = lambda line: None) -> ReplayResult:
-    cfg = app.config
-    rows: dict[str, list] = {k: [] for k in OUTPUT_KEYS}
-    t_acc, det, lev, thr = [], [], [], []
-    diags: list[tuple[int, list[StatusRecord]]] = []
-    for oc in outcomes:
-        vals = app.outputs_of(oc)
-        if vals is not None:
-            t_acc.append(oc.stamp_ns)
-            for k in OUTPUT_KEYS:
-                rows[k].append(vals[k])
-            det.append(np.asarray(oc.step.detected, bool))
-            lev.append(np.asarray(oc.step.level, int))
-            thr.append(np.asarray(oc.step.threshold, float) * app.fault_to_topic)
-        if oc.statuses is not None:
-            diags.append((oc.stamp_ns, oc.statuses))
-    nl = len(app.channels)
-    res = ReplayResult(
-        t_ns=np.array(t_acc, dtype=np.int64),
-        outputs={k: (np.array(v) if v else np.zeros((0, 3))) for k, v in rows.items()},
-        detected=np.array(det) if det else np.zeros((0, nl), bool),
-        level=np.array(lev) if lev else np.zeros((0, nl), int),
-        threshold=np.array(thr) if thr else np.zeros((0, nl)),
-        diagnostics=diags, counts=dict(app.core.guard.counts), channels=app.channels,
-        topics={k: getattr(cfg, k + "_topic") for k in OUTPUT_KEYS} | {"diagnostics": cfg.diagnostics_topic})
+    seconds = {}
+    t0 = time.perf_counter()
+    inputs = read_inputs(app, bag)
+    seconds["read"] = time.perf_counter() - t0
+    say(f"decoded {len(inputs)} input samples in {seconds['read']:.1f} s")
+    t1 = time.perf_counter()
+    run = app.core.process_columns(inputs.t_ns, inputs.U, inputs.Y, inputs.problems,
+                                   has_stamp=inputs.has_stamp)
+    seconds["monitor"] = time.perf_counter() - t1
+    say(f"monitored {len(inputs)} samples in {seconds['monitor']:.1f} s")
+    t2 = time.perf_counter()
+    res = _collect(app, run)
+    seconds["collect"] = time.perf_counter() - t2
     if out is not None:
-        res.out_path = write_output_bag(out, app, outcomes, compression, say)
+        t3 = time.perf_counter()
+        res.out_path = write_output_bag(out, app, res, run, compression)
+        seconds["write"] = time.perf_counter() - t3
+        say(f"wrote {res.t_ns.size} samples and {len(res.diagnostics)} statuses in {seconds['write']:.1f} s")
+    res.seconds = seconds
     return res
 
 
-def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: str = "zstd",
-                     say: Callable[[str], None] = lambda line: None) -> Path:
-    """Write what the live node would have published, each message logged at its stamp,
-    encoded by the DDS backend's message classes."""
-    from fdi_monitor.bag import BagWriter
+def _collect(app: ObserverApp, run) -> ReplayResult:
+    """The replay's columns from the core's batch run (as ``ObserverApp.outputs_of`` gives
+    them per sample: topic units, three entries)."""
+    cfg = app.config
+    nl = len(app.channels)
+    stamps = run.stamps()
+    A = stamps.size
+    outputs = {}
+    for key, name, scale in (("estimate", "y_hat", app.y_to_topic), ("residual", "residual", app.y_to_topic),
+                             ("fault", "fault_estimate", app.fault_to_topic),
+                             ("evaluation", "evaluation", app.fault_to_topic)):
+        col = run.column(name)
+        v = np.zeros((A, 3))
+        if A:
+            col = np.asarray(col, float).reshape(A, -1)
+            v[:, :col.shape[1]] = col * scale[:col.shape[1]]
+        outputs[key] = v
+
+    def cols(name, dtype, fallback):
+        c = run.column(name)
+        return np.asarray(c, dtype).reshape(A, nl) if A else np.zeros((0, nl), fallback)
+
+    return ReplayResult(
+        t_ns=stamps.astype(np.int64), outputs=outputs,
+        detected=cols("detected", bool, bool), level=cols("level", int, int),
+        threshold=cols("threshold", float, float) * app.fault_to_topic,
+        diagnostics=[(st, recs) for _, st, recs in run.statuses], counts=dict(app.core.guard.counts),
+        channels=app.channels,
+        topics={k: getattr(cfg, k + "_topic") for k in OUTPUT_KEYS} | {"diagnostics": cfg.diagnostics_topic})
+
+
+def write_output_bag(out: str | Path, app: ObserverApp, result: ReplayResult, run,
+                     compression: str = "zstd") -> Path:
+    """Write what the live node would have published, in the order it publishes (per
+    sample: its ``/diagnostics`` first, then the four vectors), each message logged at its
+    stamp; the vectors encoded column by column (:func:`fdi_monitor.bag.encode_columns`,
+    the bytes the message classes write), the statuses by the DDS backend's classes."""
+    from fdi_monitor.bag import BagWriter, encode_columns
     from fdi_monitor.bag.qos import qos_from_runtime
     from fdi_monitor.runtime import dds_msgs, qos as rqos
 
@@ -270,24 +401,26 @@ def write_output_bag(out: str | Path, app: ObserverApp, outcomes, compression: s
     w = BagWriter(out, compression=compression,
                   custom_data={"fdi_monitor.replay": "offline batch replay of the observer pipeline"})
     vec = msgs.geometry_msgs.Vector3Stamped
-    ch = {k: w.add_topic(getattr(cfg, k + "_topic"), vec, offered) for k in OUTPUT_KEYS}
+    channels = [w.add_topic(getattr(cfg, k + "_topic"), vec, offered) for k in OUTPUT_KEYS]
     ch_diag = w.add_topic(cfg.diagnostics_topic, msgs.diagnostic_msgs.DiagnosticArray, offered)
-    t_last = t0 = time.monotonic()
-    for i, oc in enumerate(outcomes):
-        if time.monotonic() - t_last >= 5.0:
-            t_last = time.monotonic()
-            say(f"writing the output bag: {i} of {len(outcomes)} samples "
-                f"({i / max(t_last - t0, 1e-9):.0f} samples/s)")
-        if oc.statuses is not None:
-            w.write(ch_diag, oc.stamp_ns, to_msg(oc.statuses, oc.stamp_ns, msgs).serialize())
-        values = app.outputs_of(oc)
-        if values is not None:
-            sec, nanosec = divmod(oc.stamp_ns, 1_000_000_000)
-            for k, (x, y, z) in values.items():
-                m = vec()
-                m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id = sec, nanosec, cfg.plant
-                m.vector.x, m.vector.y, m.vector.z = x, y, z
-                w.write(ch[k], oc.stamp_ns, m.serialize())
+    stamps = result.t_ns
+    schema = w.schema(_VEC_TYPE)       # the definition stored in the bag: its codec
+    payloads = [encode_columns(_VEC_TYPE, cfg.plant, stamps, result.outputs[k], _VEC_FIELDS,
+                               definition=schema.definition if schema is not None else None)
+                for k in OUTPUT_KEYS]
+    accepted = run.accepted().tolist()
+    statuses = run.statuses
+    write = w.write
+    si = 0
+    for a, (k, t) in enumerate(zip(accepted, stamps.tolist())):
+        while si < len(statuses) and statuses[si][0] <= k:
+            _, st, recs = statuses[si]
+            write(ch_diag, st, to_msg(recs, st, msgs).serialize())
+            si += 1
+        for ch, data in zip(channels, payloads):
+            write(ch, t, data[a])
+    for _, st, recs in statuses[si:]:
+        write(ch_diag, st, to_msg(recs, st, msgs).serialize())
     w.close()
     return Path(out)
 
@@ -296,19 +429,18 @@ def read_observer_outputs(bag: str | Path, preset: str | None = None, params: di
                           ) -> dict[str, Any]:
     """Observer outputs recorded in a bag (live or replay): per output key the stamps (ns)
     and values (K, 3), and the ``/diagnostics`` statuses ``(stamp, records)``."""
-    from fdi_monitor.bag import BagReader
+    from fdi_monitor.bag import BagReader, read_topic_columns
 
     p = preset_parameters(preset)
     p.update(params or {})
     reader = BagReader(bag)
+    topics = {key: p[key + "_topic"] for key in OUTPUT_KEYS}
+    present = {t: _VEC_FIELDS for t in topics.values() if t in reader.topics}
+    cols = read_topic_columns(bag, present) if present else {}
     out: dict[str, Any] = {}
-    for key in OUTPUT_KEYS:
-        topic = p[key + "_topic"]
-        if topic in reader.topics:
-            c = read_columns(bag, topic, _VEC_FIELDS)
-            out[key] = (c.stamp_ns, c.values)
-        else:
-            out[key] = (np.zeros(0, np.int64), np.zeros((0, 3)))
+    for key, topic in topics.items():
+        c = cols.get(topic)
+        out[key] = (c.stamp_ns, c.values) if c is not None else (np.zeros(0, np.int64), np.zeros((0, 3)))
     diag_topic = p["diagnostics_topic"]
     out["diagnostics"] = [from_msg(decode(r.type, r.data)) for r in reader.records([diag_topic])] \
         if diag_topic in reader.topics else []

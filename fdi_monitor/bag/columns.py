@@ -52,6 +52,9 @@ class TopicColumns:
         Every field cast to float64 (exact for all but 64-bit integers beyond 2**53).
     truncated : bool
         ``True`` when the bag was read up to the end of its last complete chunk.
+    undecodable : dict of int to (str, bytes)
+        Read with ``undecodable="report"``: row → (why, the message's CDR bytes) of every
+        message that does not decode (its values are NaN, its stamp 0); empty otherwise.
 
     Rows are in the order the messages are stored (for the recorder: receive order).
     """
@@ -63,6 +66,7 @@ class TopicColumns:
     log_time_ns: np.ndarray
     values: np.ndarray
     truncated: bool = False
+    undecodable: Mapping[int, tuple[str, bytes]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
@@ -190,7 +194,8 @@ def _gather(big: np.ndarray, starts: np.ndarray, offset: int, dtype: np.dtype) -
 
 
 def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
-                 lengths: np.ndarray, paths: Sequence[str]) -> tuple[dict, np.ndarray]:
+                 lengths: np.ndarray, paths: Sequence[str],
+                 bad: dict[int, str] | None = None) -> tuple[dict, np.ndarray]:
     """Decode ``paths`` of the messages at ``starts`` layout by layout.
 
     Each round takes the first message not decoded yet, generates the layout it follows
@@ -198,11 +203,16 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
     Returns the columns (NaN where not decoded) and a mask of the messages left for the
     per-message decoder: none in the common case; all when a field lies behind a sequence;
     the rest after ``_MAX_LAYOUTS`` layouts.
+
+    A message that does not decode raises :class:`BagError`, or, when ``bad`` is given, is
+    entered there (index → reason) and left NaN; so is one whose strings are not UTF-8
+    (what a typed message class refuses).
     """
     k = len(starts)
     out = {p: np.full(k, np.nan) for p in paths}
     todo = np.ones(k, dtype=bool)          # not decoded yet
-    for _ in range(_MAX_LAYOUTS):
+    layouts = 0
+    while layouts < _MAX_LAYOUTS:
         left = np.flatnonzero(todo)
         if not len(left):
             break
@@ -210,29 +220,51 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
         s0 = int(starts[first])
         try:
             lay = codec.layout_of(memoryview(big[s0:s0 + int(lengths[first])]))
+            if lengths[first] < lay.size:
+                raise CodecError(f"message of {lengths[first]} bytes, its fields need "
+                                 f"{lay.size}")
         except CodecError as err:
-            raise BagError(f"{codec.type_name}: message {first} does not decode ({err})") \
-                from None
+            if bad is None:
+                raise BagError(f"{codec.type_name}: message {first} does not decode ({err})") \
+                    from None
+            bad[first] = str(err)
+            todo[first] = False
+            continue
+        layouts += 1
         if any(p not in lay.dtype.names for p in paths):
             break                          # a field lies behind a sequence: per message
-        if lengths[first] < lay.size:
-            raise BagError(f"{codec.type_name}: message {first} has {lengths[first]} bytes, "
-                           f"its fields need {lay.size}")
         cand = left[lengths[left] >= lay.size]
         records = _rows(big, starts[cand], lay.size).view(lay.dtype).reshape(len(cand))
         ok = lay.matches(records)
         rows = cand[ok]
         records = records[ok]
+        if bad is not None:
+            for path, n in lay.strings:
+                if n <= 1:
+                    continue
+                text = records[f"{path}.__bytes"]
+                for value in np.unique(text):
+                    try:
+                        bytes(value).decode("utf-8")
+                    except UnicodeDecodeError as err:
+                        for i in rows[text == value]:
+                            bad[int(i)] = f"string {path} is not UTF-8 ({err})"
+                        todo[rows[text == value]] = False
+                keep = ~np.isin(rows, np.fromiter(bad, np.int64, len(bad)))
+                rows, records = rows[keep], records[keep]
         for p in paths:
             out[p][rows] = records[p]
         todo[rows] = False
     return out, todo
 
 
-def read_topic_columns(bag: str | os.PathLike, fields: Mapping[str, Sequence[str]]
-                       ) -> dict[str, TopicColumns]:
+def read_topic_columns(bag: str | os.PathLike, fields: Mapping[str, Sequence[str]], *,
+                       undecodable: str = "raise") -> dict[str, TopicColumns]:
     """Read several topics of ``bag`` in one pass: ``{topic: [field, ...]}`` →
     ``{topic: TopicColumns}``.  See :func:`read_columns`."""
+    if undecodable not in ("raise", "report"):
+        raise ValueError(f"read_topic_columns `undecodable` = {undecodable!r}: expected "
+                         f"'raise' or 'report'")
     path = Path(bag)
     wanted = {t: tuple(f) for t, f in fields.items()}
     files, _ = bag_files(path)
@@ -256,7 +288,8 @@ def read_topic_columns(bag: str | os.PathLike, fields: Mapping[str, Sequence[str
         raise BagError(f"bag {path}: no topic {missing[0]} (topics: {', '.join(avail) or 'none'})")
     out: dict[str, TopicColumns] = {}
     for topic, paths in wanted.items():
-        out[topic] = _decode_topic(path, topic, paths, per_topic[topic], bool(truncated_files))
+        out[topic] = _decode_topic(path, topic, paths, per_topic[topic], bool(truncated_files),
+                                   undecodable == "report")
     if truncated_files:
         parts = ", ".join(f"{t}: {len(c)} messages" for t, c in out.items())
         span = max((float(c.log_time_ns[-1] - c.log_time_ns[0]) / _NS
@@ -278,7 +311,7 @@ def _topic_list(files: list[Path]) -> list[str]:
 
 
 def _decode_topic(bag: Path, topic: str, paths: tuple[str, ...], parts: list,
-                  truncated: bool) -> TopicColumns:
+                  truncated: bool, report_undecodable: bool = False) -> TopicColumns:
     if not parts:
         raise BagError(f"bag {bag}: no topic {topic}")
     sch = parts[0][0]
@@ -297,6 +330,8 @@ def _decode_topic(bag: Path, topic: str, paths: tuple[str, ...], parts: list,
     all_paths = tuple(dict.fromkeys(paths + stamp_paths))
     cols: dict[str, list] = {p: [] for p in all_paths}
     logs: list[np.ndarray] = []
+    undecodable: dict[int, tuple[str, bytes]] = {}
+    offset = 0
     for _sch, entry in parts:
         if not entry.pieces:
             continue
@@ -310,25 +345,39 @@ def _decode_topic(bag: Path, topic: str, paths: tuple[str, ...], parts: list,
         logs.append(_gather(big, body, 6, np.dtype("<u8")).astype(np.int64))
         starts = body + 22
         lengths = ends - starts
-        decoded, todo = _decode_bulk(codec, big, starts, lengths, all_paths)
+        bad: dict[int, str] | None = {} if report_undecodable else None
+        decoded, todo = _decode_bulk(codec, big, starts, lengths, all_paths, bad)
         for i in np.flatnonzero(todo):
             s = int(starts[i])
-            msg = codec.decode(memoryview(big[s:s + int(lengths[i])]))
+            try:
+                msg = codec.decode(memoryview(big[s:s + int(lengths[i])]))
+            except CodecError as err:
+                if bad is None:
+                    raise
+                bad[int(i)] = str(err)
+                continue
             for p in all_paths:
                 decoded[p][i] = float(field_values(msg, p))
+        for i, why in sorted((bad or {}).items()):
+            s = int(starts[i])
+            undecodable[offset + i] = (why, bytes(big[s:s + int(lengths[i])]))
+        offset += len(starts)
         for p in all_paths:
             cols[p].append(decoded[p])
     log_time = np.concatenate(logs) if logs else np.zeros(0, np.int64)
     merged = {p: (np.concatenate(v) if v else np.zeros(0)) for p, v in cols.items()}
     if header:
-        stamp = (merged["header.stamp.sec"].astype(np.int64) * _NS
-                 + merged["header.stamp.nanosec"].astype(np.int64))
+        sec, nsec = merged["header.stamp.sec"], merged["header.stamp.nanosec"]
+        if undecodable:
+            rows = np.fromiter(undecodable, np.int64, len(undecodable))
+            sec[rows] = nsec[rows] = 0      # no stamp (NaN does not cast to int)
+        stamp = sec.astype(np.int64) * _NS + nsec.astype(np.int64)
     else:
         stamp = log_time.copy()
     values = np.column_stack([merged[p] for p in paths]) if paths else \
         np.zeros((len(log_time), 0))
     return TopicColumns(topic, codec.type_name, paths, stamp, log_time,
-                        np.ascontiguousarray(values, dtype=np.float64), truncated)
+                        np.ascontiguousarray(values, dtype=np.float64), truncated, undecodable)
 
 
 def _why_not(codec: MessageCodec, path: str) -> str:
@@ -359,7 +408,8 @@ def _why_not(codec: MessageCodec, path: str) -> str:
     return "does not exist"
 
 
-def read_columns(bag: str | os.PathLike, topic: str, fields: Sequence[str]) -> TopicColumns:
+def read_columns(bag: str | os.PathLike, topic: str, fields: Sequence[str], *,
+                 undecodable: str = "raise") -> TopicColumns:
     """The numeric ``fields`` of every message of ``topic`` in ``bag``, as columns.
 
     Parameters
@@ -372,6 +422,10 @@ def read_columns(bag: str | os.PathLike, topic: str, fields: Sequence[str]) -> T
     fields : sequence of str
         Dotted paths of numeric fields (``"vector.x"``, ``"angular_velocity.z"``,
         ``"orientation_covariance.4"`` for an element of a fixed array).
+    undecodable : {"raise", "report"}
+        What a message that does not decode does: raise :class:`BagError`, or be reported
+        in :attr:`TopicColumns.undecodable` with its bytes (its row NaN, stamp 0) so that
+        the caller judges it (the replay counts it as a malformed input, as the live node).
 
     Returns
     -------
@@ -394,7 +448,7 @@ def read_columns(bag: str | os.PathLike, topic: str, fields: Sequence[str]) -> T
     fields = tuple(fields)
     if not isinstance(topic, str) or not topic:
         raise BagError(f"read_columns `topic` = {topic!r}: expected a topic name")
-    return read_topic_columns(bag, {topic: fields})[topic]
+    return read_topic_columns(bag, {topic: fields}, undecodable=undecodable)[topic]
 
 
 def encode_columns(type_name: str, frame_id: str, stamp_ns: np.ndarray, values: np.ndarray,

@@ -13,7 +13,7 @@ from the next accepted sample, so that the node never stays blind behind a NaN.
 """
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from fdi_monitor.pipeline.guard import InputGuard, Verdict
 from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
                                          status_message)
 
-__all__ = ["Outcome", "ObserverCore"]
+__all__ = ["Outcome", "ObserverCore", "BatchRun"]
 
 
 class Outcome(NamedTuple):
@@ -59,6 +59,107 @@ class _Row:
         if name in ("isolated", "candidates", "implausible_channels"):
             return np.flatnonzero(v).tolist()   # as MonitorStep: fault indices
         return v
+
+
+class _Segment:
+    """Accepted samples up to the next re-initialisation or rejection, as the batch path
+    collects them: runs of plainly accepted samples and single samples with a verdict."""
+
+    def __init__(self):
+        self._ks: list[np.ndarray] = []
+        self._counters: list[np.ndarray] = []
+        self.verdicts: dict[int, Verdict] = {}   # local index → verdict (single samples)
+        self.end = 0                             # one past the last sample index
+        self._n = 0
+
+    def add_one(self, k: int, verdict: Verdict, counters: tuple) -> None:
+        self.verdicts[self._n] = verdict
+        self._ks.append(np.array([k], np.int64))
+        self._counters.append(np.array([counters], np.int64))
+        self._n += 1
+        self.end = k + 1
+
+    def add_run(self, k: int, n: int, counters_before: tuple) -> None:
+        # counters() after each of the n accepted samples: one more accepted each
+        c = np.tile(np.array(counters_before, np.int64), (n, 1))
+        c[:, 0] += np.arange(1, n + 1)
+        self._ks.append(np.arange(k, k + n, dtype=np.int64))
+        self._counters.append(c)
+        self._n += n
+        self.end = k + n
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.concatenate(self._ks), np.concatenate(self._counters)
+
+
+class BatchRun:
+    """What :meth:`ObserverCore.process_columns` computed, in columns.
+
+    Attributes
+    ----------
+    statuses : list of (int, int, list of StatusRecord)
+        ``(sample index, stamp_ns, records)`` of every status published, in order.
+    """
+
+    def __init__(self, t_ns: np.ndarray, has_stamp: np.ndarray):
+        self._t = t_ns
+        self._has_t = has_stamp
+        self._single: dict[int, Outcome] = {}
+        self._accepted: list[tuple[np.ndarray, Any, np.ndarray, np.ndarray]] = []
+        self._plain_statuses: dict[int, list[StatusRecord]] = {}
+        self.statuses: list[tuple[int, int, list[StatusRecord]]] = []
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def book(self, k: int, outcome: Outcome, batch: Any = None, row: int | None = None) -> None:
+        self._single[k] = outcome
+        if outcome.statuses is not None:
+            self.statuses.append((k, outcome.stamp_ns, outcome.statuses))
+        if batch is not None:
+            self._accepted.append((np.array([k], np.int64), batch, np.array([row], np.int64),
+                                   np.array([outcome.stamp_ns], np.int64)))
+
+    def book_plain(self, ks: np.ndarray, batch: Any, rows: np.ndarray, stamps: np.ndarray) -> None:
+        self._accepted.append((ks, batch, rows, stamps))
+
+    def note_status(self, k: int, stamp: int, statuses: list[StatusRecord]) -> None:
+        self.statuses.append((k, stamp, statuses))
+        self._plain_statuses[k] = statuses
+
+    def accepted(self) -> np.ndarray:
+        """Indices of the accepted samples (those with a monitor step), in order."""
+        return np.concatenate([p[0] for p in self._accepted]) if self._accepted else np.zeros(0, np.int64)
+
+    def stamps(self) -> np.ndarray:
+        """``stamp_ns`` of the outcome of each accepted sample."""
+        return np.concatenate([p[3] for p in self._accepted]) if self._accepted else np.zeros(0, np.int64)
+
+    def column(self, name: str) -> np.ndarray | None:
+        """A :class:`~fdi_monitor.monitor.MonitorBatch` field over the accepted samples
+        (None when the monitor has no such field, e.g. ``valid`` without validity)."""
+        parts = []
+        for _, batch, rows, _ in self._accepted:
+            col = getattr(batch, name)
+            if col is None:
+                return None
+            parts.append(np.asarray(col)[rows])
+        return np.concatenate(parts) if parts else None
+
+    def outcomes(self) -> list[Outcome]:
+        """One :class:`Outcome` per sample, as :meth:`ObserverCore.offer` returns them."""
+        plain: dict[int, tuple[Any, int, int]] = {}
+        for ks, batch, rows, stamps in self._accepted:
+            for k, r, st in zip(ks.tolist(), rows.tolist(), stamps.tolist()):
+                plain[k] = (batch, r, st)
+        out = []
+        for k in range(len(self._t)):
+            o = self._single.get(k)
+            if o is None:
+                batch, r, st = plain[k]
+                o = Outcome(Verdict(int(self._t[k]), True), _Row(batch, r), self._plain_statuses.get(k), st)
+            out.append(o)
+        return out
 
 
 def _reset_monitor(monitor: Any, u: np.ndarray, y: np.ndarray) -> None:
@@ -259,86 +360,264 @@ class ObserverCore:
                       ) -> list[Outcome]:
         """Many samples at once, with the outcomes :meth:`offer` gives one by one.
 
-        The guard judges sample by sample as in :meth:`offer`; each stretch of accepted
-        samples up to the next re-initialisation or rejection goes through the monitor's
-        ``run_batch``; then the same bookkeeping as :meth:`offer`, sample by sample (each
-        status shows the counters as they were after its sample).  Continues from the
-        current state, so a recording can be given whole (replay) or in consecutive pieces
-        (the live node's backlog)."""
+        :meth:`process_columns`, returned as one :class:`Outcome` per sample (the live
+        node's backlog).  Continues from the current state, so a recording can be given
+        whole or in consecutive pieces."""
+        if problems is not None:
+            problems = {k: p for k, p in enumerate(problems) if p[0] is not None}
+        return self.process_columns(t_ns, U, Y, problems).outcomes()
+
+    def process_columns(self, t_ns: Sequence[int | None], U: np.ndarray, Y: np.ndarray,
+                        problems: Mapping[int, tuple[str | None, str, Sequence[int]]] | None = None,
+                        *, has_stamp: np.ndarray | None = None) -> "BatchRun":
+        """Many samples at once, judged and booked exactly as :meth:`offer` does one by one,
+        with the results in columns (:class:`BatchRun`).
+
+        Parameters
+        ----------
+        t_ns : sequence of int or None, length K
+            Stamps (None: a sample without a usable stamp).
+        U, Y : array_like, shape (K, m) and (K, p)
+            Values in model units (ignored where a problem is given).
+        problems : mapping of int to (kind, detail, bad_outputs), optional
+            The mapping's finding for the samples that have one (see :meth:`offer`).
+        has_stamp : array of bool, shape (K,), optional
+            With ``t_ns`` an int64 array: which samples have a stamp (the others are
+            samples without one, whatever ``t_ns`` holds there).
+
+        Returns
+        -------
+        BatchRun
+
+        Notes
+        -----
+        The guard judges the samples in order; a stretch of plainly accepted samples (on
+        the time base, no gap, no note: most of a recording) is judged at once
+        (:meth:`InputGuard.accept_run`).  Each stretch of accepted samples up to the next
+        re-initialisation or rejection goes through the monitor's ``run_batch``.  The
+        bookkeeping of :meth:`offer` then runs sample by sample for the samples with a note,
+        and for the plain ones only where a status is due (a change of a level, flag,
+        warning, hold-off or validity, or the publication period): between two such samples
+        nothing else changes, so the statuses and counters are those :meth:`offer` gives.
+        """
         K = len(t_ns)
-        U = np.asarray(U, float)
-        Y = np.asarray(Y, float)
-        problems = problems if problems is not None else [(None, "", ())] * K
-        out: list[Outcome] = []
+        U = np.asarray(U, float).reshape(K, -1)
+        Y = np.asarray(Y, float).reshape(K, -1)
+        problems = dict(problems or {})
+        if has_stamp is not None:
+            has_t = np.asarray(has_stamp, bool).reshape(K)
+            t_arr = np.where(has_t, np.asarray(t_ns, np.int64).reshape(K), 0)
+            t_ns = [int(t) if h else None for t, h in zip(t_arr.tolist(), has_t.tolist())] \
+                if not has_t.all() else t_arr.tolist()
+        else:
+            has_t = np.fromiter((t is not None for t in t_ns), bool, K)
+            t_arr = np.fromiter((0 if t is None else t for t in t_ns), np.int64, K)
+        # samples that may be judged in runs: a stamp, no problem, and no gap-filled sample
+        # before them (a step that rounds to two sample times)
+        clean = has_t.copy()
+        if problems:
+            clean[np.fromiter(problems, np.int64, len(problems))] = False
+        ts = self.guard.ts_ns
+        if K > 1:
+            clean[1:] &= ~(self.gap_fill & (np.rint(np.diff(t_arr) / ts) >= 2))
+        # run_end[k]: one past the last index of the clean run through k
+        idx = np.arange(K)
+        stop = np.where(~clean, idx, K)
+        run_end = np.minimum.accumulate(stop[::-1])[::-1] if K else stop
+        run = BatchRun(t_arr, has_t)
+
+        def one(k: int) -> tuple[Verdict, tuple]:
+            p = problems.get(k, (None, "", ()))
+            return self._verdict(t_ns[k], *p), self.counters()
+
+        def plain_run(k: int) -> int:
+            if not clean[k] or self._must_reset:
+                return 0
+            return self.guard.accept_run(t_arr[k:run_end[k]])
+
         carried: tuple[Verdict, tuple] | None = None
         k = 0
         while k < K:
+            seg = _Segment()
             if carried is None:
-                verdict = self._verdict(t_ns[k], *problems[k])
-                counters = self.counters()
+                c0 = self.counters()
+                n = plain_run(k)
+                if n:
+                    seg.add_run(k, n, c0)
+                    verdict = None
+                else:
+                    verdict, counters = one(k)
             else:
-                verdict, counters = carried
-                carried = None
-            if not verdict.accepted:
-                out.append(self._book(verdict, None, counters))
-                k += 1
-                continue
-            seg = [(k, verdict, counters)]
-            j = k + 1
+                (verdict, counters), carried = carried, None
+            if verdict is not None:
+                if not verdict.accepted:
+                    run.book(k, self._book(verdict, None, counters))
+                    k += 1
+                    continue
+                seg.add_one(k, verdict, counters)
+            j = seg.end
             while j < K:
-                v = self._verdict(t_ns[j], *problems[j])
-                c = self.counters()
+                c0 = self.counters()
+                n = plain_run(j)
+                if n:
+                    seg.add_run(j, n, c0)
+                    j += n
+                    continue
+                v, c = one(j)
                 if not v.accepted or v.reset:
                     carried = (v, c)
                     break
-                seg.append((j, v, c))
+                seg.add_one(j, v, c)
                 j += 1
-            out += self._run_stretch(seg, U, Y)
+            self._run_stretch(seg, t_arr, U, Y, run)
             k = j
-        return out
+        return run
 
-    def _run_stretch(self, seg: list[tuple[int, Verdict, tuple]], U, Y) -> list[Outcome]:
-        out: list[Outcome] = []
-        while seg:
-            k0, v0, c0 = seg[0]
+    def _run_stretch(self, seg: "_Segment", t_arr: np.ndarray, U: np.ndarray, Y: np.ndarray,
+                     run: "BatchRun") -> None:
+        ks, counters = seg.arrays()
+        n = len(ks)
+        noted = seg.verdicts            # local index → Verdict of the samples with a note
+        pos = 0
+        while pos < n:
+            v0 = noted.get(pos) or Verdict(int(t_arr[ks[pos]]), True)
             if self._must_reset and not v0.reset:
                 v0 = v0._replace(reset=True)
-                seg[0] = (k0, v0, c0)
+            noted[pos] = v0          # the first sample is booked one by one
             if v0.reset:
-                self._reset(U[k0], Y[k0])
+                self._reset(U[ks[pos]], Y[ks[pos]])
             # the monitor's rows: held samples filling the gaps (as offer() steps them), then
-            # each accepted sample; `booked` is the row of each accepted sample
-            rows_u, rows_y, rows_t, booked = [], [], [], []
-            settle: list[bool] = []     # whether a sample starts a hold-off, as in offer()
-            for i, (k, v, _) in enumerate(seg):
-                if i == 0 and v0.reset:
-                    settle.append(True)
+            # each accepted sample; `booked` is the row of each accepted sample.  Only the
+            # first sample and those with a note can follow a gap: a plain sample is one
+            # sample time after the previous one.
+            slow = sorted(i for i in noted if i >= pos)
+            if not slow or slow[0] != pos:
+                slow.insert(0, pos)
+            parts_t, parts_u, parts_y = [], [], []
+            booked = np.empty(n - pos, dtype=np.int64)
+            settle: dict[int, bool] = {}    # whether a sample starts a hold-off, as in offer()
+            rows = 0
+            for s_i, i in enumerate(slow):
+                k = ks[i]
+                v = noted.get(i) or Verdict(int(t_arr[k]), True)
+                if i == pos and v0.reset:
+                    settle[i] = True
                 else:
                     fills = self._fill(v.t_ns, U[k], Y[k])
                     for t_fill, u_fill, y_fill in fills:
-                        rows_u.append(u_fill)
-                        rows_y.append(y_fill)
-                        rows_t.append(t_fill)
-                    settle.append(bool(fills or v.missing))
-                booked.append(len(rows_t))
-                rows_u.append(U[k])
-                rows_y.append(Y[k])
-                rows_t.append(v.t_ns)
-                self._held = (v.t_ns, U[k], Y[k])
-            batch = self.monitor.run_batch(np.array(rows_t, dtype=np.int64) * 1e-9, np.array(rows_u), np.array(rows_y))
-            bad = self._diverged_rows(batch, booked, U[[k for k, _, _ in seg]], Y[[k for k, _, _ in seg]])
-            n = len(seg) if bad is None else bad + 1
-            for i in range(n):
-                if settle[i]:
-                    self._hold_off(seg[i][1].t_ns)
-                o = self._book(seg[i][1], _Row(batch, booked[i]), seg[i][2])
-                out.append(self._book_divergence(o, seg[i][2]) if i == bad else o)
+                        parts_t.append(np.array([t_fill], np.int64))
+                        parts_u.append(u_fill[None, :])
+                        parts_y.append(y_fill[None, :])
+                        rows += 1
+                    settle[i] = bool(fills or v.missing)
+                nxt = slow[s_i + 1] if s_i + 1 < len(slow) else n
+                sel = ks[i:nxt]
+                parts_t.append(t_arr[sel])
+                parts_u.append(U[sel])
+                parts_y.append(Y[sel])
+                booked[i - pos:nxt - pos] = rows + np.arange(nxt - i)
+                rows += nxt - i
+                last = int(sel[-1])
+                self._held = (int(t_arr[last]), U[last], Y[last])
+            batch = self.monitor.run_batch(np.concatenate(parts_t) * 1e-9, np.concatenate(parts_u),
+                                           np.concatenate(parts_y))
+            sel = ks[pos:]
+            bad = self._diverged_rows(batch, booked, U[sel], Y[sel])
+            nb = n - pos if bad is None else bad + 1
+            # book: one by one the samples with a note (and the first, a hold-off, the
+            # diverged one); in between, the plain ones together
+            one_by_one = sorted({i for i in slow if i < pos + nb} | ({pos + bad} if bad is not None else set()))
+            for s_i, i in enumerate(one_by_one):
+                v = noted.get(i) or Verdict(int(t_arr[ks[i]]), True)
+                if settle.get(i):
+                    self._hold_off(v.t_ns)
+                o = self._book(v, _Row(batch, int(booked[i - pos])), tuple(counters[i].tolist()))
+                if bad is not None and i == pos + bad:
+                    o = self._book_divergence(o, tuple(counters[i].tolist()))
+                run.book(int(ks[i]), o, batch, int(booked[i - pos]))
+                nxt = one_by_one[s_i + 1] if s_i + 1 < len(one_by_one) else pos + nb
+                if nxt > i + 1:
+                    self._book_plain(run, batch, ks[i + 1:nxt], booked[i + 1 - pos:nxt - pos],
+                                     t_arr[ks[i + 1:nxt]], counters[i + 1:nxt])
             # after a divergence the rest of the stretch starts again from a reset, as
             # offer() does for the sample after it
-            seg = seg[n:]
-        return out
+            pos += nb
 
-    def _diverged_rows(self, batch, booked: list[int], U, Y) -> int | None:
+    def _book_plain(self, run: "BatchRun", batch: Any, ks: np.ndarray, rows: np.ndarray,
+                    t: np.ndarray, counters: np.ndarray) -> None:
+        """:meth:`_book` for consecutive plainly accepted samples (``Verdict(t, True)``, no
+        hold-off starting, no divergence), composing statuses only where they are due."""
+        n = len(ks)
+        nc = len(self.channels)
+        stamps = np.maximum.accumulate(np.maximum(t, self.last_stamp if self.last_stamp is not None else t[0]))
+        level = np.asarray(batch.level)[rows].reshape(n, nc)
+        isolated = np.asarray(batch.isolated, bool)[rows].reshape(n, nc)
+        valid = np.ones(n, bool) if batch.valid is None else np.asarray(batch.valid, bool)[rows]
+        plausible = np.ones(n, bool) if batch.plausible is None else np.asarray(batch.plausible, bool)[rows]
+        su = self._settle_until
+        settling_t = np.zeros(n, bool) if su is None else t < su
+        settling_s = np.zeros(n, bool) if su is None else stamps < su
+        # re-arming (see _rearm): from the first sample past the hold-off with fresh evidence
+        armed = np.tile(np.array(self._armed, bool), (n, 1))
+        if not armed.all():
+            ev = np.asarray(batch.evaluation, float)[rows].reshape(n, nc)
+            th = np.asarray(batch.threshold, float)[rows].reshape(n, nc)
+            fresh = (~(ev <= th) | (level < ERROR)) & ~settling_t[:, None]
+            armed |= np.logical_or.accumulate(fresh, axis=0)
+        # the warnings still held (see _active_warnings): until their hold time is over
+        warned = np.zeros((n, nc), bool)
+        for j, w in enumerate(self._warn):
+            if w is not None:
+                warned[:, j] = ~(stamps > w[0])
+        sig = np.concatenate([level, isolated, warned, armed, settling_s[:, None], valid[:, None],
+                              plausible[:, None]], axis=1)
+        # the signature of the last sample booked is the one last published or equal to
+        # it, so a status is due where the signature changes from one sample to the next
+        changed = np.flatnonzero(np.any(sig[1:] != sig[:-1], axis=1)) + 1
+        first_due = self._due_first(stamps[0], level[0], isolated[0], armed[0], settling_s[0], valid[0],
+                                    plausible[0], batch, rows[0])
+        due: list[int] = []
+        r = 0 if first_due else -1
+        last_pub = self._last_pub_ns
+        ci = 0
+        while True:
+            if r >= 0:
+                due.append(r)
+                last_pub = int(stamps[r])
+            nxt_period = n if last_pub is None else int(np.searchsorted(stamps, last_pub + self.period_ns, "left"))
+            nxt_period = max(nxt_period, r + 1)
+            while ci < len(changed) and changed[ci] <= r:
+                ci += 1
+            nxt_change = int(changed[ci]) if ci < len(changed) else n
+            r = min(nxt_period, nxt_change)
+            if r >= n:
+                break
+        for r in due:
+            self._armed = armed[r].tolist()
+            self._last_step = _Row(batch, int(rows[r]))
+            stamp = int(stamps[r])
+            statuses = self.compose(stamp, tuple(counters[r].tolist()))
+            self._last_pub_ns = stamp
+            self._last_signature = self._signature(stamp)
+            self.last_statuses = statuses
+            run.note_status(int(ks[r]), stamp, statuses)
+        self._armed = armed[-1].tolist()
+        self._last_step = _Row(batch, int(rows[-1]))
+        self.last_stamp = int(stamps[-1])
+        self._active_warnings(self.last_stamp)
+        run.book_plain(ks, batch, rows, stamps)
+
+    def _due_first(self, stamp, level, isolated, armed, settling, valid, plausible, batch, row) -> bool:
+        """Whether the first of the plain samples is due: its signature against the last
+        published one (the state is that of the sample before it)."""
+        if self._last_pub_ns is None or int(stamp) - self._last_pub_ns >= self.period_ns:
+            return True
+        warn = tuple(None if w is None or int(stamp) > w[0] else w[1] for w in self._warn)
+        sig = (tuple(level.tolist()), tuple(np.flatnonzero(isolated).tolist()), warn, bool(settling),
+               tuple(bool(a) for a in armed), bool(valid), bool(plausible))
+        return sig != self._last_signature
+
+    def _diverged_rows(self, batch, booked, U, Y) -> int | None:
         """The first accepted sample (index into ``booked``) at which the monitor diverged."""
         rows = np.asarray(booked)
         parts = [np.abs(np.asarray(a, float))[rows].reshape(rows.size, -1)

@@ -124,6 +124,34 @@ class InputGuard:
                        detail=f"time base moved by {jump:+.3f} s: resynchronised after {self.resync} "
                               "consistent samples, observer re-initialised")
 
+    def accept_run(self, t_ns: np.ndarray) -> int:
+        """Judge the leading samples of ``t_ns`` (stamps of samples without a problem) that
+        :meth:`check` would accept without any note, all at once.
+
+        Returns how many there are (``n``): each of ``t_ns[:n]`` is on the time base, after
+        its predecessor by at most ``(1 + jitter)·T_s`` (no gap), and not the first sample
+        nor after more than ``max_gap_samples`` since the last accepted one.  The counters
+        and the state are then what ``n`` calls of :meth:`check` leave (each would have
+        returned ``Verdict(t, True)``); the rest of ``t_ns`` is not looked at.  The batch
+        path of the observer core judges clean stretches of a recording this way.
+        """
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        if self._last_rx is None or self._last_acc is None or not t.size:
+            return 0
+        if self._missing(int(t[0]), self._last_acc) > self.max_gap:
+            return 0
+        d = np.diff(t, prepend=np.int64(self._last_rx))
+        # the same comparisons as check(): d ≤ 1e10 here, so the float compare is exact
+        ok = (d > 0) & (d <= self.jump_ns) & (d <= (1.0 + self.jitter) * self.ts_ns)
+        n = int(t.size) if ok.all() else int(np.argmin(ok))
+        if n:
+            c = self.counts
+            c["received"] += n
+            c["accepted"] += n
+            self._last_rx = self._last_acc = int(t[n - 1])
+            self._candidates.clear()
+        return n
+
     def check(self, t_ns: int | None, problem: str | None = None, detail: str = "",
               channels: Sequence[int] = ()) -> Verdict:
         """Judge one received sample (``problem`` is the mapping's finding, if any)."""
