@@ -275,3 +275,32 @@ def test_many_layouts_fall_back_to_per_message_decoding(tmp_path):
     values, stamps = _ref(msgs, "geometry_msgs/msg/Vector3Stamped", ["vector.y"])
     np.testing.assert_array_equal(cols.values, values)
     np.testing.assert_array_equal(cols.stamp_ns, stamps)
+
+
+def test_undecodable_messages_raise_or_are_reported_with_their_bytes(tmp_path):
+    rng = np.random.default_rng(3)
+    good = [_vec(k, "dfim", rng) for k in range(50)]
+    short = good[7][:30]                                   # ends inside the vector
+    bad_text = bytearray(good[9])
+    bad_text[16:20] = b"\xff\xfe\xfd\xfc"                   # frame_id bytes, not UTF-8
+    no_header = b"\x00\x01"                                # no room for the encapsulation
+    payloads = list(good)
+    payloads[7], payloads[9], payloads[30] = short, bytes(bad_text), no_header
+    with BagWriter(tmp_path / "b", max_chunk_age_s=None) as w:
+        cid = w.add_topic("/vec", "geometry_msgs/msg/Vector3Stamped")
+        for k, d in enumerate(payloads):
+            w.write(cid, T0 + k, d)
+    with pytest.raises(BagError, match="does not decode"):
+        read_columns(tmp_path / "b", "/vec", ["vector.x"])
+    c = read_columns(tmp_path / "b", "/vec", ["vector.x", "vector.z"], undecodable="report")
+    assert sorted(c.undecodable) == [7, 9, 30]
+    assert c.undecodable[7][1] == short and c.undecodable[30][1] == no_header
+    assert "UTF-8" in c.undecodable[9][0]
+    assert np.isnan(c.values[[7, 9, 30]]).all() and (c.stamp_ns[[7, 9, 30]] == 0).all()
+    ok = np.setdiff1d(np.arange(50), [7, 9, 30])
+    ref, stamps = _ref([(0, payloads[k]) for k in ok], "geometry_msgs/msg/Vector3Stamped", ["vector.x", "vector.z"])
+    np.testing.assert_array_equal(c.values[ok], ref)
+    np.testing.assert_array_equal(c.stamp_ns[ok], stamps)
+    np.testing.assert_array_equal(c.log_time_ns, T0 + np.arange(50))
+    with pytest.raises(ValueError, match="undecodable"):
+        read_columns(tmp_path / "b", "/vec", ["vector.x"], undecodable="skip")

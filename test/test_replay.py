@@ -8,9 +8,9 @@ import pytest
 
 from fdi_monitor.bag import BagWriter
 from fdi_monitor.bag import BagReader
-from fdi_monitor.pipeline import ObserverApp, ObserverConfig, preset_parameters
+from fdi_monitor.pipeline import OUTPUT_KEYS, ObserverApp, ObserverConfig, preset_parameters
 from fdi_monitor.pipeline import status as dg
-from fdi_monitor.replay import decode, read_observer_outputs, replay_bag
+from fdi_monitor.replay import decode, read_inputs, read_observer_outputs, replay_bag
 from fdi_monitor.runtime import dds_msgs
 
 TS = 2_000_000
@@ -56,21 +56,15 @@ def _write_bag(path, wrong_type=False):
     return len(ks)
 
 
-def test_replay_counts_bad_input_like_the_live_path(tmp_path):
-    _write_bag(tmp_path / "in")
-    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite")
-    c = res.counts
-    assert c["non_finite"] == 1 and c["malformed"] == 1 and c["reinitialised"] == 1
-    assert c["duplicate"] == 2 and c["out_of_order"] == 2   # one each per topic
-    assert c["missing_samples"] == 400   # 500..899
-    assert res.t_ns.size == c["accepted"] == 799
-    # the same messages, in the order they were received, through the live node's path
-    # (message → decode → app → the monitor's step, one sample at a time) give the same
-    # outputs and statuses
-    app = ObserverApp(ObserverConfig.from_params(preset_parameters("satellite")), node_name="satellite_observer")
-    streams = {"/satellite/imu": 0, "/satellite/torque_command": 1}
+def _live_path(bag, preset="satellite"):
+    """The messages of ``bag`` in the order they were received, through the live node's path
+    (message → decode with the DDS classes → app → the monitor's step, one sample at a time)."""
+    app = ObserverApp(ObserverConfig.from_params(preset_parameters(preset)), node_name=f"{preset}_observer")
+    streams = {app.config.measurement_topic: 0, app.config.input_topic: 1}
     live = []
-    for rec in BagReader(tmp_path / "in").records():
+    for rec in BagReader(bag).records():
+        if rec.topic not in streams:
+            continue
         stream = streams[rec.topic]
         try:
             msg = decode(rec.type, rec.data)
@@ -79,16 +73,113 @@ def test_replay_counts_bad_input_like_the_live_path(tmp_path):
         else:
             samples = app.samples_from_message(stream, msg)
         live += [app.core.offer(*smp) for smp in samples]
+    return app, live
+
+
+def _assert_replay_is_live(app, live, out, preset="satellite"):
     live_diag = [(o.stamp_ns, [(r.name, r.level, r.message, r.values) for r in o.statuses])
                  for o in live if o.statuses is not None]
-    out = read_observer_outputs(tmp_path / "out", "satellite")
-    replay_diag = [(st, [(r.name, r.level, r.message, r.values) for r in rs]) for st, rs in out["diagnostics"]]
+    got = read_observer_outputs(out, preset)
+    replay_diag = [(st, [(r.name, r.level, r.message, r.values) for r in rs]) for st, rs in got["diagnostics"]]
     assert replay_diag == live_diag
-    live_f = np.array([app.outputs_of(o)["fault"] for o in live if o.step is not None])
-    np.testing.assert_array_equal(out["fault"][1], live_f)
+    for key in OUTPUT_KEYS:
+        values = np.array([app.outputs_of(o)[key] for o in live if o.step is not None])
+        np.testing.assert_array_equal(got[key][1], values)
+        np.testing.assert_array_equal(got[key][0], [o.stamp_ns for o in live if o.step is not None])
+    return replay_diag
+
+
+def test_replay_counts_bad_input_like_the_live_path(tmp_path):
+    _write_bag(tmp_path / "in")
+    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite")
+    c = res.counts
+    assert c["non_finite"] == 1 and c["malformed"] == 1 and c["reinitialised"] == 1
+    assert c["duplicate"] == 2 and c["out_of_order"] == 2   # one each per topic
+    assert c["missing_samples"] == 400   # 500..899
+    assert res.t_ns.size == c["accepted"] == 799
+    app, live = _live_path(tmp_path / "in")
+    replay_diag = _assert_replay_is_live(app, live, tmp_path / "out")
+    assert app.core.guard.counts == c
     kinds = {r[2] for _, rs in replay_diag for r in rs if r[1] >= dg.WARN}
     for kind in ("non_finite", "duplicate", "out_of_order", "malformed", "reinitialised"):
         assert any(f"input problem: {kind}" in m for m in kinds), kind
+
+
+def _write_clean_bag(path):
+    """A satellite input bag whose stamps pair one to one (the replay pairs it in bulk), with
+    a NaN, a gap, a truncated message and one whose frame_id is not UTF-8 (the DDS classes
+    refuse it; the column layout alone would not)."""
+    w = BagWriter(path)
+    cy = w.add_topic("/satellite/imu", IMU)
+    cu = w.add_topic("/satellite/torque_command", WRENCH)
+    rng = np.random.default_rng(1)
+    t = 0
+    for k in list(range(300)) + list(range(320, 900)):
+        wv = tuple(0.01 * rng.standard_normal(3))
+        if k == 100:
+            wv = (math.nan, wv[1], wv[2])
+        items = [(cu, _torque(k)), (cy, _imu(k, wv))]
+        if k == 450:
+            items.append((cy, b"\x00\x01\x00\x00\x00\x00"))      # truncated
+        if k == 600:
+            bad = bytearray(_imu(k, wv))
+            bad[12:16] = (3).to_bytes(4, "little")           # frame_id of 2 bytes + NUL
+            bad[16:19] = b"\xff\xfe\x00"                     # not UTF-8
+            items.append((cy, bytes(bad)))
+        for cid, data in items:
+            t += 1000
+            w.write(cid, t, data)
+    w.close()
+
+
+def test_clean_recording_is_paired_in_bulk_like_the_live_path(tmp_path):
+    _write_clean_bag(tmp_path / "in")
+    app = ObserverApp(ObserverConfig.from_params(preset_parameters("satellite")), node_name="satellite_observer")
+    inputs = read_inputs(app, tmp_path / "in")
+    assert inputs.vectorised
+    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite")
+    c = res.counts
+    assert c["non_finite"] == 1 and c["malformed"] == 2 and c["gap"] == 1
+    live_app, live = _live_path(tmp_path / "in")
+    _assert_replay_is_live(live_app, live, tmp_path / "out")
+    assert live_app.core.guard.counts == c
+    texts = {m for _, rs in res.diagnostics for r in rs for m in [r.value("last_input_problem") or ""]}
+    assert any("UnicodeDecodeError" in m or "utf-8" in m for m in texts), texts
+
+
+def test_output_bag_decodes_identically_with_rosbags(tmp_path):
+    from rosbags.typesys import Stores, get_typestore
+
+    _write_clean_bag(tmp_path / "in")
+    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite")
+    store = get_typestore(Stores.ROS2_JAZZY)
+    cls = dds_msgs.get_message_class("geometry_msgs/msg/Vector3Stamped")
+    by_topic = {t: k for k, t in res.topics.items()}
+    rows = {k: [] for k in OUTPUT_KEYS}
+    n_diag = 0
+    for rec in BagReader(tmp_path / "out").records():
+        key = by_topic[rec.topic]
+        if key == "diagnostics":
+            m = store.deserialize_cdr(bytes(rec.data), "diagnostic_msgs/msg/DiagnosticArray")
+            assert m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == rec.log_time
+            n_diag += 1
+            continue
+        m = store.deserialize_cdr(bytes(rec.data), "geometry_msgs/msg/Vector3Stamped")
+        rows[key].append((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, rec.log_time,
+                          m.header.frame_id, m.vector.x, m.vector.y, m.vector.z))
+        # the bytes the message classes write for the same message
+        ref = cls()
+        ref.header.stamp.sec, ref.header.stamp.nanosec = m.header.stamp.sec, m.header.stamp.nanosec
+        ref.header.frame_id = m.header.frame_id
+        ref.vector.x, ref.vector.y, ref.vector.z = m.vector.x, m.vector.y, m.vector.z
+        assert ref.serialize() == bytes(rec.data)
+    assert n_diag == len(res.diagnostics)
+    for key in OUTPUT_KEYS:
+        got = np.array(rows[key], dtype=object)
+        np.testing.assert_array_equal(got[:, 0].astype(np.int64), res.t_ns)
+        np.testing.assert_array_equal(got[:, 1].astype(np.int64), res.t_ns)
+        assert set(got[:, 2]) == {"satellite"}
+        np.testing.assert_array_equal(got[:, 3:].astype(float), res.outputs[key])
 
 
 def test_replay_rejects_a_wrong_type_topic(tmp_path):
