@@ -194,42 +194,35 @@ def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | No
     if any(s.decoded or s.wrong_type is not None for s in streams):
         return None
     order = _merged_order(streams)
-    where = {}                      # (stream, row) → receive position, for the malformed
+    # receive position of every message; the malformed ones become samples right there
+    position = [np.empty(s.log_ns.size, np.int64) for s in streams]
     for s in streams:
-        for row, smp in s.malformed.items():
-            where[(s.stream, row)] = smp
-    extra = {}
-    if where:
-        for p, (st, row) in enumerate(order.tolist()) if where else ():
-            smp = where.get((st, row))
-            if smp is not None:
-                extra[p] = smp
+        sel = order[:, 0] == s.stream
+        position[s.stream][order[sel, 1]] = np.flatnonzero(sel)
+    extra = dict(sorted((int(position[s.stream][row]), smp) for s in streams for row, smp in s.malformed.items()))
     good = [np.setdiff1d(np.arange(s.log_ns.size), np.fromiter(s.malformed, np.int64, len(s.malformed)))
             for s in streams]
     if app.single:
         s, rows = streams[0], good[0]
-        pos = np.flatnonzero(~np.isin(np.arange(len(order)), list(extra)))
         n_y = len(app.y_map)
-        return _samples_in_columns(app, pos, s.stamp_ns[rows], s.values[rows, :n_y], s.values[rows, n_y:], extra)
+        return _samples_in_columns(app, position[0][rows], s.stamp_ns[rows], s.values[rows, :n_y],
+                                   s.values[rows, n_y:], extra)
     ty, tu = streams[0].stamp_ns[good[0]], streams[1].stamp_ns[good[1]]
     if ty.size != tu.size or not np.array_equal(ty, tu) or (ty.size > 1 and not np.all(np.diff(ty) > 0)):
         return None
-    # receive position of each good message; messages of each stream counted before it
-    position = [np.empty(s.log_ns.size, np.int64) for s in streams]
-    for st in (0, 1):
-        sel = order[:, 0] == st
-        position[st][order[sel, 1]] = np.flatnonzero(sel)
     pos_y, pos_u = position[0][good[0]], position[1][good[1]]
+    if ty.size > 1 and not (np.all(np.diff(pos_y) > 0) and np.all(np.diff(pos_u) > 0)):
+        return None                          # a stream received out of its stored order
     sync = app.sync
+    i = np.arange(ty.size)
     for mine, theirs in ((pos_y, pos_u), (pos_u, pos_y)):
-        # partners delivered before each message of `mine` (the other stream's count)
+        # partners received before each message of `mine`; when its own partner is not
+        # there yet (n_other <= i) it waits with those of its stream from n_other on
         n_other = np.searchsorted(theirs, mine)
-        i = np.arange(mine.size)
-        waiting = n_other <= i              # the partner is not there yet: it waits
-        first_waiting = np.minimum(n_other, mine.size - 1)
-        too_old = ty[first_waiting] < ty - sync.window_ns
-        if np.any(waiting & (too_old | (i - n_other + 1 > sync.max_pending))):
-            return None
+        waiting = n_other <= i
+        oldest = ty[np.minimum(n_other, ty.size - 1)]
+        if np.any(waiting & ((oldest < ty - sync.window_ns) | (i - n_other + 1 > sync.max_pending))):
+            return None                      # a message would be given up: one by one
     pos = np.maximum(pos_y, pos_u)           # a pair completes with its second message
     return _samples_in_columns(app, pos, ty, streams[0].values[good[0]], streams[1].values[good[1]], extra)
 

@@ -56,11 +56,12 @@ def _write_bag(path, wrong_type=False):
     return len(ks)
 
 
-def _live_path(bag, preset="satellite"):
+def _live_path(bag, preset="satellite", params=None):
     """The messages of ``bag`` in the order they were received, through the live node's path
     (message → decode with the DDS classes → app → the monitor's step, one sample at a time)."""
-    app = ObserverApp(ObserverConfig.from_params(preset_parameters(preset)), node_name=f"{preset}_observer")
-    streams = {app.config.measurement_topic: 0, app.config.input_topic: 1}
+    app = ObserverApp(ObserverConfig.from_params(preset_parameters(preset) | (params or {})),
+                      node_name=f"{preset}_observer")
+    streams = {app.config.input_topic: 1, app.config.measurement_topic: 0}
     live = []
     for rec in BagReader(bag).records():
         if rec.topic not in streams:
@@ -197,3 +198,32 @@ def test_replay_names_a_missing_topic(tmp_path):
     w.close()
     with pytest.raises(ValueError, match="/satellite/imu"):
         replay_bag(tmp_path / "in", None, preset="satellite")
+
+
+def test_single_topic_observer_replays_like_the_live_path(tmp_path):
+    # inputs and measurements in one message (here: the IMU's linear_acceleration as torques)
+    single = {"input_topic": "/satellite/imu", "input_type": IMU,
+              "input_fields": ["linear_acceleration.x", "linear_acceleration.y", "linear_acceleration.z"]}
+    w = BagWriter(tmp_path / "in")
+    cy = w.add_topic("/satellite/imu", IMU)
+    rng = np.random.default_rng(2)
+    cls = dds_msgs.get_message_class(IMU)
+    t = 0
+    for k in list(range(200)) + [199] + list(range(260, 500)):
+        m = cls()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * TS, 1_000_000_000)
+        m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = 0.01 * rng.standard_normal(3)
+        m.linear_acceleration.x = math.inf if k == 50 else -0.005
+        t += 1000
+        w.write(cy, t, m.serialize())
+        if k == 300:
+            t += 1000
+            w.write(cy, t, b"\x00\x01\x00\x00\x07")
+    w.close()
+    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite", params=single)
+    c = res.counts
+    assert c["non_finite"] == 1 and c["malformed"] == 1 and c["duplicate"] == 1 and c["gap"] == 1
+    app, live = _live_path(tmp_path / "in", params=single)
+    assert app.single
+    _assert_replay_is_live(app, live, tmp_path / "out")
+    assert app.core.guard.counts == c

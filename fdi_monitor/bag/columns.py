@@ -243,7 +243,8 @@ def _decode_bulk(codec: MessageCodec, big: np.ndarray, starts: np.ndarray,
                 if n <= 1:
                     continue
                 text = records[f"{path}.__bytes"]
-                for value in np.unique(text):
+                values = text[:1] if len(text) and (text == text[0]).all() else np.unique(text)
+                for value in values:
                     try:
                         bytes(value).decode("utf-8")
                     except UnicodeDecodeError as err:
