@@ -106,8 +106,9 @@ def _read_streams(app: ObserverApp, bag: str | Path) -> list[_Stream]:
         plan = [(0, cfg.measurement_topic, tuple(app.y_map.fields) + tuple(app.u_map.fields))]
     else:
         plan = [(0, cfg.measurement_topic, app.y_map.fields), (1, cfg.input_topic, app.u_map.fields)]
-    topics = BagReader(bag).topics
-    wanted, wrong = {}, {}
+    reader = BagReader(bag)
+    topics = reader.topics
+    wanted, wrong, by_message = {}, {}, set()
     for stream, topic, fields in plan:
         if topic not in topics:
             raise ValueError(f"replay: bag {bag} has no topic {topic} (topics: {sorted(topics)})")
@@ -118,11 +119,29 @@ def _read_streams(app: ObserverApp, bag: str | Path) -> list[_Stream]:
             wrong[topic] = Sample(None, None, None, "wrong_type",
                                   f"message of type {type_name} on {app.topic_of(stream)}, expected {want}")
             fields = ()
-        wanted[topic] = tuple(fields)
+        elif not _numeric_columns(topics[topic], fields):
+            # a mapped field the type lacks (a mistyped parameter): the live node counts it
+            # on every message, with the field getter's words, so these go message by message
+            by_message.add(topic)
+            fields = ()
+        wanted[topic] = tuple(_column_paths(fields))
     cols = read_topic_columns(bag, wanted, undecodable="report")
     out = []
     for stream, topic, _ in plan:
         c = cols[topic]
+        if topic in by_message:
+            recs = list(reader.records([topic]))
+            decoded = {}
+            malformed = {}
+            for row, rec in enumerate(recs):
+                try:
+                    decoded[row] = decode(c.type_name, rec.data)
+                except Exception as exc:  # noqa: BLE001 - counted and reported, like live
+                    malformed[row] = app.malformed(stream, app.expected_types[stream], exc)
+            n = len(recs)
+            out.append(_Stream(stream, np.array([r.log_time for r in recs], np.int64), np.zeros(n, np.int64),
+                               np.zeros((n, 0)), malformed, decoded))
+            continue
         malformed, decoded = {}, {}
         if topic not in wrong:
             for row, (_why, data) in c.undecodable.items():
@@ -133,6 +152,22 @@ def _read_streams(app: ObserverApp, bag: str | Path) -> list[_Stream]:
         out.append(_Stream(stream, c.log_time_ns, c.stamp_ns, c.values, malformed, decoded,
                            wrong.get(topic)))
     return out
+
+
+def _numeric_columns(info: Any, fields) -> bool:
+    """Whether every one of ``fields`` is a numeric column of the topic's stored type."""
+    from fdi_monitor.bag.codec import CodecError, codec_for
+
+    try:
+        numeric = set(codec_for(info.type, info.definition).numeric_fields())
+    except CodecError:
+        return False
+    return all(f in numeric for f in _column_paths(fields))
+
+
+def _column_paths(fields) -> list[str]:
+    """Field paths of the pipeline's mapping (``position[2]``) as column paths (``position.2``)."""
+    return [f.replace("[", ".").replace("]", "") for f in fields]
 
 
 def read_inputs(app: ObserverApp, bag: str | Path) -> ReplayInputs:

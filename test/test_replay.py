@@ -84,7 +84,7 @@ def _assert_replay_is_live(app, live, out, preset="satellite"):
     replay_diag = [(st, [(r.name, r.level, r.message, r.values) for r in rs]) for st, rs in got["diagnostics"]]
     assert replay_diag == live_diag
     for key in OUTPUT_KEYS:
-        values = np.array([app.outputs_of(o)[key] for o in live if o.step is not None])
+        values = np.array([app.outputs_of(o)[key] for o in live if o.step is not None]).reshape(-1, 3)
         np.testing.assert_array_equal(got[key][1], values)
         np.testing.assert_array_equal(got[key][0], [o.stamp_ns for o in live if o.step is not None])
     return replay_diag
@@ -227,3 +227,13 @@ def test_single_topic_observer_replays_like_the_live_path(tmp_path):
     assert app.single
     _assert_replay_is_live(app, live, tmp_path / "out")
     assert app.core.guard.counts == c
+
+
+def test_a_mapped_field_the_type_lacks_is_counted_like_the_live_node(tmp_path):
+    _write_clean_bag(tmp_path / "in")
+    typo = {"measurement_fields": ["angular_velocity.x", "angular_velocity.q", "angular_velocity.z"]}
+    res = replay_bag(tmp_path / "in", tmp_path / "out", preset="satellite", params=typo)
+    assert res.counts["missing_field"] > 800 and res.counts["accepted"] == 0
+    app, live = _live_path(tmp_path / "in", params=typo)
+    _assert_replay_is_live(app, live, tmp_path / "out")
+    assert app.core.guard.counts == res.counts

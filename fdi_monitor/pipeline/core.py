@@ -1,10 +1,13 @@
 """The observer core: input guard → fault monitor → status records, without middleware.
 
 The live node calls :meth:`ObserverCore.offer` per paired sample (the monitor's ``step``);
-the offline replay, and the live node on a backlog, call :meth:`ObserverCore.process_batch`
-(the monitor's ``run_batch`` between re-initialisations).  Both go through the same guard
-verdicts and the same bookkeeping (:meth:`ObserverCore._book`), so a live run and its
-replay give the same outputs and the same statuses, sample for sample.
+on a backlog it calls :meth:`ObserverCore.process_batch`, and the offline replay
+:meth:`ObserverCore.process_columns` (the same batch path, its results in columns: the
+monitor's ``run_batch`` between re-initialisations).  Both go through the same guard
+verdicts and the same bookkeeping (:meth:`ObserverCore._book`; for the plainly accepted
+samples between two due statuses the batch path books them together, with the same
+result), so a live run and its replay give the same outputs and the same statuses, sample
+for sample.
 
 Beyond the guard's checks (docs/reliability.md), the core watches the monitor itself: when
 a state or statistic is not finite or exceeds ``state_limit`` times the scale of the
