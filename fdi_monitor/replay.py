@@ -235,8 +235,11 @@ def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | No
         sel = order[:, 0] == s.stream
         position[s.stream][order[sel, 1]] = np.flatnonzero(sel)
     extra = dict(sorted((int(position[s.stream][row]), smp) for s in streams for row, smp in s.malformed.items()))
-    good = [np.setdiff1d(np.arange(s.log_ns.size), np.fromiter(s.malformed, np.int64, len(s.malformed)))
-            for s in streams]
+    good = []
+    for s in streams:
+        keep = np.ones(s.log_ns.size, bool)
+        keep[np.fromiter(s.malformed, np.int64, len(s.malformed))] = False
+        good.append(np.flatnonzero(keep))
     if app.single:
         s, rows = streams[0], good[0]
         n_y = len(app.y_map)
@@ -263,10 +266,23 @@ def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | No
 
 
 def _pair_one_by_one(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs:
-    """Message by message through the app's pairing (any recording)."""
+    """Message by message through the app's pairing (any recording).  The unit conversion
+    and the finiteness check are done for all rows at once; a row with a non-finite value
+    goes through :meth:`StreamMapping.convert` for the live node's words."""
+    from fdi_monitor.pipeline.mapping import Extracted
+
     by_stream = {s.stream: s for s in streams}
-    samples: list[Sample] = []
     n_y = len(app.y_map)
+    maps = [(app.y_map, app.u_map)] if app.single else [(app.y_map,), (app.u_map,)]
+    model, finite, stamps = {}, {}, {}
+    for s in streams:
+        if s.wrong_type is not None or not s.values.shape[1]:
+            continue
+        scales = np.concatenate([m.scales for m in maps[s.stream]])
+        model[s.stream] = s.values * scales
+        finite[s.stream] = np.isfinite(model[s.stream]).all(axis=1).tolist()
+        stamps[s.stream] = s.stamp_ns.tolist()
+    samples: list[Sample] = []
     for stream, i in _merged_order(streams).tolist():
         s = by_stream[stream]
         if s.wrong_type is not None:
@@ -276,11 +292,17 @@ def _pair_one_by_one(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs:
         elif i in s.decoded:
             samples += app.samples_from_message(stream, s.decoded[i])
         elif app.single:
-            row = s.values[i]
-            samples.append(app.combine(int(s.stamp_ns[i]), app.y_map.convert(row[:n_y]),
-                                       app.u_map.convert(row[n_y:])))
+            row = model[0][i]
+            if finite[0][i]:
+                samples.append(app.combine(stamps[0][i], Extracted(row[:n_y]), Extracted(row[n_y:])))
+            else:
+                raw = s.values[i]
+                samples.append(app.combine(stamps[0][i], app.y_map.convert(raw[:n_y]),
+                                           app.u_map.convert(raw[n_y:])))
         else:
-            samples += app.samples(stream, int(s.stamp_ns[i]), app.mapping(stream).convert(s.values[i]))
+            ex = Extracted(model[stream][i]) if finite[stream][i] else \
+                app.mapping(stream).convert(s.values[i])
+            samples += app.samples(stream, stamps[stream][i], ex)
     K = len(samples)
     U = np.zeros((K, len(app.u_map)))
     Y = np.zeros((K, len(app.y_map)))
