@@ -492,8 +492,15 @@ def read_observer_outputs(bag: str | Path, preset: str | None = None, params: di
         c = cols.get(topic)
         out[key] = (c.stamp_ns, c.values) if c is not None else (np.zeros(0, np.int64), np.zeros((0, 3)))
     diag_topic = p["diagnostics_topic"]
-    out["diagnostics"] = [from_msg(decode(r.type, r.data)) for r in reader.records([diag_topic])] \
-        if diag_topic in reader.topics else []
+    out["diagnostics"] = []
+    if diag_topic in reader.topics:
+        from fdi_monitor.bag.columns import read_payloads
+
+        # located by the chunk indexes: the diagnostics are few among many vector messages
+        log_ns, payloads = read_payloads(bag, diag_topic)
+        type_name = reader.topics[diag_topic].type
+        for i in np.argsort(log_ns, kind="stable"):
+            out["diagnostics"].append(from_msg(decode(type_name, payloads[i])))
     return out
 
 

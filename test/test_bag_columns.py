@@ -304,3 +304,14 @@ def test_undecodable_messages_raise_or_are_reported_with_their_bytes(tmp_path):
     np.testing.assert_array_equal(c.log_time_ns, T0 + np.arange(50))
     with pytest.raises(ValueError, match="undecodable"):
         read_columns(tmp_path / "b", "/vec", ["vector.x"], undecodable="skip")
+
+
+def test_read_payloads_gives_the_written_bytes_of_one_topic(sample_bag, tmp_path):
+    from fdi_monitor.bag.columns import read_payloads
+
+    path, written = sample_bag
+    for topic in ("/cam", "/imu"):
+        log_ns, payloads = read_payloads(path, topic)
+        assert list(zip(log_ns.tolist(), payloads)) == written[topic]
+    with pytest.raises(BagError, match="no topic /nope"):
+        read_payloads(path, "/nope")

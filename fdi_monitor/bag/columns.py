@@ -27,7 +27,7 @@ from .reader import (OP_CHANNEL, OP_MESSAGE, OP_SCHEMA, _U32, ScanResult, _parse
                      _parse_schema, bag_files, chunk_data, iter_mcap_records,
                      mcap_is_complete)
 
-__all__ = ["TopicColumns", "read_columns", "read_topic_columns", "encode_columns"]
+__all__ = ["TopicColumns", "read_columns", "read_topic_columns", "read_payloads", "encode_columns"]
 
 _NS = 1_000_000_000
 _MAX_LAYOUTS = 64          # distinct string-length layouts decoded in bulk per topic
@@ -450,6 +450,39 @@ def read_columns(bag: str | os.PathLike, topic: str, fields: Sequence[str], *,
     if not isinstance(topic, str) or not topic:
         raise BagError(f"read_columns `topic` = {topic!r}: expected a topic name")
     return read_topic_columns(bag, {topic: fields}, undecodable=undecodable)[topic]
+
+
+def read_payloads(bag: str | os.PathLike, topic: str) -> tuple[np.ndarray, list[bytes]]:
+    """The log times and CDR payloads of every message of ``topic`` in ``bag``, in storage
+    order, located as :func:`read_columns` locates them (chunk indexes of a complete file:
+    only the chunks holding the topic are decompressed and no other record is parsed).
+
+    For a topic whose messages are decoded one by one (a type with sequences, such as
+    ``diagnostic_msgs/msg/DiagnosticArray``) among topics of many more messages.
+
+    Raises
+    ------
+    BagError
+        Not a bag, or no topic ``topic`` (the available topics are listed).
+    """
+    path = Path(bag)
+    files, _ = bag_files(path)
+    logs: list[np.ndarray] = []
+    payloads: list[bytes] = []
+    found = False
+    for f in files:
+        raw, _schemas, _res = _collect(f, {topic})
+        entry = raw.get(topic)
+        if entry is None:
+            continue
+        found = True
+        for buf, body, ends in entry.pieces:
+            logs.append(_gather(buf, body, 6, np.dtype("<u8")).astype(np.int64))
+            payloads += [buf[s:e].tobytes() for s, e in zip((body + 22).tolist(), ends.tolist())]
+    if not found:
+        avail = _topic_list(files)
+        raise BagError(f"bag {path}: no topic {topic} (topics: {', '.join(avail) or 'none'})")
+    return (np.concatenate(logs) if logs else np.zeros(0, np.int64)), payloads
 
 
 def encode_columns(type_name: str, frame_id: str, stamp_ns: np.ndarray, values: np.ndarray,
