@@ -4,9 +4,8 @@ end (bag → decoded columns → batch monitor → results), and the split by st
     nice python bench/bench_replay.py [--duration 60] [--bag RECORDED_BAG] [--no-write]
 
 Without ``--bag`` the bag is made by the DFIM simulator's plant adapter with the demo's fault
-scenario, its input and measurement messages built and serialised by the DDS backend's message
-classes exactly as the simulator node publishes them (input first, then measurement, logged in
-that order).  ``--bag`` takes a recorded bag instead (e.g. ``recorded_bag/`` of ``fdi-monitor
+scenario, its messages (input, measurement, true output, true fault) built and serialised by the
+DDS backend's message classes as the simulator node publishes them, logged in that order.  ``--bag`` takes a recorded bag instead (e.g. ``recorded_bag/`` of ``fdi-monitor
 demo dfim``).  Prints samples/s of the replay to its results and with its output bag written, the
 time of reading the same bag's input messages with the ``mcap`` reader alone (no decoding; one
 sample = one input + one measurement message) and the ratio of the two, measured in one run.
@@ -40,6 +39,9 @@ def make_bag(path: Path, duration: float) -> int:
     topics = {"u": (obs["input_topic"], spec.input), "y": (obs["measurement_topic"], spec.measurement)}
     classes = {k: dds_msgs.get_message_class(lay.type) for k, (_, lay) in topics.items()}
     ch = {k: w.add_topic(topic, classes[k]) for k, (topic, _) in topics.items()}
+    vec = dds_msgs.get_message_class("geometry_msgs/msg/Vector3Stamped")
+    truth = {"y_true": w.add_topic(params["truth_output_topic"], vec),
+             "faults": w.add_topic(params["truth_fault_topic"], vec)}
     k = 0
     while k < total:
         block = plant.next_block(min(1000, total - k))
@@ -54,6 +56,11 @@ def make_bag(path: Path, duration: float) -> int:
                 for p, v in zip(lay.fields, block[key][i]):
                     set_path(m, p, float(v))
                 w.write(ch[key], 1_000_000_000 + t_ns + 1000 * j, m.serialize())
+            for j, key in enumerate(("y_true", "faults")):   # and the truth, as it publishes
+                m = vec()
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+                m.vector.x, m.vector.y, m.vector.z = (list(block[key][i]) + [0.0] * 3)[:3]
+                w.write(truth[key], 1_000_000_000 + t_ns + 2000 + 1000 * j, m.serialize())
         k += block["t"].shape[0]
     w.close()
     return total

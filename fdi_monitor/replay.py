@@ -224,8 +224,8 @@ def _samples_in_columns(app: ObserverApp, pos: np.ndarray, t: np.ndarray, yrows:
 
 
 def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | None:
-    """The samples of a clean recording without the message-by-message pairing (see
-    :func:`read_inputs`); None when the recording is not clean."""
+    """The samples of a recording, its clean stretches paired in bulk (see
+    :func:`read_inputs`); None when it must go message by message throughout."""
     if any(s.decoded or s.wrong_type is not None for s in streams):
         return None
     order = _merged_order(streams)
@@ -245,24 +245,129 @@ def _pair_in_bulk(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs | No
         n_y = len(app.y_map)
         return _samples_in_columns(app, position[0][rows], s.stamp_ns[rows], s.values[rows, :n_y],
                                    s.values[rows, n_y:], extra)
-    ty, tu = streams[0].stamp_ns[good[0]], streams[1].stamp_ns[good[1]]
-    if ty.size != tu.size or not np.array_equal(ty, tu) or (ty.size > 1 and not np.all(np.diff(ty) > 0)):
-        return None
-    pos_y, pos_u = position[0][good[0]], position[1][good[1]]
-    if ty.size > 1 and not (np.all(np.diff(pos_y) > 0) and np.all(np.diff(pos_u) > 0)):
+    pos = [position[0][good[0]], position[1][good[1]]]
+    if any(p.size > 1 and not np.all(np.diff(p) > 0) for p in pos):
         return None                          # a stream received out of its stored order
+    return _pair_stretches(app, streams, good, pos, extra, order.shape[0])
+
+
+def _pair_stretches(app, streams, good, pos, extra, n_messages) -> ReplayInputs:
+    """Two input streams: the recording cut where both streams have delivered the same
+    stamps (``sync points``); a piece between two of them is paired in bulk when it is clean
+    and the pairing is idle (:meth:`PairSync.idle`), else message by message through the
+    app's pairing, as are the pieces after it until the pairing is idle again.
+
+    A piece is clean when both streams carry the same stamps in it, each increasing
+    strictly, and no message would wait longer than the pairing window or beyond its
+    queue: each pair then completes when its second message arrives, as
+    :class:`~fdi_monitor.pipeline.PairSync` does."""
+    from fdi_monitor.pipeline.mapping import Extracted
+
+    S = [streams[0].stamp_ns[good[0]], streams[1].stamp_ns[good[1]]]
+    n0, n1 = S[0].size, S[1].size
+    # per receive position: messages of each stream received so far (good ones only)
+    arrived = np.zeros((2, n_messages), np.int64)
+    arrived[0, pos[0]] = 1
+    arrived[1, pos[1]] = 1
+    count = np.cumsum(arrived, axis=1)
+    m = min(n0, n1)
+    same = np.zeros(max(n0, n1) + 1, bool)
+    same[:m] = S[0][:m] == S[1][:m]
+    c = count[0]
+    at_sync = (count[0] == count[1]) & (c > 0) & same[np.maximum(c - 1, 0)]
+    # message-level cleanness, for a piece that starts from an idle pairing
+    ok = [np.zeros(n0, bool), np.zeros(n1, bool)]
     sync = app.sync
-    i = np.arange(ty.size)
-    for mine, theirs in ((pos_y, pos_u), (pos_u, pos_y)):
-        # partners received before each message of `mine`; when its own partner is not
-        # there yet (n_other <= i) it waits with those of its stream from n_other on
+    for st in (0, 1):
+        mine, theirs, stamps = pos[st], pos[1 - st], S[st]
+        i = np.arange(stamps.size)
+        inc = np.ones(stamps.size, bool)
+        inc[1:] = np.diff(stamps) > 0
         n_other = np.searchsorted(theirs, mine)
         waiting = n_other <= i
-        oldest = ty[np.minimum(n_other, ty.size - 1)]
-        if np.any(waiting & ((oldest < ty - sync.window_ns) | (i - n_other + 1 > sync.max_pending))):
-            return None                      # a message would be given up: one by one
-    pos = np.maximum(pos_y, pos_u)           # a pair completes with its second message
-    return _samples_in_columns(app, pos, ty, streams[0].values[good[0]], streams[1].values[good[1]], extra)
+        oldest = stamps[np.minimum(n_other, max(stamps.size - 1, 0))] if stamps.size else stamps
+        given_up = waiting & ((oldest < stamps - sync.window_ns) | (i - n_other + 1 > sync.max_pending))
+        ok[st] = inc & same[i] & ~given_up
+    clean_at = np.ones(n_messages, bool)
+    clean_at[pos[0]] = ok[0]
+    clean_at[pos[1]] = ok[1]
+    # pieces: (start, end) receive positions, the last one ending at the last message
+    ends = np.flatnonzero(at_sync) + 1
+    if not ends.size or ends[-1] != n_messages:
+        ends = np.append(ends, n_messages)
+    starts = np.concatenate([[0], ends[:-1]])
+    bad_before = np.concatenate([[0], np.cumsum(~clean_at)])
+    piece_clean = (bad_before[ends] - bad_before[starts]) == 0
+    piece_clean[-1] &= bool(at_sync[-1]) if n_messages else True
+    # message-by-message material
+    model = [streams[st].values * app.mapping(st).scales for st in (0, 1)]
+    finite = [np.isfinite(model[st]).all(axis=1) for st in (0, 1)]
+    by_pos = np.full((n_messages, 2), -1, np.int64)       # position → (stream, row)
+    for st in (0, 1):
+        by_pos[pos[st], 0] = st
+        by_pos[pos[st], 1] = good[st]
+    bulk_idx: list[np.ndarray] = []                         # pair indices paired in bulk
+    single: list[tuple[int, int, Sample]] = []              # (position, order, sample)
+    last_pair: int | None = None                            # index of the last bulk pair
+    for p_i in range(len(starts)):
+        a, b = int(starts[p_i]), int(ends[p_i])
+        if b > a and piece_clean[p_i] and sync.idle():
+            k0, k1 = int(count[0, a - 1]) if a else 0, int(count[0, b - 1])
+            bulk_idx.append(np.arange(k0, k1))
+            last_pair = k1 - 1
+            continue
+        if last_pair is not None:
+            # the pairing as the bulk pieces left it: idle at the last pair's stamp
+            t_last = int(S[0][last_pair])
+            sync.add(0, t_last, None)
+            sync.add(1, t_last, None)
+            last_pair = None
+        for p in range(a, b):
+            st, row = int(by_pos[p, 0]), int(by_pos[p, 1])
+            if st < 0:
+                continue                                   # a malformed message (extra)
+            s = streams[st]
+            ex = Extracted(model[st][row]) if finite[st][row] else app.mapping(st).convert(s.values[row])
+            for j, smp in enumerate(app.samples(st, int(s.stamp_ns[row]), ex)):
+                single.append((p, j, smp))
+    idx = np.concatenate(bulk_idx) if bulk_idx else np.zeros(0, np.int64)
+    # bulk pairs: complete with their second message
+    ppos = np.maximum(pos[0][idx], pos[1][idx]) if idx.size else idx
+    rows_y, rows_u = good[0][idx], good[1][idx]
+    K = idx.size + len(single) + len(extra)
+    keys = np.concatenate([ppos, np.array([p for p, _, _ in single], np.int64),
+                           np.fromiter(extra, np.int64, len(extra))])
+    sub = np.concatenate([np.zeros(idx.size, np.int64), np.array([j for _, j, _ in single], np.int64),
+                          np.zeros(len(extra), np.int64)])
+    order = np.lexsort((sub, keys))
+    inverse = np.empty(K, np.int64)
+    inverse[order] = np.arange(K)
+    U = np.zeros((K, len(app.u_map)))
+    Y = np.zeros((K, len(app.y_map)))
+    t = np.zeros(K, np.int64)
+    has = np.zeros(K, bool)
+    problems: dict[int, tuple] = {}
+    at = inverse[:idx.size]
+    Y[at] = model[0][rows_y]
+    U[at] = model[1][rows_u]
+    t[at] = S[0][idx]
+    has[at] = True
+    bad = np.flatnonzero(~(finite[0][rows_y] & finite[1][rows_u]))
+    for i in bad:          # the exact problem and text of the pair (ObserverApp.combine)
+        smp = app.combine(int(S[0][idx[i]]), app.y_map.convert(streams[0].values[rows_y[i]]),
+                          app.u_map.convert(streams[1].values[rows_u[i]]))
+        problems[int(at[i])] = (smp.problem, smp.detail, smp.bad_outputs)
+    others = [smp for _, _, smp in single] + list(extra.values())
+    for k, smp in zip(inverse[idx.size:].tolist(), others):
+        if smp.t_ns is not None:
+            t[k] = smp.t_ns
+            has[k] = True
+        if smp.u is not None:
+            U[k] = smp.u
+            Y[k] = smp.y
+        if smp.problem is not None:
+            problems[k] = (smp.problem, smp.detail, smp.bad_outputs)
+    return ReplayInputs(t, has, U, Y, problems, vectorised=not single)
 
 
 def _pair_one_by_one(app: ObserverApp, streams: list[_Stream]) -> ReplayInputs:

@@ -237,3 +237,58 @@ def test_a_mapped_field_the_type_lacks_is_counted_like_the_live_node(tmp_path):
     app, live = _live_path(tmp_path / "in", params=typo)
     _assert_replay_is_live(app, live, tmp_path / "out")
     assert app.core.guard.counts == res.counts
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_stretches_paired_in_bulk_equal_pairing_message_by_message(tmp_path, seed):
+    """Random recordings (lost, repeated, late and reordered messages, a restarted publisher,
+    bursts of one stream, malformed bytes): the samples read_inputs makes of them equal those of
+    the pairing message by message."""
+    from fdi_monitor.replay import _pair_one_by_one, _read_streams
+
+    rng = np.random.default_rng(seed)
+    w = BagWriter(tmp_path / "in")
+    cy = w.add_topic("/satellite/imu", IMU)
+    cu = w.add_topic("/satellite/torque_command", WRENCH)
+    events = []
+    k = 0
+    for _ in range(600):
+        k += 1
+        r = rng.random()
+        if r < 0.02:
+            k = max(0, k - int(rng.integers(1, 4)))            # repeated / out-of-order stamps
+        elif r < 0.025:
+            k = 0                                               # a restarted publisher
+        elif r < 0.04:
+            k += int(rng.integers(2, 30))                       # a gap
+        wv = tuple(0.01 * rng.standard_normal(3))
+        if rng.random() < 0.01:
+            wv = (math.nan, wv[1], wv[2])
+        pair = [(cu, _torque(k)), (cy, _imu(k, wv))]
+        if rng.random() < 0.5:
+            pair.reverse()
+        if rng.random() < 0.02:
+            pair = pair[:1]                                     # a lost message
+        if rng.random() < 0.01:
+            pair.append((cy, b"\x00\x01\x00\x00\x00"))          # malformed
+        events += pair
+    # bursts: one stream delivered ahead of the other for a while
+    for start in rng.integers(0, len(events) - 60, size=3):
+        block = events[start:start + 40]
+        events[start:start + 40] = [e for e in block if e[0] == cu] + [e for e in block if e[0] == cy]
+    for i, (cid, data) in enumerate(events):
+        w.write(cid, 1000 * (i + 1), data)
+    w.close()
+    params = preset_parameters("satellite") | {"sync_window_s": 0.01}
+    fresh = lambda: ObserverApp(ObserverConfig.from_params(params), node_name="satellite_observer")  # noqa: E731
+    got = read_inputs(fresh(), tmp_path / "in")
+    app = fresh()
+    ref = _pair_one_by_one(app, _read_streams(app, tmp_path / "in"))
+    np.testing.assert_array_equal(got.has_stamp, ref.has_stamp)
+    np.testing.assert_array_equal(got.t_ns[got.has_stamp], ref.t_ns[ref.has_stamp])
+    ok = np.array([k not in ref.problems for k in range(len(ref))], bool)
+    np.testing.assert_array_equal(got.U[ok], ref.U[ok])
+    np.testing.assert_array_equal(got.Y[ok], ref.Y[ok])
+    assert got.problems == ref.problems
+    kinds = {p[0] for p in ref.problems.values()}
+    assert {"duplicate", "out_of_order", "unpaired", "malformed"} <= kinds, kinds

@@ -66,6 +66,14 @@ class PairSync:
         """How many messages of ``stream`` wait for their partner."""
         return len(self._pending[stream])
 
+    def idle(self) -> bool:
+        """Nothing waits, no step back is under way and both streams are at the same stamp:
+        the state in which the pairing of one more pair of equal stamps (in either order)
+        only depends on that stamp (the offline replay pairs clean stretches in bulk from
+        such a state)."""
+        return (not self._pending[0] and not self._pending[1] and not self._back[0] and not self._back[1]
+                and self._old_partner == [None, None] and self._latest[0] == self._latest[1])
+
     def add(self, stream: int, t_ns: int, item: Any) -> list[tuple[str, Any]]:
         """One message of ``stream`` (0 or 1) stamped ``t_ns``.
 
