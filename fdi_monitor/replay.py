@@ -174,11 +174,14 @@ def read_inputs(app: ObserverApp, bag: str | Path) -> ReplayInputs:
     """Every input message of ``bag`` → the samples the live node's pairing makes of them,
     in the order the recorder received the messages (log time, then measurement first).
 
-    Pairing by stamp is judged in bulk when each stream's stamps increase strictly, both
+    Pairing by stamp is judged in bulk where each stream's stamps increase strictly, both
     streams carry the same stamps and no message would wait longer than the pairing window
-    or beyond its queue (a clean recording): every pair then completes when its second
-    message arrives, as :class:`~fdi_monitor.pipeline.PairSync` does.  Otherwise each
-    message goes through the app's pairing one by one.
+    or beyond its queue (the clean stretches of a recording, see :func:`_pair_stretches`):
+    every pair then completes when its second message arrives, as
+    :class:`~fdi_monitor.pipeline.PairSync` does.  Around the irregularities (lost,
+    repeated, reordered messages, a new time base) each message goes through the app's
+    pairing one by one; so does every message when a topic holds a wrong type or a
+    message only the backend's decoder reads.
 
     Raises
     ------
@@ -309,19 +312,8 @@ def _pair_stretches(app, streams, good, pos, extra, n_messages) -> ReplayInputs:
     bulk_idx: list[np.ndarray] = []                         # pair indices paired in bulk
     single: list[tuple[int, int, Sample]] = []              # (position, order, sample)
     last_pair: int | None = None                            # index of the last bulk pair
-    for p_i in range(len(starts)):
-        a, b = int(starts[p_i]), int(ends[p_i])
-        if b > a and piece_clean[p_i] and sync.idle():
-            k0, k1 = int(count[0, a - 1]) if a else 0, int(count[0, b - 1])
-            bulk_idx.append(np.arange(k0, k1))
-            last_pair = k1 - 1
-            continue
-        if last_pair is not None:
-            # the pairing as the bulk pieces left it: idle at the last pair's stamp
-            t_last = int(S[0][last_pair])
-            sync.add(0, t_last, None)
-            sync.add(1, t_last, None)
-            last_pair = None
+
+    def one_by_one(a: int, b: int) -> None:
         for p in range(a, b):
             st, row = int(by_pos[p, 0]), int(by_pos[p, 1])
             if st < 0:
@@ -330,6 +322,33 @@ def _pair_stretches(app, streams, good, pos, extra, n_messages) -> ReplayInputs:
             ex = Extracted(model[st][row]) if finite[st][row] else app.mapping(st).convert(s.values[row])
             for j, smp in enumerate(app.samples(st, int(s.stamp_ns[row]), ex)):
                 single.append((p, j, smp))
+
+    # runs of consecutive clean / not clean pieces
+    change = np.flatnonzero(np.diff(piece_clean.astype(np.int8))) + 1
+    run_starts = np.concatenate([[0], change]).astype(int)
+    run_ends = np.concatenate([change, [len(starts)]]).astype(int)
+    for r0, r1 in zip(run_starts.tolist(), run_ends.tolist()):
+        q = r0
+        if piece_clean[r0]:
+            # after an irregular run the pairing may still hold messages: piece by piece
+            # until it is idle, then the rest of the run at once
+            while q < r1 and not sync.idle():
+                one_by_one(int(starts[q]), int(ends[q]))
+                q += 1
+            if q < r1:
+                a, b = int(starts[q]), int(ends[r1 - 1])
+                if b > a:
+                    k0, k1 = (int(count[0, a - 1]) if a else 0), int(count[0, b - 1])
+                    bulk_idx.append(np.arange(k0, k1))
+                    last_pair = k1 - 1
+            continue
+        if last_pair is not None:
+            # the pairing as the bulk pieces left it: idle at the last pair's stamp
+            t_last = int(S[0][last_pair])
+            sync.add(0, t_last, None)
+            sync.add(1, t_last, None)
+            last_pair = None
+        one_by_one(int(starts[r0]), int(ends[r1 - 1]))
     idx = np.concatenate(bulk_idx) if bulk_idx else np.zeros(0, np.int64)
     # bulk pairs: complete with their second message
     ppos = np.maximum(pos[0][idx], pos[1][idx]) if idx.size else idx
