@@ -17,8 +17,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 
 def make_bag(path: Path, duration: float) -> int:
     """A fault-scenario DFIM input bag of ``duration`` s; returns the number of samples."""
@@ -90,8 +88,6 @@ def best_of(repeat: int, fn):
 
 def _stages(bag: Path) -> dict[str, float]:
     """CPU seconds of each stage of one replay, through the replay's own functions."""
-    import shutil
-
     from fdi_monitor.pipeline import ObserverApp, ObserverConfig
     from fdi_monitor.replay import _collect, observer_params, read_inputs, write_output_bag
 

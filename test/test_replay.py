@@ -1,6 +1,8 @@
 """Offline replay of hand-made bags: bad input in a bag is counted and reported exactly as the
-live node would, a wrong message type on an input topic is rejected, and the replay's
-/diagnostics equal what the live code path (ObserverApp.handle, monitor step) produces."""
+live node would, a wrong message type on an input topic is rejected, and the replay's outputs
+and /diagnostics equal what the live code path (decode, ObserverApp, the monitor's step, one
+sample at a time) produces — for recordings paired in bulk, message by message and mixed,
+single-topic observers and a mistyped field; the output bag decodes identically with rosbags."""
 import math
 
 import numpy as np
@@ -280,9 +282,9 @@ def test_stretches_paired_in_bulk_equal_pairing_message_by_message(tmp_path, see
         w.write(cid, 1000 * (i + 1), data)
     w.close()
     params = preset_parameters("satellite") | {"sync_window_s": 0.01}
-    fresh = lambda: ObserverApp(ObserverConfig.from_params(params), node_name="satellite_observer")  # noqa: E731
-    got = read_inputs(fresh(), tmp_path / "in")
-    app = fresh()
+    got = read_inputs(ObserverApp(ObserverConfig.from_params(params), node_name="satellite_observer"),
+                      tmp_path / "in")
+    app = ObserverApp(ObserverConfig.from_params(params), node_name="satellite_observer")
     ref = _pair_one_by_one(app, _read_streams(app, tmp_path / "in"))
     np.testing.assert_array_equal(got.has_stamp, ref.has_stamp)
     np.testing.assert_array_equal(got.t_ns[got.has_stamp], ref.t_ns[ref.has_stamp])
