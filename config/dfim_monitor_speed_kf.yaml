@@ -1,6 +1,4 @@
-# DFIM fault monitor with a second residual generator for the speed sensor: an augmented Kalman
-# filter on a coupled ARX(8) model (config/dfim_arx8.yaml); current channels as config/dfim_monitor.yaml.
-# Made by dfim_fdi.monitor_design.design_speed_channel (docs/detection.md)
+# DFIM fault monitor with the speed channel from an augmented Kalman filter with a load-torque state (docs/speed_channel.md); current channels as the base monitor. Made by `python -m dfim_fdi.speed_channel`
 format: fdi_monitor/monitor
 format_version: 1
 channels: [speed, i_rd, i_rq]
@@ -36,8 +34,10 @@ observer:
       - [0.0, 0.1, 0.0]
       - [0.0, 0.0, 0.1]
   - kind: kalman_bias
-    model: dfim_arx8.yaml
-    bias_intensity: [0.0005499148025790071, 0.0034857590475142553, 0.0007082045153712831]
+    model: dfim_arx8_load.yaml
+    bias_intensity: [0.0021392484720523307, 0.06532260213075886, 0.009057977759425661]
+    disturbance_intensity: [1.0]
+    disturbance_time_constant: [0.5]
   source: [1, 0, 0]
 evaluation:
   source: fault_signal
@@ -47,17 +47,18 @@ evaluation:
     inputs: [0]
     smooth_tau: 0.005
     decay_tau: [0.1, 0.1, 0.1]
-    gain: [1.3921781679311329e-05, 0.002088996498573733, 0.0010865024225007994]
-  thresholds: [0.24136878352011945, 0.7289924825569125, 0.24466591421983166]
-  hysteresis: 0.5
+    gain: [0.00013408882795984175, 0.002088996498573733, 0.0010865024225007994]
+  thresholds: [0.20369751896040925, 0.7289924825569125, 0.24466591421983166]
+  hysteresis: 0.8
   latch: true
-  release_after_s: 1.0
+  release_after_s: 1.5
 isolation:
   signature:
   - [1, 0, 0]
   - [0, 1, 0]
   - [0, 0, 1]
   mode: strong
+validity: {envelope: from_model, margin: 0.3, hold_s: 1.0}
 estimate:
   lowpass_tau: [0.0, 0.2, 0.02]
 provenance:
@@ -67,14 +68,18 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [400, 401, 402]
-  model_sha256: 4c3c86e33fee09172ec9b79b9e63208060a43baeca5bf3f1283b8a957af311df
+  model_sha256: 973e0c42831113835c094aa004e953ad09061c54f74b545445d1eacf76e01e05
   exported_with: python -m dfim_fdi.monitor_design --from DIR
   speed_channel:
-    made_by: dfim_fdi.monitor_design.design_speed_channel
+    made_by: dfim_fdi.speed_channel
     arx_order: 8
-    tau_b: [0.1, 0.03, 0.03]
+    tau_b: [0.07, 0.01, 0.01]
+    load_intensity: 1.0
+    load_time_constant: 0.5
     tau_eval: 0.02
-    equation_error_scale: 1.0
-    safety_factor: 1.2
+    safety_factor: 1.6
+    design_margin: 0.8
     calibration_seeds: [100, 101, 102, 103, 104, 105]
     design_free_seeds: [630, 631, 632, 633, 634, 635, 636, 637, 638, 639]
+    design_current_fault_seeds: [610, 611]
+    estimate_design_seeds: [400, 401, 402]

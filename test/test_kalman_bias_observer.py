@@ -86,6 +86,79 @@ def test_config_mix_and_errors(tmp_path):
         observers.create(dict(cfg, gains=1), tmp_path)
 
 
+def _plant_with_disturbance(K=20000, seed=0, step_at=None, step=(0.0, 0.0)):
+    """ARX(2) with a measured input u and an unmeasured PRBS-like input d (a load)."""
+    rng = np.random.default_rng(seed)
+    A = np.array([[[0.8, 0.05], [0.0, 0.7]], [[-0.3, 0.0], [0.02, -0.2]]])
+    B = np.array([[[0.1], [0.05]], [[0.05], [0.02]]])
+    D = np.array([[[1.0], [-0.5]], [[0.5], [0.25]]])
+    U = np.repeat(rng.normal(size=(K // 100, 1)), 100, axis=0)
+    W = np.repeat(rng.integers(0, 2, size=(K // 200, 1)).astype(float), 200, axis=0)
+    Y = np.zeros((K, 2))
+    for k in range(2, K):
+        Y[k] = (A[0] @ Y[k - 1] + A[1] @ Y[k - 2] + B[0] @ U[k - 1] + B[1] @ U[k - 2]
+                + D[0] @ W[k - 1] + D[1] @ W[k - 2] + 0.002 * rng.normal(size=2))
+    Ym = Y + 0.001 * rng.normal(size=(K, 2))
+    if step_at is not None:
+        Ym[step_at:] += step
+    return U, Ym, W
+
+
+def test_unmeasured_input_state_removes_its_effect_from_the_bias_estimate(tmp_path):
+    """A model identified with the disturbance recorded (``W``) and a Gauss–Markov state for it:
+    on a record where the disturbance is not measured, the fault-free bias estimate spreads
+    far less than that of the filter whose model lumps the disturbance into the equation error
+    (same bias intensity); a constant sensor offset is still estimated in full (the filter's
+    fixed point has zero innovation, so the decaying disturbance state returns to zero), step
+    == batch, and the config checks name the missing keys."""
+    U, Y, W = _plant_with_disturbance(seed=1)
+    plain = identify_arx(U, Y, 2, TS, (0.001, 0.001))
+    aware = identify_arx(U, Y, 2, TS, (0.001, 0.001), W=W, disturbance_names=("load",))
+    assert aware.n_disturbances == 1 and plain.n_disturbances == 0
+    # the disturbance's static gain (I − Σ A_i)⁻¹ Σ D_i is identified (true: from the plant's coefficients)
+    dc_true = np.linalg.solve(np.eye(2) - np.array([[0.5, 0.05], [0.02, 0.5]]), [1.5, -0.25])
+    dc = np.linalg.solve(np.eye(2) - aware.A.sum(axis=0), aware.D.sum(axis=0)).ravel()
+    np.testing.assert_allclose(dc, dc_true, rtol=0.1)
+    qb, qd, tau_d = [1e-3, 1e-3], [1.0], [1.0]
+    U2, Y2, _ = _plant_with_disturbance(seed=2)
+    spread = {}
+    for name, obs in (("plain", BiasKalmanObserver(plain, qb)),
+                      ("aware", BiasKalmanObserver(aware, qb, disturbance_intensity=qd, disturbance_time_constant=tau_d))):
+        obs.reset(U2[0], Y2[0])
+        spread[name] = np.abs(obs.run_batch(U2, Y2).fault_signal[2000:]).max(axis=0)
+    assert np.all(spread["aware"] < 0.3 * spread["plain"]), spread
+    # the approach to the fixed point is slow where the bias and the disturbance look alike at
+    # low frequency (here: a faster bias and a shorter-lived disturbance)
+    obs = BiasKalmanObserver(aware, [1e-2, 1e-2], disturbance_intensity=[0.1], disturbance_time_constant=[0.2])
+    y0 = aware.steady_output(np.zeros(1))
+    L = 30000
+    Yc = np.tile(y0, (L, 1))
+    Yc[1:, 0] += 0.5
+    obs.reset(np.zeros(1), y0)
+    b = obs.run_batch(np.zeros((L, 1)), Yc)
+    assert abs(b.fault_signal[-1, 0] - 0.5) < 0.01 and abs(b.fault_signal[-1, 1]) < 0.01
+    obs.reset(U2[0], Y2[0])
+    ref = obs.run_batch(U2[:300], Y2[:300])
+    obs.reset(U2[0], Y2[0])
+    rows = [obs.step(U2[k], Y2[k]) for k in range(300)]
+    np.testing.assert_array_equal(np.stack([r.fault_signal for r in rows]), ref.fault_signal)
+    aware.save(tmp_path / "arx_d.yaml")
+    assert ArxModel.load(tmp_path / "arx_d.yaml").disturbance_names == ("load",)
+    cfg = {"kind": "kalman_bias", "model": "arx_d.yaml", "bias_intensity": qb}
+    with pytest.raises(ValueError, match="disturbance_intensity"):
+        observers.create(cfg, tmp_path)
+    kb = observers.create(dict(cfg, disturbance_intensity=qd, disturbance_time_constant=tau_d), tmp_path)
+    direct = BiasKalmanObserver(aware, qb, disturbance_intensity=qd, disturbance_time_constant=tau_d)
+    for o in (kb, direct):
+        o.reset(U2[0], Y2[0])
+    np.testing.assert_array_equal(kb.run_batch(U2[:300], Y2[:300]).fault_signal,
+                                  direct.run_batch(U2[:300], Y2[:300]).fault_signal)
+    with pytest.raises(ValueError, match="disturbance_time_constant"):
+        BiasKalmanObserver(aware, qb, disturbance_intensity=qd)
+    with pytest.raises(ValueError, match="`W`"):
+        identify_arx(U, Y, 2, TS, (0.001, 0.001), W=W[:-1])
+
+
 def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_flags():
     """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter, currents from the
     multiobserver; quiet on a fresh fault-free record, a 1 rpm speed-sensor step flagged on

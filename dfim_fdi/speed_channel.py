@@ -1,0 +1,184 @@
+"""The DFIM speed channel from an augmented Kalman filter with a load-torque state.
+
+The PI multiobserver's speed fault signal carries the mismatch of its first-order local
+models; the speed channel of ``config/dfim_monitor_speed_kf.yaml`` comes instead from the
+augmented Kalman filter of :mod:`fdi_monitor.observers.kalman_bias` on a coupled ARX(8) model
+whose unmeasured load torque is a state of its own (docs/speed_channel.md).  The current
+channels stay exactly those of the base monitor (observer, evaluation, thresholds), combined
+by the ``channel_mix`` observer.
+
+:func:`design_speed_channel` makes the monitor file; every choice is made on design records
+only: the calibration records (:data:`monitor_design.CALIB_SEEDS`), the fault-free design
+records :data:`DESIGN_FREE_SEEDS` and the B.10 design fault runs
+(:data:`monitor_design.DESIGN_FAULT_SEEDS`).  The held-out scoring is ``bench/bench_speed_channel.py``.
+
+Command line (writes ``config/dfim_monitor_speed_kf.yaml`` and ``config/dfim_arx8_load.yaml``)::
+
+    python -m dfim_fdi.speed_channel [--base config/dfim_monitor.yaml] [--out-dir config]
+"""
+from __future__ import annotations
+
+import copy
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+
+from . import monitor_design as md
+from . import robustness as rb
+
+__all__ = ["ARX_ORDER", "DESIGN_FREE_SEEDS", "TAU_B", "LOAD_INTENSITY", "LOAD_TIME_CONSTANT", "TAU_EVAL",
+           "FACTORS", "DESIGN_MARGIN", "identify_load_arx", "design_speed_channel", "main"]
+
+ARX_ORDER = 8
+DESIGN_FREE_SEEDS = tuple(range(630, 640))   # fault-free design records, 10 × 120 s (never scored)
+# Chosen on the design records (docs/speed_channel.md): bias time constants (63 % of a sensor
+# step, s) for speed and the currents; the load state's intensity ((N·m)² per sample) and
+# correlation time (s); the speed evaluation low pass (s).
+TAU_B = (0.07, 0.01, 0.01)
+LOAD_INTENSITY = 1.0
+LOAD_TIME_CONSTANT = 0.5
+TAU_EVAL = 0.02
+FACTORS = tuple(round(1.1 + 0.1 * i, 1) for i in range(20))   # 1.1 … 3.0
+# the chosen safety factor keeps the largest speed statistic of the fault-free design records
+# and of the design records with current-sensor faults at or below this fraction of the
+# threshold (headroom for records the design did not see)
+DESIGN_MARGIN = 0.8
+
+
+def identify_load_arx(duration: float = 120.0):
+    """ARX(:data:`ARX_ORDER`) with an offset and the load torque as an input measured during
+    identification only (seed 0 ``identification`` run; ``R`` = the monitoring class's sensor
+    noise)."""
+    from dfim_fdi.plant import SCENARIOS, DfimSimulator
+    from fdi_monitor.observers.kalman_bias import identify_arx
+
+    run = DfimSimulator(seed=0, scenario="identification").run(float(duration))
+    return identify_arx(run.u.reshape(-1, 1), run.y, ARX_ORDER, float(run.t[1] - run.t[0]),
+                        SCENARIOS[md.SCENARIO].noise_std, md.CHANNELS, ("f_r",),
+                        W=run.load_torque.reshape(-1, 1), disturbance_names=("load_torque",))
+
+
+def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: Sequence[float] = TAU_B,
+                         load_intensity: float = LOAD_INTENSITY, load_time_constant: float = LOAD_TIME_CONSTANT,
+                         tau_eval: float = TAU_EVAL, processes: int | None = None, log=print) -> dict[str, Any]:
+    """The monitor mapping (speed from the load-aware Kalman filter, currents from ``base_monitor``).
+
+    1. :func:`identify_load_arx`, written to ``out_dir/dfim_arx8_load.yaml``.
+    2. Bias intensities for a 63 % step response in ``tau_b``
+       (:func:`~fdi_monitor.observers.kalman_bias.bias_intensity_for_time_constant`).
+    3. Speed evaluation: low pass ``tau_eval`` and the activity-adaptive threshold of the base
+       monitor's variant, calibrated on :data:`monitor_design.CALIB_SEEDS`; the safety factor
+       is the smallest of :data:`FACTORS` for which neither a fault-free design record
+       (:data:`DESIGN_FREE_SEEDS`) nor a design record with a current-sensor fault (the
+       current steps, pulses and drifts of :func:`dfim_fdi.robustness.design_conditions` on
+       :data:`dfim_fdi.robustness.DESIGN_SEEDS`) lets the speed statistic exceed
+       :data:`DESIGN_MARGIN` × threshold (no false alarm, no cross flag, with headroom).
+    4. The reported speed estimate's low pass, chosen by
+       :func:`monitor_design.choose_estimate_tau` on the B.10 design runs.
+
+    Returns ``{"document": mapping, "design": {...}}``; raises ``RuntimeError`` if no factor
+    passes."""
+    from fdi_monitor.observers.kalman_bias import bias_intensity_for_time_constant
+
+    base_monitor, out_dir = Path(base_monitor), Path(out_dir)
+    base = yaml.safe_load(base_monitor.read_text())
+    arx = identify_load_arx()
+    arx_path = out_dir / "dfim_arx8_load.yaml"
+    arx.save(arx_path, header=f"Coupled ARX({ARX_ORDER}) DFIM model with offset and the load torque as an "
+                              "unmeasured input (least squares, seed 0 identification run, 120 s); "
+                              "made by dfim_fdi.speed_channel")
+    qd, tau_d = [float(load_intensity)], [float(load_time_constant)]
+    qb = bias_intensity_for_time_constant(arx, tau_b, disturbance_intensity=qd, disturbance_time_constant=tau_d)
+    pi_cfg = dict(base["observer"])
+    if isinstance(pi_cfg.get("model"), str):   # relative to the new monitor file's directory
+        pi_cfg["model"] = os.path.relpath((base_monitor.parent / pi_cfg["model"]).resolve(), out_dir.resolve())
+    kf_cfg = {"kind": "kalman_bias", "model": arx_path.name, "bias_intensity": qb.tolist(),
+              "disturbance_intensity": qd, "disturbance_time_constant": tau_d}
+    mix = {"kind": "channel_mix", "observers": [pi_cfg, kf_cfg], "source": [1, 0, 0]}
+    obs = md.build_observer(mix, out_dir)
+    ts = obs.sample_time
+    calib = md.simulate_many([{"seed": s, "duration": md.RUN_DURATION} for s in md.CALIB_SEEDS], processes)
+    free = md.simulate_many([{"seed": s, "duration": md.RUN_DURATION} for s in DESIGN_FREE_SEEDS], processes)
+    leak_conds = [c for c in rb.design_conditions() if c["kind"] in ("step", "pulses", "drift")
+                  and "speed" not in c["faults"]]
+    free += rb.simulate_many([dict(c, seed=int(s)) for c in leak_conds for s in rb.DESIGN_SEEDS], processes)
+    sig_c = [md.observe(obs, r)["fault_signal"] for r in calib]
+    sig_f = [md.observe(obs, r)["fault_signal"] for r in free]
+    variant = copy.deepcopy(md.VARIANTS[base["provenance"].get("variant", "lowpass_0.05s_activity_auto")])
+    variant["evaluation"]["tau"] = float(tau_eval)
+    chosen, trace = None, []
+    for factor in FACTORS:
+        var = copy.deepcopy(variant)
+        var["calibration"]["factor"] = [factor]
+        ev_s = md.calibrate_variant(var, sig_c, [r["u"] for r in calib], ts, skip=1.0)
+        worst = 0.0
+        for x, r in zip(sig_f, free):
+            e = md.evaluate(ev_s, x, r["u"], ts)
+            k = r["t"] >= 1.0
+            worst = max(worst, float(np.max(e["statistic"][k, 0] / e["threshold"][k, 0])))
+        trace.append({"factor": factor, "design_worst_ratio": worst})
+        log(f"  speed factor {factor}: largest speed statistic / threshold on the design records {worst:.3f}")
+        if worst <= DESIGN_MARGIN:
+            chosen = (factor, ev_s)
+            break
+    if chosen is None:
+        raise RuntimeError("design_speed_channel: no safety factor kept the design records below the margin")
+    factor, ev_s = chosen
+    ev_base = {k: v for k, v in base["evaluation"].items() if k != "source"}
+    ev = copy.deepcopy(ev_base)
+    tau_cur = ev_base["tau"] if not isinstance(ev_base["tau"], list) else ev_base["tau"][1]
+    tau_all = ev_base["tau"] if isinstance(ev_base["tau"], list) else [tau_cur] * 3
+    ev["tau"] = [float(tau_eval)] + [float(v) for v in tau_all[1:]]
+    ev["thresholds"] = [ev_s["thresholds"][0]] + list(ev_base["thresholds"][1:])
+    ad = ev_base["adaptive"]
+    decay = ad["decay_tau"] if isinstance(ad["decay_tau"], list) else [ad["decay_tau"]] * 3
+    ev["adaptive"] = dict(ad, gain=[ev_s["adaptive"]["gain"][0]] + list(ad["gain"][1:]),
+                          decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(decay[1:]))
+    djobs = md.design_fault_jobs(md.DESIGN_FAULT_SEEDS, 40.0)
+    druns = md.simulate_many(djobs, processes)
+    for j, r in zip(djobs, druns):
+        r["name"] = j["name"]
+    est_tau = md.choose_estimate_tau(druns, [md.observe(obs, r)["fault_signal"] for r in druns], ts)
+    doc = copy.deepcopy(base)
+    doc["observer"] = mix
+    doc["evaluation"] = {"source": "fault_signal", **ev}
+    if isinstance(doc.get("estimate"), dict):
+        doc["estimate"] = dict(doc["estimate"], lowpass_tau=[est_tau[0]] + list(doc["estimate"]["lowpass_tau"][1:]))
+    doc["provenance"] = dict(base.get("provenance") or {}, speed_channel={
+        "made_by": "dfim_fdi.speed_channel", "arx_order": ARX_ORDER, "tau_b": list(tau_b),
+        "load_intensity": float(load_intensity), "load_time_constant": float(load_time_constant),
+        "tau_eval": float(tau_eval), "safety_factor": factor, "design_margin": DESIGN_MARGIN,
+        "calibration_seeds": list(md.CALIB_SEEDS), "design_free_seeds": list(DESIGN_FREE_SEEDS),
+        "design_current_fault_seeds": list(rb.DESIGN_SEEDS),
+        "estimate_design_seeds": list(md.DESIGN_FAULT_SEEDS)})
+    return {"document": doc, "design": {"bias_intensity": qb.tolist(), "factor_trace": trace,
+                                        "estimate_tau": list(est_tau)}}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dfim_fdi.speed_channel [--base FILE] [--out-dir DIR]``: design and write
+    ``DIR/dfim_monitor_speed_kf.yaml`` (and its ARX model)."""
+    import argparse
+
+    from fdi_monitor.resources import config_path
+
+    parser = argparse.ArgumentParser(prog="python -m dfim_fdi.speed_channel", description=main.__doc__.split("\n")[0])
+    parser.add_argument("--base", default=None, help="base monitor (default: config/dfim_monitor.yaml)")
+    parser.add_argument("--out-dir", default=None, help="directory to write to (default: the base's)")
+    args = parser.parse_args(argv)
+    base = Path(args.base) if args.base else config_path("dfim_monitor.yaml")
+    out_dir = Path(args.out_dir) if args.out_dir else base.parent
+    res = design_speed_channel(base, out_dir)
+    path = md.write_monitor(out_dir / "dfim_monitor_speed_kf.yaml", res["document"],
+                            header="DFIM fault monitor with the speed channel from an augmented Kalman filter "
+                                   "with a load-torque state (docs/speed_channel.md); current channels as the base "
+                                   "monitor. Made by `python -m dfim_fdi.speed_channel`")
+    print(f"wrote {path} (speed factor {res['document']['provenance']['speed_channel']['safety_factor']})")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
