@@ -144,15 +144,23 @@ def main(argv=None) -> int:
     rseeds = rb.SCORING_SEEDS[:1] if args.quick else rb.SCORING_SEEDS
     conds = rb.conditions(args.quick)
     runs = rb.simulate_many([dict(c, seed=int(s)) for c in conds for s in rseeds], args.processes)
-    summ = {name: {r["name"]: r for r in rb.summarise(rb.run_matrix(paths[name], rseeds, conds=conds, runs=runs,
-                                                                    log=lambda *_: None))}
-            for name in names}
+    rows = {name: rb.run_matrix(paths[name], rseeds, conds=conds, runs=runs, log=lambda *_: None) for name in names}
+    summ = {name: {r["name"]: r for r in rb.summarise(rows[name])} for name in names}
+    # per-channel delays of the conditions with faults on several sensors (the speed sinusoid
+    # during a current step is the peer comparison of docs/detection.md)
+    per_channel = {name: {} for name in names}
+    for name in names:
+        for r in rows[name]:
+            if len(r.get("channels", [])) > 1:
+                d = per_channel[name].setdefault(r["name"], {})
+                for ch, v in zip(r["channels"], r["delay_s"]):
+                    d[ch] = max(d.get(ch, 0.0), v) if not math.isnan(v) else math.nan
 
     print(f"\nheld-out fault-free, seeds {list(seeds)} ({minutes:.0f} min): ERROR episodes speed / i_rd / i_rq "
           f"(largest statistic / threshold)")
     for name in names:
         e, w = free[name]["episodes"], free[name]["worst_ratio"]
-        print(f"  {name:9s} {e[0]} / {e[1]} / {e[2]}   ({w[0]:.2f} / {w[1]:.2f} / {w[2]:.2f})")
+        print(f"  {name:9s} {e[0]} / {e[1]} / {e[2]}   ({w[0]:.3f} / {w[1]:.3f} / {w[2]:.3f})")
     print(f"\nB.10 sinusoids, seeds {list(md.FAULT_SEEDS)}: largest delay speed / i_rd / i_rq (s), false or cross-flag episodes")
     for case in ("speed", "i_rd", "i_rq", "all"):
         for name in names:
@@ -171,6 +179,9 @@ def main(argv=None) -> int:
         print(f"  {c['name']:32s} " + "  vs  ".join(
             f"{_f(r['delay_max_s'])} | {r['error_episodes_per_fault_max']} | {r['cross_flags']} | "
             f"{_f(r['estimate_nrmse_mean'])}" for r in rows))
+        if c["name"] in per_channel[names[0]]:
+            print(f"  {'  delay per channel':32s} " + "  vs  ".join(
+                ", ".join(f"{ch} {_f(v)}" for ch, v in per_channel[n][c["name"]].items()) for n in names))
 
     kf, sh = "speed_kf", "shipped"
     targets = []
@@ -178,8 +189,10 @@ def main(argv=None) -> int:
         targets.append(("minimal detectable speed fault ≤ 0.15 rpm", mdf[kf]["speed"] <= 0.15,
                         f"{mdf[kf]['speed']:.3g} rpm"))
     targets.append(("0 held-out false alarms", sum(free[kf]["episodes"]) == 0, str(free[kf]["episodes"])))
-    dmax = max(b10[kf]["speed"]["delay_max_s"][0], b10[kf]["all"]["delay_max_s"][0])
-    targets.append(("B.10 speed delay ≤ 0.12 s (alone and with all faults)", dmax <= 0.12, f"{dmax:.3f} s"))
+    sinus = [v["speed"] for cname, v in per_channel[kf].items() if "sinusoid" in cname and "speed" in v]
+    dmax = max([b10[kf]["speed"]["delay_max_s"][0], b10[kf]["all"]["delay_max_s"][0]] + sinus)
+    targets.append(("speed sinusoid delay ≤ 0.12 s (B.10 alone, with all faults, during an i_rd step)",
+                    dmax <= 0.12, f"{dmax:.3f} s"))
     cross = sum(b10[kf][c]["false_or_cross"] for c in b10[kf]) + sum(
         r.get("cross_flags", 0) for r in summ[kf].values() if "noise x2" not in r["name"])
     targets.append(("0 cross flags (B.10, robustness conditions at nominal noise)", cross == 0, str(cross)))
