@@ -160,7 +160,7 @@ def test_unmeasured_input_state_removes_its_effect_from_the_bias_estimate(tmp_pa
 
 
 def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_flags():
-    """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter, currents from the
+    """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter (with its load-torque state), currents from the
     multiobserver; quiet on a fresh fault-free record, a 1 rpm speed-sensor step flagged on
     its own channel only, and the monitor's step loop equals its batch."""
     from pathlib import Path
@@ -171,6 +171,8 @@ def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_f
     cfg = Path(__file__).resolve().parents[1] / "config"
     mon = load_monitor(cfg / "dfim_monitor_speed_kf.yaml")
     assert isinstance(mon.observer, ChannelMixObserver) and list(mon.observer.source) == [1, 0, 0]
+    kf = mon.observer.observers[1]
+    assert kf.model.n_disturbances == 1 and kf.model.disturbance_names == ("load_torque",)
     for faults, seed in ((None, 905), ({"speed": {"type": "step", "amplitude": 1.0, "start": 5.0}}, 906)):
         run = md.simulate({"seed": seed, "duration": 10.0, "faults": faults})
         mon.reset(run["u"][0], run["y"][0])
