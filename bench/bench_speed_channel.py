@@ -8,17 +8,17 @@ Both monitor files on the same simulated records, all held out from every design
 
 * fault-free: seeds 200–204 and 920–929, 15 × 120 s = 30 min (``--quick``: 200–202, 6 min):
   ERROR episodes per channel and the largest statistic / threshold;
-* the reproduction's B.10 sinusoids (docs/seed000.md; speed 20 rpm at 0.05 Hz) on seeds
+* the reproduction's fault sinusoids of docs/method.md §4.8 (docs/seed000.md; speed 20 rpm at 0.05 Hz) on seeds
   300–302, one sensor at a time and all three together: the largest delay per channel and the
   false or cross-flag episodes;
-* the minimal detectable B.10 amplitude of the ``--mdf`` channels (bisection in log amplitude,
+* the minimal detectable §4.8 amplitude of the ``--mdf`` channels (bisection in log amplitude,
   detected in all three realisations within one period, as ``dfim_fdi.robustness``);
 * the field-robustness conditions of :mod:`dfim_fdi.robustness` on its scoring seeds (710, 711;
   ``--quick``: 710 and the short matrix): delay, ERROR episodes per fault, cross flags and the
   NRMSE of the reported estimate.
 
 The targets of the speed channel are printed as PASS/FAIL: minimal detectable speed fault
-≤ 0.15 rpm with 0 held-out false alarms, B.10 speed delay ≤ 0.12 s (alone and with all faults),
+≤ 0.15 rpm with 0 held-out false alarms, §4.8 speed-sinusoid delay ≤ 0.12 s (alone and with all faults),
 0 cross flags, current channels no worse than the shipped monitor's.  Nothing is timed.
 """
 from __future__ import annotations
@@ -161,12 +161,12 @@ def main(argv=None) -> int:
     for name in names:
         e, w = free[name]["episodes"], free[name]["worst_ratio"]
         print(f"  {name:9s} {e[0]} / {e[1]} / {e[2]}   ({w[0]:.3f} / {w[1]:.3f} / {w[2]:.3f})")
-    print(f"\nB.10 sinusoids, seeds {list(md.FAULT_SEEDS)}: largest delay speed / i_rd / i_rq (s), false or cross-flag episodes")
+    print(f"\n§4.8 sinusoids, seeds {list(md.FAULT_SEEDS)}: largest delay speed / i_rd / i_rq (s), false or cross-flag episodes")
     for case in ("speed", "i_rd", "i_rq", "all"):
         for name in names:
             r = b10[name][case]
             print(f"  {case:6s} {name:9s} " + " / ".join(_f(d) for d in r["delay_max_s"]) + f"   {r['false_or_cross']}")
-    print(f"\nminimal detectable B.10 amplitude ({args.bisection_steps} bisection steps, 3 of 3 realisations)")
+    print(f"\nminimal detectable §4.8 amplitude ({args.bisection_steps} bisection steps, 3 of 3 realisations)")
     for name in names:
         print(f"  {name:9s} " + ", ".join(f"{c} {v:.3g} {md.UNITS[md.CHANNELS.index(c)]}" for c, v in mdf[name].items()))
     print(f"\nrobustness conditions, seeds {list(rseeds)}: delay max (s) | ERROR/fault | cross | NRMSE, "
@@ -191,11 +191,11 @@ def main(argv=None) -> int:
     targets.append(("0 held-out false alarms", sum(free[kf]["episodes"]) == 0, str(free[kf]["episodes"])))
     sinus = [v["speed"] for cname, v in per_channel[kf].items() if "sinusoid" in cname and "speed" in v]
     dmax = max([b10[kf]["speed"]["delay_max_s"][0], b10[kf]["all"]["delay_max_s"][0]] + sinus)
-    targets.append(("speed sinusoid delay ≤ 0.12 s (B.10 alone, with all faults, during an i_rd step)",
+    targets.append(("speed sinusoid delay ≤ 0.12 s (§4.8 scenario alone, with all faults, during an i_rd step)",
                     dmax <= 0.12, f"{dmax:.3f} s"))
     cross = sum(b10[kf][c]["false_or_cross"] for c in b10[kf]) + sum(
         r.get("cross_flags", 0) for r in summ[kf].values() if "noise x2" not in r["name"])
-    targets.append(("0 cross flags (B.10, robustness conditions at nominal noise)", cross == 0, str(cross)))
+    targets.append(("0 cross flags (§4.8 scenarios, robustness conditions at nominal noise)", cross == 0, str(cross)))
     worse = [f"{case} {md.CHANNELS[j]}" for case in b10[kf] for j in (1, 2)
              if b10[kf][case]["delay_max_s"][j] is not None
              and b10[kf][case]["delay_max_s"][j] > b10[sh][case]["delay_max_s"][j] + 1e-9]

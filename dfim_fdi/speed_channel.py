@@ -9,7 +9,7 @@ by the ``channel_mix`` observer.
 
 :func:`design_speed_channel` makes the monitor file; every choice is made on design records
 only: the calibration records (:data:`monitor_design.CALIB_SEEDS`), the fault-free design
-records :data:`DESIGN_FREE_SEEDS` and the B.10 design fault runs
+records :data:`DESIGN_FREE_SEEDS` and the design fault runs of the §4.8 scenarios (docs/method.md)
 (:data:`monitor_design.DESIGN_FAULT_SEEDS`).  The held-out scoring is ``bench/bench_speed_channel.py``.
 
 Command line (writes ``config/dfim_monitor_speed_kf.yaml`` and ``config/dfim_arx8_load.yaml``)::
@@ -77,7 +77,7 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
        :data:`dfim_fdi.robustness.DESIGN_SEEDS`) lets the speed statistic exceed
        :data:`DESIGN_MARGIN` × threshold (no false alarm, no cross flag, with headroom).
     4. The reported speed estimate's low pass, chosen by
-       :func:`monitor_design.choose_estimate_tau` on the B.10 design runs.
+       :func:`monitor_design.choose_estimate_tau` on the §4.8-scenario design runs.
 
     Returns ``{"document": mapping, "design": {...}}``; raises ``RuntimeError`` if no factor
     passes."""
