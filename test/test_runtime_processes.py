@@ -172,3 +172,44 @@ def test_container_process_two_nodes_sigint(rt):
     assert "recv 0 " in out and "MISMATCH" not in out
     assert runtime.spin_until(lambda: not (both & set(node.get_node_names_and_namespaces())),
                               node, 20.0)
+
+
+def test_a_stalled_subscriber_loses_nothing(tmp_path):
+    """A recorder stopped (SIGSTOP) for 2 s in the middle of a recording misses nothing.
+
+    A writer drops a reader whose participant lease expired, as if it were dead, and reliable
+    delivery resumes only from the rematch: with a 1 s lease this recording lost seconds
+    without a trace.  The 3 s lease (``dds/context.py``) keeps a stalled reader matched."""
+    env = _env()
+    bag, log = tmp_path / "bag", tmp_path / "recorder.log"
+    with open(log, "w") as out:
+        rec = subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", "recorder", "--ros-args",
+                                "-p", f"output:={bag}", "-p", "topics:=[/dfim/measurement]"],
+                               env=env, stdout=out, stderr=subprocess.STDOUT)
+    sim = None
+    try:
+        sim = subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", "dfim_simulator", "--ros-args",
+                                "-p", "duration_s:=8.0"], env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while "subscribed to /dfim/measurement" not in log.read_text():
+            assert time.monotonic() < deadline and rec.poll() is None, log.read_text()
+            time.sleep(0.1)
+        time.sleep(1.0)                       # recording for a while, then the stall
+        rec.send_signal(signal.SIGSTOP)
+        time.sleep(2.0)
+        rec.send_signal(signal.SIGCONT)
+        assert sim.wait(timeout=90) == 0
+        time.sleep(1.0)
+    finally:
+        if sim is not None and sim.poll() is None:
+            sim.kill()
+        rec.send_signal(signal.SIGCONT)
+        rec.send_signal(signal.SIGINT)
+        rec.wait(timeout=30)
+    from fdi_monitor.bag import read_columns
+
+    stamps = read_columns(bag, "/dfim/measurement", ["vector.x"]).stamp_ns
+    steps = set((stamps[1:] - stamps[:-1]).tolist())
+    assert steps == {1_000_000}, f"gaps in the recording: steps {sorted(steps)[-3:]} ns"
+    assert stamps[-1] == 7_999_000_000 and len(stamps) > 3000   # to the last sample, recorded across the stall

@@ -26,11 +26,15 @@ class RuntimeShutdown(RuntimeError):
 
 
 #: Participant lease announced to every other participant (Cyclone's default is 10 s).
-#: A SIGKILLed process stops acknowledging; a reliable keep-all writer blocks once its
-#: history of unacknowledged samples is full and stays blocked until the dead reader's
-#: lease expires.  One second bounds that stall by the observer's default
-#: ``stale_timeout_s``; docs/runtime.md ("Dead subscribers") has the measurements.
-LEASE_DURATION_S = 1.0
+#: Two failures pull in opposite directions.  A SIGKILLed process stops acknowledging; a
+#: reliable keep-all writer blocks once its history of unacknowledged samples is full (about
+#: 3.5 s at 1 kHz) and stays blocked until the dead reader's lease expires: a long lease
+#: stalls every subscriber.  A live process that stalls for longer than the lease (a loaded
+#: machine, a debugger) is dropped by its writers, and what they wrote meanwhile is lost
+#: without a trace: a short lease loses data.  3 s expires before the history fills at the
+#: plants' rates (stall 9 ms measured) and lets a subscriber stall 2.5 s without losing a
+#: sample (with 1 s it lost 3.2 s of recording); docs/runtime.md ("Dead subscribers").
+LEASE_DURATION_S = 3.0
 _LEASE_XML = f"<LeaseDuration>{LEASE_DURATION_S:g}s</LeaseDuration>"
 
 
