@@ -160,6 +160,8 @@ class ObserverCore:
         # its state and outputs count for divergence, not the raw sample
         guard = getattr(monitor, "validity", None)
         self._screened = getattr(guard, "plausibility", None) is not None
+        check = getattr(guard, "plausibility", None)
+        self._ranges = None if check is None else (np.asarray(check.low, float), np.asarray(check.high, float))
         self.gap_fill = bool(gap_fill)
         self.settle_ns = int(round(settle_s * 1e9))
         self._settle_until: int | None = None
@@ -214,9 +216,21 @@ class ObserverCore:
         n = int(round((t_ns - t0) / ts)) - 1
         if n <= 0 or n > self.guard.max_gap:
             return []
+        if not (self._fillable(u0, y0) and self._fillable(u, y)):
+            # a line through an absurd value is no estimate of the missing samples, and can
+            # cross the plausible range (1e300 − 1e300 = 0): the monitor steps once across
+            return []
         u0, y0 = np.asarray(u0, float), np.asarray(y0, float)
         du, dy = np.asarray(u, float) - u0, np.asarray(y, float) - y0
         return [(t0 + i * ts, u0 + (i / (n + 1)) * du, y0 + (i / (n + 1)) * dy) for i in range(1, n + 1)]
+
+    def _fillable(self, u, y) -> bool:
+        """Whether a sample may anchor a gap's interpolation: inside the plausible ranges of
+        the monitor's plausibility check, or (without one) inside the divergence bound."""
+        z = np.concatenate([np.ravel(np.asarray(u, float)), np.ravel(np.asarray(y, float))])
+        if self._ranges is not None and self._ranges[0].shape == z.shape:
+            return bool(np.all((self._ranges[0] <= z) & (z <= self._ranges[1])))
+        return self._bound is None or bool(np.all(np.abs(z) <= self._bound))
 
     def _verdict(self, t_ns, problem, detail, bad_outputs) -> Verdict:
         v = self.guard.check(t_ns, problem, detail, self._channels_of(bad_outputs))
@@ -251,6 +265,7 @@ class ObserverCore:
         messages cannot arrive): counted under ``kind`` and reported (WARN) without counting
         a received or rejected sample."""
         self.guard.counts[kind] = self.guard.counts.get(kind, 0) + 1
+        self._last_pub_ns = None   # published at once: a second such problem is news too
         return self._book(Verdict(None, False, kind=kind, detail=detail), None)
 
     # ------------------------------------------------------------------ batch
