@@ -204,3 +204,34 @@ def test_gaps_and_lossy_links_raise_no_false_error_on_fault_free_data(seed):
     errors = [o.stamp_ns for o in outs if o.statuses and any(r.level == ERROR for r in o.statuses)]
     assert not errors, f"every 4th measurement missing: ERROR at {errors[:3]}"
     assert app.core.guard.counts["unpaired"] >= n // 4 - 2
+
+
+def test_a_bad_sample_never_completes_a_new_time_base():
+    """The sample that would move the time base re-initialises the monitor from its values:
+    one with a bad value (a NaN after a restart) is rejected for it, and the next good one
+    moves the base (the fuzz of bench/bench_fuzz.py found the monitor reset from nothing)."""
+    g = InputGuard(1e-3, time_jump_s=10.0, resync_samples=3)
+    for k in range(20_000, 20_010):
+        g.check(k * MS)
+    verdicts = [g.check(0), g.check(MS), g.check(2 * MS, "non_finite", "y: nan"), g.check(3 * MS)]
+    assert [v.accepted for v in verdicts] == [False, False, False, True]
+    assert verdicts[2].kind == "non_finite" and verdicts[3].reset and verdicts[3].kind == "resynchronised"
+
+
+@pytest.mark.parametrize("screened", [True, False], ids=["plausibility", "divergence_only"])
+def test_fuzzed_messages_with_increasing_stamps_never_show_ok_behind_a_non_finite_state(screened):
+    """The fuzz of bench/bench_fuzz.py (10⁵ messages there; the property is checked after
+    every message and the fault afterwards must be detected) with fewer messages."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_fuzz.py"
+    spec = importlib.util.spec_from_file_location("bench_fuzz", path)
+    bench_fuzz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_fuzz)
+    res = bench_fuzz.run(messages=2500, seed=2, screened=screened)
+    assert res["messages"] >= 2500 and res["statuses_checked"] > 0
+    c = res["counts"]
+    assert c["non_finite"] > 0 and c["gap"] > 0 and c["unpaired"] > 0 and c["resynchronised"] > 0
+    if not screened:
+        assert res["nonfinite_states"] > 0 and c["diverged"] > 0   # the property was put to the test

@@ -103,16 +103,22 @@ class InputGuard:
         c["rejected"] += 1
         return Verdict(t_ns, False, kind=kind, detail=detail, channels=tuple(channels), missing=missing)
 
-    def _off_base(self, t_ns: int, kind: str, detail: str) -> Verdict:
+    def _off_base(self, t_ns: int, kind: str, detail: str, problem: str | None = None,
+                  problem_detail: str = "", channels: Sequence[int] = ()) -> Verdict:
         """A sample off the current time base (a step back, or forward by more than the
         jump limit): rejected as ``kind`` unless it completes ``resync_samples`` consistent
-        ones, which moves the time base to them."""
+        ones, which moves the time base to them.  A sample whose content is bad
+        (``problem``) counts towards the new base by its stamp but is never the one that
+        moves it (the monitor would be re-initialised from it): it is rejected as
+        ``problem`` and the next good consistent sample moves the base."""
         cand = self._candidates
         if not (cand and 0 < t_ns - cand[-1] <= self.jump_ns):
             cand.clear()
         cand.append(t_ns)
         if len(cand) < self.resync:
             return self._reject(t_ns, kind, detail)
+        if problem is not None:
+            return self._reject(t_ns, problem, problem_detail, channels)
         cand.clear()
         jump = (t_ns - self._last_rx) * 1e-9
         self._last_rx = t_ns
@@ -137,12 +143,12 @@ class InputGuard:
             dt = t_ns - last
             if dt > self.jump_ns or -dt > self.jump_ns:
                 return self._off_base(t_ns, "time_jump", f"stamp {t_ns * 1e-9:.6f} s jumps {dt * 1e-9:+.3f} s "
-                                                         "from the time base")
+                                                         "from the time base", problem, detail, channels)
             if dt <= 0:
                 kind = "duplicate" if dt == 0 else "out_of_order"
                 what = ("duplicate stamp" if dt == 0 else
                         f"stamp {t_ns * 1e-9:.6f} s before the previous {last * 1e-9:.6f} s")
-                return self._off_base(t_ns, kind, what)
+                return self._off_base(t_ns, kind, what, problem, detail, channels)
             self._candidates.clear()   # consistent with the current time base
         missing = self._missing(t_ns, last)
         if missing:
