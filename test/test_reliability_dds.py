@@ -71,6 +71,9 @@ lines = []
 threading.Thread(target=lambda: lines.extend(sys.stdin), daemon=True).start()
 print("ready", flush=True)
 runtime.spin_until(lambda: lines, [node], timeout_sec=300)
+if lines and lines[0].startswith("stop"):
+    runtime.shutdown()
+    raise SystemExit(0)
 pubs = [node.create_publisher(msgs.sensor_msgs.Imu, "/dfim/measurement", 10),
         node.create_publisher(msgs.geometry_msgs.WrenchStamped, "/dfim/input", 10)]
 print("publishing", flush=True)
