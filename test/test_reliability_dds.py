@@ -24,7 +24,6 @@ import re
 import struct
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -536,7 +535,7 @@ def _control_delay(monitor, t, U, Y, fault_row, ch):
 
 
 def test_bad_input_through_the_middleware(observer):
-    T_START = time.monotonic()
+    t_start = time.monotonic()
     proc, helper = observer
     backend = runtime.backend()
     # the shipped monitor's plausibility limits, in topic units (speed rpm -> rad/s)
@@ -547,7 +546,7 @@ def test_bad_input_through_the_middleware(observer):
     step_max = np.asarray(p.max_rate)[1:] * to_topic[1:] * 1e-3
     cases = [c for c in _cases((low, high, step_max)) if backend in c.backends]
     assert len(cases) >= 40
-    only = os.environ.get("RELIABILITY_CASES")      # debugging: the cases whose name has this text
+    only = os.environ.get("RELIABILITY_CASES")      # debugging: only the cases whose name matches
     if only:
         cases = [c for c in cases if re.search(only, c.name)]
 
@@ -561,7 +560,7 @@ def test_bad_input_through_the_middleware(observer):
 
     h = Harness()
     failures = []
-    report = [f"data and usual delays ready after {time.monotonic() - T_START:.1f} s; usual delays "
+    report = [f"data and usual delays ready after {time.monotonic() - t_start:.1f} s; usual delays "
               f"{min(controls):.3f}-{max(controls):.3f} s"]
     try:
         assert h.wait(lambda: h.diags and h.pubs[0].get_subscription_count() > 0
@@ -598,7 +597,7 @@ def test_bad_input_through_the_middleware(observer):
             report.append(f"{time.monotonic() - wall0:5.2f} s  {case.name}: {err or 'ok'}")
     finally:
         runtime.shutdown()
-    report.append(f"{len(cases)} cases in {time.monotonic() - T_START:.1f} s")
+    report.append(f"{len(cases)} cases in {time.monotonic() - t_start:.1f} s")
     print("\n".join(report))
     assert not failures, "\n".join(failures)
     assert proc.running(), proc.output[-3000:]
