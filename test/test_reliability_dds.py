@@ -48,6 +48,7 @@ WARN_HOLD_S = 0.2
 # usual detection delays (0.02-0.12 s) with room to spare
 LEAD, CLEAN, FAULT, RECOVER = 320, 350, 200, 300
 RESYNC_CLEAN = 800
+IN_FLIGHT_NS = 400 * MS        # how far the publisher may run ahead of the observer
 CHANNELS = ("speed", "i_rd", "i_rq")
 FAULT_SIZE = (10.0, 3.0, 1.0)  # rpm, A, A: the demo's faults (dfim_fdi.registration.fault_spec)
 RPM_PER_RAD_S = 60.0 / (2.0 * np.pi)
@@ -252,7 +253,10 @@ def _cases(limits):
     # which takes longer when the executor delivers one topic in runs; the fault comes
     # after the hold-off that follows
     cases.append(Case("publisher restart: stamps back to 0", 100, rebase(lambda c: 0), resync, clean=RESYNC_CLEAN))
-    cases.append(Case("bag played in a loop: stamps back to the start", 100, rebase(lambda c: c.t0_ns), resync, clean=RESYNC_CLEAN))
+    # a step back of 0.34 s: when one topic's run reaches the pairing before the other's,
+    # the report may be the repeated stamps rather than the new base
+    cases.append(Case("bag played in a loop: stamps back to the start", 100, rebase(lambda c: c.t0_ns),
+                      either(resync, problem("out_of_order")), clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 60 s forward", 100, rebase(lambda c: c.t_ns + 60_000 * MS),
                       problem("resynchronised", "+60."), clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 3 s forward", 100, rebase(lambda c: c.t_ns + 3_000 * MS),
@@ -450,6 +454,17 @@ class Cursor:
             self.sent += 1
             if self.sent % 100 == 0:
                 h.spin()
+                self._throttle()
+
+    def _throttle(self):
+        # at most IN_FLIGHT_NS of stamps ahead of the observer's newest estimate: a burst of
+        # thousands of messages towards a busy reader only fills socket buffers (on the
+        # loaded test machine the reliable protocol then took up to a minute to deliver
+        # the tail of a burst)
+        h = self.h
+        est = h.last_estimate
+        if est is not None and 0 < self.t_ns - est <= 100 * IN_FLIGHT_NS and self.t_ns - est > IN_FLIGHT_NS:
+            h.wait(lambda: h.last_estimate is not None and self.t_ns - h.last_estimate <= IN_FLIGHT_NS // 2, 10)
 
     def again(self, streams):
         """The last pair's messages on ``streams`` once more (same stamp, same values)."""
@@ -594,6 +609,8 @@ def test_bad_input_through_the_middleware(observer):
                 break
             if err:
                 failures.append(f"{case.name}: {err}")
+                if not caught_up:
+                    failures.append("observer output (end):\n" + "\n".join(proc.lines[-15:]))
             report.append(f"{time.monotonic() - wall0:5.2f} s  {case.name}: {err or 'ok'}")
     finally:
         runtime.shutdown()

@@ -521,7 +521,8 @@ class ObserverCore:
                     msg = OUTSIDE_MESSAGE if msg == "OK" else f"{OUTSIDE_MESSAGE}; {msg}"
                     values += [("validity_score", format_value(validity_score)),
                                ("validity_variable", str(validity_variable))]
-                elif not plausible:
+                if j not in implausible and not plausible:
+                    # also outside the model's validity: the held sample is news of its own
                     lvl = max(lvl, WARN)
                     msg = f"implausible sample held: {implausible_detail}" if msg == "OK" else \
                         f"{msg}; implausible sample held: {implausible_detail}"
