@@ -132,19 +132,26 @@ def run(messages: int = 100_000, seed: int = 1, screened: bool = True) -> dict:
     t0 = t_ns + 20_000 * MS            # a new time base, as after a restart
     block = _dfim(50 + seed, 8000, {"speed": {"type": "step", "amplitude": 10.0, "start": 4.0}})
     stamps = t0 + np.round(block["t"] * 1e9).astype(np.int64)
-    first_error = None
+    t_fault = t0 + 4000 * MS
+    last_before, first_error = None, None
     for k in range(len(stamps)):
         for stream, values in ((1, block["u"][k]), (0, block["y"][k])):
             for smp in app.samples(stream, int(stamps[k]), convert[stream](values)):
                 out = core.offer(*smp)
-                # after 2.5 s (the monitor's aftermath of the plausible-but-wrong values, a
-                # sensor fault of their own, has passed: docs/reliability.md)
-                if (first_error is None and out.statuses is not None and stamps[k] > t0 + 2500 * MS
-                        and out.statuses[0].level == ERROR and out.statuses[0].value("isolated") == "true"):
+                if out.statuses is None or out.statuses[0].level != ERROR:
+                    continue
+                if stamps[k] < t_fault:
+                    last_before = int(stamps[k])
+                elif first_error is None and out.statuses[0].value("isolated") == "true":
                     first_error = int(stamps[k])
+    # the monitor may report the aftermath of the plausible-but-wrong values (a sensor fault
+    # of their own, held by the latch for its release time), but it must be over before the
+    # injected fault begins
+    assert last_before is None or last_before < t_fault - 300 * MS, \
+        f"ERROR {(t_fault - last_before) * 1e-9:.3f} s before the fault, on fault-free data"
     assert first_error is not None, "the fault after the fuzz was not detected"
-    delay = (first_error - (t0 + 4000 * MS)) * 1e-9
-    assert 0.0 <= delay <= 2.0, f"the fault after the fuzz was detected {delay:.3f} s after it began"
+    delay = (first_error - t_fault) * 1e-9
+    assert delay <= 2.0, f"the fault after the fuzz was detected {delay:.3f} s after it began"
     c = core.guard.counts
     return {"messages": sent, "seconds": seconds, "counts": {k: v for k, v in c.items() if v},
             "delay_s": delay, **stats}

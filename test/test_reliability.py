@@ -138,13 +138,17 @@ def test_fuzzed_values_never_leave_the_monitor_blind_and_a_later_fault_is_detect
     block = _dfim(31, 8000, {"speed": {"type": "step", "amplitude": 10.0, "start": 4.0}})
     outs = _offer_block(app, block, t0_ns=3000 * MS)
     t_err = [o.stamp_ns for o in outs if o.statuses is not None and o.statuses[0].level == ERROR]
+    t_fault = 3000 * MS + 4000 * MS
     if screened:
         # the fuzz's plausible-but-wrong values (scaled by up to ±5) do reach the observer; once
         # they stop, the monitor may report the wrong values' aftermath for a while (it was a
-        # sensor fault) but then nothing until the injected fault (docs/reliability.md)
-        t_err = [t for t in t_err if t > 3000 * MS + 2500 * MS]
+        # sensor fault; the latch holds it for its release time) but then nothing until the
+        # injected fault (docs/reliability.md)
+        before = [t for t in t_err if t < t_fault]
+        assert not before or before[-1] < t_fault - 300 * MS, before[-1]
+        t_err = [t for t in t_err if t >= t_fault]
     assert t_err, "the fault after the fuzz was not detected"
-    assert 3000 * MS + 4000 * MS <= t_err[0] <= 3000 * MS + 6000 * MS
+    assert t_fault <= t_err[0] <= t_fault + 2000 * MS
     speed = [o.statuses[0] for o in outs if o.statuses is not None and o.stamp_ns == t_err[0]][0]
     assert speed.value("isolated") == "true"
 
