@@ -646,7 +646,9 @@ def _judge(case, diags, mark, wall0, t0_ns, fault_mark, fault_ns, ch, control, c
     hits = [st for i, (_, st, rs) in enumerate(window, mark) if i >= fault_mark and st >= fault_ns
             and rs[ch].level == dg.ERROR and rs[ch].value("isolated") == "true"]
     if not hits:
-        return f"fault on {CHANNELS[ch]} not detected (usual delay {control:.3f} s)"
+        seen = [(round((st - fault_ns) * 1e-9, 3), rs[ch].level, rs[ch].message[:60], rs[ch].value("accepted"))
+                for _, st, rs in window]
+        return f"fault on {CHANNELS[ch]} not detected (usual delay {control:.3f} s); statuses {seen[-12:]}"
     delay = (hits[0] - fault_ns) * 1e-9
     if delay > control + DELAY_MARGIN_S:
         seen = [(round((st - fault_ns) * 1e-9, 3), rs[ch].level, rs[ch].message[:60]) for _, st, rs in window]

@@ -60,6 +60,7 @@ class PairSync:
         self._back: list[list[int]] = [[], []]    # consecutive steps back, per stream
         self._old_partner: list[int | None] = [None, None]   # see add(): after a new base
         self._pending: list[dict[int, Any]] = [{}, {}]
+        self._before_jump: list[int | None] = [None, None]   # latest stamp before a far-future one
         self._latest: list[int | None] = [None, None]
 
     def waiting(self, stream: int) -> int:
@@ -82,12 +83,24 @@ class PairSync:
         latest = self._latest[stream]
         out: list[tuple[str, Any]] = []
         back = self._back[stream]
+        before = self._before_jump[stream]
+        if (latest is not None and before is not None and before < t_ns <= latest
+                and latest - t_ns > self.jump_ns):
+            # back on the sequence that one far-future stamp interrupted: that stamp was the
+            # stray, not this one (it is given up; the stream goes on from here)
+            for t in [t for t in mine if t - t_ns > self.jump_ns]:
+                mine.pop(t)
+                out.append(("unpaired", t))
+            latest = self._latest[stream] = before
+            self._before_jump[stream] = None
         if latest is not None and t_ns <= latest:
             if not (back and 0 < t_ns - back[-1] <= self.jump_ns):
                 back.clear()
             back.append(t_ns)
-            if latest - t_ns <= self.jump_ns and len(back) < self.resync:
-                return [("duplicate" if t_ns == latest else "out_of_order", t_ns)]
+            # however far back: one stray stamp must not move the stream's time base (and
+            # give up every message waiting for its partner), only `resync` consistent ones
+            if len(back) < self.resync:
+                return out + [("duplicate" if t_ns == latest else "out_of_order", t_ns)]
             back.clear()
             # a new time base on this stream: its waiting messages are from the old one, and
             # so are the other stream's that are far ahead of the new base
@@ -100,6 +113,10 @@ class PairSync:
                 out.append(("unpaired", t))
         else:
             back.clear()
+            if latest is not None and t_ns - latest > self.jump_ns:
+                self._before_jump[stream] = latest     # far ahead: a stray, or a new base
+            elif before is not None and latest is not None and t_ns > latest:
+                self._before_jump[stream] = None       # the new base holds
         # the other stream's messages older than this stamp lost their partner for good
         # (pending dicts are in stamp order: each stream's stamps increase) — unless this
         # stamp is far ahead of the other stream's time base (a stray stamp, or a new base
@@ -123,7 +140,10 @@ class PairSync:
             out.append(("unpaired", t_ns))   # the partner stream is past this stamp already
             return out
         mine[t_ns] = item
-        horizon = t_ns - self.window_ns
+        # a stamp far ahead of this stream's own sequence gives up nothing by its window (it
+        # may be a stray: the messages waiting before it still have their partners to come)
+        ref = t_ns if self._before_jump[stream] is None else self._before_jump[stream]
+        horizon = ref - self.window_ns
         while mine:
             old = next(iter(mine))
             if old >= horizon:
