@@ -239,3 +239,28 @@ def test_fuzzed_messages_with_increasing_stamps_never_show_ok_behind_a_non_finit
     assert c["non_finite"] > 0 and c["gap"] > 0 and c["unpaired"] > 0 and c["resynchronised"] > 0
     if not screened:
         assert res["nonfinite_states"] > 0 and c["diverged"] > 0   # the property was put to the test
+
+
+@pytest.mark.parametrize("stray, streams", [(0, (0, 1)), (2_147_483_647 * 1_000_000_000, (0,)),
+                                            (2_147_483_647 * 1_000_000_000, (0, 1))],
+                         ids=["pair_stamped_0", "measurement_stamped_2038", "pair_stamped_2038"])
+@pytest.mark.parametrize("run", [1, 50, 400])
+def test_one_stray_stamp_costs_the_pairing_nothing_but_itself(stray, streams, run):
+    """Delivered in runs of one topic and then the other (an executor draining a backlog),
+    one stray stamp far from the time base, back or ahead, neither moves a topic's base nor
+    gives up the messages waiting for their partner (the middleware suite found one stray
+    pair stamped 0 costing 800 messages)."""
+    s = PairSync(window_ns=10_000 * MS, max_pending=100_000, jump_ns=10_000 * MS, resync=3)
+    base = 150_000 * MS
+    seqs = {k: [base + i * MS for i in range(340)] + ([stray] if k in streams else [])
+            + [base + i * MS for i in range(340, 420)] for k in (0, 1)}
+    out, turn = [], 0
+    while seqs[0] or seqs[1]:
+        for t in seqs[turn][:run]:
+            out += s.add(turn, t, t)
+        del seqs[turn][:run]
+        turn = 1 - turn
+    kinds = [kind for kind, _ in out]
+    assert 420 <= kinds.count("pair") <= 421                    # the stray pair may pair itself
+    assert len(kinds) - kinds.count("pair") <= len(streams)    # only the stray messages lost
+    assert s.waiting(0) == s.waiting(1) == 0

@@ -24,9 +24,12 @@ class PairSync:
     A step back on a stream is ``duplicate`` or ``out_of_order``, judged on the stream's own
     sequence only so that the verdict does not depend on how the two streams interleave
     (live and replay agree) — unless it is a new time base on that stream (a restarted
-    publisher, a bag played in a loop): a step back of more than ``jump_ns``, or
-    ``resync`` consecutive steps back that are consistent among themselves.  The stream
-    then starts afresh from that message; what still waits from the old base is given up.
+    publisher, a bag played in a loop): ``resync`` consecutive steps back, consistent among
+    themselves, however far back.  The stream then starts afresh from that message; what
+    still waits from the old base is given up.  One stamp far ahead of the stream
+    (more than ``jump_ns``) waits like any other without giving up the messages before it;
+    when the stream then goes on from where it was, that stamp was a stray and is given up
+    alone.
 
     Parameters
     ----------
@@ -35,7 +38,7 @@ class PairSync:
     max_pending : int
         Most messages kept waiting per stream, ``≥ 1``.
     jump_ns : int
-        A step back larger than this is a new time base, ``> 0``.
+        A step forward larger than this is off the stream's time base, ``> 0``.
     resync : int
         Consecutive consistent steps back that make a new time base, ``≥ 1``.
 
