@@ -138,13 +138,17 @@ def test_fuzzed_values_never_leave_the_monitor_blind_and_a_later_fault_is_detect
     block = _dfim(31, 8000, {"speed": {"type": "step", "amplitude": 10.0, "start": 4.0}})
     outs = _offer_block(app, block, t0_ns=3000 * MS)
     t_err = [o.stamp_ns for o in outs if o.statuses is not None and o.statuses[0].level == ERROR]
+    t_fault = 3000 * MS + 4000 * MS
     if screened:
         # the fuzz's plausible-but-wrong values (scaled by up to ±5) do reach the observer; once
         # they stop, the monitor may report the wrong values' aftermath for a while (it was a
-        # sensor fault) but then nothing until the injected fault (docs/reliability.md)
-        t_err = [t for t in t_err if t > 3000 * MS + 2500 * MS]
+        # sensor fault; the latch holds it for its release time) but then nothing until the
+        # injected fault (docs/reliability.md)
+        before = [t for t in t_err if t < t_fault]
+        assert not before or before[-1] < t_fault - 300 * MS, before[-1]
+        t_err = [t for t in t_err if t >= t_fault]
     assert t_err, "the fault after the fuzz was not detected"
-    assert 3000 * MS + 4000 * MS <= t_err[0] <= 3000 * MS + 6000 * MS
+    assert t_fault <= t_err[0] <= t_fault + 2000 * MS
     speed = [o.statuses[0] for o in outs if o.statuses is not None and o.stamp_ns == t_err[0]][0]
     assert speed.value("isolated") == "true"
 
@@ -204,3 +208,59 @@ def test_gaps_and_lossy_links_raise_no_false_error_on_fault_free_data(seed):
     errors = [o.stamp_ns for o in outs if o.statuses and any(r.level == ERROR for r in o.statuses)]
     assert not errors, f"every 4th measurement missing: ERROR at {errors[:3]}"
     assert app.core.guard.counts["unpaired"] >= n // 4 - 2
+
+
+def test_a_bad_sample_never_completes_a_new_time_base():
+    """The sample that would move the time base re-initialises the monitor from its values:
+    one with a bad value (a NaN after a restart) is rejected for it, and the next good one
+    moves the base (the fuzz of bench/bench_fuzz.py found the monitor reset from nothing)."""
+    g = InputGuard(1e-3, time_jump_s=10.0, resync_samples=3)
+    for k in range(20_000, 20_010):
+        g.check(k * MS)
+    verdicts = [g.check(0), g.check(MS), g.check(2 * MS, "non_finite", "y: nan"), g.check(3 * MS)]
+    assert [v.accepted for v in verdicts] == [False, False, False, True]
+    assert verdicts[2].kind == "non_finite" and verdicts[3].reset and verdicts[3].kind == "resynchronised"
+
+
+@pytest.mark.parametrize("screened", [True, False], ids=["plausibility", "divergence_only"])
+def test_fuzzed_messages_with_increasing_stamps_never_show_ok_behind_a_non_finite_state(screened):
+    """The fuzz of bench/bench_fuzz.py (10⁵ messages there; the property is checked after
+    every message and the fault afterwards must be detected) with fewer messages."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_fuzz.py"
+    spec = importlib.util.spec_from_file_location("bench_fuzz", path)
+    bench_fuzz = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_fuzz)
+    res = bench_fuzz.run(messages=2500, seed=2, screened=screened)
+    assert res["messages"] >= 2500 and res["statuses_checked"] > 0
+    c = res["counts"]
+    assert c["non_finite"] > 0 and c["gap"] > 0 and c["unpaired"] > 0 and c["resynchronised"] > 0
+    if not screened:
+        assert res["nonfinite_states"] > 0 and c["diverged"] > 0   # the property was put to the test
+
+
+@pytest.mark.parametrize("stray, streams", [(0, (0, 1)), (2_147_483_647 * 1_000_000_000, (0,)),
+                                            (2_147_483_647 * 1_000_000_000, (0, 1))],
+                         ids=["pair_stamped_0", "measurement_stamped_2038", "pair_stamped_2038"])
+@pytest.mark.parametrize("run", [1, 50, 400])
+def test_one_stray_stamp_costs_the_pairing_nothing_but_itself(stray, streams, run):
+    """Delivered in runs of one topic and then the other (an executor draining a backlog),
+    one stray stamp far from the time base, back or ahead, neither moves a topic's base nor
+    gives up the messages waiting for their partner (the middleware suite found one stray
+    pair stamped 0 costing 800 messages)."""
+    s = PairSync(window_ns=10_000 * MS, max_pending=100_000, jump_ns=10_000 * MS, resync=3)
+    base = 150_000 * MS
+    seqs = {k: [base + i * MS for i in range(340)] + ([stray] if k in streams else [])
+            + [base + i * MS for i in range(340, 420)] for k in (0, 1)}
+    out, turn = [], 0
+    while seqs[0] or seqs[1]:
+        for t in seqs[turn][:run]:
+            out += s.add(turn, t, t)
+        del seqs[turn][:run]
+        turn = 1 - turn
+    kinds = [kind for kind, _ in out]
+    assert 420 <= kinds.count("pair") <= 421                    # the stray pair may pair itself
+    assert len(kinds) - kinds.count("pair") <= len(streams)    # only the stray messages lost
+    assert s.waiting(0) == s.waiting(1) == 0
