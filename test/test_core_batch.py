@@ -9,36 +9,16 @@ import pytest
 
 from fdi_monitor.pipeline.core import ObserverCore
 from fdi_monitor.pipeline.guard import InputGuard
+from _small_monitor import small_monitor
 
 TS = 1e-3
 MS = 1_000_000
 
 
-def _monitor():
-    """The real PI multiobserver + evaluation on a small 2-output multi-model."""
-    from fdi_monitor.evaluation import (DecisionLogic, FixedThreshold, LowPass, ResidualEvaluator,
-                                        SignatureIsolator)
-    from fdi_monitor.monitor import FaultMonitor
-    from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
-    from fdi_monitor.observers import pi_multiobserver as pi
-
-    m1 = LocalModel(np.diag([0.95, 0.9]), [[0.5], [0.2]], np.eye(2), [0.1, 0.0], [])
-    m2 = LocalModel(np.diag([0.96, 0.92]), [[0.4], [0.25]], np.eye(2), [0.3, -0.1], [])
-    val = GaussianValidity(centres=np.array([[0.25], [0.75]]), radius=0.6, z_min=np.array([0.0]),
-                           z_max=np.array([4.0]), signals=("u0",))
-    mm = DecoupledMultiModel([m1, m2], M=0.2 * np.eye(2), sample_time=TS, validity=val,
-                             output_names=("a", "b"), output_units=("rpm", "A"))
-    obs = pi.PIMultiObserver(mm, pi.PIGains.diagonal([[0.0, 0.0], [0.0, 0.0]], [0.1, 0.1]),
-                             validity="membership")
-    ev = ResidualEvaluator(LowPass(2, TS, tau=0.01), FixedThreshold([0.3, 0.3]),
-                           DecisionLogic(2, k=3, n=5, release=0.8), channels=("a", "b"))
-    return FaultMonitor(obs, ev, SignatureIsolator.diagonal(2, "strong", fault_names=("a", "b"))), mm
-
-
 def _recording(K=4000, seed=1):
     """(t_ns, u, y, problem, detail, bad) samples with faults and every kind of event."""
     rng = np.random.default_rng(seed)
-    _, mm = _monitor()
+    _, mm = small_monitor()
     u = np.repeat(rng.uniform(0.5, 3.5, size=K // 400 + 1), 400)[:K, None]
     V = mm.validity.validities(u, np.zeros((K, 2)))
     f = np.zeros((K, 2))
@@ -80,7 +60,7 @@ def _core(**kw):
     args = dict(node_name="obs", hardware_id="test", max_gap_samples=50, warn_hold_s=0.2,
                 diagnostics_period_s=0.05, settle_s=0.03, state_limit=1e6)
     args.update(kw)
-    return ObserverCore(_monitor()[0], ("a", "b"), TS, **args)
+    return ObserverCore(small_monitor()[0], ("a", "b"), TS, **args)
 
 
 def _columns(seq):

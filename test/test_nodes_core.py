@@ -12,6 +12,7 @@ from fdi_monitor.pipeline.guard import InputGuard
 from fdi_monitor.pipeline.mapping import (RPM_PER_RAD_S, FieldError, StreamMapping, compile_path,
                                           set_path, unit_factor)
 from fdi_monitor.pipeline.stale import StaleTracker
+from _small_monitor import small_monitor
 
 
 def _vec(x, y, z):
@@ -140,30 +141,9 @@ TS = 1e-3
 MS = 1_000_000
 
 
-def _small_monitor():
-    """The real PI multiobserver + evaluation on a small 2-output multi-model."""
-    from fdi_monitor.observers import pi_multiobserver as pi
-    from fdi_monitor.evaluation import (DecisionLogic, FixedThreshold, LowPass, ResidualEvaluator,
-                                        SignatureIsolator)
-    from fdi_monitor.monitor import FaultMonitor
-    from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
-
-    m1 = LocalModel(np.diag([0.95, 0.9]), [[0.5], [0.2]], np.eye(2), [0.1, 0.0], [])
-    m2 = LocalModel(np.diag([0.96, 0.92]), [[0.4], [0.25]], np.eye(2), [0.3, -0.1], [])
-    val = GaussianValidity(centres=np.array([[0.25], [0.75]]), radius=0.6, z_min=np.array([0.0]),
-                           z_max=np.array([4.0]), signals=("u0",))
-    mm = DecoupledMultiModel([m1, m2], M=0.2 * np.eye(2), sample_time=TS, validity=val,
-                             output_names=("a", "b"), output_units=("rpm", "A"))
-    obs = pi.PIMultiObserver(mm, pi.PIGains.diagonal([[0.0, 0.0], [0.0, 0.0]], [0.1, 0.1]),
-                             validity="membership")
-    ev = ResidualEvaluator(LowPass(2, TS, tau=0.01), FixedThreshold([0.3, 0.3]),
-                           DecisionLogic(2, k=3, n=5, release=0.8), channels=("a", "b"))
-    return FaultMonitor(obs, ev, SignatureIsolator.diagonal(2, "strong", fault_names=("a", "b"))), mm
-
-
 def _stream(K=3000, seed=0):
     rng = np.random.default_rng(seed)
-    mon, mm = _small_monitor()
+    mon, mm = small_monitor()
     u = np.repeat(rng.uniform(0.5, 3.5, size=K // 500 + 1), 500)[:K, None]
     V = mm.validity.validities(u, np.zeros((K, 2)))
     f = np.zeros((K, 2))
@@ -203,9 +183,9 @@ def _core(mon):
 def test_core_live_path_equals_batch_path_with_bad_input():
     u, y = _stream()
     seq = _bad_sequence(u, y)
-    live = _core(_small_monitor()[0])
+    live = _core(small_monitor()[0])
     out_live = [live.offer(t, uu, yy, p, d, b) for t, uu, yy, p, d, b in seq]
-    batch = _core(_small_monitor()[0])
+    batch = _core(small_monitor()[0])
     U = np.array([s[1] if s[1] is not None else [0.0] for s in seq])
     Y = np.array([s[2] if s[2] is not None else [0.0, 0.0] for s in seq])
     out_batch = batch.process_batch([s[0] for s in seq], U, Y, [(s[3], s[4], s[5]) for s in seq])
@@ -253,7 +233,7 @@ def test_output_values_are_the_monitor_outputs_in_topic_units():
 
 def test_core_reports_each_problem_as_warn_with_reason():
     u, y = _stream(K=1200)
-    core = _core(_small_monitor()[0])
+    core = _core(small_monitor()[0])
     for k in range(200):
         core.offer(k * MS, u[k], y[k])
     ok = core.last_statuses
