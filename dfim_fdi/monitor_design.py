@@ -43,7 +43,7 @@ __all__ = ["CHANNELS", "CALIB_SEEDS", "HELDOUT_SEEDS", "FAULT_SEEDS", "B10_AMPLI
            "ONSET", "VARIANTS", "DESIGN_FAULT_SEEDS", "ESTIMATE_TAU_GRID", "choose_estimate_tau",
            "design_fault_jobs", "sinusoid_faults", "experimental_faults", "simulate", "simulate_many",
            "observe", "calibrate_variant", "evaluate", "monitor_document", "write_monitor",
-           "default_observer_config", "export_monitor", "design_load_rule", "LOAD_RULE", "main"]
+           "default_observer_config", "export_monitor", "LOAD_RULE", "main"]
 
 CHANNELS = ("speed", "i_rd", "i_rq")
 UNITS = ("rpm", "A", "A")
@@ -71,7 +71,7 @@ DECISION = {"hysteresis": 0.8, "latch": True, "release_after_s": 3.0}   # docs/d
 # margin and hold time chosen on design seeds 700-702 by `python -m dfim_fdi.validity_study design`)
 VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}
 # the unmeasured load torque as a disturbance of known direction in the fault signals (docs/validity.md,
-# "The load"); chosen by design_load_rule on the design seeds dfim_fdi.robustness.DESIGN_SEEDS (610, 611):
+# "The load"); chosen by dfim_fdi.robustness.design_load_rule on its design seeds DESIGN_SEEDS (610, 611):
 # `python bench/design_load_rule.py`
 LOAD_RULE = {"name": "load (unmeasured)", "direction": [0.0, -0.974, -0.2267], "tau": 0.05,
              "noise_perp": 0.0967, "consistency": 1.5, "cone": 0.3, "bound": 2.35, "hold_s": 3.0, "level": 0.8}
@@ -453,107 +453,6 @@ def export_monitor(source: str | Path, target: str | Path) -> Path:
 
 
 # the opt-in speed channel's design lives in dfim_fdi/speed_channel.py (docs/speed_channel.md)
-
-
-def design_load_rule(monitor_path: str | Path, seeds: Sequence[int], channel_corr: float = 0.3,
-                     consistency_grid: Sequence[float] = (1.0, 1.5, 2.0, 3.0, 4.0),
-                     cone_grid: Sequence[float] = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3), bound_margin: float = 1.25,
-                     consistency_margin: float = 1.5,
-                     duration: float = 60.0, tau: float | None = None, log=print) -> dict[str, Any]:
-    """The ``validity.disturbance`` section for the unmeasured load (:class:`fdi_monitor.envelope.
-    DisturbanceRule`), from fault-free *design* records only.
-
-    Records: per seed in ``seeds``, ``duration`` s of the ``monitoring`` class at its load (PRBS
-    0/2 N·m), at +50 % mean load (0.5/2.5 N·m) and at 0/3 N·m (the admissible load range the rule
-    must tolerate).  With ``v`` the fault signal low-passed with the evaluation's ``tau``:
-
-    * channels of the rule: those whose ``v`` correlates with the simulated load by at least
-      ``channel_corr`` on the nominal records;
-    * ``direction``: the principal axis of ``v`` over those channels on the nominal records (the
-      load dominates them), signed to grow with the load;
-    * ``noise_perp``: the standard deviation of the part of ``v`` orthogonal to it (nominal);
-    * ``bound``: ``bound_margin`` × the largest projection at an exceedance on the load records;
-    * ``hold_s``, ``level``: the latch's ``release_after_s`` and ``hysteresis``;
-    * ``consistency`` and ``cone``: of the pairs of ``consistency_grid`` × ``cone_grid`` for
-      which no record raises a sensor-fault ERROR, the one that explains the smallest faults
-      on the channel the rule separates best (the smallest ``consistency · noise_perp / c_j``,
-      :class:`~fdi_monitor.envelope.DisturbanceRule`); the shipped ``consistency`` is that
-      value × ``consistency_margin`` (the design records' edge is no guarantee elsewhere).
-
-    Returns ``{"disturbance": section, "table": [...], "seeds": [...]}``."""
-    import yaml
-    from scipy.signal import lfilter
-
-    from fdi_monitor.envelope import DisturbanceRule
-    from fdi_monitor.monitor import monitor_from_config
-
-    from .plant import DfimSimulator
-    from .robustness import _LOAD_PLUS50, _LOAD_WIDE, _NOISE
-
-    path = Path(monitor_path)
-    doc = yaml.safe_load(path.read_text())
-    validity = {k: v for k, v in (doc.get("validity") or {}).items() if k != "disturbance"}
-    base = monitor_from_config(dict(doc, validity=validity or None), path.parent)
-    ts = base.sample_time
-    tau = float(doc["evaluation"].get("tau", 0.05)) if tau is None else float(tau)
-    alpha = ts / (tau + ts)
-    # the rule's ERROR hold and exceedance level follow the latch's release time and hysteresis
-    hold_s = float(doc["evaluation"].get("release_after_s", 1.5))
-    level = float(doc["evaluation"].get("hysteresis", 1.0))
-    recs = []
-    for seed in seeds:
-        for name, load in (("nominal", None), ("load +50 %", _LOAD_PLUS50), ("load 0/3 N·m", _LOAD_WIDE)):
-            run = DfimSimulator(seed=int(seed), scenario=SCENARIO, noise_std=list(_NOISE), load=load).run(duration)
-            base.reset(run.u.reshape(-1, 1)[0], run.y[0])
-            mb = base.run_batch(run.t, run.u.reshape(-1, 1), run.y)
-            v = lfilter([alpha], [1.0, alpha - 1.0], np.asarray(mb.fault_signal), axis=0)
-            recs.append({"name": name, "seed": int(seed), "t": run.t, "load": run.load_torque, "mb": mb, "v": v})
-    nominal = [r for r in recs if r["name"] == "nominal"]
-    V = np.concatenate([r["v"][r["t"] >= 1.0] for r in nominal])
-    TL = np.concatenate([r["load"][r["t"] >= 1.0] for r in nominal])
-    corr = np.array([abs(np.corrcoef(V[:, j], TL)[0, 1]) for j in range(V.shape[1])])
-    chans = np.flatnonzero(corr >= channel_corr)
-    if chans.size == 0:
-        raise ValueError(f"design_load_rule: no fault signal correlates with the load (|r| = {corr.round(3).tolist()})")
-    w, E = np.linalg.eigh(np.cov(V[:, chans].T).reshape(chans.size, chans.size))
-    d = np.zeros(V.shape[1])
-    d[chans] = E[:, -1]
-    if np.corrcoef(V @ d, TL)[0, 1] < 0:
-        d = -d
-    perp = V[:, chans] - np.outer(V @ d, d[chans])
-    noise_perp = float(np.sqrt(np.mean(np.sum(perp ** 2, axis=1))))
-    loaded = [r for r in recs if r["name"] != "nominal"]
-    exceed_proj = np.concatenate([(r["v"] @ d)[(np.asarray(r["mb"].evaluation) > np.asarray(r["mb"].threshold))[:, chans].any(axis=1)
-                                                & (r["t"] >= 1.0)] for r in loaded])
-    bound = bound_margin * float(exceed_proj.max()) if exceed_proj.size else bound_margin * float(np.max(V @ d))
-    log(f"  load correlation per channel {corr.round(3).tolist()}: rule on {[CHANNELS[j] for j in chans]}, "
-        f"direction {d.round(4).tolist()}, noise_perp {noise_perp:.4f}, bound {bound:.3f}")
-    table, chosen = [], None
-    for kappa, cone in ((k, c) for k in consistency_grid for c in cone_grid):
-        sep = np.sqrt(1.0 - d[chans] ** 2) - cone * np.abs(d[chans])
-        limit = float(np.min(np.where(sep > 0, kappa * noise_perp / np.maximum(sep, 1e-12), np.inf)))
-        rule = DisturbanceRule(d, ts, tau, noise_perp, float(kappa), bound, cone=float(cone), hold_s=hold_s,
-                               level=level)
-        errors = {}
-        for r in recs:
-            rule.reset()
-            mb = r["mb"]
-            L, _, _ = rule.batch(mb.fault_signal, mb.evaluation, mb.threshold, mb.detected, mb.level)
-            E2 = (L == 2) & (r["t"] >= 1.0)[:, None]
-            rises = E2 & ~np.vstack([np.zeros((1, E2.shape[1]), bool), E2[:-1]])
-            errors[r["name"]] = errors.get(r["name"], 0) + int(rises.sum())
-        table.append({"consistency": float(kappa), "cone": float(cone), "error_episodes": errors,
-                      "smallest_unexplained_fault": limit})
-        log(f"  consistency {kappa:g}, cone {cone:g}: sensor-fault ERROR episodes {errors}; "
-            f"faults explained up to {limit:.3f} on the best-separated channel")
-        if sum(errors.values()) == 0 and (chosen is None or limit < chosen[2]):
-            chosen = (float(kappa), float(cone), limit)
-    if chosen is None:
-        chosen = (float(consistency_grid[-1]), float(cone_grid[-1]), math.inf)
-    section = {"name": "load (unmeasured)", "direction": [round(float(x), 4) for x in d], "tau": tau,
-               "noise_perp": round(noise_perp, 4), "consistency": consistency_margin * chosen[0], "cone": chosen[1],
-               "bound": round(bound, 2), "hold_s": hold_s, "level": level}
-    return {"disturbance": section, "table": table, "seeds": [int(s) for s in seeds]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
