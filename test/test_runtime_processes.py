@@ -144,7 +144,7 @@ def test_discovery_config_is_loopback_only():
     assert discovery_config_xml("bogus") == xml          # unknown: LOCALHOST, as rcl
     subnet = discovery_config_xml("SUBNET")              # Cyclone default discovery (multicast)
     assert "Peer" not in subnet and "AllowMulticast" not in subnet
-    assert all("<LeaseDuration>1s</LeaseDuration>" in x for x in (xml, subnet, discovery_config_xml("OFF")))
+    assert all("<LeaseDuration>3s</LeaseDuration>" in x for x in (xml, subnet, discovery_config_xml("OFF")))
     assert "ros_discovery_off_" in discovery_config_xml("OFF")
 
 
