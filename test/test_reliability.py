@@ -264,27 +264,3 @@ def test_one_stray_stamp_costs_the_pairing_nothing_but_itself(stray, streams, ru
     assert 420 <= kinds.count("pair") <= 421                    # the stray pair may pair itself
     assert len(kinds) - kinds.count("pair") <= len(streams)    # only the stray messages lost
     assert s.waiting(0) == s.waiting(1) == 0
-
-
-@pytest.mark.parametrize("rejected, reinitialised", [(10, False), (80, True)])
-def test_samples_rejected_off_the_time_base_count_as_missed_data(rejected, reinitialised):
-    """A stream that steps back and goes on with new data (a bag played in a loop, seen by
-    the pairing as old stamps) shows no gap in the stamps when it rejoins the time base;
-    the samples in between were real and the monitor never saw them.  The next accepted
-    sample carries them as missing (the core holds detection off, as after a gap), or
-    re-initialises the monitor when they exceed ``max_gap_samples`` — by the per-sample
-    check and by the batch path's bulk acceptance alike."""
-    ms = 1_000_000
-    g = InputGuard(1e-3, max_gap_samples=50)
-    for k in range(5):
-        assert g.check(k * ms).accepted
-    for _ in range(rejected):
-        assert not g.check(None, "out_of_order").accepted
-    assert g.accept_run(np.array([5 * ms, 6 * ms])) == 0      # the bulk path leaves it to check()
-    v = g.check(5 * ms)
-    assert v.accepted and v.missing == rejected and v.reset == reinitialised
-    assert g.accept_run(np.array([6 * ms, 7 * ms])) == 2      # afterwards plain again
-    for _ in range(3):                                         # a repeated stamp misses nothing
-        assert not g.check(7 * ms).accepted
-    v = g.check(8 * ms)
-    assert v.accepted and v.missing == 0 and not v.reset

@@ -88,9 +88,6 @@ class InputGuard:
         self._last_rx: int | None = None
         self._last_acc: int | None = None
         self._candidates: list[int] = []
-        # samples rejected off the time base (before the last stamp, or a jump) since the last
-        # accepted one: real samples the monitor did not see although the stamps show no gap
-        self._skipped = 0
 
     def _missing(self, t_ns: int, ref: int | None) -> int:
         if ref is None:
@@ -118,14 +115,11 @@ class InputGuard:
         if not (cand and 0 < t_ns - cand[-1] <= self.jump_ns):
             cand.clear()
         cand.append(t_ns)
-        if kind != "duplicate":
-            self._skipped += 1
         if len(cand) < self.resync:
             return self._reject(t_ns, kind, detail)
         if problem is not None:
             return self._reject(t_ns, problem, problem_detail, channels)
         cand.clear()
-        self._skipped = 0
         jump = (t_ns - self._last_rx) * 1e-9
         self._last_rx = t_ns
         self._last_acc = t_ns
@@ -148,7 +142,7 @@ class InputGuard:
         path of the observer core judges clean stretches of a recording this way.
         """
         t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
-        if self._last_rx is None or self._last_acc is None or not t.size or self._skipped:
+        if self._last_rx is None or self._last_acc is None or not t.size:
             return 0
         if self._missing(int(t[0]), self._last_acc) > self.max_gap:
             return 0
@@ -170,10 +164,6 @@ class InputGuard:
         c = self.counts
         c["received"] += 1
         if t_ns is None:
-            if problem == "out_of_order":
-                # a message the pairing found stamped before its stream's previous one: its
-                # stream went on with data the monitor does not see (as a bag played in a loop)
-                self._skipped += 1
             return self._reject(None, problem or "malformed", detail or "message without a usable stamp")
         t_ns = int(t_ns)
         last = self._last_rx
@@ -196,25 +186,17 @@ class InputGuard:
         if problem is not None:
             return self._reject(t_ns, problem, detail, channels, missing)
         since_acc = self._missing(t_ns, self._last_acc)
-        skipped, self._skipped = self._skipped, 0
         first = self._last_acc is None
         self._last_acc = t_ns
         c["accepted"] += 1
         if first:
             return Verdict(t_ns, True, reset=True, missing=missing)
-        if since_acc > self.max_gap or skipped > self.max_gap:
-            # many samples off the time base (a bag played in a loop that rejoins the old
-            # stamps) are a long gap of the data although the stamps show none
+        if since_acc > self.max_gap:
             c["reinitialised"] += 1
-            lost = max(since_acc, skipped)
-            return Verdict(t_ns, True, reset=True, kind="reinitialised", missing=max(missing, skipped),
-                           detail=f"{lost} samples ({lost * self.ts_ns * 1e-9:.3f} s) "
+            return Verdict(t_ns, True, reset=True, kind="reinitialised", missing=missing,
+                           detail=f"{since_acc} samples ({since_acc * self.ts_ns * 1e-9:.3f} s) "
                                   "without valid input: observer re-initialised")
         if missing:
-            return Verdict(t_ns, True, kind="gap", missing=max(missing, skipped),
+            return Verdict(t_ns, True, kind="gap", missing=missing,
                            detail=f"gap of {missing} samples before {t_ns * 1e-9:.6f} s")
-        if skipped:
-            # the rejections were reported; the monitor missed real samples: it settles as
-            # after a gap (Verdict.missing starts the hold-off in the core)
-            return Verdict(t_ns, True, missing=skipped)
         return Verdict(t_ns, True)
