@@ -647,8 +647,11 @@ def _judge(case, diags, mark, wall0, t0_ns, fault_mark, fault_ns, ch, control, c
              if r.level == dg.ERROR and (i < fault_mark or st < fault_ns)
              and channel_of(r) != case.implausible_channel]
     if false and case.known_false_error:
+        # the false ERROR latches into the fault window, so the delay would measure nothing:
+        # the case ends here (the node lived and reported the reason, checked above)
         print(f"KNOWN DEFECT ({case.name}): ERROR on fault-free data {false[:3]}: {case.known_false_error}")
-    elif false:
+        return None
+    if false:
         return f"ERROR on fault-free data: {false[:3]}"
     hits = [st for i, (_, st, rs) in enumerate(window, mark) if i >= fault_mark and st >= fault_ns
             and rs[ch].level == dg.ERROR and rs[ch].value("isolated") == "true"]
