@@ -124,7 +124,7 @@ def pytest_runtest_logreport(report):
 
 
 def pytest_sessionfinish(session, exitstatus):
-    if _backend_choice() != "dds" or session.config.cache is None or not _state["seen"]:
+    if _backend_choice() != "dds" or getattr(session.config, "cache", None) is None or not _state["seen"]:
         return
     root = Path(str(session.config.rootpath))
     free = sorted(_state["seen"] - _state["touched"] - _state["unclean"])
@@ -136,7 +136,7 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def pytest_collection_modifyitems(config, items):
-    if _backend_choice() != "rclpy" or config.cache is None:
+    if _backend_choice() != "rclpy" or getattr(config, "cache", None) is None:
         return
     record = config.cache.get(_RECORD_KEY, {})
     if not record:

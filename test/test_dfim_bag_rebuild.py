@@ -18,6 +18,12 @@ from fdi_monitor.resources import config_path
 
 @pytest.fixture(scope="module")
 def rebuild(tmp_path_factory):
+    from fdi_monitor import runtime
+
+    if runtime.backend() == "rclpy":
+        # minutes of node processes per run on rclpy: the suite must stay under 20 min; the
+        # rclpy nodes are covered by test_plant_registry, test_nodes_live and test_demo
+        pytest.skip("the bag workflow end to end through the nodes runs in the DDS-backend pass")
     out = tmp_path_factory.mktemp("dfim_bag_rebuild")
     assert main(["--out", str(out), "--quick"]) == 0
     return out, json.loads((out / "results.json").read_text())

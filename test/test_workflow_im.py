@@ -26,6 +26,12 @@ from fdi_monitor.workflow.validate import Injection, parse_injection
 
 @pytest.fixture(scope="module")
 def proof(tmp_path_factory):
+    from fdi_monitor import runtime
+
+    if runtime.backend() == "rclpy":
+        # minutes of node processes per run on rclpy: the suite must stay under 20 min; the
+        # rclpy nodes are covered by test_plant_registry, test_nodes_live and test_demo
+        pytest.skip("the bag workflow end to end through the nodes runs in the DDS-backend pass")
     out = tmp_path_factory.mktemp("im_proof")
     assert im_proof.main(["--out", str(out), "--quick"]) == 0
     return out, json.loads((out / "summary.json").read_text())
