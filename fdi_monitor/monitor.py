@@ -40,6 +40,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from fdi_monitor.evaluation import FaultEstimateFilter, ResidualEvaluator, SignatureIsolator
+from fdi_monitor.evaluation.estimate import ESTIMATE_TYPES, estimate_from_config
 from fdi_monitor.plaindata import check_header
 
 __all__ = ["FaultMonitor", "MonitorStep", "MonitorBatch", "load_monitor",
@@ -189,8 +190,9 @@ class FaultMonitor:
         if len(self.channels) != p:
             raise ValueError(f"`channels`: {len(self.channels)} names for {p} evaluated channels")
         if estimate is not None:
-            if not isinstance(estimate, FaultEstimateFilter):
-                raise TypeError(f"`estimate`: expected a FaultEstimateFilter or None, got {type(estimate).__name__}")
+            if not isinstance(estimate, ESTIMATE_TYPES):
+                raise TypeError(f"`estimate`: expected a FaultEstimateFilter, a JumpTrackingEstimate or None, "
+                                f"got {type(estimate).__name__}")
             if estimate.n_channels != p:
                 raise ValueError(f"`estimate`: {estimate.n_channels} channels, the evaluator has {p}")
         self.estimate = estimate
@@ -259,7 +261,8 @@ class FaultMonitor:
         -----
         Per sample: ``obs = observer.step(u, y)``; ``(s, τ, d, level, pattern) =
         evaluator.step_pattern(obs.<source>, u)``; ``fault_estimate = estimate.step(
-        obs.fault_signal)``; ``isolator.lookup(pattern)``.  :meth:`run_batch` runs the
+        obs.fault_signal)`` (a :class:`~fdi_monitor.evaluation.jump_estimate.JumpTrackingEstimate` also
+        gets ``obs.residual`` and the detections ``d``); ``isolator.lookup(pattern)``.  :meth:`run_batch` runs the
         same kernels over a block and gives the same numbers.
         """
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
@@ -270,7 +273,9 @@ class FaultMonitor:
         obs = self.observer.step(u, y)
         s, thr, d, lv, pattern = self.evaluator.step_pattern(self._signal(obs), u)
         fs = np.asarray(obs.fault_signal)
-        fe = fs if self.estimate is None else self.estimate.step(fs)
+        fe = fs if self.estimate is None else (
+            self.estimate.step(fs, obs.residual, d) if getattr(self.estimate, "needs_flags", False)
+            else self.estimate.step(fs))
         isolated, candidates, unexplained = self.isolator.lookup(int(pattern))
         ms = MonitorStep(float(t), np.asarray(obs.x_hat), np.asarray(obs.y_hat), np.asarray(obs.f_hat),
                          np.asarray(obs.residual), fs, fe, np.asarray(obs.validities),
@@ -290,7 +295,9 @@ class FaultMonitor:
         obs = self.observer.run_batch(U, Y)
         S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
         x_hat, y_hat, f_hat, residual, fs, validities = (np.asarray(getattr(obs, f)) for f in _OBS_FIELDS)
-        fe = fs if self.estimate is None else self.estimate.batch(fs)
+        fe = fs if self.estimate is None else (
+            self.estimate.batch(fs, residual, D) if getattr(self.estimate, "needs_flags", False)
+            else self.estimate.batch(fs))
         isolated, candidates, unexplained = self.isolator.lookup_batch(P)
         mb = MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
                           isolated, candidates, unexplained)
@@ -355,7 +362,7 @@ def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", obse
         isolator = SignatureIsolator.from_config(cfg.get("isolation"), len(channels),
                                                  fault_names=getattr(observer, "fault_names", None))
         estimate = (None if cfg.get("estimate") is None else
-                    FaultEstimateFilter.from_config(cfg["estimate"], len(channels), float(observer.sample_time)))
+                    estimate_from_config(cfg["estimate"], len(channels), float(observer.sample_time)))
         from fdi_monitor.envelope import guard_from_config
 
         validity = guard_from_config(cfg.get("validity"), observer, base_dir, len(channels), MonitorFileError)

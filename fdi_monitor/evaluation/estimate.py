@@ -32,7 +32,7 @@ from numba import njit
 
 from . import _kernels as kern
 
-__all__ = ["FaultEstimateFilter", "edge_lowpass"]
+__all__ = ["FaultEstimateFilter", "edge_lowpass", "estimate_from_config", "ESTIMATE_TYPES"]
 
 _KEYS = ("lowpass_tau", "edge")
 _EDGE_KEYS = ("fast_tau", "threshold")
@@ -209,3 +209,36 @@ class FaultEstimateFilter:
     def step(self, x: np.ndarray) -> np.ndarray:
         """Estimate for one sample ``x`` (p,): the batch kernel on a block of one sample."""
         return self.batch(np.asarray(x, dtype=float).reshape(1, -1))[0]
+
+
+def estimate_from_config(cfg: Mapping[str, Any], n_channels: int, sample_time: float):
+    """The reported-estimate object of a monitor file's ``estimate`` section: ``kind: jump`` →
+    :class:`~fdi_monitor.evaluation.jump_estimate.JumpTrackingEstimate` (located jumps of the
+    residual, docs/detection.md §3); no ``kind`` (or ``kind: lowpass``) →
+    :class:`FaultEstimateFilter`.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind`` or a bad parameter of the chosen estimate, naming it.
+    """
+    from .jump_estimate import KIND as JUMP, JumpTrackingEstimate
+
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"`estimate`: expected a mapping like {{lowpass_tau: 0.2}}, got {type(cfg).__name__}")
+    kind = cfg.get("kind", "lowpass")
+    if kind == JUMP:
+        return JumpTrackingEstimate.from_config(cfg, n_channels, sample_time)
+    if kind != "lowpass":
+        raise ValueError(f"`estimate.kind` = {kind!r}: expected 'lowpass' (default) or {JUMP!r}")
+    return FaultEstimateFilter.from_config({k: v for k, v in cfg.items() if k != "kind"}, n_channels, sample_time)
+
+
+def _estimate_types() -> tuple:
+    from .jump_estimate import JumpTrackingEstimate
+
+    return (FaultEstimateFilter, JumpTrackingEstimate)
+
+
+ESTIMATE_TYPES = _estimate_types()
+
