@@ -69,8 +69,17 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     bound: 2.35
     hold_s: 3.0
     level: 0.8
-estimate:
-  lowpass_tau: [0.05, 0.2, 0.02]
+estimate:      # docs/detection.md §3: located jumps of the residual, segment means, a drift line on speed
+  # chosen on design seeds 2010-2019 by `python -m dfim_fdi.estimate_study` (scored on 2110-2119)
+  kind: jump
+  lookback: [1.0, 0.3, 0.3]
+  hold: 0.0
+  blend: 0.05
+  memory: 0.0
+  resume_tolerance: 0.0
+  line_threshold: [0.24, .inf, .inf]
+  line_min: [2.0, 0.5, 0.5]
+  idle_tau: null
 provenance:
   made_by: dfim_fdi.reproduce
   observer: shipped_membership

@@ -26,7 +26,8 @@ Monitor file (YAML, relative paths relative to the file)::
                  adaptive: {gain: [..], inputs: [0], smooth_tau: .., decay_tau: ..},
                  persistence: {k: 1, n: 1}, hysteresis: 1.0, latch: false, warn_ratio: 0.8}
     isolation: {signature: [[1,0,0],[0,1,0],[0,0,1]], mode: strong}
-    estimate: {lowpass_tau: [0.2, 0.2, 0.1]}   # optional: reported fault estimate (s)
+    estimate: {lowpass_tau: [0.2, 0.2, 0.1]}   # optional: reported fault estimate (s), or
+                                                # {kind: jump, ...} (docs/detection.md §3)
     validity: {envelope: from_model, margin: 0.3, hold_s: 1.0}   # optional: docs/validity.md
 
 See docs/seed000.md for every key.
@@ -336,8 +337,9 @@ def _reject_unknown_keys(section: Mapping[str, Any], name: str | None, known: tu
 def monitor_from_config(cfg: Mapping[str, Any], base_dir: str | Path = ".", observer: Any = None) -> FaultMonitor:
     """Build a :class:`FaultMonitor` from a monitor mapping (see module docstring).
 
-    The optional ``estimate`` section (``{lowpass_tau: τ | [τ_1, …]}``, seconds) adds the
-    reported fault-estimate filter; absent or ``null``: ``fault_estimate`` = ``fault_signal``.
+    The optional ``estimate`` section (``{lowpass_tau: τ | [τ_1, …]}``, seconds, or ``{kind:
+    jump, ...}``, :func:`~fdi_monitor.evaluation.estimate.estimate_from_config`) adds the
+    reported fault estimate; absent or ``null``: ``fault_estimate`` = ``fault_signal``.
 
     ``observer`` overrides the ``observer`` section (e.g. to wrap an existing object)."""
     check_header(cfg, "monitor file", FORMAT, FORMAT_VERSION, (), error=MonitorFileError)

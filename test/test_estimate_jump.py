@@ -171,3 +171,30 @@ def test_monitor_passes_residual_and_detections_and_the_levels_do_not_change():
     assert np.array_equal(b.fault_estimate, expected)
     m = (f[:, 0] != 0) & (t >= 3.0)
     assert metrics.fault_estimate_nrmse(1.0 * (f[m, 0] != 0), b.fault_estimate[m, 0])[0] < 0.1
+
+
+def test_shipped_dfim_monitor_reports_the_jump_estimate_and_it_beats_the_low_pass():
+    """The shipped DFIM file's section on one simulated record (seed 2200: neither a design nor
+    a scoring seed of dfim_fdi.estimate_study): a 5× i_rq step, estimate against the previous
+    low pass, and the same levels with and without the section."""
+    from pathlib import Path
+
+    from dfim_fdi import robustness as rb
+    from fdi_monitor.monitor import load_monitor, monitor_from_config
+    from fdi_monitor.yamlsafe import safe_load_yaml
+
+    path = Path(__file__).resolve().parent.parent / "config" / "dfim_monitor.yaml"
+    mon = load_monitor(path)
+    assert isinstance(mon.estimate, JumpTrackingEstimate)
+    cond = next(c for c in rb.conditions(quick=True) if c["name"] == "step i_rq 5x")
+    run = rb.simulate(dict(cond, seed=2200))
+    out = rb.monitor_run(mon, run)
+    doc = safe_load_yaml(path, "monitor file")
+    old = monitor_from_config(dict(doc, estimate={"lowpass_tau": [0.05, 0.2, 0.02]}), path.parent)
+    ref = rb.monitor_run(old, run)
+    assert np.array_equal(out["level"], ref["level"])
+    f = run["faults"][:, 2]
+    m = (f != 0) & (run["t"] >= rb.ONSET + 1.0)
+    new_nr = metrics.fault_estimate_nrmse(f[m], out["estimate"][m, 2])[0]
+    old_nr = metrics.fault_estimate_nrmse(f[m], ref["estimate"][m, 2])[0]
+    assert new_nr < 0.5 * old_nr and new_nr < 0.15
