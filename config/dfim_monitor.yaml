@@ -80,6 +80,8 @@ estimate:      # docs/detection.md §3: located jumps of the residual, segment m
   line_threshold: [0.24, .inf, .inf]
   line_min: [2.0, 0.5, 0.5]
   idle_tau: null
+  track_tau: 0.2
+  track_threshold: [1.2, 1.1, 0.55]
 provenance:
   made_by: dfim_fdi.reproduce
   observer: shipped_membership

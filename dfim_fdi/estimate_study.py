@@ -36,9 +36,10 @@ import numpy as np
 
 from fdi_monitor import metrics
 
+from . import monitor_design as md
 from . import robustness as rb
 
-__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "GRID", "study_conditions", "simulate", "observe", "edge_snr",
+__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "GRID", "BASELINE", "study_conditions", "simulate", "observe", "edge_snr",
            "oracle_bounds", "choose", "score", "main"]
 
 DESIGN_SEEDS = tuple(range(2010, 2020))    # choosing the estimate's parameters only
@@ -46,15 +47,21 @@ SCORING_SEEDS = tuple(range(2110, 2120))   # scoring only
 MONITOR = Path(__file__).resolve().parent.parent / "config" / "dfim_monitor.yaml"
 SETTLE = 1.0                               # s after onset not scored for persistent faults (as rb.score_run)
 # per-channel grid of the jump-tracking estimate (line threshold in multiples of 5× the MDF)
-GRID = {"lookback": (0.3, 1.0, 1.5), "blend": (0.05, 0.3, 1.0), "line_threshold_5x": (0.1, 0.3, math.inf),
-        "line_min": (0.5, 1.0, 2.0), "idle_tau": (None, 0.05)}
+GRID = {"lookback": (0.3, 1.0), "blend": (0.05, 0.3), "line_threshold_5x": (0.1, 0.3, math.inf),
+        "line_min": (0.5, 2.0), "idle_tau": (None,), "track_tau": (0.05, 0.2),
+        "track_threshold_5x": (0.5, 1.0, 2.0, math.inf)}
+_GRID_KEYS = ("lookback", "blend", "line_threshold_5x", "line_min", "idle_tau", "track_tau", "track_threshold_5x")
 # what the parameters are chosen for: mean NRMSE over these conditions (per channel)
-OBJECTIVE = ("step {ch} 5x", "drift {ch} to 5x", "pulses {ch} 5x", "step {ch} 2x")
+# the estimate the DFIM monitor reported before (a plain low pass chosen on seeds 400-402,
+# docs/seed000.md): what the scores compare with
+BASELINE = {"lowpass_tau": [0.05, 0.2, 0.02]}
+OBJECTIVE = ("step {ch} 5x", "drift {ch} to 5x", "pulses {ch} 5x", "step {ch} 2x", "sinusoid {ch}")
 
 
 def study_conditions() -> list[dict]:
     """The robustness matrix's single-channel steps, pulses, drifts and its fault-free
-    calibrated-range condition, plus 0.5 s pulses at 1× and 2× the minimal detectable size."""
+    calibrated-range condition, plus 0.5 s pulses at 1× and 2× the minimal detectable size and
+    each channel's sinusoid of the reproduction (docs/method.md §4.8 amplitude and frequency)."""
     base = [c for c in rb.conditions() if c["kind"] in ("step", "pulses", "drift", "fault_free")
             and "noise" not in c["name"] and "load" not in c["name"] and "260" not in c["name"]]
     extra = []
@@ -64,6 +71,9 @@ def study_conditions() -> list[dict]:
             extra.append(dict(template, name=f"pulses {ch} {k:g}x", faults={ch: {
                 "type": "intermittent", "amplitude": k * rb.MDF[j], "period": rb.PULSE_PERIOD,
                 "duty": rb.PULSE_WIDTH / rb.PULSE_PERIOD, "start": rb.ONSET, "end": rb.FAULT_END}}))
+        extra.append(dict(template, name=f"sinusoid {ch}", kind="sinusoid", persistent=True, faults={ch: {
+            "type": "sinusoid", "amplitude": md.B10_AMPLITUDES[j], "frequency_hz": md.B10_FREQUENCIES[j],
+            "start": rb.ONSET, "end": rb.FAULT_END}}))
     return base + extra
 
 
@@ -200,9 +210,9 @@ def _cases(runs, obs, j: int):
 
 
 def _params(j: int, combo: tuple) -> dict:
-    lookback, blend, z5, line_min, idle_tau = combo
+    lookback, blend, z5, line_min, idle_tau, track_tau, h5 = combo
     return {"lookback": lookback, "blend": blend, "line_threshold": z5 * 5 * rb.MDF[j], "line_min": line_min,
-            "idle_tau": idle_tau}
+            "idle_tau": idle_tau, "track_tau": track_tau, "track_threshold": h5 * 5 * rb.MDF[j]}
 
 
 def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, Sequence] = GRID,
@@ -211,12 +221,14 @@ def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, S
     (design) records; returns the ``estimate`` section and the per-channel table."""
     from fdi_monitor.evaluation.jump_estimate import JumpTrackingEstimate
 
-    combos = list(itertools.product(*(grid[k] for k in ("lookback", "blend", "line_threshold_5x", "line_min",
-                                                         "idle_tau"))))
+    combos = list(itertools.product(*(grid[k] for k in _GRID_KEYS)))
     best, table = [], []
     for j, ch in enumerate(rb.CHANNELS):
         names = {o.format(ch=ch) for o in OBJECTIVE}
         cases = [c for c in _cases(runs, obs, j) if c[0] in names]
+        if not cases:
+            raise ValueError(f"choose: no design record of {sorted(names)} for channel {ch}")
+        names = {c[0] for c in cases}
         scored = []
         for combo in combos:
             kw = _params(j, combo)
@@ -232,7 +244,8 @@ def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, S
         table.append({"channel": ch, "objective": obj, "shipped_objective": shipped, **best[-1]})
         log(f"  {ch}: objective {obj:.3f} (shipped {shipped:.3f}) with {best[-1]}")
     section: dict[str, Any] = {"kind": "jump"}
-    for key in ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau"):
+    for key in ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau",
+                "track_tau", "track_threshold"):
         if key in ("hold", "memory", "resume_tolerance"):
             section[key] = 0.0      # the detections' latch already bridges the flag's gaps
             continue
@@ -245,12 +258,13 @@ def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, S
 
 
 def score(monitor_doc: Mapping[str, Any], section: Mapping[str, Any], runs: Sequence[Mapping],
-          base_dir: Path) -> dict[str, Any]:
-    """The monitor file with ``section`` as its ``estimate`` against the file as it is, on
-    ``runs``: per condition the mean NRMSE of both, and whether any level differs."""
+          base_dir: Path, baseline: Mapping[str, Any] = BASELINE) -> dict[str, Any]:
+    """The monitor file with ``section`` as its ``estimate`` against the same file with
+    ``baseline`` as its ``estimate``, on ``runs``: per condition the mean NRMSE of both, and how
+    many levels differ (the estimate must not change any)."""
     from fdi_monitor.monitor import monitor_from_config
 
-    shipped = monitor_from_config(dict(monitor_doc), base_dir)
+    shipped = monitor_from_config(dict(monitor_doc, estimate=dict(baseline)), base_dir)
     new = monitor_from_config(dict(monitor_doc, estimate=dict(section)), base_dir)
     rows: dict[str, list] = {}
     level_diff = 0
@@ -276,10 +290,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--monitor", default=str(MONITOR), help="monitor file (default: the shipped DFIM one)")
     ap.add_argument("--design-seeds", default=",".join(map(str, DESIGN_SEEDS)))
     ap.add_argument("--scoring-seeds", default=",".join(map(str, SCORING_SEEDS)))
-    ap.add_argument("--quick", action="store_true", help="a reduced grid (lookback 1.0, no line minimum search)")
+    ap.add_argument("--quick", action="store_true", help="a reduced grid (lookback 1.0, line minimum 2 s)")
     ap.add_argument("--out", default=None, help="directory for study.json")
     args = ap.parse_args(argv)
-    from fdi_monitor.monitor import load_monitor
+    from fdi_monitor.monitor import monitor_from_config
     from fdi_monitor.yamlsafe import safe_load_yaml
 
     path = Path(args.monitor)
@@ -288,7 +302,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if set(design) & set(scoring):
         raise SystemExit("design and scoring seeds must not meet")
     t0 = time.time()
-    mon = load_monitor(path)
+    doc = safe_load_yaml(path, "monitor file")
+    mon = monitor_from_config(dict(doc, estimate=dict(BASELINE)), path.parent)   # "shipped" = the baseline
     runs = simulate(design)
     obs = observe(mon, runs)
     print(f"design records: {len(runs)} (seeds {design[0]}–{design[-1]}), {time.time() - t0:.0f} s")
@@ -300,16 +315,17 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"e {snr['edge_jump_innovation'][j]:.3f}  SNR Δr {snr['snr_diff_residual'][j]:.1f}  "
               f"e {snr['snr_innovation'][j]:.1f}")
     bounds = oracle_bounds(runs, obs)
-    print("estimates told the true edges (mean NRMSE; load_part = fault-free RMS of LPF_1s(r) / RMS f):")
+    print("estimates told the true edges (mean NRMSE; shipped = the baseline low pass; load_part = fault-free "
+          "RMS of LPF_1s(r) / RMS f):")
     for name, row in bounds.items():
         print(f"  {name:22s} " + "  ".join(f"{k} {v:.3f}" for k, v in row.items()))
-    grid = dict(GRID, lookback=(1.0,), line_min=(1.0,)) if args.quick else GRID
+    grid = dict(GRID, lookback=(1.0,), line_min=(2.0,)) if args.quick else GRID
     chosen = choose(runs, obs, grid)
     print("chosen section:", json.dumps(chosen["estimate"]))
     del runs, obs
     score_runs = simulate(scoring)
-    sc = score(safe_load_yaml(path, "monitor file"), chosen["estimate"], score_runs, path.parent)
-    print(f"scoring seeds {scoring[0]}–{scoring[-1]}: mean NRMSE shipped → jump")
+    sc = score(doc, chosen["estimate"], score_runs, path.parent)
+    print(f"scoring seeds {scoring[0]}–{scoring[-1]}: mean NRMSE low pass {BASELINE['lowpass_tau']} → jump")
     for name, v in sc["conditions"].items():
         print(f"  {name:22s} {v['shipped']:.3f} → {v['jump']:.3f}")
     print(f"  levels differing (every record, fault-free included): {sc['levels_differing']}; fault-free "

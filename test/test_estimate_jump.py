@@ -79,6 +79,19 @@ def test_drift_line_follows_a_ramp_the_mean_lags():
     assert nl < 0.5 * metrics.fault_estimate_nrmse(f[m], mean[m, 0])[0] and nl < 0.15
 
 
+def test_follows_a_large_slow_fault_that_is_neither_constant_nor_a_line():
+    rng = np.random.default_rng(9)
+    K = 12000
+    t = np.arange(K) * TS
+    f = np.where(t >= 1.0, 5.0 * np.sin(2 * np.pi * 0.05 * (t - 1.0)), 0.0)
+    X, R, D = _record(rng, f, delay=0.2, mismatch=0.2)
+    m = (f != 0) & (t >= 2.0)
+    follow = JumpTrackingEstimate(1, TS, track_tau=0.05, track_threshold=0.5).batch(X, R, D)[:, 0]
+    segment = JumpTrackingEstimate(1, TS).batch(X, R, D)[:, 0]
+    assert metrics.fault_estimate_nrmse(f[m], follow[m])[0] < 0.1
+    assert metrics.fault_estimate_nrmse(f[m], segment[m])[0] > 0.3
+
+
 def test_closes_after_hold_and_resumes_a_recurring_level():
     rng = np.random.default_rng(6)
     K = 8000

@@ -26,7 +26,10 @@ per-sample flag ``δ`` (the evaluation statistic above its threshold), and:
    slowly with ``n``; a jump is exact up to one sample of noise); when the least-squares line
    through the segment departs from the mean by more than ``z`` at the current sample (a
    drift; at least ``n_line`` samples) the estimate is the line's current value;
-4. the segment closes when ``δ`` has been off for ``H`` samples; with no segment active the
+4. a fault that is neither constant nor a line (a large slow sinusoid) is followed: when the
+   fault signal's low pass ``LPF_{τ_t}(x)`` departs from that estimate by more than ``h_t``,
+   the low pass is reported;
+5. the segment closes when ``δ`` has been off for ``H`` samples; with no segment active the
    estimate is ``0`` (or, with ``idle_tau``, the low pass ``LPF_τ(x)`` of the fault signal).
 
 Every parameter is per channel.  ``step`` and ``batch`` run the same compiled recursion, so a
@@ -44,12 +47,13 @@ from numba import njit
 __all__ = ["JumpTrackingEstimate", "jump_track"]
 
 KIND = "jump"
-_PARAMS = ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau")
+_PARAMS = ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau",
+           "track_tau", "track_threshold")
 _KEYS = ("kind",) + _PARAMS
 # per-channel state: previous residual, idle low pass, active, off count, segment open,
 # age since close, jump sum and count, samples n, time index since open, sums Σr, Σir, Σi, Σi²
 _STATE = ("prev_r", "y_idle", "active", "off", "open", "age", "j_sum", "j_cnt", "n", "t_seg",
-          "s_r", "s_ir", "s_i", "s_ii", "started")
+          "s_r", "s_ir", "s_i", "s_ii", "started", "y_track")
 
 
 @njit(cache=True)
@@ -70,10 +74,11 @@ def _line_or_mean(j_mean, n, t_now, s_r, s_ir, s_i, s_ii, n0, z, n_line):
 
 
 @njit(cache=True)
-def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, st, ring_r, ring_dr, ptr):
-    """The recursion of :class:`JumpTrackingEstimate` (module docstring, steps 1–4) over a
+def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track, h_track, st, ring_r, ring_dr,
+               ptr):
+    """The recursion of :class:`JumpTrackingEstimate` (module docstring, steps 1–5) over a
     block: fault signal ``X``, residual ``Rk`` (K, p) and flags ``Fk`` (K, p, bool); returns
-    the estimates (K, p).  ``st`` (15, p) is the state (rows in the order of ``_STATE``),
+    the estimates (K, p).  ``st`` (16, p) is the state (rows in the order of ``_STATE``),
     ``ring_r``, ``ring_dr`` (L, p) ring buffers of the residual and its first difference,
     ``ptr`` (1,) their write position; all updated in place."""
     K, p = Rk.shape
@@ -89,6 +94,7 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, st, rin
             ring_r[pos, j] = r
             ring_dr[pos, j] = dr
             st[1, j] = a_idle[j] * st[1, j] + (1.0 - a_idle[j]) * X[k, j]
+            st[15, j] = a_track[j] * st[15, j] + (1.0 - a_track[j]) * X[k, j]
             flag = Fk[k, j]
             if st[4, j] > 0.0:
                 st[9, j] += 1.0                       # time index of this sample in the segment
@@ -165,8 +171,10 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, st, rin
                     st[4, j] = 1.0
                     st[5, j] = 0.0
             if st[2, j] > 0.0:
-                out[k, j] = _line_or_mean(st[6, j] / st[7, j], st[8, j], st[9, j], st[10, j], st[11, j],
-                                          st[12, j], st[13, j], n0[j], z[j], n_line[j])
+                lev = _line_or_mean(st[6, j] / st[7, j], st[8, j], st[9, j], st[10, j], st[11, j],
+                                    st[12, j], st[13, j], n0[j], z[j], n_line[j])
+                # a fault that is neither constant nor a line (a large slow sinusoid): follow it
+                out[k, j] = st[15, j] if abs(st[15, j] - lev) > h_track[j] else lev
             else:
                 out[k, j] = st[1, j] if use_idle[j] else 0.0
         ptr[0] = (pos + 1) % L
@@ -221,6 +229,11 @@ class JumpTrackingEstimate:
     idle_tau : float, sequence or None
         With no active segment: ``None`` → estimate ``0``; a time constant (s, ≥ 0) → the low
         pass ``LPF_τ`` of the fault signal (``0``: the fault signal itself).
+    track_tau : float or sequence
+        ``τ_t`` (s, ≥ 0) of the following low pass of the fault signal.
+    track_threshold : float or sequence
+        ``h_t`` (> 0, residual units, or ``.inf``: never follow): departure of ``LPF_{τ_t}(x)``
+        from the segment's estimate at which the low pass is reported.
 
     Raises
     ------
@@ -236,17 +249,20 @@ class JumpTrackingEstimate:
             else open a segment at k_e (with the samples k_e … k)
         active:   f̂ = (1 − λ_n) J̄ + λ_n m_n,  λ_n = n / (n + n_0)
                   f̂ = a + b t   (least-squares line over the segment) if |a + b t − m_n| > z, n ≥ n_line
+                  f̂ = LPF_{τ_t}(x)  if it departs from that f̂ by more than h_t
         δ off for H samples: close;   no active segment: f̂ = 0  (or LPF_τ(x))
 
     Monitor-file section: ``estimate: {kind: jump, lookback: .., hold: .., blend: .., memory: ..,
-    resume_tolerance: .., line_threshold: .., line_min: .., idle_tau: ..}`` (docs/detection.md §3).
+    resume_tolerance: .., line_threshold: .., line_min: .., idle_tau: .., track_tau: ..,
+    track_threshold: ..}`` (docs/detection.md §3).
     """
 
     needs_flags = True     # the monitor passes the residual and the per-sample flag
 
     def __init__(self, n_channels: int, sample_time: float, lookback: Any = 0.2, hold: Any = 0.05,
                  blend: Any = 0.5, memory: Any = 3.0, resume_tolerance: Any = 0.5,
-                 line_threshold: Any = math.inf, line_min: Any = 1.0, idle_tau: Any = None):
+                 line_threshold: Any = math.inf, line_min: Any = 1.0, idle_tau: Any = None,
+                 track_tau: Any = 0.05, track_threshold: Any = math.inf):
         if not isinstance(n_channels, (int, np.integer)) or isinstance(n_channels, bool) or n_channels < 1:
             raise ValueError(f"`n_channels` = {n_channels!r}: expected a positive integer")
         if not (isinstance(sample_time, (int, float)) and not isinstance(sample_time, bool)
@@ -271,6 +287,10 @@ class JumpTrackingEstimate:
         tau = np.zeros(p) if self.idle_tau is None else self.idle_tau
         self._a_idle = np.where(tau > 0, np.exp(-ts / np.maximum(tau, 1e-300)), 0.0)
         self._use_idle = np.full(p, self.idle_tau is not None)
+        self.track_tau = _per_channel(track_tau, p, "track_tau")
+        self.track_threshold = _per_channel(track_threshold, p, "track_threshold", strict=True, allow_inf=True)
+        self._a_track = np.where(self.track_tau > 0, np.exp(-ts / np.maximum(self.track_tau, 1e-300)), 0.0)
+        self._h_track = np.where(np.isinf(self.track_threshold), 1e300, self.track_threshold)
         self._ring_len = int(w.max()) + 1
         self._state = np.zeros((len(_STATE), p))
         self._ring_r = np.zeros((self._ring_len, p))
@@ -333,7 +353,7 @@ class JumpTrackingEstimate:
             if a.ndim != 2 or a.shape[1] != p or a.shape[0] != X.shape[0]:
                 raise ValueError(f"fault estimate {name}: shape {a.shape}, expected ({X.shape[0]}, {p})")
         return jump_track(X, R, F, self._W, self._H, self._n0, self._M, self.resume_tolerance, self._z,
-                          self._n_line, self._a_idle, self._use_idle, self._state, self._ring_r, self._ring_dr,
+                          self._n_line, self._a_idle, self._use_idle, self._a_track, self._h_track, self._state, self._ring_r, self._ring_dr,
                           self._ptr)
 
     def step(self, x: np.ndarray, residual: np.ndarray, flags: np.ndarray) -> np.ndarray:
