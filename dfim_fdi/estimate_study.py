@@ -40,7 +40,7 @@ from . import monitor_design as md
 from . import robustness as rb
 
 __all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "GRID", "BASELINE", "study_conditions", "simulate", "observe", "edge_snr",
-           "oracle_bounds", "choose", "score", "main"]
+           "oracle_bounds", "innovation_detector", "choose", "score", "main"]
 
 DESIGN_SEEDS = tuple(range(2010, 2020))    # choosing the estimate's parameters only
 SCORING_SEEDS = tuple(range(2110, 2120))   # scoring only
@@ -200,6 +200,44 @@ def oracle_bounds(runs: Sequence[Mapping], obs: Sequence[Mapping], load_tau: flo
             for name, rs in rows.items()}
 
 
+def innovation_detector(runs: Sequence[Mapping], obs: Sequence[Mapping], channel: int = 1, h: float = 6.0,
+                        input_jump: float = 0.3, blank: int = 10, snap: float = 0.5) -> dict[str, Any]:
+    """An edge detector on the one-step innovation alone, with detection (not told the edges):
+    ``|e(k)| > h σ_e`` adds ``e(k)`` to the estimate (``0`` when that returns it to within
+    ``snap`` of zero), except within ``blank`` samples after an input jump ``|Δu| > input_jump``
+    (where the innovation's outliers are).  Returns the fault-free false edges (and the same
+    without blanking) and the mean NRMSE per condition of ``channel``."""
+    ff = [(r, o) for r, o in zip(runs, obs) if r["cond"]["kind"] == "fault_free"]
+    sigma = float(np.mean([o["innovation"][r["t"] > rb.SKIP, channel].std() for r, o in ff]))
+
+    def run_one(r, o, use_blank):
+        e = o["innovation"][:, channel].copy()
+        if use_blank:
+            jumps = np.r_[0.0, (np.abs(np.diff(r["u"][:, 0])) > input_jump).astype(float)]
+            e[np.convolve(jumps, np.ones(blank + 1))[:e.size] > 0] = 0.0
+        lev, out, edges = 0.0, np.zeros_like(e), 0
+        for k in np.flatnonzero(np.abs(e) > h * sigma):
+            new = lev + e[k]
+            lev = 0.0 if abs(new) < snap * abs(lev) else new
+            out[k:] = lev
+            edges += 1
+        return out, edges
+
+    res: dict[str, list] = {}
+    false_edges = {True: 0, False: 0}
+    for r, o in zip(runs, obs):
+        if r["cond"]["kind"] == "fault_free":
+            for b in (True, False):
+                false_edges[b] += run_one(r, o, b)[1]
+        elif _faulted(r) == channel:
+            est, _ = run_one(r, o, True)
+            res.setdefault(r["cond"]["name"], []).append(_nrmse(r["faults"][:, channel], est, _mask(r, channel)))
+    minutes = sum(float(r["t"][-1] - r["t"][0]) for r, _ in ff) / 60.0
+    return {"channel": rb.CHANNELS[channel], "sigma": sigma, "fault_free_minutes": minutes,
+            "false_edges": false_edges[True], "false_edges_without_blanking": false_edges[False],
+            "nrmse": {k: float(np.mean(v)) for k, v in res.items()}}
+
+
 def _cases(runs, obs, j: int):
     for run, o in zip(runs, obs):
         if _faulted(run) == j:
@@ -314,6 +352,10 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"std e {snr['std_innovation'][j]:.3f}  |jump| Δr {snr['edge_jump_diff_residual'][j]:.3f}  "
               f"e {snr['edge_jump_innovation'][j]:.3f}  SNR Δr {snr['snr_diff_residual'][j]:.1f}  "
               f"e {snr['snr_innovation'][j]:.1f}")
+    det = innovation_detector(runs, obs)
+    print(f"innovation edge detector on {det['channel']} (6σ, σ = {det['sigma']:.3f}): fault-free false edges "
+          f"{det['false_edges']} ({det['false_edges_without_blanking']} without blanking input jumps) in "
+          f"{det['fault_free_minutes']:.0f} min; NRMSE " + ", ".join(f"{k} {v:.3f}" for k, v in det["nrmse"].items()))
     bounds = oracle_bounds(runs, obs)
     print("estimates told the true edges (mean NRMSE; shipped = the baseline low pass; load_part = fault-free "
           "RMS of LPF_1s(r) / RMS f):")
@@ -334,7 +376,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "study.json").write_text(json.dumps({"design_seeds": design, "scoring_seeds": scoring,
-                                                    "edge_snr": snr, "oracle_bounds": bounds, "chosen": chosen,
+                                                    "edge_snr": snr, "innovation_detector": det,
+                                                    "oracle_bounds": bounds, "chosen": chosen,
                                                     "score": sc}, indent=1, default=float))
     print(f"total {time.time() - t0:.0f} s")
     return 0

@@ -28,7 +28,9 @@ def _records(rng):
         r = f + noise
         det = np.zeros((K, 3), dtype=bool)
         det[(t >= rb.ONSET + 0.1) & (t < rb.FAULT_END), j] = kind != "fault_free"
-        runs.append({"t": t, "faults": f, "cond": {"name": name, "kind": kind}, "seed": 0})
+        u = np.zeros((K, 1))
+        u[::5000] = 1.0                 # input jumps: the detector blanks the samples after them
+        runs.append({"t": t, "u": u, "faults": f, "cond": {"name": name, "kind": kind}, "seed": 0})
         innovation = np.vstack([np.zeros((1, 3)), np.diff(r, axis=0)])     # one-step: the jump, once
         obs.append({"residual": r, "innovation": innovation, "fault_signal": r, "detected": det,
                     "estimate": r, "level": 2 * det})
@@ -74,3 +76,11 @@ def test_study_conditions_add_pulses_and_sinusoids_and_the_seed_sets_never_meet(
     for ch in rb.CHANNELS:
         assert {f"pulses {ch} 1x", f"pulses {ch} 2x", f"pulses {ch} 5x", f"step {ch} 5x", f"sinusoid {ch}"} <= set(names)
     assert not set(es.DESIGN_SEEDS) & set(es.SCORING_SEEDS)
+
+
+def test_innovation_detector_finds_clean_jumps_and_counts_false_edges():
+    runs, obs = _records(np.random.default_rng(3))
+    det = es.innovation_detector(runs, obs, channel=1, h=5.0)
+    # white noise of σ √2 in e: a 5σ outlier is rare; a 5× jump of 1.1 A (7.8σ) is found at once
+    assert det["false_edges"] <= 1 and det["false_edges_without_blanking"] >= det["false_edges"]
+    assert det["nrmse"]["step i_rd 5x"] < 0.3          # one sample of σ √2 = 0.14 A on 1.1 A; missed: 1.0
