@@ -88,6 +88,7 @@ provenance:
   variant: lowpass_0.05s_activity_auto
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
-  estimate_design_seeds: [400, 401, 402]
+  estimate_design_seeds: [2010, 2011, 2012, 2013, 2014, 2015, 2016, 2017, 2018, 2019]
+  estimate_made_by: python -m dfim_fdi.estimate_study   # the reproduction chooses a low pass on 400-402
   model_sha256: 973e0c42831113835c094aa004e953ad09061c54f74b545445d1eacf76e01e05
   exported_with: python -m dfim_fdi.monitor_design --from DIR
