@@ -132,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--processes", type=int, default=None, help="simulation processes (default ≤ 2)")
     parser.add_argument("--seeds", default=None, help="DFIM seeds, comma-separated (default: %s)"
                         % ",".join(map(str, DFIM_SEEDS)))
+    parser.add_argument("--conditions", default=None,
+                        help="DFIM conditions whose names contain one of these comma-separated words "
+                             "(e.g. 'fault-free' to score more seeds on the fault-free conditions only)")
     parser.add_argument("--satellite-seeds", default=None, help="satellite seeds (default: %s)"
                         % ",".join(map(str, SATELLITE_SEEDS)))
     args = parser.parse_args(argv)
@@ -145,8 +148,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_dfim:
         seeds = _seeds(args.seeds, DFIM_SEEDS, args.quick)
         print(f"DFIM monitor {args.monitor}, scoring seeds {list(seeds)}")
-        rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes,
-                             conds=rb.conditions(args.quick) + cost_conditions(args.quick))
+        conds = rb.conditions(args.quick) + cost_conditions(args.quick)
+        if args.conditions:
+            words = [w.strip() for w in args.conditions.split(",") if w.strip()]
+            conds = [c for c in conds if any(w in c["name"] for w in words)]
+        rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes, conds=conds)
         summ = rb.summarise(rows)
         ok &= _report("DFIM", summ, check_targets(summ), print)
         if out is not None:

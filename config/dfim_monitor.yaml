@@ -69,6 +69,7 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     bound: 2.35
     hold_s: 3.0
     level: 0.8
+    onset_level: 1.0   # an unexplained sample starts an ERROR only above the threshold itself
 estimate:
   lowpass_tau: [0.05, 0.2, 0.02]
 provenance:

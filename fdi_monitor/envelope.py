@@ -569,7 +569,7 @@ class ValidityGate:
 # ------------------------------------------------------------------------------------------
 @njit(cache=True)
 def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone, bound, hold, level,
-                 v, ep, up, out_level, out_suspended, out_proj):
+                 onset, v, ep, up, out_level, out_suspended, out_proj):
     """Shared kernel of :meth:`DisturbanceRule.step` and :meth:`DisturbanceRule.batch`.
 
     ``v`` (p,) the low-passed fault signal; ``ep`` (p,) 1 while channel ``j`` is in a detection
@@ -606,7 +606,10 @@ def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone
                             e = v[i] - aj * direction[i]
                             perp += e * e
                     explained = aj > 0.0 and aj <= bound and math.sqrt(perp) <= consistency * noise_perp + cone * aj
-                    if not explained:
+                    # an unexplained sample starts an ERROR only where it would have started a
+                    # detection by itself (above onset × threshold); above level × threshold
+                    # it keeps an ERROR that is on
+                    if not explained and (up[j] > 0 or S[k, j] > onset * T[k, j]):
                         up[j] = hold + 1
                 if up[j] > 0:
                     up[j] -= 1
@@ -671,7 +674,7 @@ class DisturbanceRule:
 
     def __init__(self, direction, sample_time: float, tau: float, noise_perp: float, consistency: float,
                  bound: float, name: str = "disturbance", cone: float = 0.0, hold_s: float = 1.5,
-                 level: float = 1.0):
+                 level: float = 1.0, onset_level: float = 1.0):
         d = np.asarray(direction, dtype=float).reshape(-1)
         if d.size == 0 or not np.all(np.isfinite(d)) or not np.any(d != 0):
             raise ValueError(f"`disturbance.direction` = {d.tolist()}: expected finite numbers, not all zero")
@@ -690,6 +693,11 @@ class DisturbanceRule:
         if isinstance(level, bool) or not (isinstance(level, (int, float)) and 0 < level <= 1):
             raise ValueError(f"`disturbance.level` = {level!r}: expected a fraction of the threshold in (0, 1]")
         self.level = float(level)
+        if isinstance(onset_level, bool) or not (isinstance(onset_level, (int, float)) and math.isfinite(onset_level)
+                                                 and onset_level >= self.level):
+            raise ValueError(f"`disturbance.onset_level` = {onset_level!r}: expected a fraction of the threshold "
+                             f">= `level` ({self.level})")
+        self.onset_level = float(onset_level)
         self.direction = d / np.linalg.norm(d)
         self.p = d.size
         self.sample_time, self.tau = float(sample_time), float(tau)
@@ -727,7 +735,7 @@ class DisturbanceRule:
         sus = np.empty(FS.shape[0], dtype=np.bool_)
         proj = np.empty(FS.shape[0])
         _disturbance(FS, S, T, D, L, self.direction, self.alpha, self.noise_perp, self.consistency, self.cone,
-                     self.bound, self.hold_n, self.level, self._v, self._ep, self._up, out_level, sus, proj)
+                     self.bound, self.hold_n, self.level, self.onset_level, self._v, self._ep, self._up, out_level, sus, proj)
         return out_level, sus, proj
 
     def step(self, fault_signal, statistic, threshold, detected, level):
@@ -740,23 +748,24 @@ class DisturbanceRule:
     def to_config(self) -> dict:
         return {"name": self.name, "direction": self.direction.tolist(), "tau": self.tau,
                 "noise_perp": self.noise_perp, "consistency": self.consistency, "cone": self.cone, "bound": self.bound,
-                "hold_s": self.hold_s, "level": self.level}
+                "hold_s": self.hold_s, "level": self.level, "onset_level": self.onset_level}
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], sample_time: float) -> "DisturbanceRule":
         """From a ``validity.disturbance`` section: ``{name, direction, tau, noise_perp,
-        consistency, cone, bound, hold_s, level}`` (``name``, ``cone``, ``hold_s``, ``level``
-        optional)."""
+        consistency, cone, bound, hold_s, level, onset_level}`` (``name``, ``cone``, ``hold_s``,
+        ``level``, ``onset_level`` optional)."""
         if not isinstance(cfg, Mapping):
             raise ValueError(f"`disturbance`: expected a mapping, got {type(cfg).__name__}")
-        keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level"}
+        keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level",
+                "onset_level"}
         unknown = set(cfg) - keys
-        missing = keys - {"name", "cone", "hold_s", "level"} - set(cfg)
+        missing = keys - {"name", "cone", "hold_s", "level", "onset_level"} - set(cfg)
         if unknown or missing:
             raise ValueError(f"`disturbance`: unknown key(s) {sorted(unknown)}, missing {sorted(missing)}")
         return cls(cfg["direction"], sample_time, cfg["tau"], cfg["noise_perp"], cfg["consistency"], cfg["bound"],
                    cfg.get("name", "disturbance"), cfg.get("cone", 0.0), cfg.get("hold_s", 1.5),
-                   cfg.get("level", 1.0))
+                   cfg.get("level", 1.0), cfg.get("onset_level", 1.0))
 
 
 # ------------------------------------------------------------------------------------------

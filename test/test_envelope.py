@@ -350,6 +350,36 @@ def test_disturbance_rule_lowers_only_what_the_disturbance_explains_and_step_equ
     np.testing.assert_allclose([s[2] for s in steps], proj, rtol=0, atol=1e-12)
 
 
+def test_disturbance_rule_starts_an_error_only_above_the_onset_level():
+    """Within a detection latched by an explained exceedance, an unexplained statistic between
+    ``level`` and ``onset_level`` × threshold (the fault signal of a disturbance *below* the
+    model's operating point) does not start an ERROR; above ``onset_level`` it does, and then
+    samples above ``level`` keep it."""
+    t = np.arange(6000) * TS
+    d = np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)
+    fs = np.zeros((t.size, 3))
+    fs[t < 1.0] = 1.5 * d                       # explained: the latch sets the detection
+    fs[(t >= 1.0) & (t < 3.0)] = -0.45 * d      # negative projection, statistic 0.9 x threshold
+    fs[(t >= 3.0) & (t < 3.2)] = -0.6 * d       # above the threshold, unexplained: ERROR starts
+    fs[(t >= 3.2) & (t < 6.0)] = -0.45 * d      # between level and threshold: the ERROR is kept
+    S = np.abs(fs)
+    T = np.full_like(S, 0.5 * d.max())
+    D = np.ones_like(S, dtype=bool)
+    D[:, 0] = False
+    L = np.where(D, 2, 0).astype(np.int8)
+    rule = _rule(level=0.8, onset_level=1.0, hold_s=0.5)
+    lv, _, _ = rule.batch(fs, S, T, D, L)
+    quiet = (t >= 1.1) & (t < 3.0)
+    assert (lv[quiet, 1] == 1).all()
+    assert (lv[(t >= 3.01) & (t < 6.0), 1] == 2).all()
+    # with the onset at the release level (the earlier rule) the sub-threshold part is ERROR
+    old = _rule(level=0.8, onset_level=0.8, hold_s=0.5)
+    lv_old, _, _ = old.batch(fs, S, T, D, L)
+    assert (lv_old[quiet & (t >= 1.2), 1] == 2).all()
+    with pytest.raises(ValueError, match="onset_level"):
+        _rule(level=0.8, onset_level=0.7)
+
+
 def test_disturbance_rule_configuration_errors_name_the_key():
     from fdi_monitor.envelope import DisturbanceRule
 
