@@ -10,7 +10,7 @@ simultaneous faults, the reproduction's speed sinusoid during a current step.  S
 (:mod:`satellite_fdi.robustness`): fault-free and gyro noise ×5, actuator steps at 1×, 2×, 5× the
 minimal detectable size, sine faults, pulses, simultaneous faults, a lost actuator.
 
-Seeds: DFIM 750, 751, satellite 740, 741 (:data:`DFIM_SEEDS`, :data:`SATELLITE_SEEDS`: used
+Seeds: DFIM 2130, 2131, satellite 740, 741 (:data:`DFIM_SEEDS`, :data:`SATELLITE_SEEDS`: used
 nowhere else; ``--seeds``/``--satellite-seeds`` override; ``--quick``: the first only and shorter
 runs).  The DFIM matrix adds steps of the sign an added load gives (:func:`cost_conditions`):
 what the monitor's load rule costs, reported, not a target.  ERROR means level 2 after the
@@ -35,9 +35,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 # scoring seeds of this benchmark, used nowhere else (the design seeds of the latch, the load rule
-# and the estimate are 610-613 / 620, 621; earlier tables of this benchmark used 710, 711 / 720, 721, and 730,
-# 731 scored a first version of the load rule)
-DFIM_SEEDS = (750, 751)
+# and the estimate are 610-613 / 620, 621, of the load rule's onset and transient part 2030-2039;
+# earlier tables of this benchmark used 710, 711 / 720, 721, 730, 731 scored a first version of the
+# load rule, 750, 751 the second; 2132-2139 score the fault-free conditions further: --seeds
+# 2130,...,2139 --conditions fault-free)
+DFIM_SEEDS = (2130, 2131)
 SATELLITE_SEEDS = (740, 741)
 
 

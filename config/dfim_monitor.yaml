@@ -70,6 +70,9 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     hold_s: 3.0
     level: 0.8
     onset_level: 1.0   # an unexplained sample starts an ERROR only above the threshold itself
+    # the speed channel sees the load only at its steps: a small speed exceedance during a load step
+    # of the matching sign starts no ERROR (python bench/design_load_rule.py, design seeds 610, 611, 2030-2039)
+    transient: {sign: [-1.0, 0.0, 0.0], min_step: 0.335, bound: 1.33, hold_s: 0.0}
 estimate:
   lowpass_tau: [0.05, 0.2, 0.02]
 provenance:

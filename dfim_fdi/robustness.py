@@ -38,6 +38,7 @@ from . import monitor_design as md
 
 __all__ = ["MDF", "DESIGN_SEEDS", "SCORING_SEEDS", "ONSET", "conditions", "simulate", "monitor_run",
            "score_run", "run_matrix", "summarise", "format_table", "choose_release_after", "choose_estimate_edge",
+           "design_load_rule", "design_load_transient", "TRANSIENT_DESIGN_SEEDS",
            "reproduction_figures", "main"]
 
 CHANNELS = md.CHANNELS
@@ -45,6 +46,8 @@ CHANNELS = md.CHANNELS
 # docs/seed000.md): the unit of the fault sizes below
 MDF = (0.48, 0.22, 0.11)
 DESIGN_SEEDS = (610, 611)          # choosing decision / estimate defaults only
+# choosing the load rule's transient part and its onset (with DESIGN_SEEDS; scored on 2130-2139)
+TRANSIENT_DESIGN_SEEDS = (610, 611) + tuple(range(2030, 2040))
 SCORING_SEEDS = (710, 711)         # this benchmark only
 ONSET = 4.0                        # s: fault onset (after the 1 s warm start and settling)
 FAULT_END = 14.0                   # s: end of persistent faults
@@ -572,6 +575,99 @@ def design_load_rule(monitor_path: str | Path, seeds: Sequence[int], channel_cor
                "noise_perp": round(noise_perp, 4), "consistency": consistency_margin * chosen[0], "cone": chosen[1],
                "bound": round(bound, 2), "hold_s": hold_s, "level": level}
     return {"disturbance": section, "table": table, "seeds": [int(s) for s in seeds]}
+
+
+def design_load_transient(monitor_path: str | Path, seeds: Sequence[int] = TRANSIENT_DESIGN_SEEDS,
+                          step_margin: float = 1.5, bound_margin: float = 1.25, duration: float = 60.0,
+                          processes: int | None = None, log=print) -> dict[str, Any]:
+    """The ``transient`` part of the load rule (:class:`fdi_monitor.envelope.DisturbanceRule`):
+    the channels the load does not move in steady state but does at its steps (the DFIM's speed),
+    from fault-free *design* records only.
+
+    Records: per seed in ``seeds``, ``duration`` s of the ``monitoring`` class at its load, at
+    +50 % mean load, at 0/3 N·m and with the speed reference to 260 rpm; the monitor file's
+    ``validity.disturbance`` section without ``transient`` on the monitor without it.  With ``v`` the fault signal
+    low-passed with the rule's ``tau`` and ``step = dᵀ(fault signal) − dᵀv`` (the load's
+    projection ahead of its own low pass), at every sample where a channel ``j`` with
+    ``d_j = 0`` exceeds ``onset_level`` × its threshold (on these records each is a false
+    alarm):
+
+    * ``sign_j``: the sign of ``v_j · step`` if it is the same at all of them (else 0: the
+      channel is not gated);
+    * ``min_step`` = min ``|step|`` there / ``step_margin``;
+    * ``bound`` = ``bound_margin`` × the largest statistic / threshold there;
+    * ``hold_s`` = 0: every such exceedance meets the step condition at its own sample.
+
+    Returns ``{"transient": section, "table": [...], "seeds": [...]}``; the table has the
+    sensor-fault ERROR episodes per condition with the rule's ``onset_level`` at its ``level``
+    (the first version), as shipped, and with the transient section."""
+    import yaml
+    from scipy.signal import lfilter
+
+    from fdi_monitor.envelope import DisturbanceRule
+    from fdi_monitor.monitor import monitor_from_config
+
+    path = Path(monitor_path)
+    doc = yaml.safe_load(path.read_text())
+    section = dict((doc.get("validity") or {}).get("disturbance") or {})
+    if not section:
+        raise ValueError(f"design_load_transient: {path} has no `validity.disturbance` section")
+    section.pop("transient", None)
+    validity = {k: v for k, v in doc["validity"].items() if k != "disturbance"}
+    base = monitor_from_config(dict(doc, validity=validity or None), path.parent)   # levels before the rule
+    ts = base.sample_time
+    rule0 = DisturbanceRule.from_config(section, ts)
+    d = rule0.direction
+    named = (("nominal", None, None), ("load +50 %", _LOAD_PLUS50, None), ("load 0/3 N·m", _LOAD_WIDE, None),
+             ("speed to 260 rpm", None, _SPEED_WIDE))
+    jobs = [{"seed": int(s), "duration": duration, "noise_std": list(_NOISE), "load": load, "speed_ref": speed,
+             "name": name} for s in seeds for name, load, speed in named]
+    runs = simulate_many(jobs, processes)
+    recs = []
+    for job, run in zip(jobs, runs):
+        base.reset(run["u"][0], run["y"][0])
+        mb = base.run_batch(run["t"], run["u"], run["y"])
+        fs = np.asarray(mb.fault_signal)
+        v = lfilter([rule0.alpha], [1.0, rule0.alpha - 1.0], fs, axis=0)
+        recs.append({"name": job["name"], "seed": job["seed"], "t": run["t"], "mb": mb, "v": v,
+                     "step": fs @ d - v @ d})
+    p = d.size
+    sign, steps, ratios = np.zeros(p), [], []
+    for j in np.flatnonzero(d == 0):
+        prod, st, rt = [], [], []
+        for r in recs:
+            S, T = np.asarray(r["mb"].evaluation)[:, j], np.asarray(r["mb"].threshold)[:, j]
+            m = (S > rule0.onset_level * T) & (r["t"] >= 1.0)
+            prod += list(r["v"][m, j] * r["step"][m])
+            st += list(np.abs(r["step"][m]))
+            rt += list(S[m] / T[m])
+        if prod and (np.all(np.asarray(prod) > 0) or np.all(np.asarray(prod) < 0)):
+            sign[j] = 1.0 if prod[0] > 0 else -1.0
+            steps += st
+            ratios += rt
+        log(f"  channel {CHANNELS[j]}: {len(prod)} false exceedance samples"
+            + (f", v·step sign {'+' if prod and prod[0] > 0 else '-'} at "
+               f"{np.mean(np.sign(prod) == np.sign(prod[0])):.0%}, |step| >= {min(st):.3f}, "
+               f"statistic <= {max(rt):.3f} x threshold" if prod else ""))
+    if not np.any(sign):
+        return {"transient": None, "table": [], "seeds": [int(s) for s in seeds]}
+    transient = {"sign": [float(x) for x in sign], "min_step": round(float(min(steps)) / step_margin, 3),
+                 "bound": round(bound_margin * float(max(ratios)), 2), "hold_s": 0.0}
+    table = []
+    for label, sec in (("onset at the release level (first version)", dict(section, onset_level=section.get("level", 1.0))),
+                       ("shipped without transient", section), ("with transient", dict(section, transient=transient))):
+        rule = DisturbanceRule.from_config(sec, ts)
+        errors: dict[str, int] = {}
+        for r in recs:
+            rule.reset()
+            mb = r["mb"]
+            L, _, _ = rule.batch(mb.fault_signal, mb.evaluation, mb.threshold, mb.detected, mb.level)
+            E2 = (L == 2) & (r["t"] >= 1.0)[:, None]
+            rises = E2 & ~np.vstack([np.zeros((1, p), bool), E2[:-1]])
+            errors[r["name"]] = errors.get(r["name"], 0) + int(rises.sum())
+        table.append({"rule": label, "error_episodes": errors})
+        log(f"  {label}: sensor-fault ERROR episodes {errors}")
+    return {"transient": transient, "table": table, "seeds": [int(s) for s in seeds]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

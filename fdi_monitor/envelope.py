@@ -569,23 +569,44 @@ class ValidityGate:
 # ------------------------------------------------------------------------------------------
 @njit(cache=True)
 def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone, bound, hold, level,
-                 onset, v, ep, up, out_level, out_suspended, out_proj):
+                 onset, tr_sign, tr_min, tr_bound, tr_hold, v, ep, up, gate, out_level, out_suspended, out_proj):
     """Shared kernel of :meth:`DisturbanceRule.step` and :meth:`DisturbanceRule.batch`.
 
     ``v`` (p,) the low-passed fault signal; ``ep`` (p,) 1 while channel ``j`` is in a detection
     episode; ``up`` (p,) samples left of channel ``j``'s ERROR after its last exceedance the
-    disturbance does not explain (0: none, the ERROR is lowered)."""
+    disturbance does not explain (0: none, the ERROR is lowered; a transient channel: 1 while its
+    ERROR is on); ``gate`` (p,) samples left of a transient channel's step window."""
     K, p = FS.shape
     for k in range(K):
         a = 0.0
+        raw = 0.0
         for j in range(p):
             v[j] += alpha * (FS[k, j] - v[j])
             a += direction[j] * v[j]
+            raw += direction[j] * FS[k, j]
         out_proj[k] = a
+        # a step of the disturbance: its projection ahead of its own low pass
+        step = raw - a
         sus = False
         for j in range(p):
             lv = L[k, j]
-            if direction[j] == 0.0 or not D[k, j]:
+            if direction[j] == 0.0 and tr_sign[j] != 0.0:
+                # a channel the disturbance reaches only while it changes (the speed at a load
+                # step): an exceedance of at most tr_bound x threshold within tr_hold of a step
+                # of the expected sign does not start an ERROR; an ERROR that is on stays to
+                # the end of the detection episode
+                if abs(step) >= tr_min and tr_sign[j] * v[j] * step > 0.0:
+                    gate[j] = tr_hold + 1
+                if not D[k, j]:
+                    up[j] = 0
+                elif up[j] == 0 and S[k, j] > onset * T[k, j] and not (gate[j] > 0 and S[k, j] <= tr_bound * T[k, j]):
+                    up[j] = 1
+                if gate[j] > 0:
+                    gate[j] -= 1
+                if D[k, j] and up[j] == 0 and lv == 2:
+                    lv = 1
+                    sus = True
+            elif direction[j] == 0.0 or not D[k, j]:
                 ep[j] = 0
                 up[j] = 0
             else:
@@ -618,6 +639,32 @@ def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone
                     sus = True
             out_level[k, j] = lv
         out_suspended[k] = sus
+
+
+def _transient_section(cfg: Any, direction: np.ndarray, sample_time: float) -> dict:
+    """Check a ``disturbance.transient`` section ``{sign, min_step, bound, hold_s}``."""
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"`disturbance.transient`: expected a mapping, got {type(cfg).__name__}")
+    keys = {"sign", "min_step", "bound", "hold_s"}
+    if set(cfg) != keys:
+        raise ValueError(f"`disturbance.transient`: unknown key(s) {sorted(set(cfg) - keys)}, "
+                         f"missing {sorted(keys - set(cfg))}")
+    sign = np.asarray(cfg["sign"], dtype=float).reshape(-1)
+    if sign.shape != direction.shape or not np.all(np.isin(sign, (-1.0, 0.0, 1.0))):
+        raise ValueError(f"`disturbance.transient.sign` = {sign.tolist()}: expected {direction.size} entries "
+                         f"of -1, 0 or 1")
+    if np.any((sign != 0) & (direction != 0)):
+        raise ValueError("`disturbance.transient.sign`: only channels the direction does not reach (d_j = 0) "
+                         "can be gated by the step")
+    out = {"sign": [float(x) for x in sign]}
+    for key, low in (("min_step", 0.0), ("bound", 0.0), ("hold_s", 0.0)):
+        val = cfg[key]
+        if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= low):
+            raise ValueError(f"`disturbance.transient.{key}` = {val!r}: expected a number >= {low:g}")
+        out[key] = float(val)
+    if out["bound"] < 1.0:
+        raise ValueError(f"`disturbance.transient.bound` = {out['bound']!r}: a fraction of the threshold >= 1")
+    return out
 
 
 class DisturbanceRule:
@@ -674,7 +721,7 @@ class DisturbanceRule:
 
     def __init__(self, direction, sample_time: float, tau: float, noise_perp: float, consistency: float,
                  bound: float, name: str = "disturbance", cone: float = 0.0, hold_s: float = 1.5,
-                 level: float = 1.0, onset_level: float = 1.0):
+                 level: float = 1.0, onset_level: float = 1.0, transient: Mapping[str, Any] | None = None):
         d = np.asarray(direction, dtype=float).reshape(-1)
         if d.size == 0 or not np.all(np.isfinite(d)) or not np.any(d != 0):
             raise ValueError(f"`disturbance.direction` = {d.tolist()}: expected finite numbers, not all zero")
@@ -704,22 +751,32 @@ class DisturbanceRule:
         self.alpha = self.sample_time / (self.tau + self.sample_time)
         self.noise_perp, self.consistency, self.bound = float(noise_perp), float(consistency), float(bound)
         self.name = str(name)
+        self.transient = None if transient is None else _transient_section(transient, self.direction,
+                                                                             self.sample_time)
+        tr = self.transient or {"sign": [0.0] * self.p, "min_step": math.inf, "bound": 0.0, "hold_s": 0.0}
+        self._tr_sign = np.asarray(tr["sign"], dtype=float)
+        self._tr_min, self._tr_bound = float(tr["min_step"]), float(tr["bound"])
+        self._tr_hold = int(round(float(tr["hold_s"]) / self.sample_time))
         self._v = np.zeros(self.p)
         self._ep = np.zeros(self.p, dtype=np.int64)
         self._up = np.zeros(self.p, dtype=np.int64)
+        self._gate = np.zeros(self.p, dtype=np.int64)
 
     def reset(self) -> None:
         self._v[:] = 0.0
         self._ep[:] = 0
         self._up[:] = 0
+        self._gate[:] = 0
 
     def get_state(self) -> dict:
-        return {"v": self._v.tolist(), "episode": self._ep.tolist(), "unexplained": self._up.tolist()}
+        return {"v": self._v.tolist(), "episode": self._ep.tolist(), "unexplained": self._up.tolist(),
+                "step_window": self._gate.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         self._v[:] = np.asarray(state["v"], dtype=float).reshape(self.p)
         self._ep[:] = np.asarray(state["episode"], dtype=np.int64).reshape(self.p)
         self._up[:] = np.asarray(state["unexplained"], dtype=np.int64).reshape(self.p)
+        self._gate[:] = np.asarray(state.get("step_window", [0] * self.p), dtype=np.int64).reshape(self.p)
 
     def batch(self, fault_signal, statistic, threshold, detected, level):
         """Arrays (K, p) → ``(level (K, p), suspended (K,) bool, projection a (K,))``;
@@ -735,7 +792,8 @@ class DisturbanceRule:
         sus = np.empty(FS.shape[0], dtype=np.bool_)
         proj = np.empty(FS.shape[0])
         _disturbance(FS, S, T, D, L, self.direction, self.alpha, self.noise_perp, self.consistency, self.cone,
-                     self.bound, self.hold_n, self.level, self.onset_level, self._v, self._ep, self._up, out_level, sus, proj)
+                     self.bound, self.hold_n, self.level, self.onset_level, self._tr_sign, self._tr_min,
+                     self._tr_bound, self._tr_hold, self._v, self._ep, self._up, self._gate, out_level, sus, proj)
         return out_level, sus, proj
 
     def step(self, fault_signal, statistic, threshold, detected, level):
@@ -748,7 +806,8 @@ class DisturbanceRule:
     def to_config(self) -> dict:
         return {"name": self.name, "direction": self.direction.tolist(), "tau": self.tau,
                 "noise_perp": self.noise_perp, "consistency": self.consistency, "cone": self.cone, "bound": self.bound,
-                "hold_s": self.hold_s, "level": self.level, "onset_level": self.onset_level}
+                "hold_s": self.hold_s, "level": self.level, "onset_level": self.onset_level,
+                **({} if self.transient is None else {"transient": dict(self.transient)})}
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], sample_time: float) -> "DisturbanceRule":
@@ -758,14 +817,14 @@ class DisturbanceRule:
         if not isinstance(cfg, Mapping):
             raise ValueError(f"`disturbance`: expected a mapping, got {type(cfg).__name__}")
         keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level",
-                "onset_level"}
+                "onset_level", "transient"}
         unknown = set(cfg) - keys
-        missing = keys - {"name", "cone", "hold_s", "level", "onset_level"} - set(cfg)
+        missing = keys - {"name", "cone", "hold_s", "level", "onset_level", "transient"} - set(cfg)
         if unknown or missing:
             raise ValueError(f"`disturbance`: unknown key(s) {sorted(unknown)}, missing {sorted(missing)}")
         return cls(cfg["direction"], sample_time, cfg["tau"], cfg["noise_perp"], cfg["consistency"], cfg["bound"],
                    cfg.get("name", "disturbance"), cfg.get("cone", 0.0), cfg.get("hold_s", 1.5),
-                   cfg.get("level", 1.0), cfg.get("onset_level", 1.0))
+                   cfg.get("level", 1.0), cfg.get("onset_level", 1.0), cfg.get("transient"))
 
 
 # ------------------------------------------------------------------------------------------

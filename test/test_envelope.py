@@ -380,6 +380,48 @@ def test_disturbance_rule_starts_an_error_only_above_the_onset_level():
         _rule(level=0.8, onset_level=0.7)
 
 
+def test_disturbance_rule_transient_gate_on_a_channel_the_disturbance_reaches_only_at_its_steps():
+    """Channel 0 (d_0 = 0, like the DFIM's speed): a small exceedance while the disturbance's
+    projection steps up and channel 0 moves the other way does not start an ERROR; the same
+    exceedance without the step, of the other sign, or above the bound does; step == batch."""
+    t = np.arange(8000) * TS
+    d = np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)
+    fs = np.zeros((t.size, 3))
+    steps = (t >= 1.0) & (t < 1.02)
+    fs[(t >= 1.0) & (t < 1.5)] = 1.0 * d            # a step of the projection: step = dᵀfs − a > 0
+    fs[steps, 0] = -0.6                              # channel 0 moves against it: explained
+    fs[(t >= 3.0) & (t < 3.02), 0] = -0.6            # the same exceedance without a step: ERROR
+    fs[(t >= 5.0) & (t < 5.5)] = 1.0 * d
+    fs[(t >= 5.0) & (t < 5.02), 0] = +0.6            # a step, but channel 0 of the wrong sign: ERROR
+    fs[(t >= 7.0) & (t < 7.5)] = 1.0 * d
+    fs[(t >= 7.0) & (t < 7.02), 0] = -1.2            # a step, channel 0 beyond the bound: ERROR
+    S = np.abs(fs)
+    T = np.full_like(S, 0.5)
+    T[:, 1:] = 10.0                                  # the current channels stay quiet
+    D = S > T
+    L = np.where(D, 2, 0).astype(np.int8)
+    cfg = dict(_rule(tau=0.05).to_config(), transient={"sign": [-1, 0, 0], "min_step": 0.3, "bound": 1.5, "hold_s": 0.0})
+    from fdi_monitor.envelope import DisturbanceRule
+
+    rule = DisturbanceRule.from_config(cfg, TS)
+    lv, sus, _ = rule.batch(fs, S, T, D, L)
+    win = lambda a: (t >= a) & (t < a + 0.02) & D[:, 0]
+    assert win(1.0).any() and (lv[win(1.0), 0] == 1).all() and sus[win(1.0)].all()
+    for a in (3.0, 5.0, 7.0):
+        assert win(a).any() and (lv[win(a), 0] == 2).any(), a
+    # without the transient section channel 0 is never changed
+    plain, _, _ = _rule(tau=0.05).batch(fs, S, T, D, L)
+    assert np.array_equal(plain[:, 0], L[:, 0])
+    rule.reset()
+    steps_out = [rule.step(fs[k], S[k], T[k], D[k], L[k]) for k in range(len(t))]
+    assert np.array_equal(np.array([x[0] for x in steps_out]), lv)
+    for bad, match in (({"sign": [0, -1, 0]}, "direction does not reach"), ({"bound": 0.5}, "bound"),
+                       ({"min_step": -1.0}, "min_step"), ({"sign": [-2, 0, 0]}, "sign")):
+        with pytest.raises(ValueError, match=match):
+            DisturbanceRule.from_config(dict(cfg, transient=dict(cfg["transient"], **bad)), TS)
+    assert DisturbanceRule.from_config(cfg, TS).to_config()["transient"]["sign"] == [-1.0, 0.0, 0.0]
+
+
 def test_disturbance_rule_configuration_errors_name_the_key():
     from fdi_monitor.envelope import DisturbanceRule
 
