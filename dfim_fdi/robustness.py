@@ -17,7 +17,10 @@ WARN time, detection delay, ERROR episodes per fault (on the faulted channel), c
 estimate, and the raw flag's episodes (what the latch merged).
 
 The same scoring, on *design* seeds (:data:`DESIGN_SEEDS`), chooses the decision latch's
-defaults (:func:`choose_release_after`); the two seed sets never meet.
+defaults (:func:`choose_release_after`); fault-free design records choose the load rule
+(:func:`design_load_rule`, :data:`DESIGN_SEEDS`) and its transient part for the speed channel
+(:func:`design_load_transient`, :data:`TRANSIENT_DESIGN_SEEDS`); design and scoring seeds never
+meet.
 
 Command lines: ``python bench/bench_robustness.py [--quick] [--monitor FILE] [--out DIR]`` (the
 matrix); ``python -m dfim_fdi.robustness [--monitor FILE] [--mdf speed]`` (a monitor file on the
@@ -600,7 +603,7 @@ def design_load_transient(monitor_path: str | Path, seeds: Sequence[int] = TRANS
 
     Returns ``{"transient": section, "table": [...], "seeds": [...]}``; the table has the
     sensor-fault ERROR episodes per condition with the rule's ``onset_level`` at its ``level``
-    (the first version), as shipped, and with the transient section."""
+    (the previous rule), without the transient section, and with it."""
     import yaml
     from scipy.signal import lfilter
 
@@ -654,7 +657,7 @@ def design_load_transient(monitor_path: str | Path, seeds: Sequence[int] = TRANS
     transient = {"sign": [float(x) for x in sign], "min_step": round(float(min(steps)) / step_margin, 3),
                  "bound": round(bound_margin * float(max(ratios)), 2), "hold_s": 0.0}
     table = []
-    for label, sec in (("onset at the release level (first version)", dict(section, onset_level=section.get("level", 1.0))),
+    for label, sec in (("previous rule: onset at the release level", dict(section, onset_level=section.get("level", 1.0))),
                        ("shipped without transient", section), ("with transient", dict(section, transient=transient))):
         rule = DisturbanceRule.from_config(sec, ts)
         errors: dict[str, int] = {}

@@ -680,14 +680,25 @@ class DisturbanceRule:
       (``noise_perp``: the fault-free standard deviation of ``e``; ``cone``: the direction's
       spread over the disturbance's range, the plant being nonlinear);
     * a detection of a channel ``j`` of ``d`` (latched detection set) is ERROR from a sample
-      whose statistic exceeds ``level`` × its threshold while not explained, and stays ERROR
-      until ``hold_s`` has passed without such a sample (or the detection ends; ``level`` and
-      ``hold_s`` are best the latch's hysteresis and release time, so that the two agree); otherwise its
-      level ERROR is lowered to WARN ("outside model validity", variable ``name``).  For that
+      whose statistic exceeds ``onset_level`` × its threshold while not explained, and stays
+      ERROR until ``hold_s`` has passed without an unexplained sample above ``level`` × the
+      threshold (or the detection ends; ``level`` and ``hold_s`` are best the latch's
+      hysteresis and release time, so that the two agree, ``onset_level`` 1: only a sample
+      that would have started a detection by itself starts an ERROR, not the statistic
+      between the release level and the threshold during a detection the latch holds from
+      an explained exceedance); otherwise its level ERROR is lowered to WARN ("outside model
+      validity", variable ``name``).  For that
       test the disturbance is fitted to channel ``j`` and to the channels of ``d`` that have no
       unexplained ERROR of their own (``a_j``, ``e_j`` as above over that subset), so a load
       seen on i_rq during an i_rd sensor fault is still the load's.  ``detected`` and the
-      isolation are kept raw.
+      isolation are kept raw;
+    * optional ``transient`` part, for channels with ``d_j = 0`` that the disturbance moves
+      only while it changes (the DFIM's speed at a load step): with ``step = dᵀ FS − a`` (the
+      projection of the unfiltered fault signal ahead of its low pass), a sample with
+      ``|step| ≥ min_step`` and ``sign_j · v_j · step > 0`` opens a window of ``hold_s``; an
+      exceedance (``onset_level`` × threshold) of at most ``bound`` × the threshold inside the
+      window does not start an ERROR (WARN, as above); any other exceedance does, and the
+      ERROR then lasts to the end of the detection.
 
     Cost, by construction: a sensor fault of a channel of ``d`` whose fault-signal vector lies
     along ``+d`` (within ``consistency · noise_perp``) and below ``bound`` is indistinguishable
@@ -709,7 +720,15 @@ class DisturbanceRule:
     hold_s : float
         ERROR hold after the last unexplained exceedance (s, ≥ 0; default 1.5).
     level : float
-        Exceedance level as a fraction of the threshold, in (0, 1] (default 1).
+        Exceedance level as a fraction of the threshold, in (0, 1] (default 1): unexplained
+        samples above it keep an ERROR.
+    onset_level : float
+        Fraction of the threshold (≥ ``level``, default 1) above which an unexplained sample
+        starts an ERROR.
+    transient : mapping, optional
+        ``{sign, min_step, bound, hold_s}``: ``sign`` (p,) of −1/0/1, non-zero only where
+        ``d_j = 0``; ``min_step`` ≥ 0 (fault-signal units); ``bound`` ≥ 1 (fraction of the
+        threshold); ``hold_s`` ≥ 0 (s).  None (default): those channels are never changed.
     name : str
         Variable reported as having left the model's validity.
 

@@ -61,3 +61,19 @@ def test_lost_actuator_fault_is_applied_minus_commanded():
     late = t >= sr.ONSET
     # the lost axis delivers nothing: the fault cancels the command exactly
     np.testing.assert_allclose(rec["faults"][late, 1], -rec["u"][late, 1], rtol=0, atol=1e-15)
+
+
+def test_load_transient_design_finds_the_speed_dip_at_a_load_step_and_the_section_removes_it():
+    """Design seed 2038 at 0/3 N·m has a speed false alarm 0.04 s after a load step (34.04 s):
+    the design gates the speed channel with the sign the records show, and the rule with that
+    section has no ERROR episode left on those records, the rule without it one at least."""
+    from fdi_monitor.resources import config_path
+
+    res = rb.design_load_transient(config_path("dfim_monitor.yaml"), (2038,), duration=36.0, processes=1,
+                                   log=lambda m: None)
+    tr = res["transient"]
+    assert tr is not None and tr["sign"] == [-1.0, 0.0, 0.0]
+    assert 0 < tr["min_step"] and tr["bound"] >= 1.0
+    table = {row["rule"]: row["error_episodes"] for row in res["table"]}
+    assert table["shipped without transient"]["load 0/3 N·m"] >= 1
+    assert sum(table["with transient"].values()) == 0
