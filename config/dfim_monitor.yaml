@@ -65,7 +65,7 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     tau: 0.05
     noise_perp: 0.0967
     consistency: 1.5
-    cone: 0.3
+    cone: 0.15
     bound: 2.35
     hold_s: 3.0
     level: 0.8

@@ -74,7 +74,7 @@ VALIDITY = {"envelope": "from_model", "margin": 0.3, "hold_s": 1.0}
 # "The load"); chosen by dfim_fdi.robustness.design_load_rule on its design seeds DESIGN_SEEDS (610, 611):
 # `python bench/design_load_rule.py`
 LOAD_RULE = {"name": "load (unmeasured)", "direction": [0.0, -0.974, -0.2267], "tau": 0.05,
-             "noise_perp": 0.0967, "consistency": 1.5, "cone": 0.3, "bound": 2.35, "hold_s": 3.0, "level": 0.8,
+             "noise_perp": 0.0967, "consistency": 1.5, "cone": 0.15, "bound": 2.35, "hold_s": 3.0, "level": 0.8,
              "onset_level": 1.0, "transient": {"sign": [-1.0, 0.0, 0.0], "min_step": 0.335, "bound": 1.33, "hold_s": 0.0}}
 VALIDITY["disturbance"] = LOAD_RULE
 
