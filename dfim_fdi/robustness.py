@@ -504,6 +504,8 @@ def design_load_rule(monitor_path: str | Path, seeds: Sequence[int], channel_cor
       on the channel the rule separates best (the smallest ``consistency · noise_perp / c_j``,
       :class:`~fdi_monitor.envelope.DisturbanceRule`); the shipped ``consistency`` is that
       value × ``consistency_margin`` (the design records' edge is no guarantee elsewhere).
+      The grid's rules start an ERROR only above the threshold (``onset_level`` 1, as shipped);
+      the speed channel's ``transient`` part is :func:`design_load_transient`'s.
 
     Returns ``{"disturbance": section, "table": [...], "seeds": [...]}``."""
     import yaml
