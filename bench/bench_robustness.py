@@ -37,8 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # scoring seeds of this benchmark, used nowhere else (the design seeds of the latch, the load rule
 # and the estimate are 610-613 / 620, 621, of the load rule's onset and transient part 2030-2039;
 # earlier tables of this benchmark used 710, 711 / 720, 721, 730, 731 scored a first version of the
-# load rule, 750, 751 the second; 2132-2139 score the fault-free conditions further: --seeds
-# 2130,...,2139 --conditions fault-free)
+# load rule, 750, 751 the second; 2132-2135 designed the validity rules' hold of a latched detection
+# (docs/detection.md section 1); 2136-2145 score further: --seeds 2140,2141, and --seeds
+# 2142,...,2145 --conditions step,pulses,drift, --seeds 2136,...,2139 --conditions fault-free)
 DFIM_SEEDS = (2130, 2131)
 SATELLITE_SEEDS = (740, 741)
 

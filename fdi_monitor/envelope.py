@@ -486,6 +486,29 @@ def _gate(score, var, release, hold, state, out_valid, out_var):
     state[2] = last
 
 
+@njit(cache=True)
+def _resume(valid, S, T, D, L, held):
+    """Shared kernel of :meth:`ValidityGuard.step_output` and :meth:`ValidityGuard.batch_output`:
+    the envelope's rule on the levels ``L`` (K, p, in place).
+
+    While not ``valid[k]`` every ERROR (2) is WARN (1).  A channel detected (``D``) while not
+    valid is *held* (``held[j]`` = 1) and stays WARN, once valid again, until a sample whose
+    statistic exceeds its threshold, ``S > T`` (or the end of the detection): one latched
+    detection across an excursion is one ERROR episode, not an ERROR again when the
+    excursion ends with the statistic below its threshold (a NaN statistic never exceeds)."""
+    K, p = L.shape
+    for k in range(K):
+        for j in range(p):
+            if not D[k, j]:
+                held[j] = 0
+            elif not valid[k]:
+                held[j] = 1
+            elif held[j] != 0 and S[k, j] > T[k, j]:
+                held[j] = 0
+            if L[k, j] == 2 and (not valid[k] or held[j] != 0):
+                L[k, j] = 1
+
+
 class ValidityGate:
     """Hysteresis and hold time on the envelope score.
 
@@ -867,6 +890,11 @@ class ValidityGuard:
       alarm there is not trusted, the condition is reported instead ("outside model
       validity", with score and variable).  ``detected`` (and the isolation derived from it)
       is kept raw;
+    * a detection that was on while not valid stays WARN once the plant is valid again, until
+      its statistic exceeds its threshold (or the detection ends): a latch holding a
+      detection across the excursion does not raise a second ERROR by itself, only a sample
+      that would have started a detection does (the load rule's onset, :class:`DisturbanceRule`;
+      docs/detection.md §1);
     * an output channel whose range violation has persisted is detected, ERROR, whatever
       the validity ("implausible measurement": the sensor is faulty), and the isolation is
       recomputed from the detections.
@@ -897,8 +925,12 @@ class ValidityGuard:
         self.disturbance = disturbance
         self.n_channels = int(n_channels)
         self._map_faulty = plausibility is not None and plausibility.p == self.n_channels
+        # per channel: 1 while a detection that was on outside validity has not exceeded its
+        # threshold since (see _resume)
+        self._held = np.zeros(self.n_channels, dtype=np.int8)
 
     def reset(self) -> None:
+        self._held[:] = 0
         if self.gate is not None:
             self.gate.reset()
         if self.plausibility is not None:
@@ -909,9 +941,13 @@ class ValidityGuard:
     def get_state(self) -> dict:
         return {"gate": None if self.gate is None else self.gate.get_state(),
                 "plausibility": None if self.plausibility is None else self.plausibility.get_state(),
-                "disturbance": None if self.disturbance is None else self.disturbance.get_state()}
+                "disturbance": None if self.disturbance is None else self.disturbance.get_state(),
+                "held": self._held.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
+        # a state saved before the hold existed restarts it clear
+        held = state.get("held")
+        self._held[:] = 0 if held is None else np.array(held, dtype=np.int8).reshape(self._held.shape)
         if self.gate is not None:
             self.gate.set_state(state["gate"])
         if self.plausibility is not None:
@@ -937,8 +973,12 @@ class ValidityGuard:
         valid, score, var, detail, faulty = token
         ms.valid, ms.validity_score, ms.validity_variable = valid, score, var
         ms.plausible, ms.implausible_detail = not detail, detail
-        if not valid and np.any(ms.level == 2):
-            ms.level = np.where(ms.level == 2, 1, ms.level).astype(ms.level.dtype)
+        if self.envelope is not None:
+            L = np.array(ms.level, dtype=np.int8).reshape(1, -1)
+            _resume(np.array([valid]), np.asarray(ms.evaluation, dtype=float).reshape(1, -1),
+                    np.asarray(ms.threshold, dtype=float).reshape(1, -1),
+                    np.asarray(ms.detected, dtype=np.bool_).reshape(1, -1), L, self._held)
+            ms.level = L[0].astype(np.asarray(ms.level).dtype)
         if self.disturbance is not None:
             lv, suspended, proj = self.disturbance.step(ms.fault_signal, ms.evaluation, ms.threshold, ms.detected,
                                                         ms.level)
@@ -985,7 +1025,13 @@ class ValidityGuard:
         mb.valid, mb.validity_score, mb.validity_variable = valid, info["score"], info["variable"]
         mb.implausible_detail = info["detail"]
         mb.plausible = mb.implausible_detail == ""
-        L = np.where((~valid[:, None]) & (mb.level == 2), 1, mb.level).astype(mb.level.dtype)
+        L = np.array(mb.level, dtype=mb.level.dtype)
+        if self.envelope is not None:
+            L8 = L.astype(np.int8)
+            _resume(np.asarray(valid, dtype=np.bool_), np.ascontiguousarray(mb.evaluation, dtype=float),
+                    np.ascontiguousarray(mb.threshold, dtype=float),
+                    np.ascontiguousarray(mb.detected, dtype=np.bool_), L8, self._held)
+            L = L8.astype(mb.level.dtype)
         if self.disturbance is not None:
             L, suspended, proj = self.disturbance.batch(mb.fault_signal, mb.evaluation, mb.threshold, mb.detected, L)
             if suspended.any():

@@ -177,6 +177,62 @@ def test_monitor_lowers_error_to_warn_outside_and_step_equals_batch():
         assert s.isolated == b[k].isolated
 
 
+def _guard_levels(guard, valid, S, T, D, L, by_step=False, swap_at=None):
+    """The guard's levels for a record of statistics, thresholds, detections and levels
+    (batch, or sample by sample; ``swap_at``: hand the state to a fresh guard there)."""
+    from types import SimpleNamespace
+
+    K, p = L.shape
+    info = {"valid": valid, "score": np.where(valid, 0.5, 2.0), "variable": np.where(valid, None, "u"),
+            "detail": np.full(K, "", dtype=object), "faulty": np.zeros((K, p), dtype=bool)}
+    if not by_step:
+        mb = SimpleNamespace(level=L.copy(), evaluation=S, threshold=T, detected=D, fault_signal=S)
+        return guard.batch_output(mb, info, None).level
+    out = np.empty_like(L)
+    for k in range(K):
+        if k == swap_at:
+            state = guard.get_state()
+            guard = ValidityGuard(_envelope(), ValidityGate(TS), None, p)
+            guard.set_state(state)
+        ms = SimpleNamespace(level=L[k].copy(), evaluation=S[k], threshold=T[k], detected=D[k], fault_signal=S[k])
+        out[k] = guard.step_output(ms, (bool(valid[k]), 0.0, None, "", ()), None).level
+    return out
+
+
+def test_a_detection_held_across_an_excursion_is_one_error_episode():
+    """A latched detection that was on while not valid is WARN once valid again until its
+    statistic exceeds the threshold: the latch's hold alone raises no second ERROR."""
+    K = 1000
+    valid = np.ones(K, dtype=bool)
+    valid[300:400] = False
+    T = np.ones((K, 2))
+    S = np.full((K, 2), 0.5)
+    D = np.zeros((K, 2), dtype=bool)
+    S[100:200, 0] = 1.5                    # channel 0: exceeds, then held by the latch
+    D[100:800, 0] = True
+    S[350:360, 1] = 1.5                    # channel 1: starts outside, exceeds again at 600
+    S[600:610, 1] = 1.5
+    D[350:900, 1] = True
+    L = np.where(D, 2, np.where(S > 0.8 * T, 1, 0)).astype(np.int8)
+    guard = ValidityGuard(_envelope(), ValidityGate(TS), None, 2)
+    lv = _guard_levels(guard, valid, S, T, D, L)
+    rises = lambda x: int(np.sum(x[1:] & ~x[:-1]) + x[0])
+    assert rises(lv[:, 0] == 2) == 1 and (lv[100:300, 0] == 2).all() and (lv[300:800, 0] == 1).all()
+    assert (lv[350:600, 1] == 1).all() and (lv[600:900, 1] == 2).all()
+    assert not (lv[~valid] == 2).any() and (lv[900:] == 0).all()
+    # the plain rule (no envelope) changes nothing; step == batch across a state hand-over
+    plain = ValidityGuard(None, None, None, 2)
+    assert np.array_equal(_guard_levels(plain, np.ones(K, dtype=bool), S, T, D, L), L)
+    guard.reset()
+    assert np.array_equal(_guard_levels(guard, valid, S, T, D, L, by_step=True, swap_at=350), lv)
+    # the end of a detection clears the hold: a new one inside validity is ERROR at once
+    D2 = D.copy()
+    D2[850:870, 0] = True
+    L2 = np.where(D2, 2, L).astype(np.int8)
+    guard.reset()
+    assert (_guard_levels(guard, valid, S, T, D2, L2)[850:870, 0] == 2).all()
+
+
 def test_monitor_file_validity_section(tmp_path):
     mm = _model()
     mm.envelope = _model_envelope().to_dict()
