@@ -10,7 +10,7 @@ simultaneous faults, the reproduction's speed sinusoid during a current step.  S
 (:mod:`satellite_fdi.robustness`): fault-free and gyro noise ×5, actuator steps at 1×, 2×, 5× the
 minimal detectable size, sine faults, pulses, simultaneous faults, a lost actuator.
 
-Seeds: DFIM 750, 751, satellite 740, 741 (:data:`DFIM_SEEDS`, :data:`SATELLITE_SEEDS`: used
+Seeds: DFIM 2130, 2131, satellite 740, 741 (:data:`DFIM_SEEDS`, :data:`SATELLITE_SEEDS`: used
 nowhere else; ``--seeds``/``--satellite-seeds`` override; ``--quick``: the first only and shorter
 runs).  The DFIM matrix adds steps of the sign an added load gives (:func:`cost_conditions`):
 what the monitor's load rule costs, reported, not a target.  ERROR means level 2 after the
@@ -35,9 +35,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 # scoring seeds of this benchmark, used nowhere else (the design seeds of the latch, the load rule
-# and the estimate are 610-613 / 620, 621; earlier tables of this benchmark used 710, 711 / 720, 721, and 730,
-# 731 scored a first version of the load rule)
-DFIM_SEEDS = (750, 751)
+# and the estimate are 610-613 / 620, 621, of the load rule's onset and transient part 2030-2039;
+# earlier tables of this benchmark used 710, 711 / 720, 721, 730, 731 scored a first version of the
+# load rule, 750, 751 the second; 2132-2135 designed the validity rules' hold of a latched detection
+# (docs/detection.md section 1); 2136-2145 score further: --seeds 2140,2141, and --seeds
+# 2142,...,2145 --conditions step,pulses,drift, --seeds 2136,...,2139 --conditions fault-free)
+DFIM_SEEDS = (2130, 2131)
 SATELLITE_SEEDS = (740, 741)
 
 
@@ -132,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--processes", type=int, default=None, help="simulation processes (default ≤ 2)")
     parser.add_argument("--seeds", default=None, help="DFIM seeds, comma-separated (default: %s)"
                         % ",".join(map(str, DFIM_SEEDS)))
+    parser.add_argument("--conditions", default=None,
+                        help="DFIM conditions whose names contain one of these comma-separated words "
+                             "(e.g. 'fault-free' to score more seeds on the fault-free conditions only)")
     parser.add_argument("--satellite-seeds", default=None, help="satellite seeds (default: %s)"
                         % ",".join(map(str, SATELLITE_SEEDS)))
     args = parser.parse_args(argv)
@@ -145,8 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_dfim:
         seeds = _seeds(args.seeds, DFIM_SEEDS, args.quick)
         print(f"DFIM monitor {args.monitor}, scoring seeds {list(seeds)}")
-        rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes,
-                             conds=rb.conditions(args.quick) + cost_conditions(args.quick))
+        conds = rb.conditions(args.quick) + cost_conditions(args.quick)
+        if args.conditions:
+            words = [w.strip() for w in args.conditions.split(",") if w.strip()]
+            conds = [c for c in conds if any(w in c["name"] for w in words)]
+        rows = rb.run_matrix(args.monitor, seeds, quick=args.quick, processes=args.processes, conds=conds)
         summ = rb.summarise(rows)
         ok &= _report("DFIM", summ, check_targets(summ), print)
         if out is not None:

@@ -65,10 +65,14 @@ validity:      # docs/validity.md: plausibility of every sample, and the identif
     tau: 0.05
     noise_perp: 0.0967
     consistency: 1.5
-    cone: 0.3
+    cone: 0.15
     bound: 2.35
     hold_s: 3.0
     level: 0.8
+    onset_level: 1.0   # an unexplained sample starts an ERROR only above the threshold itself
+    # the speed channel sees the load only at its steps: a small speed exceedance during a load step
+    # of the matching sign starts no ERROR (python bench/design_load_rule.py, design seeds 610, 611, 2030-2039)
+    transient: {sign: [-1.0, 0.0, 0.0], min_step: 0.335, bound: 1.33, hold_s: 0.0}
 estimate:      # docs/detection.md §3: located jumps of the residual, segment means, a drift line on speed
   # chosen on design seeds 2010-2019 by `python -m dfim_fdi.estimate_study` (scored on 2110-2119)
   kind: jump

@@ -486,6 +486,29 @@ def _gate(score, var, release, hold, state, out_valid, out_var):
     state[2] = last
 
 
+@njit(cache=True)
+def _resume(valid, S, T, D, L, held):
+    """Shared kernel of :meth:`ValidityGuard.step_output` and :meth:`ValidityGuard.batch_output`:
+    the envelope's rule on the levels ``L`` (K, p, in place).
+
+    While not ``valid[k]`` every ERROR (2) is WARN (1).  A channel detected (``D``) while not
+    valid is *held* (``held[j]`` = 1) and stays WARN, once valid again, until a sample whose
+    statistic exceeds its threshold, ``S > T`` (or the end of the detection): one latched
+    detection across an excursion is one ERROR episode, not an ERROR again when the
+    excursion ends with the statistic below its threshold (a NaN statistic never exceeds)."""
+    K, p = L.shape
+    for k in range(K):
+        for j in range(p):
+            if not D[k, j]:
+                held[j] = 0
+            elif not valid[k]:
+                held[j] = 1
+            elif held[j] != 0 and S[k, j] > T[k, j]:
+                held[j] = 0
+            if L[k, j] == 2 and (not valid[k] or held[j] != 0):
+                L[k, j] = 1
+
+
 class ValidityGate:
     """Hysteresis and hold time on the envelope score.
 
@@ -569,23 +592,44 @@ class ValidityGate:
 # ------------------------------------------------------------------------------------------
 @njit(cache=True)
 def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone, bound, hold, level,
-                 v, ep, up, out_level, out_suspended, out_proj):
+                 onset, tr_sign, tr_min, tr_bound, tr_hold, v, ep, up, gate, out_level, out_suspended, out_proj):
     """Shared kernel of :meth:`DisturbanceRule.step` and :meth:`DisturbanceRule.batch`.
 
     ``v`` (p,) the low-passed fault signal; ``ep`` (p,) 1 while channel ``j`` is in a detection
     episode; ``up`` (p,) samples left of channel ``j``'s ERROR after its last exceedance the
-    disturbance does not explain (0: none, the ERROR is lowered)."""
+    disturbance does not explain (0: none, the ERROR is lowered; a transient channel: 1 while its
+    ERROR is on); ``gate`` (p,) samples left of a transient channel's step window."""
     K, p = FS.shape
     for k in range(K):
         a = 0.0
+        raw = 0.0
         for j in range(p):
             v[j] += alpha * (FS[k, j] - v[j])
             a += direction[j] * v[j]
+            raw += direction[j] * FS[k, j]
         out_proj[k] = a
+        # a step of the disturbance: its projection ahead of its own low pass
+        step = raw - a
         sus = False
         for j in range(p):
             lv = L[k, j]
-            if direction[j] == 0.0 or not D[k, j]:
+            if direction[j] == 0.0 and tr_sign[j] != 0.0:
+                # a channel the disturbance reaches only while it changes (the speed at a load
+                # step): an exceedance of at most tr_bound x threshold within tr_hold of a step
+                # of the expected sign does not start an ERROR; an ERROR that is on stays to
+                # the end of the detection episode
+                if abs(step) >= tr_min and tr_sign[j] * v[j] * step > 0.0:
+                    gate[j] = tr_hold + 1
+                if not D[k, j]:
+                    up[j] = 0
+                elif up[j] == 0 and S[k, j] > onset * T[k, j] and not (gate[j] > 0 and S[k, j] <= tr_bound * T[k, j]):
+                    up[j] = 1
+                if gate[j] > 0:
+                    gate[j] -= 1
+                if D[k, j] and up[j] == 0 and lv == 2:
+                    lv = 1
+                    sus = True
+            elif direction[j] == 0.0 or not D[k, j]:
                 ep[j] = 0
                 up[j] = 0
             else:
@@ -606,7 +650,10 @@ def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone
                             e = v[i] - aj * direction[i]
                             perp += e * e
                     explained = aj > 0.0 and aj <= bound and math.sqrt(perp) <= consistency * noise_perp + cone * aj
-                    if not explained:
+                    # an unexplained sample starts an ERROR only where it would have started a
+                    # detection by itself (above onset × threshold); above level × threshold
+                    # it keeps an ERROR that is on
+                    if not explained and (up[j] > 0 or S[k, j] > onset * T[k, j]):
                         up[j] = hold + 1
                 if up[j] > 0:
                     up[j] -= 1
@@ -615,6 +662,32 @@ def _disturbance(FS, S, T, D, L, direction, alpha, noise_perp, consistency, cone
                     sus = True
             out_level[k, j] = lv
         out_suspended[k] = sus
+
+
+def _transient_section(cfg: Any, direction: np.ndarray, sample_time: float) -> dict:
+    """Check a ``disturbance.transient`` section ``{sign, min_step, bound, hold_s}``."""
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"`disturbance.transient`: expected a mapping, got {type(cfg).__name__}")
+    keys = {"sign", "min_step", "bound", "hold_s"}
+    if set(cfg) != keys:
+        raise ValueError(f"`disturbance.transient`: unknown key(s) {sorted(set(cfg) - keys)}, "
+                         f"missing {sorted(keys - set(cfg))}")
+    sign = np.asarray(cfg["sign"], dtype=float).reshape(-1)
+    if sign.shape != direction.shape or not np.all(np.isin(sign, (-1.0, 0.0, 1.0))):
+        raise ValueError(f"`disturbance.transient.sign` = {sign.tolist()}: expected {direction.size} entries "
+                         f"of -1, 0 or 1")
+    if np.any((sign != 0) & (direction != 0)):
+        raise ValueError("`disturbance.transient.sign`: only channels the direction does not reach (d_j = 0) "
+                         "can be gated by the step")
+    out = {"sign": [float(x) for x in sign]}
+    for key, low in (("min_step", 0.0), ("bound", 0.0), ("hold_s", 0.0)):
+        val = cfg[key]
+        if isinstance(val, bool) or not (isinstance(val, (int, float)) and math.isfinite(val) and val >= low):
+            raise ValueError(f"`disturbance.transient.{key}` = {val!r}: expected a number >= {low:g}")
+        out[key] = float(val)
+    if out["bound"] < 1.0:
+        raise ValueError(f"`disturbance.transient.bound` = {out['bound']!r}: a fraction of the threshold >= 1")
+    return out
 
 
 class DisturbanceRule:
@@ -630,14 +703,25 @@ class DisturbanceRule:
       (``noise_perp``: the fault-free standard deviation of ``e``; ``cone``: the direction's
       spread over the disturbance's range, the plant being nonlinear);
     * a detection of a channel ``j`` of ``d`` (latched detection set) is ERROR from a sample
-      whose statistic exceeds ``level`` × its threshold while not explained, and stays ERROR
-      until ``hold_s`` has passed without such a sample (or the detection ends; ``level`` and
-      ``hold_s`` are best the latch's hysteresis and release time, so that the two agree); otherwise its
-      level ERROR is lowered to WARN ("outside model validity", variable ``name``).  For that
+      whose statistic exceeds ``onset_level`` × its threshold while not explained, and stays
+      ERROR until ``hold_s`` has passed without an unexplained sample above ``level`` × the
+      threshold (or the detection ends; ``level`` and ``hold_s`` are best the latch's
+      hysteresis and release time, so that the two agree, ``onset_level`` 1: only a sample
+      that would have started a detection by itself starts an ERROR, not the statistic
+      between the release level and the threshold during a detection the latch holds from
+      an explained exceedance); otherwise its level ERROR is lowered to WARN ("outside model
+      validity", variable ``name``).  For that
       test the disturbance is fitted to channel ``j`` and to the channels of ``d`` that have no
       unexplained ERROR of their own (``a_j``, ``e_j`` as above over that subset), so a load
       seen on i_rq during an i_rd sensor fault is still the load's.  ``detected`` and the
-      isolation are kept raw.
+      isolation are kept raw;
+    * optional ``transient`` part, for channels with ``d_j = 0`` that the disturbance moves
+      only while it changes (the DFIM's speed at a load step): with ``step = dᵀ FS − a`` (the
+      projection of the unfiltered fault signal ahead of its low pass), a sample with
+      ``|step| ≥ min_step`` and ``sign_j · v_j · step > 0`` opens a window of ``hold_s``; an
+      exceedance (``onset_level`` × threshold) of at most ``bound`` × the threshold inside the
+      window does not start an ERROR (WARN, as above); any other exceedance does, and the
+      ERROR then lasts to the end of the detection.
 
     Cost, by construction: a sensor fault of a channel of ``d`` whose fault-signal vector lies
     along ``+d`` (within ``consistency · noise_perp``) and below ``bound`` is indistinguishable
@@ -659,7 +743,15 @@ class DisturbanceRule:
     hold_s : float
         ERROR hold after the last unexplained exceedance (s, ≥ 0; default 1.5).
     level : float
-        Exceedance level as a fraction of the threshold, in (0, 1] (default 1).
+        Exceedance level as a fraction of the threshold, in (0, 1] (default 1): unexplained
+        samples above it keep an ERROR.
+    onset_level : float
+        Fraction of the threshold (≥ ``level``, default 1) above which an unexplained sample
+        starts an ERROR.
+    transient : mapping, optional
+        ``{sign, min_step, bound, hold_s}``: ``sign`` (p,) of −1/0/1, non-zero only where
+        ``d_j = 0``; ``min_step`` ≥ 0 (fault-signal units); ``bound`` ≥ 1 (fraction of the
+        threshold); ``hold_s`` ≥ 0 (s).  None (default): those channels are never changed.
     name : str
         Variable reported as having left the model's validity.
 
@@ -671,7 +763,7 @@ class DisturbanceRule:
 
     def __init__(self, direction, sample_time: float, tau: float, noise_perp: float, consistency: float,
                  bound: float, name: str = "disturbance", cone: float = 0.0, hold_s: float = 1.5,
-                 level: float = 1.0):
+                 level: float = 1.0, onset_level: float = 1.0, transient: Mapping[str, Any] | None = None):
         d = np.asarray(direction, dtype=float).reshape(-1)
         if d.size == 0 or not np.all(np.isfinite(d)) or not np.any(d != 0):
             raise ValueError(f"`disturbance.direction` = {d.tolist()}: expected finite numbers, not all zero")
@@ -690,28 +782,43 @@ class DisturbanceRule:
         if isinstance(level, bool) or not (isinstance(level, (int, float)) and 0 < level <= 1):
             raise ValueError(f"`disturbance.level` = {level!r}: expected a fraction of the threshold in (0, 1]")
         self.level = float(level)
+        if isinstance(onset_level, bool) or not (isinstance(onset_level, (int, float)) and math.isfinite(onset_level)
+                                                 and onset_level >= self.level):
+            raise ValueError(f"`disturbance.onset_level` = {onset_level!r}: expected a fraction of the threshold "
+                             f">= `level` ({self.level})")
+        self.onset_level = float(onset_level)
         self.direction = d / np.linalg.norm(d)
         self.p = d.size
         self.sample_time, self.tau = float(sample_time), float(tau)
         self.alpha = self.sample_time / (self.tau + self.sample_time)
         self.noise_perp, self.consistency, self.bound = float(noise_perp), float(consistency), float(bound)
         self.name = str(name)
+        self.transient = None if transient is None else _transient_section(transient, self.direction,
+                                                                             self.sample_time)
+        tr = self.transient or {"sign": [0.0] * self.p, "min_step": math.inf, "bound": 0.0, "hold_s": 0.0}
+        self._tr_sign = np.asarray(tr["sign"], dtype=float)
+        self._tr_min, self._tr_bound = float(tr["min_step"]), float(tr["bound"])
+        self._tr_hold = int(round(float(tr["hold_s"]) / self.sample_time))
         self._v = np.zeros(self.p)
         self._ep = np.zeros(self.p, dtype=np.int64)
         self._up = np.zeros(self.p, dtype=np.int64)
+        self._gate = np.zeros(self.p, dtype=np.int64)
 
     def reset(self) -> None:
         self._v[:] = 0.0
         self._ep[:] = 0
         self._up[:] = 0
+        self._gate[:] = 0
 
     def get_state(self) -> dict:
-        return {"v": self._v.tolist(), "episode": self._ep.tolist(), "unexplained": self._up.tolist()}
+        return {"v": self._v.tolist(), "episode": self._ep.tolist(), "unexplained": self._up.tolist(),
+                "step_window": self._gate.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         self._v[:] = np.asarray(state["v"], dtype=float).reshape(self.p)
         self._ep[:] = np.asarray(state["episode"], dtype=np.int64).reshape(self.p)
         self._up[:] = np.asarray(state["unexplained"], dtype=np.int64).reshape(self.p)
+        self._gate[:] = np.asarray(state.get("step_window", [0] * self.p), dtype=np.int64).reshape(self.p)
 
     def batch(self, fault_signal, statistic, threshold, detected, level):
         """Arrays (K, p) → ``(level (K, p), suspended (K,) bool, projection a (K,))``;
@@ -727,7 +834,8 @@ class DisturbanceRule:
         sus = np.empty(FS.shape[0], dtype=np.bool_)
         proj = np.empty(FS.shape[0])
         _disturbance(FS, S, T, D, L, self.direction, self.alpha, self.noise_perp, self.consistency, self.cone,
-                     self.bound, self.hold_n, self.level, self._v, self._ep, self._up, out_level, sus, proj)
+                     self.bound, self.hold_n, self.level, self.onset_level, self._tr_sign, self._tr_min,
+                     self._tr_bound, self._tr_hold, self._v, self._ep, self._up, self._gate, out_level, sus, proj)
         return out_level, sus, proj
 
     def step(self, fault_signal, statistic, threshold, detected, level):
@@ -740,23 +848,25 @@ class DisturbanceRule:
     def to_config(self) -> dict:
         return {"name": self.name, "direction": self.direction.tolist(), "tau": self.tau,
                 "noise_perp": self.noise_perp, "consistency": self.consistency, "cone": self.cone, "bound": self.bound,
-                "hold_s": self.hold_s, "level": self.level}
+                "hold_s": self.hold_s, "level": self.level, "onset_level": self.onset_level,
+                **({} if self.transient is None else {"transient": dict(self.transient)})}
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], sample_time: float) -> "DisturbanceRule":
         """From a ``validity.disturbance`` section: ``{name, direction, tau, noise_perp,
-        consistency, cone, bound, hold_s, level}`` (``name``, ``cone``, ``hold_s``, ``level``
-        optional)."""
+        consistency, cone, bound, hold_s, level, onset_level}`` (``name``, ``cone``, ``hold_s``,
+        ``level``, ``onset_level`` optional)."""
         if not isinstance(cfg, Mapping):
             raise ValueError(f"`disturbance`: expected a mapping, got {type(cfg).__name__}")
-        keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level"}
+        keys = {"name", "direction", "tau", "noise_perp", "consistency", "cone", "bound", "hold_s", "level",
+                "onset_level", "transient"}
         unknown = set(cfg) - keys
-        missing = keys - {"name", "cone", "hold_s", "level"} - set(cfg)
+        missing = keys - {"name", "cone", "hold_s", "level", "onset_level", "transient"} - set(cfg)
         if unknown or missing:
             raise ValueError(f"`disturbance`: unknown key(s) {sorted(unknown)}, missing {sorted(missing)}")
         return cls(cfg["direction"], sample_time, cfg["tau"], cfg["noise_perp"], cfg["consistency"], cfg["bound"],
                    cfg.get("name", "disturbance"), cfg.get("cone", 0.0), cfg.get("hold_s", 1.5),
-                   cfg.get("level", 1.0))
+                   cfg.get("level", 1.0), cfg.get("onset_level", 1.0), cfg.get("transient"))
 
 
 # ------------------------------------------------------------------------------------------
@@ -780,6 +890,11 @@ class ValidityGuard:
       alarm there is not trusted, the condition is reported instead ("outside model
       validity", with score and variable).  ``detected`` (and the isolation derived from it)
       is kept raw;
+    * a detection that was on while not valid stays WARN once the plant is valid again, until
+      its statistic exceeds its threshold (or the detection ends): a latch holding a
+      detection across the excursion does not raise a second ERROR by itself, only a sample
+      that would have started a detection does (the load rule's onset, :class:`DisturbanceRule`;
+      docs/detection.md §1);
     * an output channel whose range violation has persisted is detected, ERROR, whatever
       the validity ("implausible measurement": the sensor is faulty), and the isolation is
       recomputed from the detections.
@@ -810,8 +925,12 @@ class ValidityGuard:
         self.disturbance = disturbance
         self.n_channels = int(n_channels)
         self._map_faulty = plausibility is not None and plausibility.p == self.n_channels
+        # per channel: 1 while a detection that was on outside validity has not exceeded its
+        # threshold since (see _resume)
+        self._held = np.zeros(self.n_channels, dtype=np.int8)
 
     def reset(self) -> None:
+        self._held[:] = 0
         if self.gate is not None:
             self.gate.reset()
         if self.plausibility is not None:
@@ -822,9 +941,13 @@ class ValidityGuard:
     def get_state(self) -> dict:
         return {"gate": None if self.gate is None else self.gate.get_state(),
                 "plausibility": None if self.plausibility is None else self.plausibility.get_state(),
-                "disturbance": None if self.disturbance is None else self.disturbance.get_state()}
+                "disturbance": None if self.disturbance is None else self.disturbance.get_state(),
+                "held": self._held.tolist()}
 
     def set_state(self, state: Mapping[str, Any]) -> None:
+        # a state saved before the hold existed restarts it clear
+        held = state.get("held")
+        self._held[:] = 0 if held is None else np.array(held, dtype=np.int8).reshape(self._held.shape)
         if self.gate is not None:
             self.gate.set_state(state["gate"])
         if self.plausibility is not None:
@@ -850,8 +973,12 @@ class ValidityGuard:
         valid, score, var, detail, faulty = token
         ms.valid, ms.validity_score, ms.validity_variable = valid, score, var
         ms.plausible, ms.implausible_detail = not detail, detail
-        if not valid and np.any(ms.level == 2):
-            ms.level = np.where(ms.level == 2, 1, ms.level).astype(ms.level.dtype)
+        if self.envelope is not None:
+            L = np.array(ms.level, dtype=np.int8).reshape(1, -1)
+            _resume(np.array([valid]), np.asarray(ms.evaluation, dtype=float).reshape(1, -1),
+                    np.asarray(ms.threshold, dtype=float).reshape(1, -1),
+                    np.asarray(ms.detected, dtype=np.bool_).reshape(1, -1), L, self._held)
+            ms.level = L[0].astype(np.asarray(ms.level).dtype)
         if self.disturbance is not None:
             lv, suspended, proj = self.disturbance.step(ms.fault_signal, ms.evaluation, ms.threshold, ms.detected,
                                                         ms.level)
@@ -898,7 +1025,13 @@ class ValidityGuard:
         mb.valid, mb.validity_score, mb.validity_variable = valid, info["score"], info["variable"]
         mb.implausible_detail = info["detail"]
         mb.plausible = mb.implausible_detail == ""
-        L = np.where((~valid[:, None]) & (mb.level == 2), 1, mb.level).astype(mb.level.dtype)
+        L = np.array(mb.level, dtype=mb.level.dtype)
+        if self.envelope is not None:
+            L8 = L.astype(np.int8)
+            _resume(np.asarray(valid, dtype=np.bool_), np.ascontiguousarray(mb.evaluation, dtype=float),
+                    np.ascontiguousarray(mb.threshold, dtype=float),
+                    np.ascontiguousarray(mb.detected, dtype=np.bool_), L8, self._held)
+            L = L8.astype(mb.level.dtype)
         if self.disturbance is not None:
             L, suspended, proj = self.disturbance.batch(mb.fault_signal, mb.evaluation, mb.threshold, mb.detected, L)
             if suspended.any():

@@ -177,6 +177,62 @@ def test_monitor_lowers_error_to_warn_outside_and_step_equals_batch():
         assert s.isolated == b[k].isolated
 
 
+def _guard_levels(guard, valid, S, T, D, L, by_step=False, swap_at=None):
+    """The guard's levels for a record of statistics, thresholds, detections and levels
+    (batch, or sample by sample; ``swap_at``: hand the state to a fresh guard there)."""
+    from types import SimpleNamespace
+
+    K, p = L.shape
+    info = {"valid": valid, "score": np.where(valid, 0.5, 2.0), "variable": np.where(valid, None, "u"),
+            "detail": np.full(K, "", dtype=object), "faulty": np.zeros((K, p), dtype=bool)}
+    if not by_step:
+        mb = SimpleNamespace(level=L.copy(), evaluation=S, threshold=T, detected=D, fault_signal=S)
+        return guard.batch_output(mb, info, None).level
+    out = np.empty_like(L)
+    for k in range(K):
+        if k == swap_at:
+            state = guard.get_state()
+            guard = ValidityGuard(_envelope(), ValidityGate(TS), None, p)
+            guard.set_state(state)
+        ms = SimpleNamespace(level=L[k].copy(), evaluation=S[k], threshold=T[k], detected=D[k], fault_signal=S[k])
+        out[k] = guard.step_output(ms, (bool(valid[k]), 0.0, None, "", ()), None).level
+    return out
+
+
+def test_a_detection_held_across_an_excursion_is_one_error_episode():
+    """A latched detection that was on while not valid is WARN once valid again until its
+    statistic exceeds the threshold: the latch's hold alone raises no second ERROR."""
+    K = 1000
+    valid = np.ones(K, dtype=bool)
+    valid[300:400] = False
+    T = np.ones((K, 2))
+    S = np.full((K, 2), 0.5)
+    D = np.zeros((K, 2), dtype=bool)
+    S[100:200, 0] = 1.5                    # channel 0: exceeds, then held by the latch
+    D[100:800, 0] = True
+    S[350:360, 1] = 1.5                    # channel 1: starts outside, exceeds again at 600
+    S[600:610, 1] = 1.5
+    D[350:900, 1] = True
+    L = np.where(D, 2, np.where(S > 0.8 * T, 1, 0)).astype(np.int8)
+    guard = ValidityGuard(_envelope(), ValidityGate(TS), None, 2)
+    lv = _guard_levels(guard, valid, S, T, D, L)
+    rises = lambda x: int(np.sum(x[1:] & ~x[:-1]) + x[0])
+    assert rises(lv[:, 0] == 2) == 1 and (lv[100:300, 0] == 2).all() and (lv[300:800, 0] == 1).all()
+    assert (lv[350:600, 1] == 1).all() and (lv[600:900, 1] == 2).all()
+    assert not (lv[~valid] == 2).any() and (lv[900:] == 0).all()
+    # the plain rule (no envelope) changes nothing; step == batch across a state hand-over
+    plain = ValidityGuard(None, None, None, 2)
+    assert np.array_equal(_guard_levels(plain, np.ones(K, dtype=bool), S, T, D, L), L)
+    guard.reset()
+    assert np.array_equal(_guard_levels(guard, valid, S, T, D, L, by_step=True, swap_at=350), lv)
+    # the end of a detection clears the hold: a new one inside validity is ERROR at once
+    D2 = D.copy()
+    D2[850:870, 0] = True
+    L2 = np.where(D2, 2, L).astype(np.int8)
+    guard.reset()
+    assert (_guard_levels(guard, valid, S, T, D2, L2)[850:870, 0] == 2).all()
+
+
 def test_monitor_file_validity_section(tmp_path):
     mm = _model()
     mm.envelope = _model_envelope().to_dict()
@@ -348,6 +404,78 @@ def test_disturbance_rule_lowers_only_what_the_disturbance_explains_and_step_equ
     assert np.array_equal(np.array([s[0] for s in steps]), lv)
     assert [s[1] for s in steps] == sus.tolist()
     np.testing.assert_allclose([s[2] for s in steps], proj, rtol=0, atol=1e-12)
+
+
+def test_disturbance_rule_starts_an_error_only_above_the_onset_level():
+    """Within a detection latched by an explained exceedance, an unexplained statistic between
+    ``level`` and ``onset_level`` × threshold (the fault signal of a disturbance *below* the
+    model's operating point) does not start an ERROR; above ``onset_level`` it does, and then
+    samples above ``level`` keep it."""
+    t = np.arange(6000) * TS
+    d = np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)
+    fs = np.zeros((t.size, 3))
+    fs[t < 1.0] = 1.5 * d                       # explained: the latch sets the detection
+    fs[(t >= 1.0) & (t < 3.0)] = -0.45 * d      # negative projection, statistic 0.9 x threshold
+    fs[(t >= 3.0) & (t < 3.2)] = -0.6 * d       # above the threshold, unexplained: ERROR starts
+    fs[(t >= 3.2) & (t < 6.0)] = -0.45 * d      # between level and threshold: the ERROR is kept
+    S = np.abs(fs)
+    T = np.full_like(S, 0.5 * d.max())
+    D = np.ones_like(S, dtype=bool)
+    D[:, 0] = False
+    L = np.where(D, 2, 0).astype(np.int8)
+    rule = _rule(level=0.8, onset_level=1.0, hold_s=0.5)
+    lv, _, _ = rule.batch(fs, S, T, D, L)
+    quiet = (t >= 1.1) & (t < 3.0)
+    assert (lv[quiet, 1] == 1).all()
+    assert (lv[(t >= 3.01) & (t < 6.0), 1] == 2).all()
+    # with the onset at the release level (the earlier rule) the sub-threshold part is ERROR
+    old = _rule(level=0.8, onset_level=0.8, hold_s=0.5)
+    lv_old, _, _ = old.batch(fs, S, T, D, L)
+    assert (lv_old[quiet & (t >= 1.2), 1] == 2).all()
+    with pytest.raises(ValueError, match="onset_level"):
+        _rule(level=0.8, onset_level=0.7)
+
+
+def test_disturbance_rule_transient_gate_on_a_channel_the_disturbance_reaches_only_at_its_steps():
+    """Channel 0 (d_0 = 0, like the DFIM's speed): a small exceedance while the disturbance's
+    projection steps up and channel 0 moves the other way does not start an ERROR; the same
+    exceedance without the step, of the other sign, or above the bound does; step == batch."""
+    t = np.arange(8000) * TS
+    d = np.array([0.0, 2.0, 1.0]) / np.sqrt(5.0)
+    fs = np.zeros((t.size, 3))
+    steps = (t >= 1.0) & (t < 1.02)
+    fs[(t >= 1.0) & (t < 1.5)] = 1.0 * d            # a step of the projection: step = dᵀfs − a > 0
+    fs[steps, 0] = -0.6                              # channel 0 moves against it: explained
+    fs[(t >= 3.0) & (t < 3.02), 0] = -0.6            # the same exceedance without a step: ERROR
+    fs[(t >= 5.0) & (t < 5.5)] = 1.0 * d
+    fs[(t >= 5.0) & (t < 5.02), 0] = +0.6            # a step, but channel 0 of the wrong sign: ERROR
+    fs[(t >= 7.0) & (t < 7.5)] = 1.0 * d
+    fs[(t >= 7.0) & (t < 7.02), 0] = -1.2            # a step, channel 0 beyond the bound: ERROR
+    S = np.abs(fs)
+    T = np.full_like(S, 0.5)
+    T[:, 1:] = 10.0                                  # the current channels stay quiet
+    D = S > T
+    L = np.where(D, 2, 0).astype(np.int8)
+    cfg = dict(_rule(tau=0.05).to_config(), transient={"sign": [-1, 0, 0], "min_step": 0.3, "bound": 1.5, "hold_s": 0.0})
+    from fdi_monitor.envelope import DisturbanceRule
+
+    rule = DisturbanceRule.from_config(cfg, TS)
+    lv, sus, _ = rule.batch(fs, S, T, D, L)
+    win = lambda a: (t >= a) & (t < a + 0.02) & D[:, 0]
+    assert win(1.0).any() and (lv[win(1.0), 0] == 1).all() and sus[win(1.0)].all()
+    for a in (3.0, 5.0, 7.0):
+        assert win(a).any() and (lv[win(a), 0] == 2).any(), a
+    # without the transient section channel 0 is never changed
+    plain, _, _ = _rule(tau=0.05).batch(fs, S, T, D, L)
+    assert np.array_equal(plain[:, 0], L[:, 0])
+    rule.reset()
+    steps_out = [rule.step(fs[k], S[k], T[k], D[k], L[k]) for k in range(len(t))]
+    assert np.array_equal(np.array([x[0] for x in steps_out]), lv)
+    for bad, match in (({"sign": [0, -1, 0]}, "direction does not reach"), ({"bound": 0.5}, "bound"),
+                       ({"min_step": -1.0}, "min_step"), ({"sign": [-2, 0, 0]}, "sign")):
+        with pytest.raises(ValueError, match=match):
+            DisturbanceRule.from_config(dict(cfg, transient=dict(cfg["transient"], **bad)), TS)
+    assert DisturbanceRule.from_config(cfg, TS).to_config()["transient"]["sign"] == [-1.0, 0.0, 0.0]
 
 
 def test_disturbance_rule_configuration_errors_name_the_key():
