@@ -11,6 +11,8 @@ Both monitor files on the same simulated records, all held out from every design
 * the reproduction's fault sinusoids of docs/method.md §4.8 (docs/seed000.md; speed 20 rpm at 0.05 Hz) on seeds
   300–302, one sensor at a time and all three together: the largest delay per channel and the
   false or cross-flag episodes;
+* large current-sensor steps (i_rd 3 A, i_rq 1 A, the demo's sizes) on seeds 2120–2129
+  (``--quick``: 2120–2122): speed ERROR episodes (cross flags) and the stepped channel's delay;
 * the minimal detectable §4.8 amplitude of the ``--mdf`` channels (bisection in log amplitude,
   detected in all three realisations within one period, as ``dfim_fdi.robustness``);
 * the field-robustness conditions of :mod:`dfim_fdi.robustness` on its scoring seeds (710, 711;
@@ -36,6 +38,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 HELDOUT_FREE_SEEDS = (200, 201, 202, 203, 204) + tuple(range(920, 930))
+# large current-sensor steps (the demo's sizes: i_rd 3 A, i_rq 1 A), held out from the design
+# seeds 2020–2029 of dfim_fdi.speed_channel's leak compensation
+HELDOUT_LEAK_SEEDS = tuple(range(2120, 2130))
+LARGE_CURRENT_STEPS = ((1, 3.0), (2, 1.0))
 
 
 def _fault_free(monitors, seeds, processes):
@@ -80,6 +86,27 @@ def _b10(monitors, processes):
             d = np.array(delays)
             res[name][case] = {"delay_max_s": [None if np.isnan(d[:, j]).all() else float(np.nanmax(d[:, j]))
                                                for j in range(3)], "false_or_cross": other}
+    return res
+
+
+def _large_current_steps(monitors, seeds, processes):
+    """Speed ERROR episodes (cross flags) and the stepped channel's delay on the large current
+    steps :data:`LARGE_CURRENT_STEPS` (4 s to 14 s of a 20 s run) on ``seeds``."""
+    from dfim_fdi import robustness as rb
+    from fdi_monitor import metrics
+
+    res = {name: {} for name in monitors}
+    for j, size in LARGE_CURRENT_STEPS:
+        runs = rb.simulate_many([{"seed": int(s), "duration": rb.DURATION, "faults": rb._step(j, size)} for s in seeds],
+                                processes)
+        for name, mon in monitors.items():
+            cross, delays = 0, []
+            for r in runs:
+                D = rb.monitor_run(mon, r)["detected"]
+                k = r["t"] >= rb.SKIP
+                cross += int(metrics.alarm_episodes(D[k])[0])
+                delays.append(metrics.detection_delay(r["t"], D[:, j], rb.ONSET))
+            res[name][f"{rb.CHANNELS[j]} {size:g} A"] = {"speed_episodes": cross, "delay_max_s": float(np.max(delays))}
     return res
 
 
@@ -138,6 +165,8 @@ def main(argv=None) -> int:
     seeds = HELDOUT_FREE_SEEDS[:3] if args.quick else HELDOUT_FREE_SEEDS
     free, minutes = _fault_free(monitors, seeds, args.processes)
     b10 = _b10(monitors, args.processes)
+    large = _large_current_steps(monitors, HELDOUT_LEAK_SEEDS[:3] if args.quick else HELDOUT_LEAK_SEEDS,
+                                 args.processes)
     chans = [md.CHANNELS.index(c) for c in args.mdf.split(",") if c]
     mdf = {name: {md.CHANNELS[j]: _mdf(mon, j, args.processes, args.bisection_steps) for j in chans}
            for name, mon in monitors.items()}
@@ -166,6 +195,12 @@ def main(argv=None) -> int:
         for name in names:
             r = b10[name][case]
             print(f"  {case:6s} {name:9s} " + " / ".join(_f(d) for d in r["delay_max_s"]) + f"   {r['false_or_cross']}")
+    print(f"\nlarge current steps, seeds {list(HELDOUT_LEAK_SEEDS[:3] if args.quick else HELDOUT_LEAK_SEEDS)}: "
+          "speed ERROR episodes (cross flags), stepped channel's largest delay (s)")
+    for case in large[names[0]]:
+        for name in names:
+            r = large[name][case]
+            print(f"  {case:9s} {name:9s} {r['speed_episodes']}   {_f(r['delay_max_s'])}")
     print(f"\nminimal detectable §4.8 amplitude ({args.bisection_steps} bisection steps, 3 of 3 realisations)")
     for name in names:
         print(f"  {name:9s} " + ", ".join(f"{c} {v:.3g} {md.UNITS[md.CHANNELS.index(c)]}" for c, v in mdf[name].items()))
@@ -196,6 +231,8 @@ def main(argv=None) -> int:
     cross = sum(b10[kf][c]["false_or_cross"] for c in b10[kf]) + sum(
         r.get("cross_flags", 0) for r in summ[kf].values() if "noise x2" not in r["name"])
     targets.append(("0 cross flags (§4.8 scenarios, robustness conditions at nominal noise)", cross == 0, str(cross)))
+    big = sum(v["speed_episodes"] for v in large[kf].values())
+    targets.append(("0 speed ERROR episodes on the large current steps (i_rd 3 A, i_rq 1 A)", big == 0, str(big)))
     worse = [f"{case} {md.CHANNELS[j]}" for case in b10[kf] for j in (1, 2)
              if b10[kf][case]["delay_max_s"][j] is not None
              and b10[kf][case]["delay_max_s"][j] > b10[sh][case]["delay_max_s"][j] + 1e-9]

@@ -38,6 +38,11 @@ observer:
     bias_intensity: [0.0021392484720523307, 0.06532260213075886, 0.009057977759425661]
     disturbance_intensity: [1.0]
     disturbance_time_constant: [0.5]
+    leak_compensation:
+      channels: [speed]
+      dead_zone: [0.0, 0.6093769417599113, 0.3423080698595096]
+      widen: 1.0
+      hold_time: 0.1
   source: [1, 0, 0]
 evaluation:
   source: fault_signal
@@ -47,18 +52,31 @@ evaluation:
     inputs: [0]
     smooth_tau: 0.005
     decay_tau: [0.1, 0.1, 0.1]
-    gain: [0.00013408882795984175, 0.002088996498573733, 0.0010865024225007994]
-  thresholds: [0.20369751896040925, 0.7289924825569125, 0.24466591421983166]
+    gain: [7.242812276219328e-05, 0.002088996498573733, 0.0010865024225007994]
+  thresholds: [0.17901079128337583, 0.7289924825569125, 0.24466591421983166]
   hysteresis: 0.8
   latch: true
-  release_after_s: 1.5
+  release_after_s: 3.0
 isolation:
   signature:
   - [1, 0, 0]
   - [0, 1, 0]
   - [0, 0, 1]
   mode: strong
-validity: {envelope: from_model, margin: 0.3, hold_s: 1.0}
+validity:
+  envelope: from_model
+  margin: 0.3
+  hold_s: 1.0
+  disturbance:
+    name: load (unmeasured)
+    direction: [0.0, -0.974, -0.2267]
+    tau: 0.05
+    noise_perp: 0.0967
+    consistency: 1.5
+    cone: 0.3
+    bound: 2.35
+    hold_s: 3.0
+    level: 0.8
 estimate:
   lowpass_tau: [0.0, 0.2, 0.02]
 provenance:
@@ -77,8 +95,14 @@ provenance:
     load_intensity: 1.0
     load_time_constant: 0.5
     tau_eval: 0.02
-    safety_factor: 1.6
+    safety_factor: 1.4
     design_margin: 0.8
+    leak_compensation:
+      dead_zone_sigmas: 2.0
+      design_seeds: [2020, 2021, 2022, 2023, 2024, 2025, 2026, 2027, 2028, 2029]
+      large_current_steps:
+      - [i_rd, 3.0]
+      - [i_rq, 1.0]
     calibration_seeds: [100, 101, 102, 103, 104, 105]
     design_free_seeds: [630, 631, 632, 633, 634, 635, 636, 637, 638, 639]
     design_current_fault_seeds: [610, 611]

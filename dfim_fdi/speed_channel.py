@@ -29,7 +29,8 @@ import yaml
 from . import monitor_design as md
 from . import robustness as rb
 
-__all__ = ["ARX_ORDER", "DESIGN_FREE_SEEDS", "TAU_B", "LOAD_INTENSITY", "LOAD_TIME_CONSTANT", "TAU_EVAL",
+__all__ = ["ARX_ORDER", "DESIGN_FREE_SEEDS", "LEAK_DEAD_ZONE_SIGMAS", "LEAK_WIDEN", "LEAK_HOLD_TIME",
+           "LARGE_CURRENT_STEPS", "DESIGN_LEAK_SEEDS", "TAU_B", "LOAD_INTENSITY", "LOAD_TIME_CONSTANT", "TAU_EVAL",
            "FACTORS", "DESIGN_MARGIN", "identify_load_arx", "design_speed_channel", "main"]
 
 ARX_ORDER = 8
@@ -46,6 +47,17 @@ FACTORS = tuple(round(1.1 + 0.1 * i, 1) for i in range(20))   # 1.1 … 3.0
 # and of the design records with current-sensor faults at or below this fraction of the
 # threshold (headroom for records the design did not see)
 DESIGN_MARGIN = 0.8
+# cross-leak compensation of the speed channel (BiasKalmanObserver's `leak_compensation`,
+# docs/speed_channel.md), chosen on the design seeds below: the current biases' dead zone in
+# multiples of their fault-free standard deviation, the widening κ and the hold time τ_h (s)
+LEAK_DEAD_ZONE_SIGMAS = 2.0
+LEAK_WIDEN = 1.0
+LEAK_HOLD_TIME = 0.1
+# design records of large current-sensor steps, beyond the 5× of the robustness conditions:
+# i_rd 3 A and i_rq 1 A (the sizes of the demo's faults), and their fault-free counterparts
+# (the dead zone's standard deviations), on these design seeds
+LARGE_CURRENT_STEPS = ((1, 3.0), (2, 1.0))
+DESIGN_LEAK_SEEDS = tuple(range(2020, 2030))
 
 
 def identify_load_arx(duration: float = 120.0):
@@ -63,7 +75,8 @@ def identify_load_arx(duration: float = 120.0):
 
 def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: Sequence[float] = TAU_B,
                          load_intensity: float = LOAD_INTENSITY, load_time_constant: float = LOAD_TIME_CONSTANT,
-                         tau_eval: float = TAU_EVAL, processes: int | None = None, log=print) -> dict[str, Any]:
+                         tau_eval: float = TAU_EVAL, leak_compensation: bool = True,
+                         processes: int | None = None, log=print) -> dict[str, Any]:
     """The monitor mapping (speed from the load-aware Kalman filter, currents from ``base_monitor``).
 
     1. :func:`identify_load_arx`, written to ``out_dir/dfim_arx8_load.yaml``.
@@ -76,6 +89,12 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
        current steps, pulses and drifts of :func:`dfim_fdi.robustness.design_conditions` on
        :data:`dfim_fdi.robustness.DESIGN_SEEDS`) lets the speed statistic exceed
        :data:`DESIGN_MARGIN` × threshold (no false alarm, no cross flag, with headroom).
+       With ``leak_compensation`` (the default) the speed channel's fault signal is
+       compensated for the current faults' leak (``BiasKalmanObserver``'s
+       ``leak_compensation``: dead zone :data:`LEAK_DEAD_ZONE_SIGMAS` × the fault-free standard
+       deviation of the current-bias estimates on :data:`DESIGN_LEAK_SEEDS`, widening
+       :data:`LEAK_WIDEN`, hold :data:`LEAK_HOLD_TIME`), and the records of step 3 also include
+       the large current steps :data:`LARGE_CURRENT_STEPS` on :data:`DESIGN_LEAK_SEEDS`.
     4. The reported speed estimate's low pass, chosen by
        :func:`monitor_design.choose_estimate_tau` on the §4.8-scenario design runs.
 
@@ -97,6 +116,21 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
         pi_cfg["model"] = os.path.relpath((base_monitor.parent / pi_cfg["model"]).resolve(), out_dir.resolve())
     kf_cfg = {"kind": "kalman_bias", "model": arx_path.name, "bias_intensity": qb.tolist(),
               "disturbance_intensity": qd, "disturbance_time_constant": tau_d}
+    leak_runs = []
+    if leak_compensation:
+        leak_runs = rb.simulate_many([{"seed": int(s), "duration": rb.DURATION, "faults": faults}
+                                      for faults in [{}] + [rb._step(j, size) for j, size in LARGE_CURRENT_STEPS]
+                                      for s in DESIGN_LEAK_SEEDS], processes)
+        kf = md.build_observer(kf_cfg, out_dir)
+        b_free = []
+        for r in leak_runs[:len(DESIGN_LEAK_SEEDS)]:
+            kf.reset(r["u"][0], r["y"][0])
+            b_free.append(np.asarray(kf.run_batch(r["u"], r["y"]).f_hat)[r["t"] >= 1.0])
+        sd = np.std(np.concatenate(b_free), axis=0)
+        dead_zone = [0.0] + [float(LEAK_DEAD_ZONE_SIGMAS * v) for v in sd[1:]]
+        kf_cfg["leak_compensation"] = {"channels": [md.CHANNELS[0]], "dead_zone": dead_zone,
+                                       "widen": float(LEAK_WIDEN), "hold_time": float(LEAK_HOLD_TIME)}
+        log(f"  leak compensation: dead zone {dead_zone}")
     mix = {"kind": "channel_mix", "observers": [pi_cfg, kf_cfg], "source": [1, 0, 0]}
     obs = md.build_observer(mix, out_dir)
     ts = obs.sample_time
@@ -105,6 +139,7 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
     leak_conds = [c for c in rb.design_conditions() if c["kind"] in ("step", "pulses", "drift")
                   and "speed" not in c["faults"]]
     free += rb.simulate_many([dict(c, seed=int(s)) for c in leak_conds for s in rb.DESIGN_SEEDS], processes)
+    free += leak_runs[len(DESIGN_LEAK_SEEDS):]
     sig_c = [md.observe(obs, r)["fault_signal"] for r in calib]
     sig_f = [md.observe(obs, r)["fault_signal"] for r in free]
     variant = copy.deepcopy(md.VARIANTS[base["provenance"].get("variant", "lowpass_0.05s_activity_auto")])
@@ -151,6 +186,9 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
         "made_by": "dfim_fdi.speed_channel", "arx_order": ARX_ORDER, "tau_b": list(tau_b),
         "load_intensity": float(load_intensity), "load_time_constant": float(load_time_constant),
         "tau_eval": float(tau_eval), "safety_factor": factor, "design_margin": DESIGN_MARGIN,
+        **({"leak_compensation": {"dead_zone_sigmas": LEAK_DEAD_ZONE_SIGMAS, "design_seeds": list(DESIGN_LEAK_SEEDS),
+                                  "large_current_steps": [[md.CHANNELS[j], size] for j, size in LARGE_CURRENT_STEPS]}}
+           if leak_compensation else {}),
         "calibration_seeds": list(md.CALIB_SEEDS), "design_free_seeds": list(DESIGN_FREE_SEEDS),
         "design_current_fault_seeds": list(rb.DESIGN_SEEDS),
         "estimate_design_seeds": list(md.DESIGN_FAULT_SEEDS)})

@@ -159,6 +159,64 @@ def test_unmeasured_input_state_removes_its_effect_from_the_bias_estimate(tmp_pa
         identify_arx(U, Y, 2, TS, (0.001, 0.001), W=W[:-1])
 
 
+def test_leak_compensation_removes_the_other_sensors_fault_from_the_channel():
+    """``leak_compensation``: the leak a large step of sensor b causes in channel a's bias
+    estimate is predicted by the filter's own dynamics and taken out (the compensated signal's
+    largest excursion after the step is a fraction of the raw one); with sensor b's estimate
+    inside its dead zone (fault-free) the fault signal is the raw bias estimate exactly; a
+    step on a itself is still estimated in full; f_hat stays raw; step == batch across a
+    state round trip; malformed configs are refused by name."""
+    U, Y = _plant(step=(0.0, 0.0), seed=1)
+    model = identify_arx(U, Y, 2, TS, (0.01, 0.01), output_names=("a", "b"))
+    qb = bias_intensity_for_time_constant(model, 0.05)
+    raw = BiasKalmanObserver(model, qb)
+    U0, Y0 = _plant(step=(0.0, 0.0), seed=5)
+    raw.reset(U0[0], Y0[0])
+    dz_b = 1.2 * np.abs(raw.run_batch(U0, Y0).f_hat[:, 1]).max()
+    lc = {"channels": ["a"], "dead_zone": [0.0, dz_b], "widen": 1.0, "hold_time": 0.05}
+    comp = BiasKalmanObserver(model, qb, leak_compensation=lc)
+    # fault-free: identical to the raw filter while b's estimate stays inside its dead zone
+    comp.reset(U0[0], Y0[0])
+    raw.reset(U0[0], Y0[0])
+    fc, fr = comp.run_batch(U0, Y0), raw.run_batch(U0, Y0)
+    np.testing.assert_array_equal(fc.fault_signal, fr.fault_signal)
+    # a large step on b: the leak into a's fault signal shrinks
+    U2, Y2 = _plant(seed=2, step=(0.0, 2.0))
+    raw.reset(U2[0], Y2[0])
+    comp.reset(U2[0], Y2[0])
+    fr, fc = raw.run_batch(U2, Y2), comp.run_batch(U2, Y2)
+    after = slice(3000, 3500)
+    leak_raw = np.abs(fr.fault_signal[after, 0]).max()
+    leak_comp = np.abs(fc.fault_signal[after, 0]).max()
+    assert leak_raw > 0.05, leak_raw          # the uncompensated filter does leak here
+    assert leak_comp < 0.5 * leak_raw, (leak_comp, leak_raw)
+    np.testing.assert_array_equal(fc.f_hat, fr.f_hat)
+    np.testing.assert_array_equal(fc.fault_signal[:, 1], fr.fault_signal[:, 1])
+    # a step on the compensated channel itself
+    U3, Y3 = _plant(seed=3, step=(0.5, 0.0))
+    comp.reset(U3[0], Y3[0])
+    assert abs(comp.run_batch(U3, Y3).fault_signal[5500:, 0].mean() - 0.5) < 0.05
+    # streamed == batched across a state round trip
+    comp.reset(U2[0], Y2[0])
+    ref = comp.run_batch(U2[:3300], Y2[:3300]).fault_signal
+    comp.reset(U2[0], Y2[0])
+    rows = []
+    for k in range(3300):
+        if k == 3050:
+            state = comp.get_state()
+            comp = BiasKalmanObserver(model, qb, leak_compensation=lc)
+            comp.set_state(state)
+        rows.append(comp.step(U2[k], Y2[k]).fault_signal)
+    np.testing.assert_array_equal(np.stack(rows), ref)
+    with pytest.raises(ValueError, match="leak_state"):
+        BiasKalmanObserver(model, qb, leak_compensation=lc).set_state({"state": state["state"]})
+    for bad, what in ((dict(lc, channels=["c"]), "channels"), (dict(lc, channels=["a", "b"]), "source"),
+                      (dict(lc, dead_zone=[0.0, -1.0]), "dead_zone"), (dict(lc, widen=-1), "widen"),
+                      (dict(lc, hold_time=0), "hold_time"), ({"channels": ["a"]}, "keys")):
+        with pytest.raises(ValueError, match=what):
+            BiasKalmanObserver(model, qb, leak_compensation=bad)
+
+
 def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_flags():
     """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter (with its load-torque state), currents from the
     multiobserver; quiet on a fresh fault-free record, a 1 rpm speed-sensor step flagged on

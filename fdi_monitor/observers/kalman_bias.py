@@ -27,6 +27,18 @@ states as in Friedland 1969; the unmeasured inputs are states of the same kind),
 used here as a second residual generator for a channel where the multiobserver's
 local models are too coarse (docs/speed_channel.md).
 
+Optional cross-leak compensation of some channels' fault signal (``leak_compensation``; a
+structured residual, docs/speed_channel.md): a fault of sensor ``i`` moves the other biases'
+estimates too, in a way the filter's own dynamics predict.  A second copy of the filter's
+linear part (no inputs, no offset) is driven by the other channels' bias estimates outside a
+dead zone, ``y_leak = dz(b̂_i, w_i)`` with ``dz(x, w) = sign(x)·max(0, |x| − w)`` (so that their
+fault-free noise does not enter), and its bias estimate ``ℓ_j`` of a compensated channel ``j``
+is the predicted leak.  The fault signal of ``j`` is then
+``dz(b̂_j − ℓ_j, κ·h_j)`` with ``h_j(k) = max(λ h_j(k−1), |ℓ_j(k)|)``, ``λ = exp(−T_s/τ_h)``: the
+prediction is subtracted and its error is covered by a dead zone in proportion to the
+predicted leak (peak-held for ``τ_h``).  Without another sensor's estimate outside its dead
+zone, ``ℓ_j = h_j = 0`` and the fault signal is ``b̂_j`` exactly.  ``f_hat`` stays ``b̂``.
+
 ``step`` and ``run_batch`` run one compiled kernel (a block of one sample for ``step``), so
 they agree bit for bit.  Model file (YAML)::
 
@@ -330,6 +342,50 @@ def _kf_block(U, Y, F, Bs, c, Kg, st, OUT):
             st[j] += acc
 
 
+@njit(cache=True)
+def _leak_block(Bh, F, Kg, dead_zone, target, widen, lam, st, env, FS):
+    """Cross-leak compensation on a block (module docstring).  ``Bh`` (K, p): the bias
+    estimates; ``st`` (N_x): the leak filter's predicted state; ``env`` (p): the peak-held
+    ``|ℓ|``; ``target`` (p) 1 for a compensated channel; ``FS`` (K, p) is overwritten in the
+    compensated columns with their compensated fault signal."""
+    K, p = Bh.shape
+    Nx = F.shape[0]
+    Nb = Nx - p
+    yl = np.empty(p)
+    nu = np.empty(p)
+    xh = np.empty(Nx)
+    for k in range(K):
+        for j in range(p):
+            v = 0.0
+            if target[j] == 0:
+                a = abs(Bh[k, j]) - dead_zone[j]
+                if a > 0.0:
+                    v = a if Bh[k, j] > 0.0 else -a
+            yl[j] = v
+            nu[j] = yl[j] - st[j] - st[Nb + j]
+        for i in range(Nx):
+            acc = st[i]
+            for j in range(p):
+                acc += Kg[i, j] * nu[j]
+            xh[i] = acc
+        for j in range(p):
+            if target[j] != 0:
+                leak = xh[Nb + j]
+                h = lam * env[j]
+                al = abs(leak)
+                env[j] = h if h > al else al
+                r = Bh[k, j] - leak
+                a = abs(r) - widen * env[j]
+                FS[k, j] = 0.0 if a <= 0.0 else (a if r > 0.0 else -a)
+        for i in range(Nx):
+            acc = 0.0
+            for l in range(Nx):
+                f = F[i, l]
+                if f != 0.0:
+                    acc += f * xh[l]
+            st[i] = acc
+
+
 def bias_intensity_for_time_constant(model: ArxModel, tau_b: Sequence[float] | float,
                                      passes: int = 2, steps: int = 16,
                                      disturbance_intensity: Sequence[float] | None = None,
@@ -389,13 +445,23 @@ class BiasKalmanObserver:
         Intensities ``q_d`` and correlation times ``τ_d`` (s) of the model's unmeasured inputs
         (one each per column of ``model.D``; required when the model has any, e.g. the DFIM's
         load torque; :func:`kalman_gain`).
+    leak_compensation : mapping, optional
+        ``{channels: [output names], dead_zone: [w_i (p)], widen: κ, hold_time: τ_h (s)}``: the
+        cross-leak compensation of the module docstring for those channels' fault signal.
+
+    Raises
+    ------
+    ValueError
+        A malformed ``leak_compensation`` (unknown channel, all channels compensated, negative
+        dead zone or widening, non-positive hold time).
     """
 
     kind = "kalman_bias"
 
     def __init__(self, model: ArxModel, bias_intensity: Sequence[float], fault_names: Sequence[str] | None = None,
                  disturbance_intensity: Sequence[float] | None = None,
-                 disturbance_time_constant: Sequence[float] | None = None):
+                 disturbance_time_constant: Sequence[float] | None = None,
+                 leak_compensation: Mapping[str, Any] | None = None):
         if not isinstance(model, ArxModel):
             raise TypeError(f"`model`: expected an ArxModel, got {type(model).__name__}")
         self.model = model
@@ -414,6 +480,9 @@ class BiasKalmanObserver:
         self._Bs = np.ascontiguousarray(np.hstack(list(model.B)))
         self._c = np.ascontiguousarray(model.c)
         self._st = np.zeros(self._Nx + n * m)
+        self.leak_compensation = self._check_leak(leak_compensation, model, p)
+        self._leak_st = np.zeros(self._Nx)
+        self._leak_env = np.zeros(p)
         self.output_names = model.output_names
         self.fault_names = tuple(fault_names) if fault_names is not None else model.output_names
         if len(self.fault_names) != p:
@@ -439,6 +508,39 @@ class BiasKalmanObserver:
         self._st[:self._N] = np.tile(y, n)
         self._st[self._N:self._Nx] = 0.0
         self._st[self._Nx:] = np.tile(u, n)
+        self._leak_st[:] = 0.0
+        self._leak_env[:] = 0.0
+
+    @staticmethod
+    def _check_leak(cfg, model: ArxModel, p: int) -> dict | None:
+        """The ``leak_compensation`` mapping, checked, with arrays for the kernel (or None)."""
+        if cfg is None:
+            return None
+        if not isinstance(cfg, Mapping):
+            raise ValueError(f"`leak_compensation`: expected a mapping, got {type(cfg).__name__}")
+        known = {"channels", "dead_zone", "widen", "hold_time"}
+        if set(cfg) != known:
+            raise ValueError(f"`leak_compensation`: keys {sorted(cfg)}, expected {sorted(known)}")
+        names = cfg["channels"]
+        if isinstance(names, str) or not names or any(n not in model.output_names for n in names):
+            raise ValueError(f"`leak_compensation.channels` = {names!r}: expected a list of output names "
+                             f"of the model {list(model.output_names)}")
+        target = np.zeros(p, dtype=np.int64)
+        target[[model.output_names.index(n) for n in names]] = 1
+        if target.all():
+            raise ValueError("`leak_compensation.channels`: at least one channel must stay uncompensated (the source)")
+        dz = np.asarray(cfg["dead_zone"], dtype=float).reshape(-1)
+        if dz.shape != (p,) or not np.all(np.isfinite(dz)) or np.any(dz < 0):
+            raise ValueError(f"`leak_compensation.dead_zone` = {cfg['dead_zone']!r}: expected {p} non-negative "
+                             f"numbers (output units)")
+        widen, hold = cfg["widen"], cfg["hold_time"]
+        if not (isinstance(widen, (int, float)) and math.isfinite(widen) and widen >= 0):
+            raise ValueError(f"`leak_compensation.widen` = {widen!r}: expected a non-negative number")
+        if not (isinstance(hold, (int, float)) and math.isfinite(hold) and hold > 0):
+            raise ValueError(f"`leak_compensation.hold_time` = {hold!r}: expected a positive number of seconds")
+        return {"channels": list(names), "dead_zone": dz.tolist(), "widen": float(widen), "hold_time": float(hold),
+                "_target": target, "_dz": np.ascontiguousarray(dz),
+                "_lam": math.exp(-model.sample_time / float(hold))}
 
     def _split(self, OUT: np.ndarray):
         N, p = self._Nx, self.model.n_outputs
@@ -457,6 +559,11 @@ class BiasKalmanObserver:
         OUT = np.empty((Y.shape[0], self._width))
         _kf_block(U, Y, self._F, self._Bs, self._c, self._K, self._st, OUT)
         x, yh, f, r, fs = self._split(OUT)
+        lc = self.leak_compensation
+        if lc is not None:
+            fs = np.ascontiguousarray(fs)
+            _leak_block(np.ascontiguousarray(f), self._F, self._K, lc["_dz"], lc["_target"], lc["widen"],
+                        lc["_lam"], self._leak_st, self._leak_env, fs)
         return ObserverBatch(x, yh, f, r, fs, np.zeros((Y.shape[0], 0)))
 
     def step(self, u: np.ndarray, y: np.ndarray) -> ObserverStep:
@@ -465,24 +572,38 @@ class BiasKalmanObserver:
         return ObserverStep(b.x_hat[0], b.y_hat[0], b.f_hat[0], b.residual[0], b.fault_signal[0], np.zeros(0))
 
     def get_state(self) -> dict:
-        return {"kind": self.kind, "state": self._st.tolist()}
+        state = {"kind": self.kind, "state": self._st.tolist()}
+        if self.leak_compensation is not None:
+            state["leak_state"] = self._leak_st.tolist()
+            state["leak_envelope"] = self._leak_env.tolist()
+        return state
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         s = np.asarray(state["state"], dtype=float).reshape(-1)
         if s.shape != self._st.shape:
             raise ValueError(f"state: `state` has {s.size} values, expected {self._st.size}")
+        if self.leak_compensation is not None:
+            for key, cur in (("leak_state", self._leak_st), ("leak_envelope", self._leak_env)):
+                if key not in state:
+                    raise ValueError(f"state: `{key}` is missing (the observer compensates the cross leak)")
+                v = np.asarray(state[key], dtype=float).reshape(-1)
+                if v.shape != cur.shape:
+                    raise ValueError(f"state: `{key}` has {v.size} values, expected {cur.size}")
+                cur[:] = v
         self._st[:] = s
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], base_dir: str | Path = ".") -> "BiasKalmanObserver":
         """``{kind: kalman_bias, model: FILE | mapping, bias_intensity: [q_b…] | bias_time_constant:
-        τ_b, disturbance_intensity: [q_d…], disturbance_time_constant: [τ_d…], fault_names}``; a
+        τ_b, disturbance_intensity: [q_d…], disturbance_time_constant: [τ_d…], fault_names,
+        leak_compensation: {channels, dead_zone, widen, hold_time}}`` (the last optional, module
+        docstring); a
         relative model path is relative to ``base_dir``; the two ``disturbance_*`` keys are
         required for a model with unmeasured inputs."""
         from .pi_multiobserver import _resolve
 
         known = {"kind", "model", "bias_intensity", "bias_time_constant", "disturbance_intensity",
-                 "disturbance_time_constant", "fault_names"}
+                 "disturbance_time_constant", "fault_names", "leak_compensation"}
         unknown = set(cfg) - known
         if unknown:
             raise ValueError(f"observer config: unknown keys {sorted(unknown)} (expected {sorted(known)})")
@@ -502,7 +623,7 @@ class BiasKalmanObserver:
                                                   disturbance_time_constant=tau_d)
         else:
             raise ValueError("observer config: `bias_intensity` or `bias_time_constant` (s) is required")
-        return cls(model, qb, cfg.get("fault_names"), qd, tau_d)
+        return cls(model, qb, cfg.get("fault_names"), qd, tau_d, cfg.get("leak_compensation"))
 
 
 register(BiasKalmanObserver.kind, BiasKalmanObserver)
