@@ -220,7 +220,9 @@ def test_leak_compensation_removes_the_other_sensors_fault_from_the_channel():
 def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_flags():
     """config/dfim_monitor_speed_kf.yaml: speed from the Kalman filter (with its load-torque state), currents from the
     multiobserver; quiet on a fresh fault-free record, a 1 rpm speed-sensor step flagged on
-    its own channel only, and the monitor's step loop equals its batch."""
+    its own channel only, a 3 A i_rd sensor step (the demo's) not on the speed channel (the
+    cross-leak compensation; without it the same record flags speed), and the monitor's
+    step loop equals its batch."""
     from pathlib import Path
 
     from dfim_fdi import monitor_design as md
@@ -231,6 +233,19 @@ def test_shipped_speed_kalman_monitor_detects_a_small_speed_step_without_cross_f
     assert isinstance(mon.observer, ChannelMixObserver) and list(mon.observer.source) == [1, 0, 0]
     kf = mon.observer.observers[1]
     assert kf.model.n_disturbances == 1 and kf.model.disturbance_names == ("load_torque",)
+    assert kf.leak_compensation is not None and kf.leak_compensation["channels"] == ["speed"]
+    run = md.simulate({"seed": 907, "duration": 9.0,
+                       "faults": {"i_rd": {"type": "step", "amplitude": 3.0, "start": 4.0, "end": 7.0}}})
+    mon.reset(run["u"][0], run["y"][0])
+    b = mon.run_batch(run["t"], run["u"], run["y"])
+    later = run["t"] >= 1.0
+    assert b.detected[later & (run["t"] > 4.0), 1].any() and not b.detected[later, 0].any()
+    # the same monitor without the compensation flags speed on this record
+    mon.observer.observers[1] = BiasKalmanObserver(kf.model, kf.bias_intensity, None, kf.disturbance_intensity,
+                                                   kf.disturbance_time_constant)
+    mon.reset(run["u"][0], run["y"][0])
+    assert mon.run_batch(run["t"], run["u"], run["y"]).detected[later, 0].any()
+    mon.observer.observers[1] = kf
     for faults, seed in ((None, 905), ({"speed": {"type": "step", "amplitude": 1.0, "start": 5.0}}, 906)):
         run = md.simulate({"seed": seed, "duration": 10.0, "faults": faults})
         mon.reset(run["u"][0], run["y"][0])
