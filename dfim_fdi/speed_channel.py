@@ -5,12 +5,15 @@ models; the speed channel of ``config/dfim_monitor_speed_kf.yaml`` comes instead
 augmented Kalman filter of :mod:`fdi_monitor.observers.kalman_bias` on a coupled ARX(8) model
 whose unmeasured load torque is a state of its own (docs/speed_channel.md).  The current
 channels stay exactly those of the base monitor (observer, evaluation, thresholds), combined
-by the ``channel_mix`` observer.
+by the ``channel_mix`` observer.  The speed channel's fault signal is compensated for the
+current-sensor faults' leak, predicted by the filter's own dynamics (the observer's
+``leak_compensation``).
 
 :func:`design_speed_channel` makes the monitor file; every choice is made on design records
 only: the calibration records (:data:`monitor_design.CALIB_SEEDS`), the fault-free design
-records :data:`DESIGN_FREE_SEEDS` and the design fault runs of the §4.8 scenarios (docs/method.md)
-(:data:`monitor_design.DESIGN_FAULT_SEEDS`).  The held-out scoring is ``bench/bench_speed_channel.py``.
+records :data:`DESIGN_FREE_SEEDS`, the design fault runs of the §4.8 scenarios (docs/method.md)
+(:data:`monitor_design.DESIGN_FAULT_SEEDS`) and, for the leak compensation, the records on
+:data:`DESIGN_LEAK_SEEDS`.  The held-out scoring is ``bench/bench_speed_channel.py``.
 
 Command line (writes ``config/dfim_monitor_speed_kf.yaml`` and ``config/dfim_arx8_load.yaml``)::
 
