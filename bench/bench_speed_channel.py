@@ -13,6 +13,9 @@ Both monitor files on the same simulated records, all held out from every design
   false or cross-flag episodes;
 * large current-sensor steps (i_rd 3 A, i_rq 1 A, the demo's sizes) on seeds 2120–2129
   (``--quick``: 2120–2122): speed ERROR episodes (cross flags) and the stepped channel's delay;
+* fault-free with the sensor noise doubled on seeds 2120–2129 (10 × 20 s; ``--quick``:
+  2120–2122; the noise-adaptive threshold's design used 2020–2029): ERROR episodes per
+  channel, the speed channel's WARN time and its largest statistic / threshold;
 * the minimal detectable §4.8 amplitude of the ``--mdf`` channels (bisection in log amplitude,
   detected in all three realisations within one period, as ``dfim_fdi.robustness``);
 * the field-robustness conditions of :mod:`dfim_fdi.robustness` on its scoring seeds (710, 711;
@@ -110,6 +113,32 @@ def _large_current_steps(monitors, seeds, processes):
     return res
 
 
+def _noise_x2_free(monitors, seeds, processes):
+    """Fault-free records with doubled sensor noise (20 s each) on ``seeds``: ERROR episodes
+    per channel, speed WARN time (s) and the largest statistic / threshold per channel."""
+    from dfim_fdi import robustness as rb
+    from fdi_monitor import metrics
+
+    runs = rb.simulate_many([{"seed": int(s), "duration": rb.DURATION, "noise_std": [2.0 * v for v in rb._NOISE]}
+                             for s in seeds], processes)
+    res = {}
+    for name, mon in monitors.items():
+        episodes, worst, warn_s, minutes = np.zeros(3, dtype=int), np.zeros(3), 0.0, 0.0
+        for r in runs:
+            out = rb.monitor_run(mon, r)
+            k = r["t"] >= rb.SKIP
+            episodes += metrics.alarm_episodes(out["detected"][k])
+            warn_s += float(np.sum(out["level"][k, 0] == 1)) * mon.sample_time
+            minutes += float(np.sum(k)) * mon.sample_time / 60.0
+            mon.reset(r["u"][0], r["y"][0])
+            sig = np.asarray(getattr(mon.observer.run_batch(r["u"], r["y"]), mon.source))
+            ev = mon.evaluator.batch(sig, r["u"])
+            worst = np.maximum(worst, np.max(np.asarray(ev.evaluation)[k] / np.asarray(ev.threshold)[k], axis=0))
+        res[name] = {"episodes": episodes.tolist(), "worst_ratio": worst.tolist(), "speed_warn_s": warn_s,
+                     "minutes": minutes}
+    return res
+
+
 def _mdf(mon, j, processes, steps):
     from dfim_fdi import monitor_design as md
     from dfim_fdi import robustness as rb
@@ -167,6 +196,7 @@ def main(argv=None) -> int:
     b10 = _b10(monitors, args.processes)
     large = _large_current_steps(monitors, HELDOUT_LEAK_SEEDS[:3] if args.quick else HELDOUT_LEAK_SEEDS,
                                  args.processes)
+    noisy = _noise_x2_free(monitors, HELDOUT_LEAK_SEEDS[:3] if args.quick else HELDOUT_LEAK_SEEDS, args.processes)
     chans = [md.CHANNELS.index(c) for c in args.mdf.split(",") if c]
     mdf = {name: {md.CHANNELS[j]: _mdf(mon, j, args.processes, args.bisection_steps) for j in chans}
            for name, mon in monitors.items()}
@@ -201,6 +231,13 @@ def main(argv=None) -> int:
         for name in names:
             r = large[name][case]
             print(f"  {case:9s} {name:9s} {r['speed_episodes']}   {_f(r['delay_max_s'])}")
+    print(f"\nfault-free, sensor noise x2, seeds {list(HELDOUT_LEAK_SEEDS[:3] if args.quick else HELDOUT_LEAK_SEEDS)}: "
+          "ERROR episodes speed / i_rd / i_rq (per 10 min), speed WARN time, largest statistic / threshold")
+    for name in names:
+        r = noisy[name]
+        e, w, per = r["episodes"], r["worst_ratio"], 10.0 / r["minutes"]
+        print(f"  {name:9s} {e[0]} / {e[1]} / {e[2]} ({e[0] * per:.1f} / {e[1] * per:.1f} / {e[2] * per:.1f})   "
+              f"WARN {r['speed_warn_s']:.1f} s of {r['minutes'] * 60:.0f} s   ({w[0]:.3f} / {w[1]:.3f} / {w[2]:.3f})")
     print(f"\nminimal detectable §4.8 amplitude ({args.bisection_steps} bisection steps, 3 of 3 realisations)")
     for name in names:
         print(f"  {name:9s} " + ", ".join(f"{c} {v:.3g} {md.UNITS[md.CHANNELS.index(c)]}" for c, v in mdf[name].items()))
@@ -233,6 +270,9 @@ def main(argv=None) -> int:
     targets.append(("0 cross flags (§4.8 scenarios, robustness conditions at nominal noise)", cross == 0, str(cross)))
     big = sum(v["speed_episodes"] for v in large[kf].values())
     targets.append(("0 speed ERROR episodes on the large current steps (i_rd 3 A, i_rq 1 A)", big == 0, str(big)))
+    nx2 = noisy[kf]["episodes"][0]
+    targets.append(("0 speed ERROR episodes fault-free with the sensor noise doubled (held-out seeds)", nx2 == 0,
+                    str(nx2)))
     worse = [f"{case} {md.CHANNELS[j]}" for case in b10[kf] for j in (1, 2)
              if b10[kf][case]["delay_max_s"][j] is not None
              and b10[kf][case]["delay_max_s"][j] > b10[sh][case]["delay_max_s"][j] + 1e-9]

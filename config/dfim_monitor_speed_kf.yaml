@@ -57,6 +57,10 @@ evaluation:
   hysteresis: 0.8
   latch: true
   release_after_s: 3.0
+  noise_adaptive:
+    level: [0.011479718197935772, 0.0, 0.0]
+    window_s: 0.5
+    margin: 1.4
 isolation:
   signature:
   - [1, 0, 0]
@@ -103,6 +107,15 @@ provenance:
       large_current_steps:
       - [i_rd, 3.0]
       - [i_rq, 1.0]
+    noise_adaptive:
+      design_seeds: [630, 631, 632, 633, 634, 635, 636, 637, 638, 639, 2020, 2021, 2022, 2023, 2024, 2025, 2026, 2027, 2028,
+        2029]
+      noise_x2_design_seeds: [2020, 2021, 2022, 2023, 2024, 2025, 2026, 2027, 2028, 2029]
+      windows: [0.25, 0.5, 1.0]
+      trace:
+      - {window_s: 0.25, nominal_max_ratio: 1.452, margin: 1.55, noise_x2_worst: 0.9552}
+      - {window_s: 0.5, nominal_max_ratio: 1.346, margin: 1.4, noise_x2_worst: 0.928}
+      - {window_s: 1.0, nominal_max_ratio: 1.275, margin: 1.35, noise_x2_worst: 1.0595}
     calibration_seeds: [100, 101, 102, 103, 104, 105]
     design_free_seeds: [630, 631, 632, 633, 634, 635, 636, 637, 638, 639]
     design_current_fault_seeds: [610, 611]

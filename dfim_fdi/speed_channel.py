@@ -7,7 +7,8 @@ whose unmeasured load torque is a state of its own (docs/speed_channel.md).  The
 channels stay exactly those of the base monitor (observer, evaluation, thresholds), combined
 by the ``channel_mix`` observer.  The speed channel's fault signal is compensated for the
 current-sensor faults' leak, predicted by the filter's own dynamics (the observer's
-``leak_compensation``).
+``leak_compensation``), and its threshold rises with the fault signal's measured noise level
+(the evaluation's ``noise_adaptive``; :class:`fdi_monitor.evaluation.thresholds.NoiseAdaptation`).
 
 :func:`design_speed_channel` makes the monitor file; every choice is made on design records
 only: the calibration records (:data:`monitor_design.CALIB_SEEDS`), the fault-free design
@@ -34,7 +35,7 @@ from . import robustness as rb
 
 __all__ = ["ARX_ORDER", "DESIGN_FREE_SEEDS", "LEAK_DEAD_ZONE_SIGMAS", "LEAK_WIDEN", "LEAK_HOLD_TIME",
            "LARGE_CURRENT_STEPS", "DESIGN_LEAK_SEEDS", "TAU_B", "LOAD_INTENSITY", "LOAD_TIME_CONSTANT", "TAU_EVAL",
-           "FACTORS", "DESIGN_MARGIN", "identify_load_arx", "design_speed_channel", "main"]
+           "FACTORS", "DESIGN_MARGIN", "NOISE_WINDOWS", "NOISE_MARGIN_HEADROOM", "identify_load_arx", "design_speed_channel", "main"]
 
 ARX_ORDER = 8
 DESIGN_FREE_SEEDS = tuple(range(630, 640))   # fault-free design records, 10 × 120 s (never scored)
@@ -61,6 +62,13 @@ LEAK_HOLD_TIME = 0.1
 # (the dead zone's standard deviations), on these design seeds
 LARGE_CURRENT_STEPS = ((1, 3.0), (2, 1.0))
 DESIGN_LEAK_SEEDS = tuple(range(2020, 2030))
+# noise-adaptive speed threshold (docs/speed_channel.md): candidate tracking times (s); the
+# margin of each is the largest noise ratio of the fault-free design records at the nominal
+# noise plus this headroom (rounded up to 0.05), so the nominal noise never raises the
+# threshold there; the window is the one that keeps the speed statistic of the noise-×2
+# design records (DESIGN_LEAK_SEEDS) lowest relative to the raised threshold
+NOISE_WINDOWS = (0.25, 0.5, 1.0)
+NOISE_MARGIN_HEADROOM = 0.05
 
 
 def identify_load_arx(duration: float = 120.0):
@@ -78,7 +86,7 @@ def identify_load_arx(duration: float = 120.0):
 
 def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: Sequence[float] = TAU_B,
                          load_intensity: float = LOAD_INTENSITY, load_time_constant: float = LOAD_TIME_CONSTANT,
-                         tau_eval: float = TAU_EVAL, leak_compensation: bool = True,
+                         tau_eval: float = TAU_EVAL, leak_compensation: bool = True, noise_adaptive: bool = True,
                          processes: int | None = None, log=print) -> dict[str, Any]:
     """The monitor mapping (speed from the load-aware Kalman filter, currents from ``base_monitor``).
 
@@ -98,7 +106,15 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
        deviation of the current-bias estimates on :data:`DESIGN_LEAK_SEEDS`, widening
        :data:`LEAK_WIDEN`, hold :data:`LEAK_HOLD_TIME`), and the records of step 3 also include
        the large current steps :data:`LARGE_CURRENT_STEPS` on :data:`DESIGN_LEAK_SEEDS`.
-    4. The reported speed estimate's low pass, chosen by
+    4. With ``noise_adaptive`` (the default), the speed threshold's noise adaptation
+       (:class:`~fdi_monitor.evaluation.thresholds.NoiseAdaptation`): the calibrated level
+       is the median ``|Δx|`` of the speed fault signal on the calibration records; for
+       each tracking time of :data:`NOISE_WINDOWS` the margin is the largest noise ratio of
+       the nominal-noise fault-free design records (:data:`DESIGN_FREE_SEEDS` and
+       :data:`DESIGN_LEAK_SEEDS`) plus :data:`NOISE_MARGIN_HEADROOM`, rounded up to 0.05;
+       the tracking time kept is the one with the lowest largest speed statistic / threshold
+       on the noise-×2 fault-free records of :data:`DESIGN_LEAK_SEEDS`.
+    5. The reported speed estimate's low pass, chosen by
        :func:`monitor_design.choose_estimate_tau` on the §4.8-scenario design runs.
 
     Returns ``{"document": mapping, "design": {...}}``; raises ``RuntimeError`` if no factor
@@ -175,6 +191,10 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
     decay = ad["decay_tau"] if isinstance(ad["decay_tau"], list) else [ad["decay_tau"]] * 3
     ev["adaptive"] = dict(ad, gain=[ev_s["adaptive"]["gain"][0]] + list(ad["gain"][1:]),
                           decay_tau=[ev_s["adaptive"]["decay_tau"][0]] + list(decay[1:]))
+    noise_design = None
+    if noise_adaptive:
+        noise_design = _design_noise_adaptation(ev, obs, sig_c, calib, processes, log)
+        ev["noise_adaptive"] = noise_design["noise_adaptive"]
     djobs = md.design_fault_jobs(md.DESIGN_FAULT_SEEDS, 40.0)
     druns = md.simulate_many(djobs, processes)
     for j, r in zip(djobs, druns):
@@ -192,11 +212,54 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
         **({"leak_compensation": {"dead_zone_sigmas": LEAK_DEAD_ZONE_SIGMAS, "design_seeds": list(DESIGN_LEAK_SEEDS),
                                   "large_current_steps": [[md.CHANNELS[j], size] for j, size in LARGE_CURRENT_STEPS]}}
            if leak_compensation else {}),
+        **({"noise_adaptive": {"design_seeds": list(DESIGN_FREE_SEEDS) + list(DESIGN_LEAK_SEEDS),
+                               "noise_x2_design_seeds": list(DESIGN_LEAK_SEEDS),
+                               "windows": list(NOISE_WINDOWS), "trace": noise_design["trace"]}}
+           if noise_design else {}),
         "calibration_seeds": list(md.CALIB_SEEDS), "design_free_seeds": list(DESIGN_FREE_SEEDS),
         "design_current_fault_seeds": list(rb.DESIGN_SEEDS),
         "estimate_design_seeds": list(md.DESIGN_FAULT_SEEDS)})
     return {"document": doc, "design": {"bias_intensity": qb.tolist(), "factor_trace": trace,
                                         "estimate_tau": list(est_tau)}}
+
+
+def _design_noise_adaptation(ev: dict, obs, sig_c: list, calib: list, processes, log) -> dict:
+    """Step 4 of :func:`design_speed_channel`: ``{"noise_adaptive": section, "trace": [...]}``
+    for the evaluation section ``ev`` (thresholds already chosen) of observer ``obs``."""
+    from fdi_monitor.evaluation.evaluator import ResidualEvaluator
+    from fdi_monitor.evaluation.thresholds import calibrate_noise_level
+
+    ts = obs.sample_time
+    skip = int(round(1.0 / ts))
+    level = calibrate_noise_level([x for x in sig_c], skip=skip)
+    level = [float(level[0])] + [0.0] * (len(level) - 1)   # the speed channel only
+    nominal = md.simulate_many([{"seed": s, "duration": md.RUN_DURATION} for s in DESIGN_FREE_SEEDS], processes)
+    nominal += rb.simulate_many([{"seed": int(s), "duration": rb.DURATION} for s in DESIGN_LEAK_SEEDS], processes)
+    noisy = rb.simulate_many([{"seed": int(s), "duration": rb.DURATION, "noise_std": [2 * v for v in rb._NOISE]}
+                              for s in DESIGN_LEAK_SEEDS], processes)
+    sig_n = [md.observe(obs, r)["fault_signal"] for r in nominal]
+    sig_x2 = [md.observe(obs, r)["fault_signal"] for r in noisy]
+
+    def run(section, x, r):
+        ev_obj = ResidualEvaluator.from_config(dict(ev, noise_adaptive=section), x.shape[1], ts)
+        S, T, _, _, _ = ev_obj.batch_pattern(x, r["u"])
+        k = r["t"] >= 1.0
+        return S[k, 0] / T[k, 0], ev_obj.noise_ratio[k, 0]
+
+    trace, best = [], None
+    for window in NOISE_WINDOWS:
+        probe = {"level": level, "window_s": float(window), "margin": 1.0}
+        rho = max(float(run(probe, x, r)[1].max()) for x, r in zip(sig_n, nominal))
+        margin = float(np.ceil((rho + NOISE_MARGIN_HEADROOM) / 0.05 - 1e-9) * 0.05)
+        section = {"level": level, "window_s": float(window), "margin": round(margin, 2)}
+        worst = max(float(run(section, x, r)[0].max()) for x, r in zip(sig_x2, noisy))
+        trace.append({"window_s": float(window), "nominal_max_ratio": round(rho, 4), "margin": section["margin"],
+                      "noise_x2_worst": round(worst, 4)})
+        log(f"  noise adaptation: window {window} s, largest nominal ratio {rho:.3f} -> margin "
+            f"{section['margin']}, noise x2 largest speed statistic / threshold {worst:.3f}")
+        if best is None or worst < best[0]:
+            best = (worst, section)
+    return {"noise_adaptive": best[1], "trace": trace}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

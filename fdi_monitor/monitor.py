@@ -90,6 +90,11 @@ class MonitorStep:
     plausible: bool = True
     implausible_detail: str = ""
     implausible_channels: list[int] = field(default_factory=list)
+    # noise-adaptive threshold (evaluation key ``noise_adaptive``, docs/speed_channel.md): the
+    # fault signal's noise level / its calibrated level per channel (NaN where not adapted),
+    # and which channels are above the margin (threshold raised, level at least WARN)
+    noise_ratio: np.ndarray | None = None
+    noise_high: np.ndarray | None = None
 
 
 @dataclass
@@ -120,6 +125,8 @@ class MonitorBatch:
     plausible: np.ndarray | None = None
     implausible_detail: np.ndarray | None = None
     implausible_channels: np.ndarray | None = None
+    noise_ratio: np.ndarray | None = None   # (K, p), see MonitorStep
+    noise_high: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -137,6 +144,8 @@ class MonitorBatch:
             ms.validity_variable, ms.plausible = self.validity_variable[k], bool(self.plausible[k])
             ms.implausible_detail = str(self.implausible_detail[k])
             ms.implausible_channels = np.flatnonzero(self.implausible_channels[k]).tolist()
+        if self.noise_ratio is not None:
+            ms.noise_ratio, ms.noise_high = self.noise_ratio[k], self.noise_high[k]
         return ms
 
     def as_dict(self) -> dict[str, np.ndarray]:
@@ -275,6 +284,9 @@ class FaultMonitor:
         ms = MonitorStep(float(t), np.asarray(obs.x_hat), np.asarray(obs.y_hat), np.asarray(obs.f_hat),
                          np.asarray(obs.residual), fs, fe, np.asarray(obs.validities),
                          s, thr, d, lv, isolated, candidates, unexplained)
+        if self.evaluator.noise is not None:
+            ms.noise_ratio = self.evaluator.noise_ratio[0]
+            ms.noise_high = ms.noise_ratio > self.evaluator.noise.margin
         return ms if guard is None else guard.step_output(ms, token, self.isolator)
 
     def run_batch(self, t: np.ndarray, U: np.ndarray, Y: np.ndarray) -> MonitorBatch:
@@ -294,6 +306,9 @@ class FaultMonitor:
         isolated, candidates, unexplained = self.isolator.lookup_batch(P)
         mb = MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
                           isolated, candidates, unexplained)
+        if self.evaluator.noise is not None:
+            mb.noise_ratio = self.evaluator.noise_ratio
+            mb.noise_high = mb.noise_ratio > self.evaluator.noise.margin
         return mb if guard is None else guard.batch_output(mb, info, self.isolator)
 
     def to_config(self) -> dict:
@@ -312,7 +327,7 @@ class FaultMonitor:
 _TOP_KEYS = ("format", "format_version", "channels", "observer", "evaluation", "isolation",
              "estimate", "validity", "provenance")
 _EVALUATION_KEYS = ("source", "signal", "tau", "window", "window_s", "alpha", "beta", "gamma",
-                    "cusum", "drift", "bias", "scale", "prefilter_tau", "thresholds", "adaptive", "hysteresis", "latch",
+                    "cusum", "drift", "bias", "scale", "prefilter_tau", "thresholds", "adaptive", "noise_adaptive", "hysteresis", "latch",
                     "persistence", "release_after_s", "warn_ratio")
 _ISOLATION_KEYS = ("signature", "mode", "nearest")
 

@@ -134,6 +134,49 @@ def activity(U, idx, a_smooth, lam, inv_ts, us, up, act, started):
     return A
 
 
+@njit(cache=True)
+def noise_level(X, level, eta, margin, m, prev, started):
+    """Robust online noise level of the fault signal and the threshold scale it sets.
+
+    Per channel j with a calibrated level ``c_j > 0`` (channels with ``c_j = 0`` are left
+    alone: ratio NaN, scale 1), a sign-driven tracker of the median of ``|Δx_j|``::
+
+        d(k) = |x_j(k) − x_j(k−1)|
+        m_j(k) = m_j(k−1) + η c_j   if d(k) > m_j(k−1)
+                 max(0, m_j(k−1) − η c_j)   if d(k) < m_j(k−1),   else m_j(k−1)
+        ρ_j(k) = m_j(k) / c_j,   g_j(k) = max(1, ρ_j(k) / margin)
+
+    (a stochastic-approximation median: its fixed point is where ``d`` is above ``m`` as
+    often as below).  ``m`` starts at ``c`` (reset); ``started[0]`` is 0 until the first
+    sample sets ``x(k−1)``.  A NaN sample moves nothing.  Returns ``(G, Z)``: the scale ``g``
+    and the ratio ``ρ``, both (K, p).
+    """
+    K, p = X.shape
+    G = np.ones((K, p))
+    Z = np.empty((K, p))
+    for k in range(K):
+        first = started[0] == 0
+        started[0] = 1
+        for j in range(p):
+            c = level[j]
+            if c > 0.0:
+                if not first:
+                    d = abs(X[k, j] - prev[j])
+                    if d > m[j]:
+                        m[j] += eta * c
+                    elif d < m[j]:
+                        v = m[j] - eta * c
+                        m[j] = v if v > 0.0 else 0.0
+                prev[j] = X[k, j]
+                r = m[j] / c
+                Z[k, j] = r
+                if r > margin:
+                    G[k, j] = r / margin
+            else:
+                Z[k, j] = np.nan
+    return G, Z
+
+
 # Rows of the per-channel integer decision state ``dstate`` (shape (DS_ROWS, p)) of
 # :func:`decide` and :func:`evaluate`: consecutive samples below the release level while
 # detected, ERROR episodes so far, length of the current (or last) episode, its length up to
@@ -235,42 +278,48 @@ THR_FIXED, THR_ACTIVITY = 0, 1
 
 # Layout of the packed integer array ``I`` of :func:`evaluate`: header fields, then the
 # offsets (into ``F`` for floats, into ``I`` for integers) of every parameter/state vector.
-(I_USE_PRE, I_SIG, I_THR, I_KREQ, I_LATCH, I_NRMS, I_M, I_NRING, I_HOLD,
+(I_USE_PRE, I_SIG, I_THR, I_KREQ, I_LATCH, I_NRMS, I_M, I_NRING, I_HOLD, I_NOISE,
  O_PRE_A, O_PRE, O_S0, O_S1, O_S2, O_ST0, O_ST1, O_BUF, O_BASE, O_GAIN, O_LAM, O_US, O_UP, O_ACT,
- O_REL, O_SCAL, O_POS, O_STARTED, O_RPOS, O_COUNTS, O_IDX, O_DSTATE, I_HEADER) = range(32)
+ O_REL, O_SCAL, O_NZ_LEVEL, O_NZ_M, O_NZ_PREV,
+ O_POS, O_STARTED, O_RPOS, O_COUNTS, O_IDX, O_DSTATE, O_NZ_STARTED, I_HEADER) = range(37)
+N_F_VECS = O_POS - O_PRE_A        # float vectors (offsets into F)
+N_I_VECS = I_HEADER - O_POS       # integer vectors (offsets into I)
 
 
 @njit(cache=True)
-def evaluate(X, U, F, I, B):
-    """:func:`evaluate_detail` without the per-sample decision details: ``(S, T, D, L, P)``."""
+def evaluate(X, U, F, I, B, Z):
+    """:func:`evaluate_detail` without the per-sample decision details: ``(S, T, D, L, P)``;
+    the noise ratio of a noise-adaptive threshold goes to ``Z`` ((K, p); (0, 0) when the
+    evaluator has none)."""
     K, p = X.shape
     R = np.empty((0, 0), dtype=np.bool_)
     N = np.empty((0, 0), dtype=np.int64)
     Y = np.empty((0, 0))
-    return _evaluate(X, U, F, I, B, False, R, N, Y)
+    return _evaluate(X, U, F, I, B, False, R, N, Y, Z)
 
 
 @njit(cache=True)
-def evaluate_detail(X, U, F, I, B):
+def evaluate_detail(X, U, F, I, B, Z):
     """:func:`evaluate` plus the decision details of :func:`decide`: ``(S, T, D, L, P, R, N, Y)``
     with the raw flag ``R``, the episode count ``N`` and the episode duty ``Y``, all (K, p)."""
     K, p = X.shape
     R = np.empty((K, p), dtype=np.bool_)
     N = np.empty((K, p), dtype=np.int64)
     Y = np.empty((K, p))
-    S, T, D, L, P = _evaluate(X, U, F, I, B, True, R, N, Y)
+    S, T, D, L, P = _evaluate(X, U, F, I, B, True, R, N, Y, Z)
     return S, T, D, L, P, R, N, Y
 
 
 @njit(cache=True)
-def _evaluate(X, U, F, I, B, detail, R, N, Y):
+def _evaluate(X, U, F, I, B, detail, R, N, Y, Z):
     """The whole evaluation chain of one :class:`ResidualEvaluator` in one compiled loop.
 
     Performs, per sample and in the same order, exactly the floating-point operations of
     :func:`lowpass` (the pre-filter, if enabled), the selected signal kernel
     (:func:`absolute`, :func:`lowpass` + :func:`absolute`, :func:`moving_rms`,
     :func:`narendra`, :func:`cusum`), the threshold (fixed ``base``, or ``base + gain·a``
-    with :func:`activity`) and :func:`decide`, so its results equal the stage-by-stage path
+    with :func:`activity`), times the scale of :func:`noise_level` when ``I[I_NOISE]`` is set
+    (which also raises an OK level to WARN while ``ρ > margin``), and :func:`decide`, so its results equal the stage-by-stage path
     bit for bit (no ``fastmath``).  Fusing them removes the per-stage dispatch and
     temporaries, which dominated the streaming step (one sample per call).
 
@@ -280,8 +329,9 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
     integer decision state ``dstate`` (``DS_ROWS·p``, rows ``DS_*``) is in ``I``.  Signal
     vectors by kind: lowpass ``s0 = a``, ``st0 = y``; moving_rms ``buf``, ``st0 = Σx²``,
     ``pos``; narendra ``s0, s1, s2 = α, β, γ``, ``st0 = re``; cusum ``s0, s1, s2 = bias,
-    scale, drift``, ``st0, st1 = g⁺, g⁻``.  ``F[O_SCAL:+3]`` = smoother coefficient,
-    ``1/T_s``, warn ratio.
+    scale, drift``, ``st0, st1 = g⁺, g⁻``.  ``F[O_SCAL:+5]`` = smoother coefficient,
+    ``1/T_s``, warn ratio, noise tracker step ``η`` and margin; noise vectors ``c``, ``m``,
+    ``x(k−1)`` at ``O_NZ_*``, its started flag in ``I``.
 
     Returns ``(S, T, D, L, P)``: statistic, threshold, detection, level (K, p) and the
     detection bit pattern ``Σ_j d_j 2^j`` (K,), the index of the isolation lookup tables.
@@ -302,9 +352,13 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
     o_rel, o_sc = I[O_REL], I[O_SCAL]
     o_pos, o_started, o_rpos, o_counts, o_idx = I[O_POS], I[O_STARTED], I[O_RPOS], I[O_COUNTS], I[O_IDX]
     o_ds = I[O_DSTATE]
+    noise = I[I_NOISE] != 0
+    o_nzc, o_nzm, o_nzp, o_nzs = I[O_NZ_LEVEL], I[O_NZ_M], I[O_NZ_PREV], I[O_NZ_STARTED]
     a_smooth = F[o_sc]
     inv_ts = F[o_sc + 1]
     warn_ratio = F[o_sc + 2]
+    eta = F[o_sc + 3]
+    margin = F[o_sc + 4]
     o_ring = p
     o_latched = p + n_ring * p
     S = np.empty((K, p))
@@ -313,6 +367,7 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
     L = np.empty((K, p), dtype=np.int8)
     P = np.zeros(K, dtype=np.int64)
     xs = np.empty(p)
+    noisy = np.zeros(p, dtype=np.bool_)
     for k in range(K):
         # pre-filter (signed first-order low pass, as `lowpass`)
         for j in range(p):
@@ -388,6 +443,29 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
                 v = F[o_lam + j] * F[o_act + j]
                 F[o_act + j] = v if v > d else d
                 T[k, j] = F[o_base + j] + F[o_gain + j] * F[o_act + j]
+        # noise-adaptive scale (as `noise_level`, on the fault signal before the pre-filter)
+        if noise:
+            first = I[o_nzs] == 0
+            I[o_nzs] = 1
+            for j in range(p):
+                c = F[o_nzc + j]
+                noisy[j] = False
+                if c > 0.0:
+                    if not first:
+                        d = abs(X[k, j] - F[o_nzp + j])
+                        if d > F[o_nzm + j]:
+                            F[o_nzm + j] += eta * c
+                        elif d < F[o_nzm + j]:
+                            v = F[o_nzm + j] - eta * c
+                            F[o_nzm + j] = v if v > 0.0 else 0.0
+                    F[o_nzp + j] = X[k, j]
+                    r = F[o_nzm + j] / c
+                    Z[k, j] = r
+                    if r > margin:
+                        T[k, j] = T[k, j] * (r / margin)
+                        noisy[j] = True
+                else:
+                    Z[k, j] = np.nan
         # decision (as `decide`)
         i = I[o_rpos]
         pat = 0
@@ -444,7 +522,7 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
                 L[k, j] = 2
                 if j < 63:
                     pat |= np.int64(1) << j
-            elif not (s <= warn_ratio * t):
+            elif not (s <= warn_ratio * t) or noisy[j]:
                 L[k, j] = 1
             else:
                 L[k, j] = 0
@@ -455,8 +533,9 @@ def _evaluate(X, U, F, I, B, detail, R, N, Y):
 
 
 @njit(cache=True)
-def evaluate_one(x, u, F, I, B):
+def evaluate_one(x, u, F, I, B, Z):
     """:func:`evaluate` on one sample ``x`` (p,), ``u`` (m,) → ``(s, τ, d, level, pattern)``
-    (the streaming step: the same loop as the batch, on a block of one)."""
-    S, T, D, L, P = evaluate(x.reshape((1, x.shape[0])), u.reshape((1, u.shape[0])), F, I, B)
+    (the streaming step: the same loop as the batch, on a block of one; ``Z`` (1, p) or
+    (0, 0))."""
+    S, T, D, L, P = evaluate(x.reshape((1, x.shape[0])), u.reshape((1, u.shape[0])), F, I, B, Z)
     return S[0], T[0], D[0], L[0], P[0]

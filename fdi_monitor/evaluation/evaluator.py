@@ -9,9 +9,12 @@ import numpy as np
 from . import _kernels as kern
 from .decision import DecisionLogic
 from .signals import EvaluationSignal, signal_from_config
-from .thresholds import ActivityThreshold, FixedThreshold, threshold_from_config
+from .thresholds import (ActivityThreshold, FixedThreshold, NoiseAdaptation, noise_adaptation_from_config,
+                         threshold_from_config)
 
 __all__ = ["ResidualEvaluator", "EvaluationResult"]
+
+_NO_F = np.zeros(0)
 
 
 @dataclass
@@ -43,10 +46,15 @@ class ResidualEvaluator:
         Hysteresis / persistence / latching (default: plain test).
     channels : sequence of str, optional
         Channel names (for diagnostics).
+    noise : NoiseAdaptation, optional
+        Scales the threshold by the fault signal's measured noise level (channels where it
+        is on); its ratio is :attr:`noise_ratio` after every call.
     """
 
+    _NO_Z = np.zeros((0, 0))
+
     def __init__(self, signal: EvaluationSignal, threshold, decision: DecisionLogic | None = None,
-                 channels: Sequence[str] | None = None):
+                 channels: Sequence[str] | None = None, noise: NoiseAdaptation | None = None):
         if not isinstance(signal, EvaluationSignal):
             raise TypeError(f"`signal`: expected an EvaluationSignal, got {type(signal).__name__}")
         if not isinstance(threshold, (FixedThreshold, ActivityThreshold)):
@@ -57,6 +65,13 @@ class ResidualEvaluator:
         decision = decision if decision is not None else DecisionLogic(p)
         if decision.n_channels != p:
             raise ValueError(f"`decision`: {decision.n_channels} channels, signal has {p}")
+        if noise is not None:
+            if not isinstance(noise, NoiseAdaptation):
+                raise TypeError(f"`noise`: expected a NoiseAdaptation, got {type(noise).__name__}")
+            if noise.n_channels != p:
+                raise ValueError(f"`noise`: {noise.n_channels} channels, signal has {p}")
+        self.noise = noise
+        self.noise_ratio: np.ndarray | None = None   # (K, p) of the last call (None without `noise`)
         self.signal, self.threshold, self.decision = signal, threshold, decision
         self.n_channels = p
         self.channels = tuple(channels) if channels is not None else tuple(f"c{j}" for j in range(p))
@@ -71,6 +86,8 @@ class ResidualEvaluator:
         self.signal.reset()
         self.threshold.reset()
         self.decision.reset()
+        if self.noise is not None:
+            self.noise.reset()
 
     def reset_latches(self, channel: int | None = None) -> None:
         """Operator reset of latched detections (all channels, or one)."""
@@ -81,13 +98,18 @@ class ResidualEvaluator:
             self.decision.reset_channel(channel)
 
     def get_state(self) -> dict:
-        return {"signal": self.signal.get_state(), "threshold": self.threshold.get_state(),
-                "decision": self.decision.get_state()}
+        state = {"signal": self.signal.get_state(), "threshold": self.threshold.get_state(),
+                 "decision": self.decision.get_state()}
+        if self.noise is not None:
+            state["noise"] = self.noise.get_state()
+        return state
 
     def set_state(self, state: Mapping[str, Any]) -> None:
         self.signal.set_state(state["signal"])
         self.threshold.set_state(state["threshold"])
         self.decision.set_state(state["decision"])
+        if self.noise is not None:
+            self.noise.set_state(state["noise"])
 
     # -- processing ----------------------------------------------------------------------
     def _fused(self) -> tuple:
@@ -104,7 +126,8 @@ class ResidualEvaluator:
         packed = self._packed
         if (packed is None or self.signal._pre.base is not packed[0]
                 or self.decision._exceed.base is not packed[2]
-                or (self._u_col >= 0 and self.threshold._act.base is not packed[0])):
+                or (self._u_col >= 0 and self.threshold._act.base is not packed[0])
+                or (self.noise is not None and self.noise._m.base is not packed[0])):
             packed = self._packed = self._pack()
         return packed
 
@@ -115,18 +138,25 @@ class ResidualEvaluator:
         (k_req, release, latch, hold_n, warn_ratio, exceed, ring, rpos, counts, latched,
          dstate) = dec._fused_args()
         p = self.n_channels
+        noise = self.noise
+        if noise is not None:
+            nz_level, nz_m, nz_prev, nz_started, eta, margin = noise._fused_args()
+        else:   # placeholders of the unused noise slots
+            nz_level, nz_m, nz_prev, nz_started, eta, margin = _NO_F, _NO_F, _NO_F, np.zeros(1, np.int64), 0.0, 1.0
         f_vecs = [pre_a, pre, s0, s1, s2, st0, st1, buf, base, gain, lam, us, up, act, release,
-                  np.array([a_s, inv_ts, warn_ratio], dtype=float)]
-        i_vecs = [pos, started, rpos, counts, idx, dstate]
+                  np.array([a_s, inv_ts, warn_ratio, eta, margin], dtype=float), nz_level, nz_m, nz_prev]
+        i_vecs = [pos, started, rpos, counts, idx, dstate, nz_started]
+        if len(f_vecs) != kern.N_F_VECS or len(i_vecs) != kern.N_I_VECS:   # pragma: no cover - layout invariant
+            raise AssertionError("fused layout: vector count")
         f_off = np.cumsum([0] + [v.size for v in f_vecs])
         H = kern.I_HEADER
         i_off = H + np.cumsum([0] + [v.size for v in i_vecs])
         F = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in f_vecs])
         I = np.zeros(int(i_off[-1]), dtype=np.int64)
         I[:kern.O_PRE_A] = [int(use_pre), sig_code, thr_code, k_req, int(latch), buf.shape[0], idx.size,
-                            ring.shape[0], hold_n]
-        I[kern.O_PRE_A:kern.O_POS] = f_off[:16]      # pre_a .. release, then the scalars
-        I[kern.O_POS:kern.I_HEADER] = i_off[:6]
+                            ring.shape[0], hold_n, int(noise is not None)]
+        I[kern.O_PRE_A:kern.O_POS] = f_off[:kern.N_F_VECS]      # pre_a .. release, the scalars, noise
+        I[kern.O_POS:kern.I_HEADER] = i_off[:kern.N_I_VECS]
         for v, o in zip(i_vecs, i_off):
             I[o:o + v.size] = v.reshape(-1)
         B = np.concatenate([exceed.reshape(-1), ring.reshape(-1), latched.reshape(-1)]).astype(np.bool_)
@@ -138,6 +168,9 @@ class ResidualEvaluator:
                  (thr, act, F, f_off[13]), (sig, pos, I, i_off[0]), (thr, started, I, i_off[1]),
                  (dec, rpos, I, i_off[2]), (dec, counts, I, i_off[3]), (dec, dstate, I, i_off[5]),
                  (dec, exceed, B, 0), (dec, ring, B, p), (dec, latched, B, p + ring.size)]
+        if noise is not None:
+            moves += [(noise, nz_m, F, f_off[17]), (noise, nz_prev, F, f_off[18]),
+                      (noise, nz_started, I, i_off[6])]
         for obj, arr, dst, o in moves:
             _move_state(obj, arr, dst[int(o):int(o) + arr.size].reshape(arr.shape))
         return F, I, B
@@ -147,6 +180,13 @@ class ResidualEvaluator:
         by an activity-adaptive threshold)."""
         S, T, D, L, _, R, N, Y = kern.evaluate_detail(*self._checked_block(X, U))
         return EvaluationResult(S, T, D, L, R, N, Y)
+
+    def _z(self, K: int) -> np.ndarray:
+        """The noise-ratio output of the kernel for a block of ``K`` (kept as :attr:`noise_ratio`)."""
+        if self.noise is None:
+            return self._NO_Z
+        z = self.noise_ratio = np.empty((K, self.n_channels))
+        return z
 
     def batch_pattern(self, X: np.ndarray, U: np.ndarray | None = None) -> tuple:
         """:meth:`batch` as a tuple ``(S, T, D, L, P)`` where ``P`` (K,) is the detection bit
@@ -168,13 +208,13 @@ class ResidualEvaluator:
                 raise ValueError(f"activity input `u`: shape {U.shape}, needs column {self._u_col}")
         else:
             U = X   # unused by a fixed threshold
-        return X, U, F, I, B
+        return X, U, F, I, B, self._z(X.shape[0])
 
     def step(self, x: np.ndarray, u: np.ndarray | None = None) -> EvaluationResult:
         """Evaluate one sample ``x`` (p,) [with the observer input ``u`` (m,)]."""
         x, u = self._checked_sample(x, u)
         F, I, B = self._fused()
-        S, T, D, L, _, R, N, Y = kern.evaluate_detail(x.reshape(1, -1), u.reshape(1, -1), F, I, B)
+        S, T, D, L, _, R, N, Y = kern.evaluate_detail(x.reshape(1, -1), u.reshape(1, -1), F, I, B, self._z(1))
         return EvaluationResult(S[0], T[0], D[0], L[0], R[0], N[0], Y[0])
 
     def step_pattern(self, x: np.ndarray, u: np.ndarray | None = None) -> tuple:
@@ -182,7 +222,7 @@ class ResidualEvaluator:
         :meth:`batch_pattern`): the same compiled loop as the batch, on one sample."""
         x, u = self._checked_sample(x, u)
         F, I, B = self._fused()
-        return kern.evaluate_one(x, u, F, I, B)
+        return kern.evaluate_one(x, u, F, I, B, self._z(1))
 
     def _checked_sample(self, x, u) -> tuple:
         """``(x, u)`` of one sample as contiguous float vectors, sizes checked (``u`` is ``x``
@@ -211,7 +251,10 @@ class ResidualEvaluator:
 
     # -- config ------------------------------------------------------------------------
     def to_config(self) -> dict:
-        return {**self.signal.to_config(), **self.threshold.to_config(), **self.decision.to_config()}
+        cfg = {**self.signal.to_config(), **self.threshold.to_config(), **self.decision.to_config()}
+        if self.noise is not None:
+            cfg.update(self.noise.to_config())
+        return cfg
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], n_channels: int, sample_time: float,
@@ -222,7 +265,8 @@ class ResidualEvaluator:
         signal = signal_from_config(cfg, n_channels, sample_time)
         threshold = threshold_from_config(cfg, n_channels, sample_time)
         decision = DecisionLogic.from_config(cfg, n_channels, sample_time)
-        return cls(signal, threshold, decision, channels)
+        noise = noise_adaptation_from_config(cfg, n_channels, sample_time)
+        return cls(signal, threshold, decision, channels, noise)
 
 
 def _move_state(obj: Any, arr: np.ndarray, view: np.ndarray) -> None:

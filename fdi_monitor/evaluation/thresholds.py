@@ -10,6 +10,10 @@ Thresholds (streaming ``step(u) -> τ (p,)`` and ``batch(U) -> τ (K, p)``, same
   spike at every reference step); this threshold rises with them and falls back to the
   noise floor in steady state (a threshold that rises with recent input activity, docs/seed000.md).
 
+Either of them can be scaled, per channel, by the fault signal's measured noise level
+(:class:`NoiseAdaptation`): ``τ_j(k) ← τ_j(k) · max(1, ρ_j(k)/margin)``, ``ρ_j`` the robust
+noise level of the fault signal relative to its calibrated level.
+
 Calibration (all from fault-free statistics, per channel):
 
 * :func:`calibrate_kmax`: ``factor × max`` (paper [DFIM]: 1.5 × the fault-free maximum);
@@ -31,8 +35,8 @@ from .signals import _check_p, _check_ts, _per_channel
 _NO_F = np.zeros(0)
 _NO_I = np.zeros(0, dtype=np.int64)
 
-__all__ = ["FixedThreshold", "ActivityThreshold", "calibrate_kmax", "calibrate_quantile",
-           "calibrate_activity", "threshold_from_config"]
+__all__ = ["FixedThreshold", "ActivityThreshold", "NoiseAdaptation", "calibrate_kmax", "calibrate_quantile",
+           "calibrate_activity", "calibrate_noise_level", "threshold_from_config", "noise_adaptation_from_config"]
 
 
 class FixedThreshold:
@@ -156,6 +160,128 @@ class ActivityThreshold:
                              "smooth_tau": self.smooth_tau,
                              "decay_tau": (float(self.decay_tau[0]) if np.all(self.decay_tau == self.decay_tau[0])
                                            else self.decay_tau.tolist())}}
+
+
+class NoiseAdaptation:
+    """Threshold scale from the fault signal's high-frequency noise level, per channel.
+
+    A threshold calibrated at the nominal sensor noise is too low when the noise grows; this
+    stage measures the noise online and raises the threshold with it.
+
+    Parameters
+    ----------
+    level : sequence of float (p,)
+        Calibrated noise level ``c_j`` per channel: the fault-free median of ``|Δx_j|`` per
+        sample (:func:`calibrate_noise_level`); 0 leaves channel ``j`` unadapted.
+    sample_time : float
+        Sampling period (s).
+    window_s : float
+        Tracking time (s): the tracker moves by ``η c_j`` per sample with
+        ``η = T_s / window_s``, i.e. by one calibrated level in ``window_s``.
+    margin : float
+        Ratio ``ρ`` (≥ 1) up to which the threshold stays as calibrated; above it the
+        threshold is scaled by ``ρ / margin`` and the level is at least WARN.
+
+    Raises
+    ------
+    ValueError
+        A negative or non-finite level, no adapted channel, a non-positive ``window_s``
+        or ``window_s`` shorter than a sample, a ``margin`` below 1.
+
+    Notes
+    -----
+    Per sample (:func:`_kernels.noise_level`; the fused evaluator runs the same operations)::
+
+        d(k) = |x(k) − x(k−1)|
+        m(k) = m(k−1) + η c  if d(k) > m(k−1);  max(0, m(k−1) − η c)  if d(k) < m(k−1)
+        ρ(k) = m(k) / c,     τ(k) ← τ(k) · max(1, ρ(k) / margin)
+
+    ``m`` is a sign-driven (stochastic-approximation) estimate of the median of ``|Δx|``:
+    O(1) per sample, insensitive to the rare large differences of a fault edge or a
+    transient, and proportional to the scale of the signal's increments (white noise of
+    standard deviation σ: median ``|Δx|`` = 0.6745·√2·σ), so ``ρ`` measures the noise relative
+    to the calibration's.  ``m`` starts at ``c``.
+    """
+
+    def __init__(self, level, sample_time, window_s, margin):
+        self.level = np.array(level, dtype=float).reshape(-1)
+        p = _check_p(self.level.size)
+        if not np.all(np.isfinite(self.level)) or np.any(self.level < 0) or not np.any(self.level > 0):
+            raise ValueError(f"`noise_adaptive.level` = {self.level.tolist()}: expected non-negative finite "
+                             "values, one per channel, at least one positive")
+        self.sample_time = _check_ts(sample_time)
+        if not (isinstance(window_s, (int, float)) and math.isfinite(window_s) and window_s >= self.sample_time):
+            raise ValueError(f"`noise_adaptive.window_s` = {window_s!r}: expected a number of seconds "
+                             f"≥ the sample time {self.sample_time:g}")
+        if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 1):
+            raise ValueError(f"`noise_adaptive.margin` = {margin!r}: expected a ratio ≥ 1")
+        self.window_s, self.margin = float(window_s), float(margin)
+        self.eta = self.sample_time / self.window_s
+        self.n_channels = p
+        self.reset()
+
+    def reset(self) -> None:
+        # in place after the first call: the fused evaluator holds views of these arrays
+        if not hasattr(self, "_m"):
+            self._m = self.level.copy()
+            self._prev = np.zeros(self.n_channels)
+            self._started = np.zeros(1, dtype=np.int64)
+            return
+        self._m[...] = self.level
+        self._prev[...] = 0.0
+        self._started[...] = 0
+
+    def get_state(self) -> dict:
+        return {"m": self._m.tolist(), "prev": self._prev.tolist(), "started": self._started.tolist()}
+
+    def set_state(self, state: Mapping[str, Any]) -> None:
+        for name in ("m", "prev", "started"):
+            cur = getattr(self, "_" + name)
+            cur[...] = np.array(state[name], dtype=cur.dtype).reshape(cur.shape)
+
+    def batch(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(G, Z)``: threshold scale and noise ratio (K, p) for fault signals ``X`` (K, p)
+        (ratio NaN on channels without adaptation); advances the state."""
+        X = np.ascontiguousarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.n_channels:
+            raise ValueError(f"`X`: shape {X.shape}, expected (K, {self.n_channels})")
+        return kern.noise_level(X, self.level, self.eta, self.margin, self._m, self._prev, self._started)
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """The current ``ρ`` (p,), NaN on channels without adaptation."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.level > 0, self._m / np.where(self.level > 0, self.level, 1.0), np.nan)
+
+    def _fused_args(self) -> tuple:
+        """Arguments of :func:`_kernels.evaluate` (live state references)."""
+        return self.level, self._m, self._prev, self._started, self.eta, self.margin
+
+    def to_config(self) -> dict:
+        return {"noise_adaptive": {"level": self.level.tolist(), "window_s": self.window_s, "margin": self.margin}}
+
+
+def calibrate_noise_level(signals, skip: int = 0) -> np.ndarray:
+    """The fault-free median of ``|Δx_j|`` per channel over records ``signals`` (each (K, p);
+    the first ``skip`` samples of each are left out): :class:`NoiseAdaptation`'s ``level``."""
+    parts = [np.abs(np.diff(np.asarray(x, dtype=float)[int(skip):], axis=0)) for x in signals]
+    if not parts or any(d.ndim != 2 or d.shape[0] == 0 for d in parts):
+        raise ValueError("`signals`: expected fault-free records of shape (K, p) longer than `skip` + 1")
+    return np.median(np.concatenate(parts, axis=0), axis=0)
+
+
+def noise_adaptation_from_config(cfg: Mapping[str, Any], n_channels: int, sample_time: float):
+    """``noise_adaptive: {level, window_s, margin}`` of the evaluation section, or None."""
+    na = cfg.get("noise_adaptive")
+    if na is None:
+        return None
+    if not isinstance(na, Mapping) or set(na) != {"level", "window_s", "margin"}:
+        raise ValueError("`evaluation.noise_adaptive`: expected a mapping with exactly `level` (one per "
+                         "channel, 0 = off), `window_s` and `margin`")
+    level = np.array(na["level"], dtype=float).reshape(-1)
+    if level.size != n_channels:
+        raise ValueError(f"`evaluation.noise_adaptive.level`: {level.size} values for {n_channels} channels")
+    return NoiseAdaptation(level, sample_time, na["window_s"], na["margin"])
 
 
 # -- calibration ----------------------------------------------------------------------------

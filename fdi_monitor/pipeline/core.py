@@ -21,7 +21,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
-from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
+from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, NOISE_MESSAGE, WARN, WARN_MESSAGE, StatusRecord, format_value,
                                          status_message)
 
 __all__ = ["Outcome", "ObserverCore", "BatchRun"]
@@ -52,7 +52,8 @@ class _Row:
     # MonitorStep's values of the validity fields, for a batch of a monitor without a
     # ``validity`` section (whose MonitorBatch has None there)
     _NO_VALIDITY = {"valid": True, "validity_score": 0.0, "validity_variable": None,
-                    "plausible": True, "implausible_detail": "", "implausible_channels": []}
+                    "plausible": True, "implausible_detail": "", "implausible_channels": [],
+                    "noise_ratio": None, "noise_high": None}
 
     def __getattr__(self, name: str) -> Any:
         col = getattr(self._b, name)
@@ -769,6 +770,7 @@ class ObserverCore:
             plausible = bool(getattr(s, "plausible", True))
             implausible_detail = str(getattr(s, "implausible_detail", "") or "")
             implausible = set(getattr(s, "implausible_channels", ()) or ())
+            noise_ratio, noise_high = getattr(s, "noise_ratio", None), getattr(s, "noise_high", None)
             if implausible or not valid or not plausible:
                 # the envelope module compiles kernels: imported only when it has something to say
                 from fdi_monitor.envelope import IMPLAUSIBLE_MESSAGE, OUTSIDE_MESSAGE
@@ -803,6 +805,12 @@ class ObserverCore:
                     msg = OUTSIDE_MESSAGE if msg == "OK" else f"{OUTSIDE_MESSAGE}; {msg}"
                     values += [("validity_score", format_value(validity_score)),
                                ("validity_variable", str(validity_variable))]
+                if noise_ratio is not None and noise_ratio[j] == noise_ratio[j]:   # adapted channel
+                    values.append(("noise_ratio", f"{float(noise_ratio[j]):.9g}"))
+                    if noise_high[j]:
+                        # the threshold is raised with the measured noise: say so
+                        lvl = max(lvl, WARN)
+                        msg = NOISE_MESSAGE if msg in ("OK", WARN_MESSAGE) else f"{msg}; {NOISE_MESSAGE}"
                 if j not in implausible and not plausible:
                     # also outside the model's validity: the held sample is news of its own
                     lvl = max(lvl, WARN)

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "StatusRecord",
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "WARN_MESSAGE", "NOISE_MESSAGE", "StatusRecord",
            "format_value", "status_message", "stale_records", "to_msg", "from_msg"]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -27,6 +27,10 @@ LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
 COUNTER_KEYS = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")
 """The input bookkeeping values every status carries, in this order."""
+
+WARN_MESSAGE = "evaluation above the warning level"
+NOISE_MESSAGE = "noise above calibration"
+"""The WARN of a noise-adaptive threshold raised by the measured noise (value ``noise_ratio``)."""
 
 
 def format_value(v: Any) -> str:
@@ -67,7 +71,7 @@ def status_message(level: int, isolated: bool) -> str:
     if level >= ERROR:
         return "fault detected and isolated" if isolated else "fault detected"
     if level == WARN:
-        return "evaluation above the warning level"
+        return WARN_MESSAGE
     return "OK"
 
 
