@@ -203,7 +203,7 @@ def design_speed_channel(base_monitor: str | Path, out_dir: str | Path, tau_b: S
     doc = copy.deepcopy(base)
     doc["observer"] = mix
     doc["evaluation"] = {"source": "fault_signal", **ev}
-    if isinstance(doc.get("estimate"), dict):
+    if isinstance(doc.get("estimate"), dict) and "lowpass_tau" in doc["estimate"]:   # a low-pass estimate block
         doc["estimate"] = dict(doc["estimate"], lowpass_tau=[est_tau[0]] + list(doc["estimate"]["lowpass_tau"][1:]))
     doc["provenance"] = dict(base.get("provenance") or {}, speed_channel={
         "made_by": "dfim_fdi.speed_channel", "arx_order": ARX_ORDER, "tau_b": list(tau_b),
