@@ -82,6 +82,12 @@ estimate:      # docs/detection.md §3: located jumps of the residual, segment m
   idle_tau: null
   track_tau: 0.2
   track_threshold: [1.2, 1.1, 0.55]
+  # the previous low pass beside the segment model, reported (to the segment's close) once the
+  # model's fit error LPF_window((b - level)^2) exceeds threshold^2 (sinusoids, merged pulses)
+  fallback_tau: [0.05, 0.2, 0.02]
+  fallback_window: [1.0, 0.3, 1.0]
+  fallback_threshold: [1.44, 0.66, 0.33]
+  fallback_latch: true
 provenance:
   made_by: dfim_fdi.reproduce
   observer: shipped_membership
@@ -89,6 +95,6 @@ provenance:
   quick: false
   calibration_seeds: [100, 101, 102, 103, 104, 105]
   estimate_design_seeds: [2010, 2011, 2012, 2013, 2014, 2015, 2016, 2017, 2018, 2019]
-  estimate_made_by: python -m dfim_fdi.estimate_study   # the reproduction chooses a low pass on 400-402
+  estimate_made_by: python -m dfim_fdi.estimate_study --fallback-only   # the reproduction chooses a low pass on 400-402
   model_sha256: 973e0c42831113835c094aa004e953ad09061c54f74b545445d1eacf76e01e05
   exported_with: python -m dfim_fdi.monitor_design --from DIR

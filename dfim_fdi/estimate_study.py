@@ -19,8 +19,13 @@ Three steps, on records of the field-robustness conditions (:mod:`dfim_fdi.robus
    one on *scoring* seeds (:data:`SCORING_SEEDS`), with the fault-free records' levels compared
    sample for sample (the estimate must not change an alarm).
 
+With ``--fallback-only`` the segment model is held at :data:`JUMP_WITHOUT_FALLBACK` and only
+the fallback to the previous low pass (its fit-error window, threshold and latch) is chosen;
+the scores then put the previous low pass, the jump estimate without the fallback and the
+chosen section side by side.
+
 Command line: ``python -m dfim_fdi.estimate_study [--design-seeds ..] [--scoring-seeds ..]
-[--quick] [--out DIR]``.
+[--quick] [--fallback-only] [--out DIR]``.
 """
 from __future__ import annotations
 
@@ -39,22 +44,32 @@ from fdi_monitor import metrics
 from . import monitor_design as md
 from . import robustness as rb
 
-__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "GRID", "BASELINE", "study_conditions", "simulate", "observe", "edge_snr",
+__all__ = ["DESIGN_SEEDS", "SCORING_SEEDS", "GRID", "BASELINE", "JUMP_WITHOUT_FALLBACK", "study_conditions", "simulate", "observe", "edge_snr",
            "oracle_bounds", "innovation_detector", "choose", "score", "main"]
 
 DESIGN_SEEDS = tuple(range(2010, 2020))    # choosing the estimate's parameters only
 SCORING_SEEDS = tuple(range(2110, 2120))   # scoring only
 MONITOR = Path(__file__).resolve().parent.parent / "config" / "dfim_monitor.yaml"
 SETTLE = 1.0                               # s after onset not scored for persistent faults (as rb.score_run)
-# per-channel grid of the jump-tracking estimate (line threshold in multiples of 5× the MDF)
+# per-channel grid of the jump-tracking estimate (thresholds in multiples of 5× the MDF)
 GRID = {"lookback": (0.3, 1.0), "blend": (0.05, 0.3), "line_threshold_5x": (0.1, 0.3, math.inf),
         "line_min": (0.5, 2.0), "idle_tau": (None,), "track_tau": (0.05, 0.2),
-        "track_threshold_5x": (0.5, 1.0, 2.0, math.inf)}
-_GRID_KEYS = ("lookback", "blend", "line_threshold_5x", "line_min", "idle_tau", "track_tau", "track_threshold_5x")
+        "track_threshold_5x": (0.5, 1.0, 2.0, math.inf),
+        "fallback_window": (0.3, 1.0, 3.0), "fallback_threshold_5x": (0.5, 0.6, 0.75, 1.0, math.inf),
+        "fallback_latch": (False, True)}
+_GRID_KEYS = ("lookback", "blend", "line_threshold_5x", "line_min", "idle_tau", "track_tau", "track_threshold_5x",
+              "fallback_window", "fallback_threshold_5x", "fallback_latch")
+# the segment model's settings that ``choose(fixed=...)`` keeps (all but the fallback's two)
+_MODEL_KEYS = _GRID_KEYS[:7]
 # what the parameters are chosen for: mean NRMSE over these conditions (per channel)
 # the estimate the DFIM monitor reported before (a plain low pass chosen on seeds 400-402,
 # docs/seed000.md): what the scores compare with
 BASELINE = {"lowpass_tau": [0.05, 0.2, 0.02]}
+# the jump estimate as shipped before the fallback (chosen on the design seeds without it)
+JUMP_WITHOUT_FALLBACK = {"kind": "jump", "lookback": [1.0, 0.3, 0.3], "hold": 0.0, "blend": 0.05, "memory": 0.0,
+                         "resume_tolerance": 0.0, "line_threshold": [0.24, math.inf, math.inf],
+                         "line_min": [2.0, 0.5, 0.5], "idle_tau": None, "track_tau": 0.2,
+                         "track_threshold": [1.2, 1.1, 0.55]}
 OBJECTIVE = ("step {ch} 5x", "drift {ch} to 5x", "pulses {ch} 5x", "step {ch} 2x", "sinusoid {ch}")
 
 
@@ -248,20 +263,42 @@ def _cases(runs, obs, j: int):
 
 
 def _params(j: int, combo: tuple) -> dict:
-    lookback, blend, z5, line_min, idle_tau, track_tau, h5 = combo
+    lookback, blend, z5, line_min, idle_tau, track_tau, h5, window, hb5, latch = combo
     return {"lookback": lookback, "blend": blend, "line_threshold": z5 * 5 * rb.MDF[j], "line_min": line_min,
-            "idle_tau": idle_tau, "track_tau": track_tau, "track_threshold": h5 * 5 * rb.MDF[j]}
+            "idle_tau": idle_tau, "track_tau": track_tau, "track_threshold": h5 * 5 * rb.MDF[j],
+            "fallback_tau": BASELINE["lowpass_tau"][j], "fallback_window": window,
+            "fallback_threshold": hb5 * 5 * rb.MDF[j], "fallback_latch": latch}
+
+
+def _channel_value(section: Mapping[str, Any], key: str, j: int):
+    v = section.get(key)
+    return v[j] if isinstance(v, (list, tuple)) else v
+
+
+def _fixed_axes(section: Mapping[str, Any], j: int) -> dict:
+    """The grid axes of :data:`_MODEL_KEYS` held at channel ``j``'s values of a jump section."""
+    size5 = 5 * rb.MDF[j]
+    out = {}
+    for key in _MODEL_KEYS:
+        name = key[:-3] if key.endswith("_5x") else key
+        v = _channel_value(section, name, j)
+        out[key] = (v / size5 if key.endswith("_5x") and v is not None else v,)
+    return out
 
 
 def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, Sequence] = GRID,
-           sample_time: float = 0.001, log=print) -> dict[str, Any]:
+           sample_time: float = 0.001, log=print, fixed: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Per channel, the grid point minimising the mean NRMSE over :data:`OBJECTIVE` on the
-    (design) records; returns the ``estimate`` section and the per-channel table."""
+    (design) records; returns the ``estimate`` section and the per-channel table.  With
+    ``fixed`` (a ``kind: jump`` section), the segment model's settings are held at its values
+    and only the fallback's window and threshold are chosen.  The fallback's low pass is the
+    previous low pass (:data:`BASELINE`)."""
     from fdi_monitor.evaluation.jump_estimate import JumpTrackingEstimate
 
-    combos = list(itertools.product(*(grid[k] for k in _GRID_KEYS)))
     best, table = [], []
     for j, ch in enumerate(rb.CHANNELS):
+        axes = dict(grid, **(_fixed_axes(fixed, j) if fixed is not None else {}))
+        combos = list(itertools.product(*(axes[k] for k in _GRID_KEYS)))
         names = {o.format(ch=ch) for o in OBJECTIVE}
         cases = [c for c in _cases(runs, obs, j) if c[0] in names]
         if not cases:
@@ -283,9 +320,13 @@ def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, S
         log(f"  {ch}: objective {obj:.3f} (shipped {shipped:.3f}) with {best[-1]}")
     section: dict[str, Any] = {"kind": "jump"}
     for key in ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau",
-                "track_tau", "track_threshold"):
+                "track_tau", "track_threshold", "fallback_tau", "fallback_window", "fallback_threshold",
+                "fallback_latch"):
         if key in ("hold", "memory", "resume_tolerance"):
             section[key] = 0.0      # the detections' latch already bridges the flag's gaps
+            continue
+        if key == "fallback_latch":     # one for all channels: the majority's
+            section[key] = sum(bool(b[key]) for b in best) > len(best) / 2
             continue
         vals = [b[key] for b in best]
         section[key] = None if all(v is None for v in vals) else [0.0 if v is None else float(v) for v in vals]
@@ -296,29 +337,32 @@ def choose(runs: Sequence[Mapping], obs: Sequence[Mapping], grid: Mapping[str, S
 
 
 def score(monitor_doc: Mapping[str, Any], section: Mapping[str, Any], runs: Sequence[Mapping],
-          base_dir: Path, baseline: Mapping[str, Any] = BASELINE) -> dict[str, Any]:
-    """The monitor file with ``section`` as its ``estimate`` against the same file with
-    ``baseline`` as its ``estimate``, on ``runs``: per condition the mean NRMSE of both, and how
-    many levels differ (the estimate must not change any)."""
+          base_dir: Path, baseline: Mapping[str, Any] = BASELINE,
+          others: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, Any]:
+    """The monitor file with ``section`` as its ``estimate`` (``jump``) against the same file
+    with ``baseline`` as its ``estimate`` (``shipped``) and with each of ``others`` (by name), on
+    ``runs``: per condition the mean NRMSE of each, and how many levels differ from the
+    baseline's (the estimate must not change any)."""
     from fdi_monitor.monitor import monitor_from_config
 
-    shipped = monitor_from_config(dict(monitor_doc, estimate=dict(baseline)), base_dir)
-    new = monitor_from_config(dict(monitor_doc, estimate=dict(section)), base_dir)
-    rows: dict[str, list] = {}
+    sections = {"shipped": baseline, "jump": section, **dict(others or {})}
+    monitors = {k: monitor_from_config(dict(monitor_doc, estimate=dict(v)), base_dir) for k, v in sections.items()}
+    rows: dict[str, dict[str, list]] = {}
     level_diff = 0
     ff_rms = []
     for run in runs:
-        a, b = observe(shipped, [run])[0], observe(new, [run])[0]
-        level_diff += int(np.count_nonzero(a["level"] != b["level"]))
+        res = {k: observe(mon, [run])[0] for k, mon in monitors.items()}
+        level_diff += sum(int(np.count_nonzero(res["shipped"]["level"] != o["level"])) for o in res.values())
         j = _faulted(run)
         if j is None:
-            ff_rms.append(np.sqrt(np.mean(b["estimate"][run["t"] > rb.SKIP] ** 2, axis=0)) / (5 * np.array(rb.MDF)))
+            ff_rms.append(np.sqrt(np.mean(res["jump"]["estimate"][run["t"] > rb.SKIP] ** 2, axis=0))
+                          / (5 * np.array(rb.MDF)))
             continue
         f, m = run["faults"][:, j], _mask(run, j)
-        rows.setdefault(run["cond"]["name"], []).append((_nrmse(f, a["estimate"][:, j], m),
-                                                         _nrmse(f, b["estimate"][:, j], m)))
-    return {"conditions": {k: {"shipped": float(np.mean([x for x, _ in v])), "jump": float(np.mean([y for _, y in v]))}
-                           for k, v in rows.items()},
+        row = rows.setdefault(run["cond"]["name"], {})
+        for k, o in res.items():
+            row.setdefault(k, []).append(_nrmse(f, o["estimate"][:, j], m))
+    return {"conditions": {name: {k: float(np.mean(v)) for k, v in row.items()} for name, row in rows.items()},
             "levels_differing": level_diff,
             "fault_free_estimate_rms_over_5x": np.mean(ff_rms, axis=0).tolist() if ff_rms else None}
 
@@ -329,6 +373,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--design-seeds", default=",".join(map(str, DESIGN_SEEDS)))
     ap.add_argument("--scoring-seeds", default=",".join(map(str, SCORING_SEEDS)))
     ap.add_argument("--quick", action="store_true", help="a reduced grid (lookback 1.0, line minimum 2 s)")
+    ap.add_argument("--fallback-only", action="store_true",
+                    help="hold the segment model at JUMP_WITHOUT_FALLBACK and choose only the fallback's "
+                         "window and threshold")
     ap.add_argument("--out", default=None, help="directory for study.json")
     args = ap.parse_args(argv)
     from fdi_monitor.monitor import monitor_from_config
@@ -362,14 +409,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, row in bounds.items():
         print(f"  {name:22s} " + "  ".join(f"{k} {v:.3f}" for k, v in row.items()))
     grid = dict(GRID, lookback=(1.0,), line_min=(2.0,)) if args.quick else GRID
-    chosen = choose(runs, obs, grid)
+    chosen = choose(runs, obs, grid, fixed=JUMP_WITHOUT_FALLBACK if args.fallback_only else None)
     print("chosen section:", json.dumps(chosen["estimate"]))
     del runs, obs
     score_runs = simulate(scoring)
-    sc = score(doc, chosen["estimate"], score_runs, path.parent)
-    print(f"scoring seeds {scoring[0]}–{scoring[-1]}: mean NRMSE low pass {BASELINE['lowpass_tau']} → jump")
+    sc = score(doc, chosen["estimate"], score_runs, path.parent, others={"no_fallback": JUMP_WITHOUT_FALLBACK})
+    print(f"scoring seeds {scoring[0]}–{scoring[-1]}: mean NRMSE low pass {BASELINE['lowpass_tau']} / jump "
+          "without the fallback / chosen")
     for name, v in sc["conditions"].items():
-        print(f"  {name:22s} {v['shipped']:.3f} → {v['jump']:.3f}")
+        print(f"  {name:22s} {v['shipped']:.3f} / {v['no_fallback']:.3f} / {v['jump']:.3f}")
     print(f"  levels differing (every record, fault-free included): {sc['levels_differing']}; fault-free "
           f"estimate RMS / 5x size: {np.round(sc['fault_free_estimate_rms_over_5x'], 3).tolist()}")
     if args.out:

@@ -92,6 +92,39 @@ def test_follows_a_large_slow_fault_that_is_neither_constant_nor_a_line():
     assert metrics.fault_estimate_nrmse(f[m], segment[m])[0] > 0.3
 
 
+def test_fallback_reports_the_plain_low_pass_where_the_segment_model_does_not_fit():
+    """A slow sinusoid: the segment model alone is far off, the fallback is within noise of the
+    plain low pass it falls back to; on a step the same fallback stays out of the way."""
+    rng = np.random.default_rng(10)
+    K = 12000
+    t = np.arange(K) * TS
+    f = np.where(t >= 1.0, 5.0 * np.sin(2 * np.pi * 0.05 * (t - 1.0)), 0.0)
+    X, R, D = _record(rng, f, delay=0.2, mismatch=0.2)
+    m = (f != 0) & (t >= 2.0)
+    # threshold above the plain low pass's own error on a constant fault (the ±0.5 mismatch)
+    fb = dict(fallback_tau=0.02, fallback_window=0.1, fallback_threshold=0.8, fallback_latch=True)
+    segment = JumpTrackingEstimate(1, TS).batch(X, R, D)[:, 0]
+    fallback = JumpTrackingEstimate(1, TS, **fb).batch(X, R, D)[:, 0]
+    plain = FaultEstimateFilter(1, TS, 0.02).batch(X)[:, 0]
+    nr = {k: metrics.fault_estimate_nrmse(f[m], v[m])[0] for k, v in
+          (("segment", segment), ("fallback", fallback), ("plain", plain))}
+    assert nr["segment"] > 0.3
+    assert nr["fallback"] <= nr["plain"] + 0.01
+    # without the latch the segment model is trusted again wherever its line crosses the sinusoid
+    unlatched = JumpTrackingEstimate(1, TS, **dict(fb, fallback_latch=False)).batch(X, R, D)[:, 0]
+    assert metrics.fault_estimate_nrmse(f[m], unlatched[m])[0] > nr["fallback"] + 0.02
+    # a step: the segment mean fits, the fallback (almost) never engages and the gain stays
+    f = _step(a=2.0)
+    X, R, D = _record(rng, f)
+    m = (f != 0) & (np.arange(f.size) >= 3000)
+    segment = JumpTrackingEstimate(1, TS, lookback=0.3, blend=0.3).batch(X, R, D)[:, 0]
+    fallback = JumpTrackingEstimate(1, TS, lookback=0.3, blend=0.3, **fb).batch(X, R, D)[:, 0]
+    plain = FaultEstimateFilter(1, TS, 0.02).batch(X)[:, 0]
+    assert np.mean(fallback[m] != segment[m]) < 0.05
+    assert (metrics.fault_estimate_nrmse(f[m], fallback[m])[0]
+            < 0.6 * metrics.fault_estimate_nrmse(f[m], plain[m])[0])
+
+
 def test_closes_after_hold_and_resumes_a_recurring_level():
     rng = np.random.default_rng(6)
     K = 8000
@@ -119,7 +152,8 @@ def test_step_equals_batch_across_a_state_round_trip():
     f[1000:5000, 0] = 1.0
     f[2000:4000, 1] = -0.5
     X, R, D = (np.hstack(p) for p in zip(_record(rng, f[:, 0]), _record(rng, f[:, 1])))
-    kw = dict(lookback=[0.3, 0.2], blend=[0.3, 0.0], line_threshold=[0.2, math.inf], idle_tau=0.05)
+    kw = dict(lookback=[0.3, 0.2], blend=[0.3, 0.0], line_threshold=[0.2, math.inf], idle_tau=0.05,
+              fallback_tau=[0.02, 0.0], fallback_window=[0.1, 0.3], fallback_threshold=[0.05, 0.1])
     whole = JumpTrackingEstimate(2, TS, **kw).batch(X, R, D)
     a = JumpTrackingEstimate(2, TS, **kw)
     first = np.array([a.step(X[k], R[k], D[k]) for k in range(3000)])
@@ -135,7 +169,9 @@ def test_step_equals_batch_across_a_state_round_trip():
     ({"lookback": 0.0}, "lookback"), ({"lookback": 0.0001}, "lookback"), ({"hold": -1.0}, "hold"),
     ({"blend": float("nan")}, "blend"), ({"memory": -0.1}, "memory"), ({"resume_tolerance": -1}, "resume_tolerance"),
     ({"line_threshold": 0.0}, "line_threshold"), ({"line_min": [1.0, 2.0, 3.0]}, "line_min"),
-    ({"idle_tau": -0.1}, "idle_tau")])
+    ({"idle_tau": -0.1}, "idle_tau"), ({"fallback_tau": -0.1}, "fallback_tau"),
+    ({"fallback_window": float("inf")}, "fallback_window"), ({"fallback_threshold": 0.0}, "fallback_threshold"),
+    ({"fallback_latch": 1}, "fallback_latch")])
 def test_constructor_names_the_bad_argument(kwargs, name):
     with pytest.raises(ValueError, match=f"`{name}`"):
         JumpTrackingEstimate(2, TS, **kwargs)
@@ -199,6 +235,7 @@ def test_shipped_dfim_monitor_reports_the_jump_estimate_and_it_beats_the_low_pas
     path = Path(__file__).resolve().parent.parent / "config" / "dfim_monitor.yaml"
     mon = load_monitor(path)
     assert isinstance(mon.estimate, JumpTrackingEstimate)
+    assert np.all(np.isfinite(mon.estimate.fallback_threshold))     # the fallback is on, every channel
     cond = next(c for c in rb.conditions(quick=True) if c["name"] == "step i_rq 5x")
     run = rb.simulate(dict(cond, seed=2200))
     out = rb.monitor_run(mon, run)

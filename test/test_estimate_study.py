@@ -4,6 +4,7 @@ the records it is given."""
 import math
 
 import numpy as np
+import pytest
 
 from dfim_fdi import estimate_study as es
 from dfim_fdi import robustness as rb
@@ -69,6 +70,17 @@ def test_choose_returns_a_section_the_monitor_accepts():
     with pytest.raises(ValueError, match="channel speed"):
         es.choose([r for r in runs if "speed" not in r["cond"]["name"]],
                   [o for r, o in zip(runs, obs) if "speed" not in r["cond"]["name"]], grid, log=lambda *_: None)
+
+
+def test_choose_with_a_fixed_segment_model_chooses_only_the_fallback():
+    runs, obs = _records(np.random.default_rng(4))
+    grid = dict(es.GRID, fallback_window=(0.3,), fallback_threshold_5x=(1.0, math.inf), fallback_latch=(True,))
+    out = es.choose(runs, obs, grid, log=lambda *_: None, fixed=es.JUMP_WITHOUT_FALLBACK)["estimate"]
+    for key in ("lookback", "line_threshold", "line_min", "track_threshold"):
+        assert out[key] == pytest.approx(es.JUMP_WITHOUT_FALLBACK[key])
+    assert out["fallback_tau"] == es.BASELINE["lowpass_tau"] and out["fallback_window"] == [0.3] * 3
+    assert out["fallback_latch"] is True
+    assert all(h == math.inf or h == pytest.approx(5 * m) for h, m in zip(out["fallback_threshold"], rb.MDF))
 
 
 def test_study_conditions_add_pulses_and_sinusoids_and_the_seed_sets_never_meet():

@@ -29,7 +29,15 @@ per-sample flag ``δ`` (the evaluation statistic above its threshold), and:
 4. a fault that is neither constant nor a line (a large slow sinusoid) is followed: when the
    fault signal's low pass ``LPF_{τ_t}(x)`` departs from that estimate by more than ``h_t``,
    the low pass is reported;
-5. the segment closes when ``δ`` has been off for ``H`` samples; with no segment active the
+5. a fault the segment model does not fit at all (a slow sinusoid, short pulses that the
+   detection's latch merges into one segment) falls back to a plain low pass: beside the
+   segment model runs ``b = LPF_{τ_b}(x)`` (``fallback_tau``, the plain low pass the monitor
+   would otherwise report), and while a segment is active the model's recent fit error
+   ``S = LPF_{τ_w}((b − ℓ)²)`` (``fallback_window``; restarted when a segment opens) is kept;
+   when ``S > h_b²`` (``fallback_threshold``, chosen above the RMS error of ``b`` itself on a
+   constant fault, so that on steps the segment model stays) ``b`` is reported (with
+   ``fallback_latch``, for the rest of the segment);
+6. the segment closes when ``δ`` has been off for ``H`` samples; with no segment active the
    estimate is ``0`` (or, with ``idle_tau``, the low pass ``LPF_τ(x)`` of the fault signal).
 
 Every parameter is per channel.  ``step`` and ``batch`` run the same compiled recursion, so a
@@ -48,12 +56,14 @@ __all__ = ["JumpTrackingEstimate", "jump_track"]
 
 KIND = "jump"
 _PARAMS = ("lookback", "hold", "blend", "memory", "resume_tolerance", "line_threshold", "line_min", "idle_tau",
-           "track_tau", "track_threshold")
+           "track_tau", "track_threshold", "fallback_tau", "fallback_window", "fallback_threshold",
+           "fallback_latch")
 _KEYS = ("kind",) + _PARAMS
 # per-channel state: previous residual, idle low pass, active, off count, segment open,
-# age since close, jump sum and count, samples n, time index since open, sums Σr, Σir, Σi, Σi²
+# age since close, jump sum and count, samples n, time index since open, sums Σr, Σir, Σi, Σi²,
+# first sample seen, following low pass, fallback low pass b, fit error S, fallen back (latch)
 _STATE = ("prev_r", "y_idle", "active", "off", "open", "age", "j_sum", "j_cnt", "n", "t_seg",
-          "s_r", "s_ir", "s_i", "s_ii", "started", "y_track")
+          "s_r", "s_ir", "s_i", "s_ii", "started", "y_track", "y_base", "s_fit", "fell_back")
 
 
 @njit(cache=True)
@@ -74,11 +84,11 @@ def _line_or_mean(j_mean, n, t_now, s_r, s_ir, s_i, s_ii, n0, z, n_line):
 
 
 @njit(cache=True)
-def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track, h_track, st, ring_r, ring_dr,
-               ptr):
-    """The recursion of :class:`JumpTrackingEstimate` (module docstring, steps 1–5) over a
+def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track, h_track, a_base, a_fit,
+               h_fit2, latch, st, ring_r, ring_dr, ptr):
+    """The recursion of :class:`JumpTrackingEstimate` (module docstring, steps 1–6) over a
     block: fault signal ``X``, residual ``Rk`` (K, p) and flags ``Fk`` (K, p, bool); returns
-    the estimates (K, p).  ``st`` (16, p) is the state (rows in the order of ``_STATE``),
+    the estimates (K, p).  ``st`` (19, p) is the state (rows in the order of ``_STATE``),
     ``ring_r``, ``ring_dr`` (L, p) ring buffers of the residual and its first difference,
     ``ptr`` (1,) their write position; all updated in place."""
     K, p = Rk.shape
@@ -95,6 +105,7 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track
             ring_dr[pos, j] = dr
             st[1, j] = a_idle[j] * st[1, j] + (1.0 - a_idle[j]) * X[k, j]
             st[15, j] = a_track[j] * st[15, j] + (1.0 - a_track[j]) * X[k, j]
+            st[16, j] = a_base[j] * st[16, j] + (1.0 - a_base[j]) * X[k, j]
             flag = Fk[k, j]
             if st[4, j] > 0.0:
                 st[9, j] += 1.0                       # time index of this sample in the segment
@@ -147,6 +158,8 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track
                                             st[12, j], st[13, j], n0[j], z[j], n_line[j])
                         resume = lev * sgn > 0.0 and abs(jn - lev) <= rho[j] * abs(lev)
                     if not resume:
+                        st[17, j] = 0.0                 # a new segment: its fit error restarts
+                        st[18, j] = 0.0
                         st[6, j] = 0.0
                         st[7, j] = 0.0
                         st[8, j] = 0.0
@@ -173,8 +186,18 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track
             if st[2, j] > 0.0:
                 lev = _line_or_mean(st[6, j] / st[7, j], st[8, j], st[9, j], st[10, j], st[11, j],
                                     st[12, j], st[13, j], n0[j], z[j], n_line[j])
+                # the model's recent fit error against the plain low pass (step 5)
+                d = st[16, j] - lev
+                st[17, j] = a_fit[j] * st[17, j] + (1.0 - a_fit[j]) * d * d
+                if st[17, j] > h_fit2[j] and latch[j]:
+                    st[18, j] = 1.0
+                if st[17, j] > h_fit2[j] or st[18, j] > 0.0:
+                    out[k, j] = st[16, j]
                 # a fault that is neither constant nor a line (a large slow sinusoid): follow it
-                out[k, j] = st[15, j] if abs(st[15, j] - lev) > h_track[j] else lev
+                elif abs(st[15, j] - lev) > h_track[j]:
+                    out[k, j] = st[15, j]
+                else:
+                    out[k, j] = lev
             else:
                 out[k, j] = st[1, j] if use_idle[j] else 0.0
         ptr[0] = (pos + 1) % L
@@ -234,6 +257,17 @@ class JumpTrackingEstimate:
     track_threshold : float or sequence
         ``h_t`` (> 0, residual units, or ``.inf``: never follow): departure of ``LPF_{τ_t}(x)``
         from the segment's estimate at which the low pass is reported.
+    fallback_tau : float or sequence
+        ``τ_b`` (s, ≥ 0) of the plain low pass ``b`` reported when the segment model does not
+        fit (``0``: the fault signal itself).
+    fallback_window : float or sequence
+        ``τ_w`` (s, ≥ 0) of the fit error ``S = LPF_{τ_w}((b − ℓ)²)`` (``0``: the last sample).
+    fallback_threshold : float or sequence
+        ``h_b`` (> 0, residual units, or ``.inf``: never fall back): ``b`` is reported while
+        ``S > h_b²``.
+    fallback_latch : bool
+        ``True``: once ``S > h_b²``, ``b`` is reported until the segment closes (a segment the
+        model failed on once is not trusted again, e.g. where a line crosses a sinusoid).
 
     Raises
     ------
@@ -250,11 +284,15 @@ class JumpTrackingEstimate:
         active:   f̂ = (1 − λ_n) J̄ + λ_n m_n,  λ_n = n / (n + n_0)
                   f̂ = a + b t   (least-squares line over the segment) if |a + b t − m_n| > z, n ≥ n_line
                   f̂ = LPF_{τ_t}(x)  if it departs from that f̂ by more than h_t
+                  f̂ = b = LPF_{τ_b}(x)  instead, while S = LPF_{τ_w}((b − ℓ)²) > h_b²
+                      (ℓ: the mean or line; S restarts at 0 when a segment opens;
+                      with fallback_latch, from the first S > h_b² to the segment's close)
         δ off for H samples: close;   no active segment: f̂ = 0  (or LPF_τ(x))
 
     Monitor-file section: ``estimate: {kind: jump, lookback: .., hold: .., blend: .., memory: ..,
     resume_tolerance: .., line_threshold: .., line_min: .., idle_tau: .., track_tau: ..,
-    track_threshold: ..}`` (docs/detection.md §3).
+    track_threshold: .., fallback_tau: .., fallback_window: .., fallback_threshold: .., fallback_latch: ..}``
+    (docs/detection.md §3).
     """
 
     needs_flags = True     # the monitor passes the residual and the per-sample flag
@@ -262,7 +300,8 @@ class JumpTrackingEstimate:
     def __init__(self, n_channels: int, sample_time: float, lookback: Any = 0.2, hold: Any = 0.05,
                  blend: Any = 0.5, memory: Any = 3.0, resume_tolerance: Any = 0.5,
                  line_threshold: Any = math.inf, line_min: Any = 1.0, idle_tau: Any = None,
-                 track_tau: Any = 0.05, track_threshold: Any = math.inf):
+                 track_tau: Any = 0.05, track_threshold: Any = math.inf, fallback_tau: Any = 0.0,
+                 fallback_window: Any = 0.0, fallback_threshold: Any = math.inf, fallback_latch: bool = False):
         if not isinstance(n_channels, (int, np.integer)) or isinstance(n_channels, bool) or n_channels < 1:
             raise ValueError(f"`n_channels` = {n_channels!r}: expected a positive integer")
         if not (isinstance(sample_time, (int, float)) and not isinstance(sample_time, bool)
@@ -291,11 +330,27 @@ class JumpTrackingEstimate:
         self.track_threshold = _per_channel(track_threshold, p, "track_threshold", strict=True, allow_inf=True)
         self._a_track = np.where(self.track_tau > 0, np.exp(-ts / np.maximum(self.track_tau, 1e-300)), 0.0)
         self._h_track = np.where(np.isinf(self.track_threshold), 1e300, self.track_threshold)
+        self.fallback_tau = _per_channel(fallback_tau, p, "fallback_tau")
+        self.fallback_window = _per_channel(fallback_window, p, "fallback_window")
+        self.fallback_threshold = _per_channel(fallback_threshold, p, "fallback_threshold", strict=True,
+                                               allow_inf=True)
+        self._a_base = self._decay(self.fallback_tau, ts)
+        self._a_fit = self._decay(self.fallback_window, ts)
+        self._h_fit2 = np.where(np.isinf(self.fallback_threshold), 1e300, self.fallback_threshold ** 2)
+        if not isinstance(fallback_latch, (bool, np.bool_)):
+            raise ValueError(f"`fallback_latch` = {fallback_latch!r}: expected true or false")
+        self.fallback_latch = bool(fallback_latch)
+        self._latch = np.full(p, self.fallback_latch)
         self._ring_len = int(w.max()) + 1
         self._state = np.zeros((len(_STATE), p))
         self._ring_r = np.zeros((self._ring_len, p))
         self._ring_dr = np.zeros((self._ring_len, p))
         self._ptr = np.zeros(1, dtype=np.int64)
+
+    @staticmethod
+    def _decay(tau: np.ndarray, ts: float) -> np.ndarray:
+        """``a = exp(−T_s/τ)`` of ``y ← a y + (1 − a) x`` (``0`` for ``τ = 0``)."""
+        return np.where(tau > 0, np.exp(-ts / np.maximum(tau, 1e-300)), 0.0)
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], n_channels: int, sample_time: float) -> "JumpTrackingEstimate":
@@ -319,7 +374,7 @@ class JumpTrackingEstimate:
         cfg: dict[str, Any] = {"kind": KIND}
         for k in _PARAMS:
             v = getattr(self, k)
-            cfg[k] = None if v is None else [float(x) for x in v]
+            cfg[k] = v if v is None or isinstance(v, bool) else [float(x) for x in v]
         return cfg
 
     # -- state -------------------------------------------------------------------------
@@ -353,8 +408,8 @@ class JumpTrackingEstimate:
             if a.ndim != 2 or a.shape[1] != p or a.shape[0] != X.shape[0]:
                 raise ValueError(f"fault estimate {name}: shape {a.shape}, expected ({X.shape[0]}, {p})")
         return jump_track(X, R, F, self._W, self._H, self._n0, self._M, self.resume_tolerance, self._z,
-                          self._n_line, self._a_idle, self._use_idle, self._a_track, self._h_track, self._state, self._ring_r, self._ring_dr,
-                          self._ptr)
+                          self._n_line, self._a_idle, self._use_idle, self._a_track, self._h_track, self._a_base,
+                          self._a_fit, self._h_fit2, self._latch, self._state, self._ring_r, self._ring_dr, self._ptr)
 
     def step(self, x: np.ndarray, residual: np.ndarray, flags: np.ndarray) -> np.ndarray:
         """Estimate for one sample (each argument (p,)): the batch kernel on one sample."""
