@@ -40,7 +40,7 @@ per-sample flag ``δ`` (the evaluation statistic above its threshold), and:
 6. the segment closes when ``δ`` has been off for ``H`` samples; with no segment active the
    estimate is ``0`` (or, with ``idle_tau``, the low pass ``LPF_τ(x)`` of the fault signal).
 
-Every parameter is per channel.  ``step`` and ``batch`` run the same compiled recursion, so a
+Every parameter but ``fallback_latch`` is per channel.  ``step`` and ``batch`` run the same compiled recursion, so a
 live stream and an offline replay give bit-identical estimates.  The estimator only reads
 what the monitor has computed: it never changes what the evaluation tests.
 """
