@@ -97,9 +97,6 @@ class Case:
     implausible_channel: int | None = None   # a sensor that stays implausible: its ERROR is right
     backends: tuple = ("dds", "rclpy")
     restart: bool = False                    # clean + fault come from a restarted simulator
-    # a known, open defect: a false ERROR this case can raise, printed instead of failing
-    # (the case still asserts everything else); docs/reliability.md, "Known defects"
-    known_false_error: str | None = None
 
 
 def problem(kind, *texts, channels=None):
@@ -256,12 +253,11 @@ def _cases(limits):
     # which takes longer when the executor delivers one topic in runs; the fault comes
     # after the hold-off that follows
     cases.append(Case("publisher restart: stamps back to 0", 100, rebase(lambda c: 0), resync, clean=RESYNC_CLEAN))
-    # a step back of 0.34 s: when one topic's run reaches the pairing before the other's,
-    # the report may be the repeated stamps rather than the new base
+    # a step back of 0.34 s, every stamp repeated: when one topic's run reaches the pairing
+    # before the other's, the report may be the repeated stamps rather than the new base,
+    # and messages of the two passes must not pair where their stamps coincide
     cases.append(Case("bag played in a loop: stamps back to the start", 100, rebase(lambda c: c.t0_ns),
-                      either(resync, problem("out_of_order")), clean=RESYNC_CLEAN,
-                      known_false_error="after the re-initialisation the monitor's transient can outlast "
-                                        "settle_s, depending on how the two topics' runs reach the pairing"))
+                      either(resync, problem("out_of_order")), clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 60 s forward", 100, rebase(lambda c: c.t_ns + 60_000 * MS),
                       problem("resynchronised", "+60."), clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 3 s forward", 100, rebase(lambda c: c.t_ns + 3_000 * MS),
@@ -646,11 +642,6 @@ def _judge(case, diags, mark, wall0, t0_ns, fault_mark, fault_ns, ch, control, c
     false = [(st, r.name, r.message) for i, (_, st, rs) in enumerate(window, mark) for r in rs
              if r.level == dg.ERROR and (i < fault_mark or st < fault_ns)
              and channel_of(r) != case.implausible_channel]
-    if false and case.known_false_error:
-        # the false ERROR latches into the fault window, so the delay would measure nothing:
-        # the case ends here (the node lived and reported the reason, checked above)
-        print(f"KNOWN DEFECT ({case.name}): ERROR on fault-free data {false[:3]}: {case.known_false_error}")
-        return None
     if false:
         return f"ERROR on fault-free data: {false[:3]}"
     hits = [st for i, (_, st, rs) in enumerate(window, mark) if i >= fault_mark and st >= fault_ns

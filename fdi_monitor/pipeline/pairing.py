@@ -25,8 +25,14 @@ class PairSync:
     sequence only so that the verdict does not depend on how the two streams interleave
     (live and replay agree) — unless it is a new time base on that stream (a restarted
     publisher, a bag played in a loop): ``resync`` consecutive steps back, consistent among
-    themselves, however far back.  The stream then starts afresh from that message; what
-    still waits from the old base is given up.  One stamp far ahead of the stream
+    themselves, however far back.  The stream then starts a new *epoch* from that message.
+    Only messages of the same epoch pair: a step back repeats stamps (a bag played in a loop
+    repeats every one), and while the other stream still delivers its old base (the rest of
+    a run of one topic, a lagging publisher) its messages must pair with the first stream's
+    old messages still waiting, never with the new ones that carry the same stamps but
+    other values.  A stream's messages of an epoch the other stream has left are given up,
+    and so are those of an older epoch once the stream's new base has advanced by
+    ``window_ns``.  One stamp far ahead of the stream
     (more than ``jump_ns``) waits like any other without giving up the messages before it;
     when the stream then goes on from where it was, that stamp was a stray and is given up
     alone.
@@ -61,22 +67,36 @@ class PairSync:
         self.jump_ns = int(jump_ns)
         self.resync = max(1, int(resync))
         self._back: list[list[int]] = [[], []]    # consecutive steps back, per stream
-        self._old_partner: list[int | None] = [None, None]   # see add(): after a new base
-        self._pending: list[dict[int, Any]] = [{}, {}]
+        # per stream: how many new time bases it took by stepping back (its epoch), and the
+        # messages waiting for their partner, per epoch (stamp → item, in stamp order).  A
+        # step back repeats stamps (a bag played in a loop repeats every one of them): only
+        # messages of the same epoch may pair, or one stream's new base would pair with the
+        # other's old one wherever their stamps coincide.
+        self._epoch = [0, 0]
+        self._pending: list[dict[int, dict[int, Any]]] = [{0: {}}, {0: {}}]
+        self._base_start: list[int | None] = [None, None]   # first stamp of the stream's epoch
         self._before_jump: list[int | None] = [None, None]   # latest stamp before a far-future one
         self._latest: list[int | None] = [None, None]
 
     def waiting(self, stream: int) -> int:
         """How many messages of ``stream`` wait for their partner."""
-        return len(self._pending[stream])
+        return sum(len(d) for d in self._pending[stream].values())
 
     def idle(self) -> bool:
-        """Nothing waits, no step back is under way and both streams are at the same stamp:
-        the state in which the pairing of one more pair of equal stamps (in either order)
-        only depends on that stamp (the offline replay pairs clean stretches in bulk from
-        such a state)."""
-        return (not self._pending[0] and not self._pending[1] and not self._back[0] and not self._back[1]
-                and self._old_partner == [None, None] and self._latest[0] == self._latest[1])
+        """Nothing waits, no step back is under way and both streams are at the same stamp
+        of the same time base: the state in which the pairing of one more pair of equal
+        stamps (in either order) only depends on that stamp (the offline replay pairs clean
+        stretches in bulk from such a state)."""
+        return (self.waiting(0) == 0 and self.waiting(1) == 0 and not self._back[0] and not self._back[1]
+                and self._epoch[0] == self._epoch[1] and self._latest[0] == self._latest[1])
+
+    def _prune(self, out: list) -> None:
+        # a stream's messages of epoch e wait for the other stream's messages of epoch e,
+        # which can only come while the other stream is not past e
+        for st in (0, 1):
+            for e in [e for e in self._pending[st] if e < self._epoch[1 - st]]:
+                out += [("unpaired", t) for t in self._pending[st].pop(e)]
+            self._pending[st].setdefault(self._epoch[st], {})
 
     def add(self, stream: int, t_ns: int, item: Any) -> list[tuple[str, Any]]:
         """One message of ``stream`` (0 or 1) stamped ``t_ns``.
@@ -88,13 +108,20 @@ class PairSync:
             / ``("overload", t)`` for every message given up (see the class notes);
             ``("duplicate", t)`` / ``("out_of_order", t)`` when ``t_ns`` repeats or goes
             back on its own stream.  Empty when the message now waits for its partner.
+
+        Notes
+        -----
+        After a new time base on one stream (a step back) the other stream still delivers
+        its old one for a while (a run of one topic, or a lagging publisher): those messages
+        pair with the first stream's messages of the old base still waiting, never with its
+        new ones; the new ones wait until the other stream steps back too.
         """
         other = 1 - stream
-        mine, theirs = self._pending[stream], self._pending[other]
         latest = self._latest[stream]
         out: list[tuple[str, Any]] = []
         back = self._back[stream]
         before = self._before_jump[stream]
+        mine = self._pending[stream][self._epoch[stream]]
         if (latest is not None and before is not None and before < t_ns <= latest
                 and latest - t_ns > self.jump_ns):
             # back on the sequence that one far-future stamp interrupted: that stamp was the
@@ -113,41 +140,42 @@ class PairSync:
             if len(back) < self.resync:
                 return out + [("duplicate" if t_ns == latest else "out_of_order", t_ns)]
             back.clear()
-            # a new time base on this stream: its waiting messages are from the old one, and
-            # so are the other stream's that are far ahead of the new base
-            out += [("unpaired", t) for t in mine]
-            mine.clear()
-            # until the other stream moves, its newest stamp is from the old base
-            self._old_partner[stream] = self._latest[other]
-            for t in [t for t in theirs if t - t_ns > self.jump_ns]:
-                theirs.pop(t)
-                out.append(("unpaired", t))
+            # a new time base on this stream: a new epoch.  Its messages of the old one keep
+            # waiting while the other stream may still deliver their partners (see _prune)
+            self._epoch[stream] += 1
+            self._base_start[stream] = t_ns
+            self._before_jump[stream] = None
+            self._prune(out)
+            mine = self._pending[stream][self._epoch[stream]]
         else:
             back.clear()
             if latest is not None and t_ns - latest > self.jump_ns:
                 self._before_jump[stream] = latest     # far ahead: a stray, or a new base
             elif before is not None and latest is not None and t_ns > latest:
                 self._before_jump[stream] = None       # the new base holds
-        # the other stream's messages older than this stamp lost their partner for good
-        # (pending dicts are in stamp order: each stream's stamps increase) — unless this
-        # stamp is far ahead of the other stream's time base (a stray stamp, or a new base
-        # not reached by the other stream yet)
-        partner_latest = self._latest[other]
+        self._latest[stream] = t_ns
+        mine_epoch, their_epoch = self._epoch[stream], self._epoch[other]
+        theirs = self._pending[other].get(mine_epoch, {})
+        # the other stream's messages of this epoch older than this stamp lost their partner
+        # for good (each stream's stamps increase within an epoch) — unless this stamp is
+        # far ahead of the other stream's time base (a stray stamp, or a new base not
+        # reached by the other stream yet)
+        partner_latest = self._latest[other] if their_epoch == mine_epoch else None
         on_base = partner_latest is None or t_ns - partner_latest <= self.jump_ns
-        if partner_latest != self._old_partner[stream]:
-            self._old_partner[stream] = None
         while theirs and on_base:
             old = next(iter(theirs))
             if old >= t_ns:
                 break
             theirs.pop(old)
             out.append(("unpaired", old))
-        self._latest[stream] = t_ns
         if t_ns in theirs:
             mate = theirs.pop(t_ns)
             return [("pair", (item, mate) if stream == 0 else (mate, item))] + out
-        if (partner_latest is not None and 0 < partner_latest - t_ns <= self.jump_ns
-                and partner_latest != self._old_partner[stream]):
+        if their_epoch > mine_epoch:
+            # the other stream has left this time base: this message's partner cannot come
+            out.append(("unpaired", t_ns))
+            return out
+        if partner_latest is not None and 0 < partner_latest - t_ns <= self.jump_ns:
             out.append(("unpaired", t_ns))   # the partner stream is past this stamp already
             return out
         mine[t_ns] = item
@@ -161,8 +189,14 @@ class PairSync:
                 break
             mine.pop(old)
             out.append(("unpaired", old))
-        while len(mine) > self.max_pending:
-            old = next(iter(mine))
-            mine.pop(old)
+        # messages of an older epoch wait at most the window, counted on the new base
+        start = self._base_start[stream]
+        if len(self._pending[stream]) > 1 and start is not None and t_ns - start > self.window_ns:
+            for e in [e for e in self._pending[stream] if e < mine_epoch]:
+                out += [("unpaired", t) for t in self._pending[stream].pop(e)]
+        while self.waiting(stream) > self.max_pending:
+            e = min(e for e, d in self._pending[stream].items() if d)
+            old = next(iter(self._pending[stream][e]))
+            self._pending[stream][e].pop(old)
             out.append(("overload", old))
         return out
