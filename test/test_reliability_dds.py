@@ -618,6 +618,10 @@ def test_bad_input_through_the_middleware(observer):
     report.append(f"{len(cases)} cases in {time.monotonic() - t_start:.1f} s")
     print("\n".join(report))
     assert not failures, "\n".join(failures)
+    # every status, periodic or per sample, carries the running total of the input messages
+    # the middleware dropped (payloads that never reach the node: docs/reliability.md)
+    without = [(st, r.message[:40]) for _, st, rs in h.diags for r in rs if r.value(dg.MIDDLEWARE_DROPPED_KEY) is None]
+    assert h.diags and not without, f"{len(without)} statuses without {dg.MIDDLEWARE_DROPPED_KEY}: {without[:3]}"
     assert proc.running(), proc.output[-3000:]
 
 

@@ -79,17 +79,21 @@ class ObserverNode:
         self._last_diag = time.monotonic()
         self._unreadable: set[tuple[str, str, str]] = set()
         self._pending_unreadable: list[tuple[str, str]] = []
+        self._inputs = []
         for stream, topic in enumerate(app.topics):
             cls = runtime.message_class(app.expected_types[stream])
             unreadable = (lambda kind, detail, t=topic: self._on_unreadable(t, kind, detail))
             if hasattr(cls, "deserialize"):
                 # the DDS backend's IDL classes decode their own bytes: taking the bytes and
                 # decoding here turns an undecodable sample into a counted input problem
-                node.create_subscription(cls, topic, lambda d, s=stream, c=cls: self._on_raw(s, c, d),
-                                         in_qos, raw=True, on_incompatible=unreadable)
+                sub = node.create_subscription(cls, topic, lambda d, s=stream, c=cls: self._on_raw(s, c, d),
+                                               in_qos, raw=True, on_incompatible=unreadable)
             else:
-                node.create_subscription(cls, topic, lambda m, s=stream: self._on_msg(s, m), in_qos,
-                                         on_incompatible=unreadable)
+                sub = node.create_subscription(cls, topic, lambda m, s=stream: self._on_msg(s, m), in_qos,
+                                               on_incompatible=unreadable)
+            self._inputs.append(sub)
+        # the running total of input messages the middleware dropped, in every status
+        app.core.middleware_dropped = 0
         self._period = float(cfg.stale_check_period_s)
         node.create_timer(self._period, self._on_timer)
         self._wrong_types: set[tuple[str, str]] = set()
@@ -176,7 +180,12 @@ class ObserverNode:
             self.log.warn(f"input problem #{n} ({kind}): {detail}")
 
     # ------------------------------------------------------------------ timers
+    def _count_dropped(self) -> None:
+        # the middleware's own counts (cumulative): read on the timer, shown in every status
+        self.app.core.middleware_dropped = sum(self.runtime.lost_count(sub) for sub in self._inputs)
+
     def _on_timer(self) -> None:
+        self._count_dropped()
         self._flush()   # never leave paired samples waiting for a batch that does not come
         st = self.stale
         idle = float(self.config.idle_exit_s)
@@ -234,6 +243,8 @@ class ObserverNode:
         (topic, kind, publisher) as an input problem with the middleware's reason.  Another
         type name is left to :meth:`_check_graph` (``wrong_type``, once per topic and type)."""
         shown = self._UNREADABLE_KINDS.get(kind)
+        if kind == "lost":
+            self._count_dropped()
         if shown is None or (topic, kind, detail) in self._unreadable:
             return
         self._unreadable.add((topic, kind, detail))

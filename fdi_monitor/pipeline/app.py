@@ -93,7 +93,7 @@ class ObserverApp:
                                  resync_samples=int(cfg.resync_samples), warn_hold_s=float(cfg.warn_hold_s),
                                  diagnostics_period_s=float(cfg.diagnostics_period_s),
                                  state_limit=float(cfg.state_limit), gap_fill=cfg.gap_fill == "interpolate",
-                                 settle_s=float(cfg.settle_s))
+                                 settle_s=float(cfg.settle_s), settle_max_s=float(cfg.settle_max_s))
         self.y_to_topic = 1.0 / self.y_map.scales
         self.fault_to_topic = np.asarray(fault_scale, dtype=float)
 

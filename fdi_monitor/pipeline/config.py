@@ -45,6 +45,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "resync_samples": (3, "Consistent samples on a new time base after which the observer resynchronises (re-initialised)."),
     "state_limit": (1e6, "The monitor re-initialises when a state or statistic is not finite or exceeds this factor times the scale of the measurements (max |y| of the first sample, at least 1)."),
     "settle_s": (0.3, "After a gap or a (re-)initialisation, sensor-fault ERROR is held off (reported as WARN) for this long in stamp time: the monitor's own transient is not a fault."),
+    "settle_max_s": (0.5, "After a (re-)initialisation (a warm start mid-run), the hold goes on past settle_s on each channel until its statistic is back at or below its release level (hysteresis x threshold), at most this long after the warm start (stamp time, >= settle_s)."),
     "warn_hold_s": (1.0, "How long (stamp time) a channel stays at least WARN after an input problem."),
     "diagnostics_period_s": (0.1, "Diagnostics publication period in stamp time (also published at once on any change)."),
     "max_batch": (256, "When input queues up (a backlog), up to this many samples go through the monitor's batch path at once (same numbers as step by step); 1 = always one by one."),
@@ -124,6 +125,9 @@ class ObserverConfig:
         for key in ("warn_hold_s", "diagnostics_period_s", "idle_exit_s", "settle_s"):
             if not float(full[key]) >= 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be ≥ 0")
+        if not float(full["settle_max_s"]) >= float(full["settle_s"]):
+            raise ValueError(f"parameter `settle_max_s` = {full['settle_max_s']!r}: must be ≥ settle_s "
+                             f"({full['settle_s']!r})")
         if full["gap_fill"] not in ("interpolate", "none"):
             raise ValueError(f"parameter `gap_fill` = {full['gap_fill']!r}: expected 'interpolate' or 'none'")
         for key in ("max_batch", "sync_queue", "resync_samples"):

@@ -21,8 +21,8 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
-from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, WARN, StatusRecord, format_value,
-                                         status_message)
+from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, MIDDLEWARE_DROPPED_KEY, WARN, StatusRecord,
+                                         format_value, status_message)
 
 __all__ = ["Outcome", "ObserverCore", "BatchRun"]
 
@@ -209,6 +209,12 @@ class ObserverCore:
     settle_s : float
         After a gap or a (re-)initialisation, ERROR is held off (reported as WARN, with
         ``detected``/``isolated`` false) for this long in stamp time, ``≥ 0``.
+    settle_max_s : float
+        After a (re-)initialisation (a warm start), the hold goes on past ``settle_s`` on each
+        channel until its statistic is back at or below its release level (the decision's
+        hysteresis × threshold), at most until ``settle_max_s`` after the warm start,
+        ``≥ settle_s`` (``settle_max_s = settle_s``: ``settle_s`` alone).  See
+        docs/reliability.md, "Hold-off after a re-initialisation".
 
     Raises
     ------
@@ -222,7 +228,7 @@ class ObserverCore:
                  fault_scale: Sequence[float] | None = None, fault_units: Sequence[str] | None = None,
                  max_gap_samples: int = 50, time_jump_s: float = 10.0, resync_samples: int = 3,
                  warn_hold_s: float = 1.0, diagnostics_period_s: float = 0.1, state_limit: float = 1e6,
-                 gap_fill: bool = True, settle_s: float = 0.0):
+                 gap_fill: bool = True, settle_s: float = 0.0, settle_max_s: float | None = None):
         self.monitor = monitor
         self.channels = tuple(channels)
         if not self.channels:
@@ -234,6 +240,10 @@ class ObserverCore:
             raise ValueError(f"ObserverCore: `diagnostics_period_s` = {diagnostics_period_s}: must be ≥ 0")
         if not settle_s >= 0:
             raise ValueError(f"ObserverCore: `settle_s` = {settle_s}: must be ≥ 0")
+        if settle_max_s is None:
+            settle_max_s = settle_s
+        if not settle_max_s >= settle_s:
+            raise ValueError(f"ObserverCore: `settle_max_s` = {settle_max_s}: must be ≥ `settle_s` ({settle_s})")
         if not state_limit > 0:
             raise ValueError(f"ObserverCore: `state_limit` = {state_limit}: must be > 0")
         self.guard = InputGuard(sample_time, max_gap_samples, time_jump_s=time_jump_s,
@@ -268,7 +278,17 @@ class ObserverCore:
         self._ranges = None if check is None else (np.asarray(check.low, float), np.asarray(check.high, float))
         self.gap_fill = bool(gap_fill)
         self.settle_ns = int(round(settle_s * 1e9))
+        self.settle_max_ns = int(round(settle_max_s * 1e9))
         self._settle_until: int | None = None
+        # after a warm start, per channel: the hold goes on past `settle_s` until the
+        # channel's statistic is back at or below its release level, at most until
+        # `_release_until` (the monitor's warm-start transient: docs/reliability.md)
+        self._releasing: list[bool] = [False] * nc
+        self._release_until: int | None = None
+        decision = getattr(getattr(monitor, "evaluator", None), "decision", None)
+        release = getattr(decision, "release", 1.0)
+        self._release = np.broadcast_to(np.asarray(release, float).reshape(-1), (nc,)).copy() \
+            if np.size(release) in (1, nc) else np.ones(nc)
         # per channel: whether an ERROR may be shown again after a hold-off.  The evaluator
         # may have latched on the monitor's own transient while detection was held off; a
         # latch that clears by itself would then carry that transient past the hold-off.  So
@@ -282,6 +302,10 @@ class ObserverCore:
         self._last_signature: tuple | None = None
         self.last_stamp: int | None = None
         self.last_statuses: list[StatusRecord] | None = None
+        # messages the middleware dropped on the inputs so far (a running total the live node
+        # keeps up to date, shown as `dropped_by_middleware` in every status); None: no
+        # middleware (the offline replay), no such value
+        self.middleware_dropped: int | None = None
 
     # ------------------------------------------------------------------ per sample
     def offer(self, t_ns: int | None, u: np.ndarray | None, y: np.ndarray | None,
@@ -292,7 +316,7 @@ class ObserverCore:
             return self._book(verdict, None)
         if verdict.reset:
             self._reset(u, y)
-            self._hold_off(verdict.t_ns)
+            self._hold_off(verdict.t_ns, warm_start=True)
         else:
             fills = self._fill(verdict.t_ns, u, y)
             for t_fill, u_fill, y_fill in fills:
@@ -520,12 +544,13 @@ class ObserverCore:
             parts_t, parts_u, parts_y = [], [], []
             booked = np.empty(n - pos, dtype=np.int64)
             settle: dict[int, bool] = {}    # whether a sample starts a hold-off, as in offer()
+            warm = False                    # whether the first one is a warm start
             rows = 0
             for s_i, i in enumerate(slow):
                 k = ks[i]
                 v = noted.get(i) or Verdict(int(t_arr[k]), True)
                 if i == pos and v0.reset:
-                    settle[i] = True
+                    settle[i] = warm = True
                 else:
                     fills = self._fill(v.t_ns, U[k], Y[k])
                     for t_fill, u_fill, y_fill in fills:
@@ -554,7 +579,7 @@ class ObserverCore:
             for s_i, i in enumerate(one_by_one):
                 v = noted.get(i) or Verdict(int(t_arr[ks[i]]), True)
                 if settle.get(i):
-                    self._hold_off(v.t_ns)
+                    self._hold_off(v.t_ns, warm_start=warm and i == pos)
                 o = self._book(v, _Row(batch, int(booked[i - pos])), tuple(counters[i].tolist()))
                 if bad is not None and i == pos + bad:
                     o = self._book_divergence(o, tuple(counters[i].tolist()))
@@ -581,12 +606,22 @@ class ObserverCore:
         su = self._settle_until
         settling_t = np.zeros(n, bool) if su is None else t < su
         settling_s = np.zeros(n, bool) if su is None else stamps < su
-        # re-arming (see _rearm): from the first sample past the hold-off with fresh evidence
+        # the hold after a warm start (see _update_release): per channel, until the first
+        # sample past settle_s at or below the release level, or past settle_max_s
+        releasing = np.zeros((n, nc), bool)
         armed = np.tile(np.array(self._armed, bool), (n, 1))
-        if not armed.all():
+        if any(self._releasing) or not armed.all():
             ev = np.asarray(batch.evaluation, float)[rows].reshape(n, nc)
             th = np.asarray(batch.threshold, float)[rows].reshape(n, nc)
-            fresh = (~(ev <= th) | (level < ERROR)) & ~settling_t[:, None]
+        if any(self._releasing):
+            ru = self._release_until
+            past = ~settling_t
+            ends = past[:, None] & ((ev <= self._release[None, :] * th) | (t >= ru)[:, None])
+            releasing = np.array(self._releasing, bool)[None, :] & ~np.logical_or.accumulate(ends, axis=0)
+        held = settling_t[:, None] | releasing
+        # re-arming (see _rearm): from the first sample past the hold-off with fresh evidence
+        if not armed.all():
+            fresh = (~(ev <= th) | (level < ERROR)) & ~held
             armed |= np.logical_or.accumulate(fresh, axis=0)
         # the warnings still held (see _active_warnings): until their hold time is over
         warned = np.zeros((n, nc), bool)
@@ -594,12 +629,12 @@ class ObserverCore:
             if w is not None:
                 warned[:, j] = ~(stamps > w[0])
         sig = np.concatenate([level, isolated, warned, armed, settling_s[:, None], valid[:, None],
-                              plausible[:, None]], axis=1)
+                              plausible[:, None], releasing], axis=1)
         # the signature of the last sample booked is the one last published or equal to
         # it, so a status is due where the signature changes from one sample to the next
         changed = np.flatnonzero(np.any(sig[1:] != sig[:-1], axis=1)) + 1
         first_due = self._due_first(stamps[0], level[0], isolated[0], armed[0], settling_s[0], valid[0],
-                                    plausible[0], batch, rows[0])
+                                    plausible[0], releasing[0])
         due: list[int] = []
         r = 0 if first_due else -1
         last_pub = self._last_pub_ns
@@ -618,6 +653,7 @@ class ObserverCore:
                 break
         for r in due:
             self._armed = armed[r].tolist()
+            self._releasing = releasing[r].tolist()
             self._last_step = _Row(batch, int(rows[r]))
             stamp = int(stamps[r])
             statuses = self.compose(stamp, tuple(counters[r].tolist()))
@@ -626,19 +662,20 @@ class ObserverCore:
             self.last_statuses = statuses
             run.note_status(int(ks[r]), stamp, statuses)
         self._armed = armed[-1].tolist()
+        self._releasing = releasing[-1].tolist()
         self._last_step = _Row(batch, int(rows[-1]))
         self.last_stamp = int(stamps[-1])
         self._active_warnings(self.last_stamp)
         run.book_plain(ks, batch, rows, stamps)
 
-    def _due_first(self, stamp, level, isolated, armed, settling, valid, plausible, batch, row) -> bool:
+    def _due_first(self, stamp, level, isolated, armed, settling, valid, plausible, releasing) -> bool:
         """Whether the first of the plain samples is due: its signature against the last
         published one (the state is that of the sample before it)."""
         if self._last_pub_ns is None or int(stamp) - self._last_pub_ns >= self.period_ns:
             return True
         warn = tuple(None if w is None or int(stamp) > w[0] else w[1] for w in self._warn)
         sig = (tuple(level.tolist()), tuple(np.flatnonzero(isolated).tolist()), warn, bool(settling),
-               tuple(bool(a) for a in armed), bool(valid), bool(plausible))
+               tuple(bool(a) for a in armed), bool(valid), bool(plausible), tuple(bool(r) for r in releasing))
         return sig != self._last_signature
 
     def _diverged_rows(self, batch, booked, U, Y) -> int | None:
@@ -679,6 +716,7 @@ class ObserverCore:
             self._warn = [None] * len(self.channels)
             self._last_pub_ns = None
             self._settle_until = None if self._settle_until is None else t + self.settle_ns
+            self._release_until = None if self._release_until is None else t + self.settle_max_ns
             self.last_stamp = t
         elif t is not None and verdict.kind != "time_jump" and (self.last_stamp is None or t > self.last_stamp):
             self.last_stamp = t
@@ -695,8 +733,11 @@ class ObserverCore:
                 self._warn[c] = (stamp + self.warn_hold_ns, verdict.kind, verdict.detail)
         if step is not None:
             self._last_step = step
-            if not all(self._armed) and t is not None and not self._settling(t):
-                self._rearm(step)
+            if t is not None and not self._settling(t):
+                if any(self._releasing):
+                    self._update_release(step, t)
+                if not all(self._armed):
+                    self._rearm(step)
         if stamp is None:
             return Outcome(verdict, step, None, None)
         sig = self._signature(stamp)
@@ -725,18 +766,39 @@ class ObserverCore:
         if s is None:
             return (None, warn)
         return (tuple(np.asarray(s.level).tolist()), tuple(s.isolated), warn, self._settling(stamp),
-                tuple(self._armed), bool(getattr(s, "valid", True)), bool(getattr(s, "plausible", True)))
+                tuple(self._armed), bool(getattr(s, "valid", True)), bool(getattr(s, "plausible", True)),
+                tuple(self._releasing))
 
     def _settling(self, stamp: int) -> bool:
         """Whether detection is held off at ``stamp`` (after a gap or a re-initialisation)."""
         return self._settle_until is not None and stamp < self._settle_until
 
-    def _hold_off(self, t_ns: int) -> None:
+    def _hold_off(self, t_ns: int, warm_start: bool = False) -> None:
         # the monitor's own transient after a gap or a (re-)initialisation must not raise
-        # a sensor-fault ERROR: detection is held off for `settle_s` of stamp time
+        # a sensor-fault ERROR: detection is held off for `settle_s` of stamp time; after a
+        # warm start, per channel, until the statistic is back at its release level (at most
+        # `settle_max_s`): the transient of a warm start mid-run can outlast `settle_s`
         if self.settle_ns > 0:
             self._settle_until = t_ns + self.settle_ns
             self._armed = [False] * len(self.channels)
+        if warm_start and self.settle_max_ns > self.settle_ns:
+            self._release_until = t_ns + self.settle_max_ns
+            self._releasing = [True] * len(self.channels)
+
+    def _update_release(self, step: Any, t_ns: int) -> None:
+        # past settle_s after a warm start: a channel's hold ends at the first sample at or
+        # below its release level, or at settle_max_s
+        ev = np.asarray(step.evaluation, float)
+        th = np.asarray(step.threshold, float)
+        late = self._release_until is None or t_ns >= self._release_until
+        for j in range(len(self._releasing)):
+            if self._releasing[j] and (late or ev[j] <= self._release[j] * th[j]):
+                self._releasing[j] = False
+
+    def _held_off(self, j: int, stamp: int) -> bool:
+        """Whether detection is held off on channel ``j`` at ``stamp``."""
+        return self._settling(stamp) or (self._releasing[j] and self._release_until is not None
+                                         and stamp < self._release_until)
 
     def _rearm(self, step: Any) -> None:
         # fresh evidence after a hold-off (see __init__): the statistic above its threshold on
@@ -745,7 +807,7 @@ class ObserverCore:
         th = np.asarray(step.threshold, float)
         lv = np.asarray(step.level)
         for j in range(len(self._armed)):
-            if not self._armed[j] and (not ev[j] <= th[j] or lv[j] < ERROR):
+            if not self._armed[j] and not self._releasing[j] and (not ev[j] <= th[j] or lv[j] < ERROR):
                 self._armed[j] = True
 
     def compose(self, stamp: int, counters: tuple | None = None) -> list[StatusRecord]:
@@ -755,6 +817,8 @@ class ObserverCore:
         c = list(self.counters() if counters is None else counters)
         c[-1] += self.guard.counts["diverged"]
         counters = [(k, str(v)) for k, v in zip(COUNTER_KEYS, c)]
+        if self.middleware_dropped is not None:
+            counters.append((MIDDLEWARE_DROPPED_KEY, str(int(self.middleware_dropped))))
         warn = self._active_warnings(stamp)
         if s is not None:
             level = np.asarray(s.level).tolist()
@@ -785,7 +849,7 @@ class ObserverCore:
                 values = [(keys[1 + i], f"{cols[i][j] * sc:.9g}") for i in range(3)]
                 if with_residual:
                     values.insert(0, (keys[0], f"{res[j] * sc:.9g}"))
-                if (settling or not self._armed[j]) and lvl >= ERROR:
+                if (settling or not self._armed[j] or self._held_off(j, stamp)) and lvl >= ERROR:
                     lvl, msg = WARN, "fault detection held off while the monitor settles after a gap"
                     values += [("detected", "false"), ("isolated", "false")]
                 else:

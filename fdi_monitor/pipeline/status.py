@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "StatusRecord",
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "MIDDLEWARE_DROPPED_KEY", "StatusRecord",
            "format_value", "status_message", "stale_records", "to_msg", "from_msg"]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -27,6 +27,10 @@ LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
 
 COUNTER_KEYS = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised")
 """The input bookkeeping values every status carries, in this order."""
+
+MIDDLEWARE_DROPPED_KEY = "dropped_by_middleware"
+"""The value after :data:`COUNTER_KEYS` in every status of a live node: how many input
+messages the middleware dropped so far (its lost and rejected statuses, a running total)."""
 
 
 def format_value(v: Any) -> str:

@@ -40,7 +40,7 @@ __all__ = ["init", "ok", "backend", "select_backend", "create_node", "spin", "sp
            "shutdown", "request_shutdown", "messages", "message_class", "ros_type_of", "type_info",
            "qos", "QoSProfile", "ParameterError", "RosArgsError", "RosNameError", "Time",
            "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV", "describe_backend",
-           "wait_for_acknowledgments", "serialize_message", "deserialize_message"]
+           "wait_for_acknowledgments", "serialize_message", "deserialize_message", "lost_count"]
 
 BACKEND_ENV = "FDI_MONITOR_BACKEND"
 
@@ -191,6 +191,10 @@ class _DdsBackend:
         return bool(publisher.wait_for_acknowledgments(timeout_s))
 
     @staticmethod
+    def lost_count(subscription):
+        return int(subscription.lost_count)
+
+    @staticmethod
     def serialize_message(msg):
         # XCDR1 (plain CDR): the encoding ROS 2's rmw implementations put on the wire
         return bytes(msg.serialize(use_version_2=False))
@@ -317,6 +321,31 @@ def wait_for_acknowledgments(publisher, timeout_s: float) -> bool:
         raise ValueError(f"wait_for_acknowledgments: timeout_s={timeout_s!r}, expected "
                          "seconds >= 0")
     return _get_backend().wait_for_acknowledgments(publisher, float(timeout_s))
+
+
+def lost_count(subscription) -> int:
+    """How many messages the middleware dropped for ``subscription`` so far (cumulative).
+
+    Parameters
+    ----------
+    subscription
+        A subscription of the active backend (from ``node.create_subscription``).
+
+    Returns
+    -------
+    int
+        DDS backend: the reader's sample-lost status (``total_count``), the samples a
+        best-effort reader rejected (sample-rejected status) and the payloads that did not
+        deserialise; rclpy: the message-lost event's count (``total_count``; only when the
+        subscription was created with ``on_incompatible``, and where the RMW raises the
+        event).  0 when nothing was dropped.
+
+    Notes
+    -----
+    A payload Cyclone DDS refuses on receipt before any reader status changes (truncated CDR
+    from a writer that announces no type) is counted by neither (docs/reliability.md).
+    """
+    return _get_backend().lost_count(subscription)
 
 
 def serialize_message(msg) -> bytes:

@@ -26,6 +26,7 @@ import inspect
 import signal
 import threading
 import time
+import weakref
 from types import SimpleNamespace
 
 import rclpy
@@ -166,6 +167,7 @@ class Node(rclpy.node.Node):
         sub = super().create_subscription(msg_type, topic, callback, qos, **kwargs)
         if events is not None:
             events.topic_name = sub.topic_name
+            _READ_EVENTS[sub] = events
         return sub
 
     def check_parameter_overrides(self, declared_elsewhere=()) -> None:
@@ -174,6 +176,10 @@ class Node(rclpy.node.Node):
                 raise ParameterError(f"unknown parameter '{pname}' for node "
                                      f"'{self.get_fully_qualified_name()}'; declared parameters: "
                                      f"{sorted(self._parameters)}")
+
+
+#: subscription → its :class:`ReadProblemEvents` (for :func:`fdi_monitor.runtime.lost_count`)
+_READ_EVENTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 class ReadProblemEvents:
@@ -253,7 +259,9 @@ class ReadProblemEvents:
                          "(the middleware's incompatible-type event)")
 
     def _on_lost(self, status) -> None:
-        self.lost += int(status.total_count_change)
+        # the event's cumulative count (rmw_message_lost_status_t.total_count); the sum of
+        # the changes where an RMW leaves it at 0
+        self.lost = max(self.lost + int(status.total_count_change), int(getattr(status, "total_count", 0)))
         self._report("lost", "messages lost inside the middleware (message-lost event)")
 
 
@@ -441,6 +449,11 @@ class Backend:
     @staticmethod
     def wait_for_acknowledgments(publisher, timeout_s):
         return bool(publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+
+    @staticmethod
+    def lost_count(subscription):
+        events = _READ_EVENTS.get(subscription)
+        return 0 if events is None else int(events.lost)
 
     @staticmethod
     def serialize_message(msg):
