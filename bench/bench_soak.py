@@ -90,6 +90,22 @@ def main(argv=None) -> int:
     outputs = [0]
     node.create_subscription(V, "/dfim/observer/fault_estimate",
                              lambda _data: outputs.__setitem__(0, outputs[0] + 1), q, raw=True)
+    # /diagnostics: how many arrays at each worst level, the reasons of the WARNs, and the
+    # counters of the last status (accepted, rejected, dropped_by_middleware)
+    from fdi_monitor.pipeline import status as dg
+
+    diag = {"levels": [0, 0, 0, 0], "reasons": {}, "last": None}
+
+    def on_diag(msg):
+        _, records = dg.from_msg(msg)
+        if not records:
+            return
+        diag["levels"][max(r.level for r in records)] += 1
+        for r in records:
+            if r.level == dg.WARN:
+                diag["reasons"][r.message[:70]] = diag["reasons"].get(r.message[:70], 0) + 1
+        diag["last"] = records[0]
+    node.create_subscription(msgs.diagnostic_msgs.DiagnosticArray, "/diagnostics", on_diag, q)
     log_path = f"/tmp/bench_soak_observer_{os.getpid()}.log"
     log = open(log_path, "w")
     obs = subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", "dfim_observer",
@@ -155,6 +171,14 @@ def main(argv=None) -> int:
     if ref and end[1]:
         print(f"  observer RSS {ref[1] / 1024:.1f} MiB at {ref[0]:.0f} s -> {end[1] / 1024:.1f} MiB "
               f"at {end[0]:.0f} s: growth after warm-up {100 * (end[1] - ref[1]) / ref[1]:+.2f} %")
+    lv = diag["levels"]
+    print(f"  /diagnostics arrays by worst level: OK {lv[0]}, WARN {lv[1]}, ERROR {lv[2]}, STALE {lv[3]}")
+    for reason, n in sorted(diag["reasons"].items(), key=lambda kv: -kv[1])[:5]:
+        print(f"    WARN x{n}: {reason}")
+    last = diag["last"]
+    if last is not None:
+        keys = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised", dg.MIDDLEWARE_DROPPED_KEY)
+        print("  last status: " + ", ".join(f"{k} {last.value(k)}" for k in keys))
     for line in summary:
         print(f"  observer: {line}")
     print(f"  observer log: {log_path}")
