@@ -258,6 +258,26 @@ def _cases(limits):
     # and messages of the two passes must not pair where their stamps coincide
     cases.append(Case("bag played in a loop: stamps back to the start", 100, rebase(lambda c: c.t0_ns),
                       either(resync, problem("out_of_order")), clean=RESYNC_CLEAN))
+
+    def skewed_loop(c, ahead=300, before=340, after=80):
+        # the same loop with the measurement topic published 300 messages ahead of the input
+        # (as a lagging publisher or an executor's runs of one topic deliver them): while the
+        # measurement is on its second pass the input is still on its first, with the same
+        # stamps; no message of one pass may pair with one of the other
+        stamps = [c.t_ns + k * MS for k in range(before)] + [c.t_ns + k * MS for k in range(after)]
+        rows = [c.row + k for k in range(before + after)]
+        u_msgs = [(1, st, c.U[r]) for st, r in zip(stamps, rows)]
+        y_msgs = [(0, st, c.Y[r]) for st, r in zip(stamps, rows)]
+        order = y_msgs[:ahead] + [m for pair in zip(u_msgs[:-ahead], y_msgs[ahead:]) for m in pair] \
+            + u_msgs[-ahead:]
+        for i, (stream, st, values) in enumerate(order):
+            c.h.publish(stream, st, values)
+            if i % 200 == 199:
+                c.h.spin()
+        c.row, c.t_ns = rows[-1] + 1, stamps[-1] + MS
+        c.last = (stamps[-1], c.U[rows[-1]], c.Y[rows[-1]])
+    cases.append(Case("bag played in a loop, the measurement 300 messages ahead", 420, skewed_loop,
+                      either(resync, problem("out_of_order")), lead=0, clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 60 s forward", 100, rebase(lambda c: c.t_ns + 60_000 * MS),
                       problem("resynchronised", "+60."), clean=RESYNC_CLEAN))
     cases.append(Case("clock jumps 3 s forward", 100, rebase(lambda c: c.t_ns + 3_000 * MS),

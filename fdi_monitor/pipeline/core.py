@@ -293,7 +293,8 @@ class ObserverCore:
         # may have latched on the monitor's own transient while detection was held off; a
         # latch that clears by itself would then carry that transient past the hold-off.  So
         # after a hold-off an ERROR needs fresh evidence: a sample past the hold-off whose
-        # statistic exceeds its threshold (or the channel's level first dropping below ERROR).
+        # statistic exceeds its threshold (or the channel's level first dropping below ERROR
+        # inside the model's validity).
         self._armed: list[bool] = [True] * len(self.channels)
         self._held: tuple | None = None         # (t_ns, u, y) of the last accepted sample
         self._warn: list[tuple[int, str, str] | None] = [None] * nc   # (until_ns, kind, detail)
@@ -621,7 +622,7 @@ class ObserverCore:
         held = settling_t[:, None] | releasing
         # re-arming (see _rearm): from the first sample past the hold-off with fresh evidence
         if not armed.all():
-            fresh = (~(ev <= th) | (level < ERROR)) & ~held
+            fresh = (~(ev <= th) | ((level < ERROR) & valid[:, None])) & ~held
             armed |= np.logical_or.accumulate(fresh, axis=0)
         # the warnings still held (see _active_warnings): until their hold time is over
         warned = np.zeros((n, nc), bool)
@@ -803,11 +804,14 @@ class ObserverCore:
     def _rearm(self, step: Any) -> None:
         # fresh evidence after a hold-off (see __init__): the statistic above its threshold on
         # a sample past the hold-off, or the channel no longer at ERROR
+        # (a level lowered to WARN outside the model's validity is no release: the decision
+        # may still hold the transient's latch underneath, and show it when validity returns)
         ev = np.asarray(step.evaluation, float)
         th = np.asarray(step.threshold, float)
         lv = np.asarray(step.level)
+        valid = bool(getattr(step, "valid", True))
         for j in range(len(self._armed)):
-            if not self._armed[j] and not self._releasing[j] and (not ev[j] <= th[j] or lv[j] < ERROR):
+            if not self._armed[j] and not self._releasing[j] and (not ev[j] <= th[j] or (lv[j] < ERROR and valid)):
                 self._armed[j] = True
 
     def compose(self, stamp: int, counters: tuple | None = None) -> list[StatusRecord]:
