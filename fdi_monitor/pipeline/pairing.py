@@ -80,7 +80,10 @@ class PairSync:
 
     def waiting(self, stream: int) -> int:
         """How many messages of ``stream`` wait for their partner."""
-        return sum(len(d) for d in self._pending[stream].values())
+        pending = self._pending[stream]
+        if len(pending) == 1:
+            return len(pending[self._epoch[stream]])
+        return sum(len(d) for d in pending.values())
 
     def idle(self) -> bool:
         """Nothing waits, no step back is under way and both streams are at the same stamp
@@ -194,7 +197,8 @@ class PairSync:
         if len(self._pending[stream]) > 1 and start is not None and t_ns - start > self.window_ns:
             for e in [e for e in self._pending[stream] if e < mine_epoch]:
                 out += [("unpaired", t) for t in self._pending[stream].pop(e)]
-        while self.waiting(stream) > self.max_pending:
+        while (len(mine) > self.max_pending
+               or (len(self._pending[stream]) > 1 and self.waiting(stream) > self.max_pending)):
             e = min(e for e, d in self._pending[stream].items() if d)
             old = next(iter(self._pending[stream][e]))
             self._pending[stream][e].pop(old)
