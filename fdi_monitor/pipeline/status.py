@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "WARN_MESSAGE", "NOISE_MESSAGE", "StatusRecord",
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "MIDDLEWARE_DROPPED_KEY", "WARN_MESSAGE",
+           "NOISE_MESSAGE", "StatusRecord",
            "format_value", "status_message", "stale_records", "to_msg", "from_msg"]
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -31,6 +32,10 @@ COUNTER_KEYS = ("accepted", "rejected", "gaps", "missing_samples", "reinitialise
 WARN_MESSAGE = "evaluation above the warning level"
 NOISE_MESSAGE = "noise above calibration"
 """The WARN of a noise-adaptive threshold raised by the measured noise (value ``noise_ratio``)."""
+
+MIDDLEWARE_DROPPED_KEY = "dropped_by_middleware"
+"""The value after :data:`COUNTER_KEYS` in every status of a live node: how many input
+messages the middleware dropped so far (its lost and rejected statuses, a running total)."""
 
 
 def format_value(v: Any) -> str:
