@@ -491,21 +491,31 @@ def _resume(valid, S, T, D, L, held):
     """Shared kernel of :meth:`ValidityGuard.step_output` and :meth:`ValidityGuard.batch_output`:
     the envelope's rule on the levels ``L`` (K, p, in place).
 
-    While not ``valid[k]`` every ERROR (2) is WARN (1).  A channel detected (``D``) while not
-    valid is *held* (``held[j]`` = 1) and stays WARN, once valid again, until a sample whose
-    statistic exceeds its threshold, ``S > T`` (or the end of the detection): one latched
-    detection across an excursion is one ERROR episode, not an ERROR again when the
-    excursion ends with the statistic below its threshold (a NaN statistic never exceeds)."""
+    ``held[j]`` per channel: 0 free, 1 *held* (WARN), 2 *carried* (ERROR).  A detection
+    (``D``) that is ERROR inside validity is carried: it stays ERROR as long as
+    the detection lasts, through an envelope excursion too (the latch says the fault is still
+    there; lowering it would split one fault into ERROR, WARN, ERROR).  A detection that is on
+    while not valid and is not carried (it started outside, or in a gate's release hold) is
+    held: WARN while not valid and, once valid again, until a sample whose statistic exceeds
+    its threshold, ``S > T`` (a NaN statistic never exceeds), from which it is carried.  The end
+    of a detection frees the channel.  So no ERROR episode starts outside validity and an
+    excursion never splits one."""
     K, p = L.shape
     for k in range(K):
         for j in range(p):
             if not D[k, j]:
                 held[j] = 0
             elif not valid[k]:
-                held[j] = 1
-            elif held[j] != 0 and S[k, j] > T[k, j]:
+                if held[j] != 2:
+                    held[j] = 1
+            elif held[j] == 1:
+                if S[k, j] > T[k, j]:
+                    held[j] = 2 if L[k, j] == 2 else 0
+            elif L[k, j] == 2:
+                held[j] = 2
+            else:
                 held[j] = 0
-            if L[k, j] == 2 and (not valid[k] or held[j] != 0):
+            if L[k, j] == 2 and held[j] == 1:
                 L[k, j] = 1
 
 
@@ -889,8 +899,11 @@ class ValidityGuard:
       ``hold_s``), every channel's level ERROR (2) is lowered to WARN (1): a sensor-fault
       alarm there is not trusted, the condition is reported instead ("outside model
       validity", with score and variable).  ``detected`` (and the isolation derived from it)
-      is kept raw;
-    * a detection that was on while not valid stays WARN once the plant is valid again, until
+      is kept raw.  Except a detection that was already ERROR inside validity: it keeps
+      ERROR while the latched detection lasts, through the excursion (one fault, one ERROR
+      episode; ``valid`` False still reports the excursion, the status says
+      "outside model validity; …" at ERROR);
+    * any other detection that was on while not valid stays WARN once the plant is valid again, until
       its statistic exceeds its threshold (or the detection ends): a latch holding a
       detection across the excursion does not raise a second ERROR by itself, only a sample
       that would have started a detection does (the load rule's onset, :class:`DisturbanceRule`;
@@ -926,7 +939,8 @@ class ValidityGuard:
         self.n_channels = int(n_channels)
         self._map_faulty = plausibility is not None and plausibility.p == self.n_channels
         # per channel: 1 while a detection that was on outside validity has not exceeded its
-        # threshold since (see _resume)
+        # threshold since, 2 while a detection published ERROR inside validity lasts
+        # (carried through excursions; see _resume)
         self._held = np.zeros(self.n_channels, dtype=np.int8)
 
     def reset(self) -> None:

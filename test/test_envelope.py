@@ -200,8 +200,8 @@ def _guard_levels(guard, valid, S, T, D, L, by_step=False, swap_at=None):
 
 
 def test_a_detection_held_across_an_excursion_is_one_error_episode():
-    """A latched detection that was on while not valid is WARN once valid again until its
-    statistic exceeds the threshold: the latch's hold alone raises no second ERROR."""
+    """A latched detection that started while not valid is WARN once valid again until its
+    statistic exceeds the threshold: the latch's hold alone raises no ERROR."""
     K = 1000
     valid = np.ones(K, dtype=bool)
     valid[300:400] = False
@@ -217,9 +217,10 @@ def test_a_detection_held_across_an_excursion_is_one_error_episode():
     guard = ValidityGuard(_envelope(), ValidityGate(TS), None, 2)
     lv = _guard_levels(guard, valid, S, T, D, L)
     rises = lambda x: int(np.sum(x[1:] & ~x[:-1]) + x[0])
-    assert rises(lv[:, 0] == 2) == 1 and (lv[100:300, 0] == 2).all() and (lv[300:800, 0] == 1).all()
+    # channel 0 was ERROR inside validity: carried through the excursion, one episode
+    assert rises(lv[:, 0] == 2) == 1 and (lv[100:800, 0] == 2).all()
     assert (lv[350:600, 1] == 1).all() and (lv[600:900, 1] == 2).all()
-    assert not (lv[~valid] == 2).any() and (lv[900:] == 0).all()
+    assert not (lv[~valid, 1] == 2).any() and (lv[900:] == 0).all()
     # the plain rule (no envelope) changes nothing; step == batch across a state hand-over
     plain = ValidityGuard(None, None, None, 2)
     assert np.array_equal(_guard_levels(plain, np.ones(K, dtype=bool), S, T, D, L), L)
@@ -231,6 +232,41 @@ def test_a_detection_held_across_an_excursion_is_one_error_episode():
     L2 = np.where(D2, 2, L).astype(np.int8)
     guard.reset()
     assert (_guard_levels(guard, valid, S, T, D2, L2)[850:870, 0] == 2).all()
+
+
+def test_a_fault_present_through_an_excursion_keeps_its_error():
+    """A detection that was ERROR inside validity keeps ERROR through an excursion while the
+    latch holds it, even where its statistic dips below τ (a reference step at the excursion's
+    start): one ERROR episode, not ERROR, WARN, ERROR.  One that starts during the excursion is
+    WARN until its statistic exceeds τ once valid again."""
+    K = 1000
+    valid = np.ones(K, dtype=bool)
+    valid[300:400] = False
+    T = np.ones((K, 3))
+    S = np.full((K, 3), 1.7)
+    D = np.zeros((K, 3), dtype=bool)
+    S[:100] = 0.5
+    S[300:330, 0] = 0.2                    # channel 0: a fault present before, through and after
+    D[100:850, 0] = True
+    S[100:320, 1] = 0.5                    # channel 1: starts during the excursion
+    D[320:750, 1] = True
+    S[100:, 2] = 0.5                       # channel 2: starts outside, never exceeds after
+    S[350:360, 2] = 1.7
+    D[350:650, 2] = True
+    S[850:] = 0.5
+    L = np.where(D, 2, np.where(S > 0.8 * T, 1, 0)).astype(np.int8)
+    guard = ValidityGuard(_envelope(), ValidityGate(TS), None, 3)
+    lv = _guard_levels(guard, valid, S, T, D, L)
+    assert guard.get_state()["held"] == [0, 0, 0]          # every detection has ended
+    rises = lambda x: int(np.sum(x[1:] & ~x[:-1]) + x[0])
+    assert rises(lv[:, 0] == 2) == 1 and (lv[100:850, 0] == 2).all()
+    assert (lv[320:400, 1] == 1).all() and (lv[400:750, 1] == 2).all()
+    assert (lv[350:650, 2] == 1).all()
+    # the rule is what keeps channel 0 at one episode: lowered, it would be ERROR, WARN, ERROR
+    assert rises(np.where(valid, L[:, 0], np.minimum(L[:, 0], 1)) == 2) == 2
+    # step == batch, across a state hand-over inside the excursion (channel 0 carried then)
+    guard.reset()
+    assert np.array_equal(_guard_levels(guard, valid, S, T, D, L, by_step=True, swap_at=350), lv)
 
 
 def test_monitor_file_validity_section(tmp_path):
