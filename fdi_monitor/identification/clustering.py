@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ClusteringResult", "subtractive_clustering", "minmax"]
+__all__ = ["ClusteringResult", "ClusteringData", "KernelSums", "subtractive_clustering", "minmax"]
 
 
 def minmax(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -67,6 +67,176 @@ def _sq_dist_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.maximum((a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T, 0.0)
 
 
+# Bound on |P̃_k − P_k| of KernelSums.approximate, per kernel term and relative to P̃_k: the
+# squared distances and α·d² rounded to float32 (3 units of 2⁻²⁴ on the exponent t, an error
+# of at most t·e^{-t}·3·2⁻²⁴ ≤ 3·2⁻²⁴/e per term), numpy's float32 exp (within 4 ulp; 8 are
+# allowed here) and float64 sums; doubled for safety.
+_TERM_ERROR = 2.0 * 3.0 * 2.0 ** -24 / math.e
+_RELATIVE_ERROR = 2.0 * (8.0 * 2.0 ** -23 + 600 * 2.0 ** -24) + 1e-12
+
+
+class KernelSums:
+    """Potentials ``P_k = Σ_j exp(−α‖x_k − x_j‖²)`` of one point set for several ``α``.
+
+    The squared distances are computed once (float64, as :func:`subtractive_clustering`
+    always did), kept in float32 blocks of the upper triangle, and every ``α`` costs one
+    float32 exponential per pair (:meth:`approximate`, with a rigorous error bound);
+    :meth:`exact` gives float64 potentials of a few points, the numbers of the direct
+    computation.  Memory: ``2 n²`` bytes (50 MB for the default 5 000 points).
+    """
+
+    def __init__(self, x: np.ndarray, block: int = 512):
+        self.x = np.ascontiguousarray(x, dtype=float)
+        n = self.x.shape[0]
+        self._xx = (self.x * self.x).sum(1)          # the terms of _sq_dist_rows, once
+        self._xt = np.ascontiguousarray(self.x.T)
+        self.edges = list(range(0, n, block)) + [n]
+        self._blocks: dict[tuple[int, int], np.ndarray] = {}
+
+    def _block(self, i: int, j: int) -> np.ndarray:
+        b = self._blocks.get((i, j))
+        if b is None:
+            e = self.edges
+            b = _sq_dist_rows(self.x[e[i]:e[i + 1]], self.x[e[j]:e[j + 1]]).astype(np.float32)
+            self._blocks[(i, j)] = b
+        return b
+
+    def approximate(self, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(P̃, ε)``: potentials for ``alpha`` and a bound ``|P̃_k − P_k| ≤ ε_k``."""
+        n = self.x.shape[0]
+        P = np.zeros(n)
+        a32 = np.float32(-alpha)
+        e = self.edges
+        nb = len(e) - 1
+        for i in range(nb):
+            for j in range(i, nb):
+                t = np.multiply(self._block(i, j), a32)
+                np.exp(t, out=t)
+                P[e[i]:e[i + 1]] += t.sum(axis=1)
+                if j != i:      # the lower triangle by symmetry: d(k, l) = d(l, k)
+                    P[e[j]:e[j + 1]] += t.sum(axis=0)
+        return P, n * _TERM_ERROR + _RELATIVE_ERROR * P
+
+    def exact(self, alpha: float, rows: np.ndarray) -> np.ndarray:
+        """float64 potentials of the points ``rows``."""
+        rows = np.asarray(rows, dtype=int)
+        d2 = np.maximum(self._xx[rows][:, None] + self._xx[None, :] - 2.0 * self.x[rows] @ self._xt, 0.0)
+        return np.exp(-alpha * d2).sum(axis=1)
+
+
+def _select_centres(kernel: KernelSums, radius: float, squash: float, accept: float, reject: float,
+                    max_clusters: int) -> tuple[list[int], list[float]]:
+    """Chiu's selection (module docstring) on bounded potentials: a point's potential is
+    computed exactly only when its bound leaves it a candidate for the maximum.
+
+    Returns the indices of the centres and their potential ratios.  The decisions are those
+    of the algorithm on exact potentials: a point is passed over only when its upper bound is
+    below another point's lower bound; every potential compared with a threshold, and every
+    chosen centre's, is exact (float64), and the revisions ``P ← max(P − P*·e^{−β d²}, 0)``
+    are monotone, so they keep the bounds."""
+    x = kernel.x
+    alpha = 4.0 / radius ** 2
+    beta = 4.0 / (squash * radius) ** 2
+    approx, err = kernel.approximate(alpha)
+    lo, hi = approx - err, approx + err
+    exact = np.zeros(x.shape[0], dtype=bool)
+    revisions: list[np.ndarray] = []
+
+    def settle(rows: np.ndarray) -> None:
+        v = kernel.exact(alpha, rows)
+        for r in revisions:
+            v = np.maximum(v - r[rows], 0.0)
+        lo[rows] = hi[rows] = v
+        exact[rows] = True
+
+    def argmax() -> int:
+        while True:
+            cand = np.flatnonzero(hi >= lo.max())
+            todo = cand[~exact[cand]]
+            if todo.size == 0:
+                break
+            settle(todo)
+        vals = hi[cand]
+        return int(cand[np.flatnonzero(vals == vals.max())[0]])   # the first, as np.argmax
+
+    k1 = argmax()
+    P1 = float(hi[k1])
+    centres, ratios = [k1], [1.0]
+    last, Plast = x[k1], P1
+    while len(centres) < max_clusters:
+        r = Plast * np.exp(-beta * ((x - last) ** 2).sum(axis=1))
+        revisions.append(r)
+        lo = np.maximum(lo - r, 0.0)
+        hi = np.maximum(hi - r, 0.0)
+        # rounding of the subtraction on approximate entries: widen them by a few ulp
+        widen = 1e-12 * r * ~exact
+        lo, hi = np.maximum(lo - widen, 0.0), hi + widen
+        accepted = False
+        while True:
+            k = argmax()
+            Pk = float(hi[k])
+            if Pk > accept * P1:
+                accepted = True
+            elif Pk < reject * P1 or Pk <= 0.0:
+                break
+            else:
+                dmin = math.sqrt(min(((x[k] - x[c]) ** 2).sum() for c in centres))
+                if dmin / radius + Pk / P1 >= 1.0:
+                    accepted = True
+                else:
+                    lo[k] = hi[k] = 0.0   # reject this candidate, test the next one without revising
+                    continue
+            break
+        if not accepted:
+            break
+        centres.append(k)
+        ratios.append(Pk / P1)
+        last, Plast = x[k], Pk
+    return centres, ratios
+
+
+def _check_settings(radius: float, squash: float, accept: float, reject: float, max_points: int) -> None:
+    if not (0 < radius <= 1.0 and math.isfinite(radius)):
+        raise ValueError(f"`radius` = {radius}: must be in (0, 1] (normalised units)")
+    if not squash > 0:
+        raise ValueError(f"`squash` = {squash}: must be > 0")
+    if not 0 < reject < accept <= 1:
+        raise ValueError(f"`accept` = {accept}, `reject` = {reject}: need 0 < reject < accept <= 1")
+    if int(max_points) < 2:
+        raise ValueError(f"`max_points` = {max_points}: must be >= 2")
+
+
+class ClusteringData:
+    """The normalised, subsampled points of :func:`subtractive_clustering` and their kernel
+    sums, prepared once for clusterings at several radii (:func:`fdi_monitor.identification.
+    tune_radius`): ``cluster(r)`` equals ``subtractive_clustering(z, r, ...)``."""
+
+    def __init__(self, z: np.ndarray, max_points: int = 5000, z_min: np.ndarray | None = None,
+                 z_max: np.ndarray | None = None):
+        z = np.asarray(z, dtype=float)
+        if z.ndim != 2 or z.shape[0] < 2:
+            raise ValueError(f"`z`: expected a (K >= 2, d) array, got shape {z.shape}")
+        if not np.all(np.isfinite(z)):
+            raise ValueError("`z`: contains NaN or Inf")
+        if int(max_points) < 2:
+            raise ValueError(f"`max_points` = {max_points}: must be >= 2")
+        lo, hi = minmax(z)
+        self.z_min = lo if z_min is None else np.asarray(z_min, dtype=float)
+        self.z_max = hi if z_max is None else np.asarray(z_max, dtype=float)
+        idx = np.unique(np.linspace(0, z.shape[0] - 1, min(int(max_points), z.shape[0])).round().astype(int))
+        self.kernel = KernelSums((z[idx] - self.z_min) / (self.z_max - self.z_min))
+
+    def cluster(self, radius: float = 0.5, squash: float = 1.5, accept: float = 0.5, reject: float = 0.15,
+                max_clusters: int = 100) -> ClusteringResult:
+        _check_settings(radius, squash, accept, reject, 2)
+        x = self.kernel.x
+        centres, ratios = _select_centres(self.kernel, radius, squash, accept, reject, max_clusters)
+        C = x[centres].copy()
+        lo, hi = self.z_min, self.z_max
+        return ClusteringResult(centres=C, centres_raw=lo + C * (hi - lo), z_min=lo, z_max=hi,
+                                radius=float(radius), potential_ratio=np.array(ratios), n_points=x.shape[0])
+
+
 def subtractive_clustering(z: np.ndarray, radius: float = 0.5, squash: float = 1.5,
                            accept: float = 0.5, reject: float = 0.15, max_points: int = 5000,
                            z_min: np.ndarray | None = None, z_max: np.ndarray | None = None,
@@ -88,60 +258,13 @@ def subtractive_clustering(z: np.ndarray, radius: float = 0.5, squash: float = 1
         Subsample to at most this many evenly spaced points (cost O(K²)).
     max_clusters : int
         Safety bound on the number of centres.
+
+    Notes
+    -----
+    The potentials ``P_k = Σ_j exp(−α‖z_k − z_j‖²)`` are first computed in float32 with a
+    bound on their error (:class:`KernelSums`); only the points the bound cannot rule out of
+    a maximum get their float64 potential, so the centres are those of the float64 algorithm
+    (to the rounding of float64 sums) at about a sixth of the cost.
     """
-    z = np.asarray(z, dtype=float)
-    if z.ndim != 2 or z.shape[0] < 2:
-        raise ValueError(f"`z`: expected a (K >= 2, d) array, got shape {z.shape}")
-    if not np.all(np.isfinite(z)):
-        raise ValueError("`z`: contains NaN or Inf")
-    if not (0 < radius <= 1.0 and math.isfinite(radius)):
-        raise ValueError(f"`radius` = {radius}: must be in (0, 1] (normalised units)")
-    if not squash > 0:
-        raise ValueError(f"`squash` = {squash}: must be > 0")
-    if not 0 < reject < accept <= 1:
-        raise ValueError(f"`accept` = {accept}, `reject` = {reject}: need 0 < reject < accept <= 1")
-    if int(max_points) < 2:
-        raise ValueError(f"`max_points` = {max_points}: must be >= 2")
-    lo, hi = minmax(z)
-    lo = lo if z_min is None else np.asarray(z_min, dtype=float)
-    hi = hi if z_max is None else np.asarray(z_max, dtype=float)
-    idx = np.unique(np.linspace(0, z.shape[0] - 1, min(int(max_points), z.shape[0])).round().astype(int))
-    x = (z[idx] - lo) / (hi - lo)
-    alpha = 4.0 / radius ** 2
-    beta = 4.0 / (squash * radius) ** 2
-    # potentials in chunks (K² kernel evaluations)
-    P = np.zeros(x.shape[0])
-    for s in range(0, x.shape[0], 1000):
-        P[s:s + 1000] = np.exp(-alpha * _sq_dist_rows(x[s:s + 1000], x)).sum(axis=1)
-    k1 = int(np.argmax(P))
-    P1 = float(P[k1])
-    centres = [x[k1].copy()]
-    ratios = [1.0]
-    last, Plast = x[k1], P1
-    while len(centres) < max_clusters:
-        P = P - Plast * np.exp(-beta * ((x - last) ** 2).sum(axis=1))
-        P = np.maximum(P, 0.0)
-        accepted = False
-        while True:
-            k = int(np.argmax(P))
-            Pk = float(P[k])
-            if Pk > accept * P1:
-                accepted = True
-            elif Pk < reject * P1 or Pk <= 0.0:
-                break
-            else:
-                dmin = math.sqrt(min(((x[k] - c) ** 2).sum() for c in centres))
-                if dmin / radius + Pk / P1 >= 1.0:
-                    accepted = True
-                else:
-                    P[k] = 0.0       # reject this candidate, test the next one without revising
-                    continue
-            break
-        if not accepted:
-            break
-        centres.append(x[k].copy())
-        ratios.append(Pk / P1)
-        last, Plast = x[k], Pk
-    C = np.array(centres)
-    return ClusteringResult(centres=C, centres_raw=lo + C * (hi - lo), z_min=lo, z_max=hi,
-                            radius=float(radius), potential_ratio=np.array(ratios), n_points=x.shape[0])
+    _check_settings(radius, squash, accept, reject, max_points)
+    return ClusteringData(z, max_points, z_min, z_max).cluster(radius, squash, accept, reject, max_clusters)

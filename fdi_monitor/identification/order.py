@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rls import weighted_least_squares
+from .rls import SubsetLeastSquares
 
 __all__ = ["OrderEstimate", "determinant_ratios", "aic_orders", "estimate_order"]
 
@@ -56,7 +56,8 @@ def _rows(K: int, rows: np.ndarray | None, first: int) -> np.ndarray:
 
 
 def _lagmat(x: np.ndarray, rows: np.ndarray, lags: range) -> np.ndarray:
-    return np.stack([x[rows - l] for l in lags], axis=1)
+    """Columns ``x(k − l)`` for ``l`` in ``lags``, one row per ``k`` in ``rows`` (one gather)."""
+    return x[rows[:, None] - np.asarray(lags, dtype=int)[None, :]]
 
 
 def determinant_ratios(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None,
@@ -117,12 +118,14 @@ def aic_orders(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = None, m_m
     w = None if weights is None else np.asarray(weights, dtype=float)[r]
     aic = np.full(m_max + 1, np.nan)
     n_eff = r.size if w is None else float(w.sum() ** 2 / (w ** 2).sum())
+    # ARX(m) uses the first m lags of every signal of ARX(m_max): one QR, a column subset per m
+    q_in = u.shape[1]
+    cols = [_lagmat(y, r, range(1, m_max + 1))] + [_lagmat(u[:, q], r, range(1, m_max + 1)) for q in range(q_in)]
+    ls = SubsetLeastSquares(np.hstack(cols + [np.ones((r.size, 1))]), y[r], w, w_min=0.0)
     for m in range(1, m_max + 1):
-        cols = [_lagmat(y, r, range(1, m + 1))]
-        cols += [_lagmat(u[:, q], r, range(1, m + 1)) for q in range(u.shape[1])]
-        Phi = np.hstack(cols + [np.ones((r.size, 1))])
-        _, mse = weighted_least_squares(Phi, y[r], w, w_min=0.0)
-        aic[m] = n_eff * np.log(max(mse, 1e-300)) + 2 * Phi.shape[1]
+        use = [g * m_max + l for g in range(1 + q_in) for l in range(m)] + [(1 + q_in) * m_max]
+        _, mse = ls.solve(use)
+        aic[m] = n_eff * np.log(max(mse, 1e-300)) + 2 * len(use)
     return aic
 
 

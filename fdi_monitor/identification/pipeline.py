@@ -23,9 +23,9 @@ import numpy as np
 from fdi_monitor.multimodel import DecoupledMultiModel, GaussianValidity, LocalModel
 
 from .arx import OutputStructure, realise, regressors
-from .clustering import ClusteringResult, subtractive_clustering
+from .clustering import ClusteringData, ClusteringResult, subtractive_clustering
 from .order import OrderEstimate, estimate_order
-from .rls import weighted_least_squares, weighted_rls
+from .rls import SubsetLeastSquares, weighted_least_squares, weighted_rls
 
 __all__ = ["IdentificationOptions", "IdentificationResult", "identify_multimodel", "identify_global",
            "tune_radius"]
@@ -143,9 +143,9 @@ def tune_radius(z: np.ndarray, target: int, options: IdentificationOptions,
     (docs/method.md §3.1 step 4: "tune r_a until N = 6"); the closest count if none matches exactly."""
     grid = np.round(np.arange(0.6, 0.0499, -0.01), 4) if grid is None else np.asarray(grid)
     best = None
+    data = ClusteringData(z, options.max_points)     # normalised once, distances once, for every r_a
     for r in grid:
-        cl = subtractive_clustering(z, float(r), options.squash, options.accept, options.reject,
-                                    options.max_points)
+        cl = data.cluster(float(r), options.squash, options.accept, options.reject)
         if cl.n_clusters == target:
             return float(r), cl
         if best is None or abs(cl.n_clusters - target) < abs(best[1].n_clusters - target):
@@ -162,7 +162,35 @@ def _weights(mu: np.ndarray, labels: np.ndarray, i: int, how: str, radius_factor
     return (labels == i).astype(float)
 
 
-def _fit(u, y, j, s, w, opts: IdentificationOptions, first: int) -> tuple[np.ndarray, float]:
+def _subset_columns(j: int, s: OutputStructure, p: int, m: int) -> list[int]:
+    """Columns of ``regressors(u, y, j, s)`` inside those of the structure of the same order
+    coupling every other output (own lags, other outputs' lags in index order, inputs, constant)."""
+    n = s.order
+    others = [o for o in range(p) if o != j]
+    cols = list(range(n))
+    for c in s.coupled:
+        start = n * (1 + others.index(c))
+        cols += range(start, start + n)
+    base = n * p
+    cols += range(base, base + n * m)
+    if s.affine:
+        cols.append(base + n * m)
+    return cols
+
+
+def _fit(u, y, j, s, w, opts: IdentificationOptions, first: int, pool: dict | None = None
+         ) -> tuple[np.ndarray, float]:
+    """Membership-weighted fit of output ``j`` with structure ``s``.  With λ = 1 and a ``pool``
+    (a dict kept for one weight vector), every structure of one order and output is solved
+    from one QR of the regressors coupling every other output (:class:`SubsetLeastSquares`:
+    the same least-squares problem as :func:`weighted_least_squares`, factored once)."""
+    if opts.lam >= 1.0 and pool is not None:
+        p, m = y.shape[1], u.shape[1]
+        key = (j, s.order, s.affine)
+        if key not in pool:
+            full = OutputStructure(s.order, tuple(o for o in range(p) if o != j), s.affine)
+            pool[key] = SubsetLeastSquares(regressors(u, y, j, full)[first:], y[first:, j], w[first:], opts.w_min)
+        return pool[key].solve(_subset_columns(j, s, p, m))
     Phi = regressors(u, y, j, s)[first:]
     target = y[first:, j]
     ww = w[first:]
@@ -178,12 +206,12 @@ def _aic(mse: float, n_eff: float, n_par: int) -> float:
     return n_eff * math.log(max(mse, 1e-300)) + 2 * n_par
 
 
-def _choose_coupling(u, y, j, order, w, opts, first) -> tuple[tuple[int, ...], list]:
+def _choose_coupling(u, y, j, order, w, opts, first, pool: dict | None = None) -> tuple[tuple[int, ...], list]:
     """Forward selection of coupled outputs for equation j by AIC (weighted)."""
     p = y.shape[1]
     n_eff = float(w[first:].sum() ** 2 / max((w[first:] ** 2).sum(), 1e-300))
     chosen: list[int] = []
-    _, mse = _fit(u, y, j, OutputStructure(order, ()), w, opts, first)
+    _, mse = _fit(u, y, j, OutputStructure(order, ()), w, opts, first, pool)
     best = _aic(mse, n_eff, OutputStructure(order, ()).n_params(u.shape[1]))
     trail = [{"coupled": [], "aic": best}]
     while True:
@@ -191,7 +219,7 @@ def _choose_coupling(u, y, j, order, w, opts, first) -> tuple[tuple[int, ...], l
         scores = []
         for m in cands:
             s = OutputStructure(order, tuple(chosen + [m]))
-            _, mse = _fit(u, y, j, s, w, opts, first)
+            _, mse = _fit(u, y, j, s, w, opts, first, pool)
             scores.append((_aic(mse, n_eff, s.n_params(u.shape[1])), m))
         if not scores:
             break
@@ -222,14 +250,15 @@ def _fit_local(u, y, w, orders: list[int], opts: IdentificationOptions, first: i
     orders = list(orders)
     allow_coupling = [opts.coupling == "aic"] * p
     notes: list[dict] = []
+    pool: dict = {}          # one QR per (output, order) for this weight vector
     while True:
         s_list, th_list, mse_list = [], [], []
         for j in range(p):
             coupled: tuple[int, ...] = ()
             if allow_coupling[j]:
-                coupled, _trail = _choose_coupling(u, y, j, orders[j], w, opts, first)
+                coupled, _trail = _choose_coupling(u, y, j, orders[j], w, opts, first, pool)
             s = OutputStructure(orders[j], coupled)
-            theta, mse = _fit(u, y, j, s, w, opts, first)
+            theta, mse = _fit(u, y, j, s, w, opts, first, pool)
             s_list.append(s)
             th_list.append(theta)
             mse_list.append(mse)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["weighted_rls", "weighted_least_squares"]
+__all__ = ["weighted_rls", "weighted_least_squares", "SubsetLeastSquares"]
 
 
 @njit(cache=True)
@@ -110,3 +110,58 @@ def weighted_least_squares(Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None 
     res = y[keep] - Phi[keep] @ theta
     mse = float((w[keep] * res ** 2).sum() / w[keep].sum())
     return theta, mse
+
+
+class SubsetLeastSquares:
+    """:func:`weighted_least_squares` on column subsets of one regressor matrix, from one QR.
+
+    The rows kept (``w_k >= w_min``), the weights and the column scaling are those of
+    :func:`weighted_least_squares`; the scaled weighted matrix with the target appended,
+    ``[A/s, b] = Q R``, is factored once (Householder QR, ``O(K n²)``), and each subset ``S``
+    of columns is then solved on the small triangle: ``‖A_S θ − b‖ = ‖R[:, S] θ_s − r‖`` with
+    ``r`` the last column of ``R`` (``Q`` has orthonormal columns spanning both), so the
+    solution and the weighted residual are those of the full problem, at ``O(n³)`` per
+    subset.  The SVD cut-off is the one ``np.linalg.lstsq`` applies to the full matrix
+    (``max(K, |S|)·eps`` of the largest singular value), so rank decisions agree too.
+
+    Parameters
+    ----------
+    Phi : (K, n) array
+        Every column any subset may use.
+    y, w, w_min
+        As :func:`weighted_least_squares`.
+
+    Raises
+    ------
+    ValueError
+        Fewer usable rows than columns.
+    """
+
+    def __init__(self, Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, w_min: float = 1e-3):
+        Phi = np.asarray(Phi, dtype=float)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        w = np.ones(y.shape[0]) if w is None else np.asarray(w, dtype=float).reshape(-1)
+        keep = w >= w_min
+        self.rows = int(keep.sum())
+        if self.rows < Phi.shape[1]:
+            raise ValueError(f"weighted_least_squares: {self.rows} usable rows for {Phi.shape[1]} parameters")
+        sw = np.sqrt(w[keep])
+        A = Phi[keep] * sw[:, None]
+        scale = np.sqrt((A * A).mean(axis=0))
+        self.scale = np.where(scale > 0, scale, 1.0)
+        R = np.linalg.qr(np.column_stack([A / self.scale, y[keep] * sw]), mode="r")
+        self._R = R[:, :-1]
+        self._r = R[:, -1]
+        self._wsum = float(w[keep].sum())
+
+    def solve(self, columns) -> tuple[np.ndarray, float]:
+        """``(theta, weighted mean squared residual)`` of the columns ``columns`` (indices into
+        ``Phi``), as :func:`weighted_least_squares` on ``Phi[:, columns]``."""
+        cols = np.asarray(columns, dtype=int)
+        if self.rows < cols.size:
+            raise ValueError(f"weighted_least_squares: {self.rows} usable rows for {cols.size} parameters")
+        Rs = self._R[:, cols]
+        rcond = np.finfo(float).eps * max(self.rows, cols.size)
+        theta_s, *_ = np.linalg.lstsq(Rs, self._r, rcond=rcond)
+        res = Rs @ theta_s - self._r
+        return theta_s / self.scale[cols], float(res @ res) / self._wsum
