@@ -201,6 +201,17 @@ def calibrate_quantile(stats, rate: float, factor: float = 1.0) -> np.ndarray:
     return factor * np.maximum(q, np.finfo(float).tiny)
 
 
+def _bin_argmax(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Index of the first largest value in each non-empty bin ``[edges[b], edges[b+1])`` (the
+    bins cover ``values``): ``np.argmax`` per bin, in one pass over the values."""
+    starts = edges[:-1][edges[1:] > edges[:-1]]
+    if np.isnan(values).any():    # np.argmax's rule for NaN, bin by bin
+        return np.array([lo + int(np.argmax(values[lo:hi])) for lo, hi in zip(starts, list(starts[1:]) + [values.size])])
+    top = np.maximum.reduceat(values, starts)
+    at_top = np.flatnonzero(values == np.repeat(top, np.diff(np.append(starts, values.size))))
+    return at_top[np.searchsorted(at_top, starts)]
+
+
 def calibrate_activity(stats, activity, factor=1.5, floor_quantile: float | None = None,
                        max_points: int = 20000) -> tuple[np.ndarray, np.ndarray]:
     """Fit ``base + gain·a`` above the fault-free statistic, then scale by ``factor``.
@@ -245,7 +256,7 @@ def calibrate_activity(stats, activity, factor=1.5, floor_quantile: float | None
         a_sorted, s_sorted = A_j[order], s[order]
         nb = min(max_points, a_sorted.size)
         edges = np.linspace(0, a_sorted.size, nb + 1).astype(int)
-        idx = [lo + int(np.argmax(s_sorted[lo:hi])) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo]
+        idx = _bin_argmax(s_sorted, edges)
         a_c, s_c = a_sorted[idx], s_sorted[idx]
         lo_b = float(np.quantile(s, floor_quantile)) if floor_quantile is not None else 0.0
         res = linprog(c=[1.0, a_mean], A_ub=-np.column_stack([np.ones_like(a_c), a_c]), b_ub=-s_c,

@@ -46,7 +46,8 @@ from .records import Record, RecordError, Signal, parse_signal, read_record
 
 __all__ = ["CalibrationOutput", "ActivitySettings", "THRESHOLD_KINDS", "calibrate_from_bags", "calibrate_records",
            "calibrate_monitor", "thresholds_for_rate", "activity_thresholds_for_rate", "activity_envelopes",
-           "count_alarms", "poisson_interval", "monitor_document", "signals_of_model", "statistics"]
+           "count_alarms", "poisson_interval", "monitor_document", "signals_of_model", "statistics",
+           "SortedActivity"]
 
 THRESHOLD_KINDS = ("fixed", "activity")
 # envelope decays tried per channel (s): geometric, from a few low-pass constants to seconds, so
@@ -168,9 +169,46 @@ def activity_envelopes(records: Sequence[Record], settings: ActivitySettings, n_
     return out
 
 
+class SortedActivity:
+    """Every record's statistic and activity envelope, per decay and channel, sorted once by
+    activity over all records, so that any subset of the records (a cross-validation fold) is
+    had in sorted order by a mask instead of a new sort.
+
+    :func:`fdi_monitor.evaluation.thresholds.calibrate_activity` sorts its samples by activity
+    to bin them; given them already in that order (one channel per call) it computes the same
+    envelope -- the bins, their maxima, the mean activity and the floor quantile do not depend
+    on the order the samples come in -- and its sort costs a fraction of a sort of unordered
+    data.  Samples of equal activity keep their record order (a stable sort).
+    """
+
+    def __init__(self, stats: Sequence[np.ndarray], envs: Mapping[float, Sequence[np.ndarray]]):
+        self.record = np.concatenate([np.full(len(s), i, dtype=np.int32) for i, s in enumerate(stats)])
+        S = np.concatenate(list(stats), axis=0)
+        self.p = S.shape[1]
+        self._cols: dict[tuple[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for d, a in envs.items():
+            A = np.concatenate(list(a), axis=0)
+            for j in range(self.p):
+                order = np.argsort(A[:, j], kind="stable")
+                self._cols[(float(d), j)] = (self.record[order], S[order, j], A[order, j])
+
+    def columns(self, decay: float, channel: int, records: Sequence[int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """``(s, a)`` of ``channel`` at ``decay`` over ``records`` (all: None), sorted by ``a``."""
+        rec, s, a = self._cols[(float(decay), channel)]
+        if records is None:
+            return s, a
+        chosen = np.zeros(int(self.record.max()) + 1, dtype=bool)
+        chosen[list(records)] = True
+        mask = chosen[rec]
+        return s[mask], a[mask]
+
+
 def _activity_envelope_shape(stats: Sequence[np.ndarray], envs: Mapping[float, Sequence[np.ndarray]],
-                             floor_quantile: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """Per channel the decay and the LP envelope ``b + g·a`` with the lowest mean over the records."""
+                             floor_quantile: float, presorted: tuple[SortedActivity, Sequence[int]] | None = None
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Per channel the decay and the LP envelope ``b + g·a`` with the lowest mean over the records
+    (``presorted``: the same records' columns from a :class:`SortedActivity` and their indices in it)."""
     from fdi_monitor.evaluation.thresholds import calibrate_activity
 
     p = stats[0].shape[1]
@@ -178,7 +216,17 @@ def _activity_envelope_shape(stats: Sequence[np.ndarray], envs: Mapping[float, S
     base, gain, decay = np.zeros(p), np.zeros(p), np.zeros(p)
     objective = {}
     for d, a in envs.items():
-        b, g = calibrate_activity(stats, list(a), factor=1.0, floor_quantile=floor_quantile, max_points=ENVELOPE_POINTS)
+        if presorted is None:
+            b, g = calibrate_activity(stats, list(a), factor=1.0, floor_quantile=floor_quantile,
+                                      max_points=ENVELOPE_POINTS)
+        else:
+            table, idx = presorted
+            b, g = np.zeros(p), np.zeros(p)
+            for j in range(p):
+                s_j, a_j = table.columns(d, j, idx)
+                bj, gj = calibrate_activity(s_j[:, None], a_j[:, None], factor=1.0, floor_quantile=floor_quantile,
+                                            max_points=ENVELOPE_POINTS)
+                b[j], g[j] = bj[0], gj[0]
         mean_env = b + g * np.concatenate(list(a)).mean(axis=0)
         objective[str(d)] = mean_env.tolist()
         better = mean_env < best
@@ -193,7 +241,9 @@ def _select(envs: Mapping[float, Sequence[np.ndarray]], decay: np.ndarray, index
 
 def activity_thresholds_for_rate(stats: Sequence[np.ndarray], envs: Mapping[float, Sequence[np.ndarray]],
                                  sample_time: float, rate_per_hour: float, block_s: float = 10.0,
-                                 floor_quantile: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+                                 floor_quantile: float = 0.5,
+                                 presorted: tuple[SortedActivity, Sequence[int]] | None = None,
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Activity-adaptive thresholds ``h_j(k) = c_j (b_j + g_j a_j(k))`` for a total rate.
 
     Parameters
@@ -206,6 +256,9 @@ def activity_thresholds_for_rate(stats: Sequence[np.ndarray], envs: Mapping[floa
         As :func:`thresholds_for_rate`.
     floor_quantile : float
         Lower bound of ``b_j`` as a quantile of ``s_j``.
+    presorted : (SortedActivity, indices), optional
+        The same records' samples already sorted by activity (a table of more records and the
+        indices of these in it): the same envelope, without sorting them again.
 
     Returns
     -------
@@ -220,7 +273,7 @@ def activity_thresholds_for_rate(stats: Sequence[np.ndarray], envs: Mapping[floa
     :func:`thresholds_for_rate` on ``z_j = s_j / (b_j + g_j a_j)``, so the rate target, the
     Gumbel extrapolation and the never-below-the-largest-value rule are those of fixed thresholds.
     """
-    base, gain, decay, objective = _activity_envelope_shape(stats, envs, floor_quantile)
+    base, gain, decay, objective = _activity_envelope_shape(stats, envs, floor_quantile, presorted)
     z = [s / (base[None, :] + gain[None, :] * _select(envs, decay, i)) for i, s in enumerate(stats)]
     scale, fit = thresholds_for_rate(z, sample_time, rate_per_hour, block_s)
     info = {"decay_tau": decay.tolist(), "envelope_base": base.tolist(), "envelope_gain": gain.tolist(),
@@ -331,11 +384,13 @@ def calibrate_records(monitor, records: Sequence[Record], rate_per_hour: float, 
     if threshold == "activity":
         settings = activity or ActivitySettings().checked(records[0].u.shape[1], ts)
         envs = activity_envelopes(records, settings, p, skip_s)
+        table = SortedActivity(stats, envs)      # sorted once; each fold is a mask of it
 
         def calibrate(idx):
+            idx = list(idx)
             part = {d: [e[k] for k in idx] for d, e in envs.items()}
             b, g, dec, fit = activity_thresholds_for_rate([stats[k] for k in idx], part, ts, rate_per_hour,
-                                                          block_s, settings.floor_quantile)
+                                                          block_s, settings.floor_quantile, (table, idx))
             return b, {"gain": g, "decay_tau": dec}, fit
 
         def level(i, thr, extra):   # the threshold h_j(k) on record i
