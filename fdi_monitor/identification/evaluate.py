@@ -38,8 +38,10 @@ def one_step_prediction(model: DecoupledMultiModel, u: np.ndarray, y: np.ndarray
     if V is None:
         Vz = model.validity.validities(u, y)
         V = np.vstack([Vz[:1], Vz[:-1]])          # V(k−1): no use of y(k) to predict y(k)
-    preds = np.stack([one_step_predict(lm, u, y) for lm in model.models], axis=0)   # (N, K, p)
-    return np.einsum("kn,nkp->kp", V, preds), V
+    yhat = np.zeros((u.shape[0], model.n_outputs))
+    for i, lm in enumerate(model.models):      # Σ_i V_i ŷ_i, one local model at a time
+        yhat += V[:, i:i + 1] * one_step_predict(lm, u, y)
+    return yhat, V
 
 
 @njit(cache=True)

@@ -85,9 +85,12 @@ def determinant_ratios(u: np.ndarray, y: np.ndarray, rows: np.ndarray | None = N
     logdet = np.full(m_max + 2, np.nan)
     ones = np.ones((r.size, 1))
     zeta = None
+    # every lag matrix below is the first columns of these two
+    y_lags = _lagmat(yn, r, range(1, m_max + 2))
+    u_lags = _lagmat(un, r, range(1, 2 * (m_max + 1) + 1))
     for m in range(1, m_max + 2):
-        phi = np.hstack([_lagmat(yn, r, range(1, m + 1)), _lagmat(un, r, range(1, m + 1))])
-        zeta = _lagmat(un, r, range(1, 2 * m + 1))
+        phi = np.hstack([y_lags[:, :m], u_lags[:, :m]])
+        zeta = u_lags[:, :2 * m]
         if form == "raw":
             phi = np.hstack([phi, ones])
             zeta = np.hstack([zeta, ones])
