@@ -46,6 +46,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import cProfile  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -163,7 +164,7 @@ def main() -> int:
     a = ap.parse_args()
     from _machine import idle_summary
 
-    print(f"machine: {idle_summary()}; {pin_one_core()}; threads 1 (BLAS, numba)")
+    print(f"machine: {idle_summary()}; threads 1 (BLAS, numba)")
     n = max(1, a.bags_per_role)
     roles = {"ident": [1 + i for i in range(n)], "valid": [n + 1], "calib": [101 + i for i in range(n)],
              "heldout": [201 + i for i in range(n)]}
@@ -177,6 +178,7 @@ def main() -> int:
         print(f"bags in {bag_dir} ({'synthetic' if a.synthetic else 'recorded through the nodes'}, "
               f"{a.duration:g} s each)", flush=True)
         bags = make_bags(bag_dir, roles, a.duration, a.synthetic)
+        print(f"stages {pin_one_core()} (after the recording: the nodes have their own processes)", flush=True)
         rows = run_stages(a, bags, work, prof)
     print_rows(rows)
     return 0
@@ -213,12 +215,22 @@ def run_stages(a, bags: dict[str, list[str]], work: Path, prof) -> list[tuple]:
     opts = IdentificationOptions(coupling="aic", weight_radius=2.0, target_clusters=a.clusters)
     model = work / "model.yaml"
 
+    marks: list[tuple[float, str]] = []
+
     def identify():
-        out = identify_from_bags(bags["ident"], inputs, outputs, opts, validation_bags=bags["valid"])
+        marks.clear()
+        out = identify_from_bags(bags["ident"], inputs, outputs, opts, validation_bags=bags["valid"],
+                                 progress=lambda m: marks.append((time.process_time(), m)))
+        marks.append((time.process_time(), "end"))
         out.model.save(model)
         return out
     cpu, wall, out = timed(a.repeat, identify, prof("identify"))
-    row("identify", cpu, wall, K, t_raw, f"{out.model.n_models} models")
+    # the radius search costs the same whatever the data's length (a subsample of at most
+    # max_points points, one clustering per radius tried): say how much of the stage it is
+    t_start = next(t for t, m in marks if m.startswith("identifying"))
+    t_clustered = next(t for t, m in marks if m.startswith("clustering:"))
+    row("identify", cpu, wall, K, t_raw, f"{out.model.n_models} models; of which radius search "
+        f"{t_clustered - t_start:.2f} s ({opts.max_points} points, fixed)")
     gains = work / "gains.yaml"
     c = time.process_time()
     cli(["design", "pi", "--model", str(model), "--out", str(gains)])
@@ -228,11 +240,15 @@ def run_stages(a, bags: dict[str, list[str]], work: Path, prof) -> list[tuple]:
     t_raw, K = raw(bags["calib"])
     row("mcap read (calib.)", t_raw, t_raw, K, t_raw)
     monitors = {}
+    # the tail fit wants 10 blocks per fold: shorter blocks than the command's 10 s for short bags
+    fold_s = (a.duration - 1.0) * (len(bags["calib"]) - 1 or 1)
+    block_s = min(10.0, math.floor(fold_s / 10.0 * 10) / 10)
+    print(f"  (calibrate: {0.1:g} alarm/h, blocks of {block_s:g} s for the tail fit)")
     for kind in ("fixed", "activity"):
         path = work / f"monitor_{kind}.yaml"
 
         def calibrate():
-            c = calibrate_from_bags(model, gains, bags["calib"], 0.1, path, threshold=kind)
+            c = calibrate_from_bags(model, gains, bags["calib"], 0.1, path, threshold=kind, block_s=block_s)
             write_yaml(path, c.document)
             return c
         cpu, wall, c = timed(a.repeat, calibrate, prof(f"calibrate_{kind}"))
@@ -272,6 +288,10 @@ def run_stages(a, bags: dict[str, list[str]], work: Path, prof) -> list[tuple]:
               f"{trials['samples']} monitored samples = {trials['samples'] / c:.0f} samples/s; steps {steps}",
               flush=True)
         rows.append(("validate MDF search", c, w, trials["samples"], None, "monitored segment samples"))
+        v = next(r for r in rows if r[0] == "validate (1 pass)")
+        # what `fdi-monitor validate` spends by default (its search on): the pass plus the search,
+        # per sample of the held-out bags
+        row("validate + MDF", v[1] + c, v[2] + w, K, t_raw, "the command's default (search on)")
 
     def replay():
         return [replay_bag(b, None, preset="im", monitor_file=monitors["fixed"]) for b in bags["heldout"]]

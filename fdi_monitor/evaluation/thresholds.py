@@ -252,7 +252,8 @@ def calibrate_activity(stats, activity, factor=1.5, floor_quantile: float | None
         A_j = A[:, j if A.shape[1] > 1 else 0]
         a_mean = float(A_j.mean())
         # Only points on the upper envelope can bind: keep, per activity bin, the largest s.
-        order = np.argsort(A_j)
+        # already in activity order (the workflow sorts once for all folds): no second sort
+        order = np.arange(A_j.size) if np.all(A_j[1:] >= A_j[:-1]) else np.argsort(A_j)
         a_sorted, s_sorted = A_j[order], s[order]
         nb = min(max_points, a_sorted.size)
         edges = np.linspace(0, a_sorted.size, nb + 1).astype(int)
