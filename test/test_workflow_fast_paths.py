@@ -125,9 +125,9 @@ def test_kernel_sum_bound_holds():
 
 
 # -- least squares ---------------------------------------------------------------------------
-def test_subset_least_squares_equals_direct_solve_on_every_subset():
+@pytest.mark.parametrize("K", [4000, 40_000])       # one QR, and the QR by blocks
+def test_subset_least_squares_equals_direct_solve_on_every_subset(K):
     rng = np.random.default_rng(0)
-    K = 4000
     speed = 600 + 20 * np.cumsum(rng.normal(0, 0.05, K))          # rpm-sized, slowly varying
     cur = 2 + 0.3 * rng.standard_normal(K)
     Phi = np.column_stack([speed, cur, np.roll(cur, 1), rng.standard_normal(K), np.ones(K)])

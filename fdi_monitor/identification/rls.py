@@ -112,6 +112,17 @@ def weighted_least_squares(Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None 
     return theta, mse
 
 
+def _tall_qr_r(M: np.ndarray, rows: int = 8192) -> np.ndarray:
+    """``R`` of ``M = Q R`` for a tall matrix, by blocks (TSQR): the ``R`` of each block of
+    ``rows`` rows, stacked, factored again.  The same ``R`` as one Householder QR up to the signs
+    of its rows (which no least-squares solution on ``[R, r]`` sees), at a few times the speed:
+    each block stays in cache."""
+    if M.shape[0] <= 2 * rows:
+        return np.linalg.qr(M, mode="r")
+    return np.linalg.qr(np.vstack([np.linalg.qr(M[i:i + rows], mode="r") for i in range(0, M.shape[0], rows)]),
+                        mode="r")
+
+
 class SubsetLeastSquares:
     """:func:`weighted_least_squares` on column subsets of one regressor matrix, from one QR.
 
@@ -119,7 +130,8 @@ class SubsetLeastSquares:
     :func:`weighted_least_squares`; the scaled weighted matrix with the target appended,
     ``[A/s, b] = Q R``, is factored once (Householder QR, ``O(K n²)``), and each subset ``S``
     of columns is then solved on the small triangle: ``‖A_S θ − b‖ = ‖R[:, S] θ_s − r‖`` with
-    ``r`` the last column of ``R`` (``Q`` has orthonormal columns spanning both), so the
+    ``r`` the last column of ``R`` (``Q`` has orthonormal columns spanning both; ``R`` by blocks,
+    :func:`_tall_qr_r`), so the
     solution and the weighted residual are those of the full problem, at ``O(n³)`` per
     subset.  The SVD cut-off is the one ``np.linalg.lstsq`` applies to the full matrix
     (``max(K, |S|)·eps`` of the largest singular value), so rank decisions agree too.
@@ -146,10 +158,14 @@ class SubsetLeastSquares:
         if self.rows < Phi.shape[1]:
             raise ValueError(f"weighted_least_squares: {self.rows} usable rows for {Phi.shape[1]} parameters")
         sw = np.sqrt(w[keep])
-        A = Phi[keep] * sw[:, None]
-        scale = np.sqrt((A * A).mean(axis=0))
+        n = Phi.shape[1]
+        M = np.empty((self.rows, n + 1))
+        np.multiply(Phi[keep], sw[:, None], out=M[:, :n])
+        scale = np.sqrt((M[:, :n] * M[:, :n]).mean(axis=0))
         self.scale = np.where(scale > 0, scale, 1.0)
-        R = np.linalg.qr(np.column_stack([A / self.scale, y[keep] * sw]), mode="r")
+        M[:, :n] /= self.scale
+        np.multiply(y[keep], sw, out=M[:, n])
+        R = _tall_qr_r(M)
         self._R = R[:, :-1]
         self._r = R[:, -1]
         self._wsum = float(w[keep].sum())
