@@ -161,6 +161,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2, help="best of this many runs per stage (2)")
     ap.add_argument("--no-mdf", action="store_true", help="skip timing the minimal-detectable-step search")
     ap.add_argument("--profile", type=Path, default=None, help="directory for one cProfile file per stage")
+    ap.add_argument("--identify-only", action="store_true", help="time the identification alone")
     a = ap.parse_args()
     from _machine import idle_summary
 
@@ -231,6 +232,8 @@ def run_stages(a, bags: dict[str, list[str]], work: Path, prof) -> list[tuple]:
     t_clustered = next(t for t, m in marks if m.startswith("clustering:"))
     row("identify", cpu, wall, K, t_raw, f"{out.model.n_models} models; of which radius search "
         f"{t_clustered - t_start:.2f} s ({opts.max_points} points, fixed)")
+    if a.identify_only:
+        return rows
     gains = work / "gains.yaml"
     c = time.process_time()
     cli(["design", "pi", "--model", str(model), "--out", str(gains)])
