@@ -154,8 +154,8 @@ def test_aic_orders_equal_one_fit_per_order():
     y += 0.05 * rng.standard_normal(K)
     rows = np.flatnonzero(rng.uniform(size=K) < 0.6)
     for weights in (None, rng.uniform(0.1, 1, K)):
-        np.testing.assert_allclose(order.aic_orders(u, y, rows, 4, weights), reference_aic_orders(u, y, rows, 4, weights),
-                                   rtol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(order.aic_orders(u, y, rows, 4, weights),
+                                   reference_aic_orders(u, y, rows, 4, weights), rtol=1e-9, equal_nan=True)
 
 
 def test_identify_multimodel_equals_the_direct_path(monkeypatch):
@@ -185,13 +185,15 @@ def test_identify_multimodel_equals_the_direct_path(monkeypatch):
 
     direct_fit = pipeline._fit
     monkeypatch.setattr(pipeline, "ClusteringData", ReferenceClusteringData)
-    monkeypatch.setattr(pipeline, "_fit", lambda u, y, j, s, w, o, first, pool=None: direct_fit(u, y, j, s, w, o, first))
+    monkeypatch.setattr(pipeline, "_fit",
+                        lambda u, y, j, s, w, o, first, pool=None: direct_fit(u, y, j, s, w, o, first))
     monkeypatch.setattr(order, "aic_orders", reference_aic_orders)
     ref = identify_multimodel(u, y, 0.01, opts)
 
     assert fast.model.n_models == ref.model.n_models >= 2
     assert fast.structures == ref.structures
-    assert [[t["order"] for t in row] for row in fast.order_tests] == [[t["order"] for t in row] for row in ref.order_tests]
+    orders = lambda res: [[t["order"] for t in row] for row in res.order_tests]  # noqa: E731
+    assert orders(fast) == orders(ref)
     np.testing.assert_array_equal(fast.model.validity.centres, ref.model.validity.centres)
     for a, b in zip(fast.model.models, ref.model.models):
         for name in "ABD":

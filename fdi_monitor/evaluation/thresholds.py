@@ -206,7 +206,8 @@ def _bin_argmax(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
     bins cover ``values``): ``np.argmax`` per bin, in one pass over the values."""
     starts = edges[:-1][edges[1:] > edges[:-1]]
     if np.isnan(values).any():    # np.argmax's rule for NaN, bin by bin
-        return np.array([lo + int(np.argmax(values[lo:hi])) for lo, hi in zip(starts, list(starts[1:]) + [values.size])])
+        ends = list(starts[1:]) + [values.size]
+        return np.array([lo + int(np.argmax(values[lo:hi])) for lo, hi in zip(starts, ends)])
     top = np.maximum.reduceat(values, starts)
     at_top = np.flatnonzero(values == np.repeat(top, np.diff(np.append(starts, values.size))))
     return at_top[np.searchsorted(at_top, starts)]
