@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["weighted_rls", "weighted_least_squares"]
+__all__ = ["weighted_rls", "weighted_least_squares", "SubsetLeastSquares"]
 
 
 @njit(cache=True)
@@ -110,3 +110,74 @@ def weighted_least_squares(Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None 
     res = y[keep] - Phi[keep] @ theta
     mse = float((w[keep] * res ** 2).sum() / w[keep].sum())
     return theta, mse
+
+
+def _tall_qr_r(M: np.ndarray, rows: int = 8192) -> np.ndarray:
+    """``R`` of ``M = Q R`` for a tall matrix, by blocks (TSQR): the ``R`` of each block of
+    ``rows`` rows, stacked, factored again.  The same ``R`` as one Householder QR up to the signs
+    of its rows (which no least-squares solution on ``[R, r]`` sees), at a few times the speed:
+    each block stays in cache."""
+    if M.shape[0] <= 2 * rows:
+        return np.linalg.qr(M, mode="r")
+    return np.linalg.qr(np.vstack([np.linalg.qr(M[i:i + rows], mode="r") for i in range(0, M.shape[0], rows)]),
+                        mode="r")
+
+
+class SubsetLeastSquares:
+    """:func:`weighted_least_squares` on column subsets of one regressor matrix, from one QR.
+
+    The rows kept (``w_k >= w_min``), the weights and the column scaling are those of
+    :func:`weighted_least_squares`; the scaled weighted matrix with the target appended,
+    ``[A/s, b] = Q R``, is factored once (Householder QR, ``O(K n²)``), and each subset ``S``
+    of columns is then solved on the small triangle: ``‖A_S θ − b‖ = ‖R[:, S] θ_s − r‖`` with
+    ``r`` the last column of ``R`` (``Q`` has orthonormal columns spanning both; ``R`` by blocks,
+    :func:`_tall_qr_r`), so the
+    solution and the weighted residual are those of the full problem, at ``O(n³)`` per
+    subset.  The SVD cut-off is the one ``np.linalg.lstsq`` applies to the full matrix
+    (``max(K, |S|)·eps`` of the largest singular value), so rank decisions agree too.
+
+    Parameters
+    ----------
+    Phi : (K, n) array
+        Every column any subset may use.
+    y, w, w_min
+        As :func:`weighted_least_squares`.
+
+    Raises
+    ------
+    ValueError
+        Fewer usable rows than columns.
+    """
+
+    def __init__(self, Phi: np.ndarray, y: np.ndarray, w: np.ndarray | None = None, w_min: float = 1e-3):
+        Phi = np.asarray(Phi, dtype=float)
+        y = np.asarray(y, dtype=float).reshape(-1)
+        w = np.ones(y.shape[0]) if w is None else np.asarray(w, dtype=float).reshape(-1)
+        keep = w >= w_min
+        self.rows = int(keep.sum())
+        if self.rows < Phi.shape[1]:
+            raise ValueError(f"weighted_least_squares: {self.rows} usable rows for {Phi.shape[1]} parameters")
+        sw = np.sqrt(w[keep])
+        n = Phi.shape[1]
+        M = np.empty((self.rows, n + 1))
+        np.multiply(Phi[keep], sw[:, None], out=M[:, :n])
+        scale = np.sqrt((M[:, :n] * M[:, :n]).mean(axis=0))
+        self.scale = np.where(scale > 0, scale, 1.0)
+        M[:, :n] /= self.scale
+        np.multiply(y[keep], sw, out=M[:, n])
+        R = _tall_qr_r(M)
+        self._R = R[:, :-1]
+        self._r = R[:, -1]
+        self._wsum = float(w[keep].sum())
+
+    def solve(self, columns) -> tuple[np.ndarray, float]:
+        """``(theta, weighted mean squared residual)`` of the columns ``columns`` (indices into
+        ``Phi``), as :func:`weighted_least_squares` on ``Phi[:, columns]``."""
+        cols = np.asarray(columns, dtype=int)
+        if self.rows < cols.size:
+            raise ValueError(f"weighted_least_squares: {self.rows} usable rows for {cols.size} parameters")
+        Rs = self._R[:, cols]
+        rcond = np.finfo(float).eps * max(self.rows, cols.size)
+        theta_s, *_ = np.linalg.lstsq(Rs, self._r, rcond=rcond)
+        res = Rs @ theta_s - self._r
+        return theta_s / self.scale[cols], float(res @ res) / self._wsum
