@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from . import _kernels as kern
+from ._params import per_channel as _per_channel
 
 __all__ = ["FaultEstimateFilter", "edge_lowpass", "estimate_from_config", "ESTIMATE_TYPES"]
 
@@ -71,19 +72,6 @@ def edge_lowpass(X, a_slow, a_fast, h, y_slow, y_fast, count):
             Y[k, j] = y
     return Y
 
-
-def _per_channel(value: Any, p: int, name: str, positive: bool = False) -> np.ndarray:
-    try:
-        v = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"`{name}` = {value!r}: expected a number or one per channel") from None
-    if v.size == 1:
-        v = np.full(p, float(v[0]))
-    if v.size != p:
-        raise ValueError(f"`{name}`: {v.size} values, expected 1 or {p} (one per channel)")
-    if not np.all(np.isfinite(v)) or np.any(v < 0) or (positive and np.any(v <= 0)):
-        raise ValueError(f"`{name}` = {v.tolist()}: must be finite and {'> 0' if positive else '≥ 0'}")
-    return v
 
 
 class FaultEstimateFilter:
@@ -137,7 +125,7 @@ class FaultEstimateFilter:
             if unknown or missing:
                 raise ValueError(f"`edge`: unknown key(s) {unknown}, missing {missing}; expected {list(_EDGE_KEYS)}")
             fast = _per_channel(edge["fast_tau"], p, "edge.fast_tau")
-            h = _per_channel(edge["threshold"], p, "edge.threshold", positive=True)
+            h = _per_channel(edge["threshold"], p, "edge.threshold", strict=True)
             self.edge = {"fast_tau": fast, "threshold": h}
             self._a = None          # see Notes: the plain low pass does not apply
             self._a_slow, self._a_fast, self._h = a_slow, self._coef(fast), h

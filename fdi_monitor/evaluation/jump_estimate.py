@@ -52,6 +52,8 @@ from typing import Any, Mapping
 import numpy as np
 from numba import njit
 
+from ._params import per_channel as _per_channel
+
 __all__ = ["JumpTrackingEstimate", "jump_track"]
 
 KIND = "jump"
@@ -203,23 +205,6 @@ def jump_track(X, Rk, Fk, W, H, n0, M, rho, z, n_line, a_idle, use_idle, a_track
         ptr[0] = (pos + 1) % L
     return out
 
-
-def _per_channel(value: Any, p: int, name: str, low: float = 0.0, strict: bool = False,
-                 allow_inf: bool = False) -> np.ndarray:
-    try:
-        v = np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"`{name}` = {value!r}: expected a number or one per channel") from None
-    if v.size == 1:
-        v = np.full(p, float(v[0]))
-    if v.size != p:
-        raise ValueError(f"`{name}`: {v.size} values, expected 1 or {p} (one per channel)")
-    finite = np.isfinite(v) | (allow_inf & np.isposinf(v))
-    bad = ~finite | ((v <= low) if strict else (v < low))
-    if np.any(bad):
-        raise ValueError(f"`{name}` = {v.tolist()}: must be {'> ' if strict else '≥ '}{low:g}"
-                         f"{' (or .inf)' if allow_inf else ' and finite'}")
-    return v
 
 
 class JumpTrackingEstimate:
