@@ -294,6 +294,19 @@ def disturbance_pole(model: ArxModel, disturbance_time_constant: Sequence[float]
 
 
 @njit(cache=True)
+def _predict(F, xh, st):
+    """``st ← F x̂``, skipping the structural zeros of the companion-form ``F``."""
+    Nx = F.shape[0]
+    for i in range(Nx):
+        acc = 0.0
+        for l in range(Nx):
+            f = F[i, l]
+            if f != 0.0:
+                acc += f * xh[l]
+        st[i] = acc
+
+
+@njit(cache=True)
 def _kf_block(U, Y, F, Bs, c, Kg, st, OUT):
     """The filter on a block (module docstring).  ``st = [x̄ (N_x) | u history (n m)]`` with
     ``x̄ = [z̄ | δ̄ | b̄]``, the bias last; each ``OUT`` row = ``[x̂ (N_x) | ŷ (p) | f̂ (p) | ν (p) |
@@ -328,13 +341,7 @@ def _kf_block(U, Y, F, Bs, c, Kg, st, OUT):
         for q in range(m):
             st[o + q] = U[k, q]
         # prediction x̄ = F x̂ (+ the ARX input terms and offset in the newest output block)
-        for i in range(Nx):
-            acc = 0.0
-            for l in range(Nx):
-                f = F[i, l]
-                if f != 0.0:
-                    acc += f * xh[l]
-            st[i] = acc
+        _predict(F, xh, st)
         for j in range(p):
             acc = c[j]
             for i in range(nm):
@@ -377,13 +384,7 @@ def _leak_block(Bh, F, Kg, dead_zone, target, widen, lam, st, env, FS):
                 r = Bh[k, j] - leak
                 a = abs(r) - widen * env[j]
                 FS[k, j] = 0.0 if a <= 0.0 else (a if r > 0.0 else -a)
-        for i in range(Nx):
-            acc = 0.0
-            for l in range(Nx):
-                f = F[i, l]
-                if f != 0.0:
-                    acc += f * xh[l]
-            st[i] = acc
+        _predict(F, xh, st)
 
 
 def bias_intensity_for_time_constant(model: ArxModel, tau_b: Sequence[float] | float,
