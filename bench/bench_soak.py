@@ -88,8 +88,22 @@ def main(argv=None) -> int:
     pub_u = node.create_publisher(V, "/dfim/input", q)
     pub_y = node.create_publisher(V, "/dfim/measurement", q)
     outputs = [0]
-    node.create_subscription(V, "/dfim/observer/fault_estimate",
-                             lambda _data: outputs.__setitem__(0, outputs[0] + 1), q, raw=True)
+    # input lag seen from outside: when an output arrives, how long ago the pair it stands
+    # for was sent (the send schedule is known from the stamp: pair k at t0 + (k - k0)/rate)
+    lag = {"max": 0.0, "late_max": 0.0, "t0": None}
+
+    def on_output(data):
+        outputs[0] += 1
+        if lag["t0"] is None or outputs[0] % 100:
+            return
+        sec, nsec = struct.unpack_from("<iI", data, 4)
+        k = (sec * 1_000_000_000 + nsec) // SAMPLE_NS
+        behind = time.monotonic() - (lag["t0"] + (k - k0) / args.pairs_per_s)
+        lag["max"] = max(lag["max"], behind)
+        if time.monotonic() - lag["t0"] >= warmup:
+            lag["late_max"] = max(lag["late_max"], behind)
+    k0 = 10_000
+    node.create_subscription(V, "/dfim/observer/fault_estimate", on_output, q, raw=True)
     # /diagnostics: how many arrays at each worst level, the reasons of the WARNs, and the
     # counters of the last status (accepted, rejected, dropped_by_middleware)
     from fdi_monitor.pipeline import status as dg
@@ -102,8 +116,9 @@ def main(argv=None) -> int:
             return
         diag["levels"][max(r.level for r in records)] += 1
         for r in records:
-            if r.level == dg.WARN:
-                diag["reasons"][r.message[:70]] = diag["reasons"].get(r.message[:70], 0) + 1
+            if r.level in (dg.WARN, dg.ERROR):
+                why = f"{dg.LEVEL_NAMES[r.level]} {r.name.split(':')[-1].strip()}: {r.message[:70]}"
+                diag["reasons"][why] = diag["reasons"].get(why, 0) + 1
         diag["last"] = records[0]
     node.create_subscription(msgs.diagnostic_msgs.DiagnosticArray, "/diagnostics", on_diag, q)
     log_path = f"/tmp/bench_soak_observer_{os.getpid()}.log"
@@ -123,9 +138,9 @@ def main(argv=None) -> int:
         sent = 0
         rss = []                       # (seconds since start, KiB)
         t0 = time.monotonic()
+        lag["t0"] = t0
         next_rss = 0.0
         per_tick = args.pairs_per_s * TICK_S
-        k0 = 10_000
         while True:
             now = time.monotonic() - t0
             if now >= args.duration:
@@ -149,7 +164,15 @@ def main(argv=None) -> int:
                 runtime.spin_until(lambda: False, node, min(sleep, TICK_S))
         t_send = time.monotonic() - t0
         rss.append((t_send, _rss_kib(obs.pid)))
-        runtime.spin_until(lambda: outputs[0] >= sent, node, 60.0)
+        # the rest of the backlog: until every pair is out or no output came for 3 s
+        # (pairs the overload guard discarded never come)
+        last = [outputs[0], time.monotonic()]
+
+        def settled():
+            if outputs[0] != last[0]:
+                last[:] = [outputs[0], time.monotonic()]
+            return outputs[0] >= sent or time.monotonic() - last[1] > 3.0
+        runtime.spin_until(settled, node, 60.0)
     finally:
         if obs.poll() is None:
             obs.send_signal(signal.SIGINT)
@@ -171,13 +194,16 @@ def main(argv=None) -> int:
     if ref and end[1]:
         print(f"  observer RSS {ref[1] / 1024:.1f} MiB at {ref[0]:.0f} s -> {end[1] / 1024:.1f} MiB "
               f"at {end[0]:.0f} s: growth after warm-up {100 * (end[1] - ref[1]) / ref[1]:+.2f} %")
+    print(f"  input lag at the outputs (send -> output): max {lag['max']:.2f} s, "
+          f"max after warm-up {lag['late_max']:.2f} s")
     lv = diag["levels"]
     print(f"  /diagnostics arrays by worst level: OK {lv[0]}, WARN {lv[1]}, ERROR {lv[2]}, STALE {lv[3]}")
-    for reason, n in sorted(diag["reasons"].items(), key=lambda kv: -kv[1])[:5]:
-        print(f"    WARN x{n}: {reason}")
+    for reason, n in sorted(diag["reasons"].items(), key=lambda kv: -kv[1])[:8]:
+        print(f"    x{n}: {reason}")
     last = diag["last"]
     if last is not None:
-        keys = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised", dg.MIDDLEWARE_DROPPED_KEY)
+        keys = ("accepted", "rejected", "gaps", "missing_samples", "reinitialised", dg.MIDDLEWARE_DROPPED_KEY,
+                dg.OVERLOAD_DROPPED_KEY)
         print("  last status: " + ", ".join(f"{k} {last.value(k)}" for k in keys))
     for line in summary:
         print(f"  observer: {line}")

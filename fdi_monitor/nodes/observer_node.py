@@ -26,6 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline import ObserverApp, ObserverConfig, PARAMETERS, normalise_type, preset_parameters
+from fdi_monitor.pipeline.mapping import stamp_ns
 from fdi_monitor.pipeline.stale import StaleTracker
 from fdi_monitor.pipeline.status import StatusRecord, stale_records, to_msg
 
@@ -34,6 +35,12 @@ __all__ = ["PARAMETERS", "ObserverNode", "main"]
 TIMER_REPORT = ("report", "timer")
 """Value added to the statuses the timer publishes (not a sample's): readers comparing a
 live run with its replay leave them out, like STALE ones."""
+
+
+OVERLOAD_HOLD_S = 5.0
+"""How long (node clock) after the last message discarded by the overload guard every
+status still says WARN overload: the monitoring between two overload episodes describes
+input that arrived late, too."""
 
 
 class ObserverNode:
@@ -89,9 +96,21 @@ class ObserverNode:
                 sub = node.create_subscription(cls, topic, lambda d, s=stream, c=cls: self._on_raw(s, c, d),
                                                in_qos, raw=True, on_incompatible=unreadable)
             else:
-                sub = node.create_subscription(cls, topic, lambda m, s=stream: self._on_msg(s, m), in_qos,
-                                               on_incompatible=unreadable)
+                # rclpy: a two-argument callback receives the MessageInfo (source timestamp)
+                sub = node.create_subscription(
+                    cls, topic, lambda m, info, s=stream: self._on_msg(s, m, info.get("source_timestamp")),
+                    in_qos, on_incompatible=unreadable)
             self._inputs.append(sub)
+        # the overload guard (docs/reliability.md, overload): how far behind the node is
+        self._max_lag_ns = int(float(cfg.max_input_lag_s) * 1e9)
+        self._resume_lag_ns = self._max_lag_ns // 10
+        self._dropping = False
+        self._lag_ns = 0              # the last lag measured
+        self._worst_lag_ns = 0        # the largest lag of the current overload episode
+        self._last_drop = None        # monotonic time of the last discarded message
+        self._dropped_through_ns = None   # the latest stamp discarded (pairs it may have broken)
+        self._catching_up = [False] * len(app.topics)
+        app.core.overload_dropped = 0
         # the running total of input messages the middleware dropped, in every status
         app.core.middleware_dropped = 0
         self._period = float(cfg.stale_check_period_s)
@@ -119,6 +138,78 @@ class ObserverNode:
             self.log.warn(f"monitor warm-up failed: {exc}")
 
     # ------------------------------------------------------------------ input
+    def _behind(self, stream: int, source_ns: int | None, msg: Any = None) -> bool:
+        """The overload guard, per input message: whether to discard it unmonitored.
+
+        The lag is the wall clock now minus the message's middleware source timestamp (on
+        the DDS backend that of the oldest sample of the batch just taken, so an upper
+        bound for the batch).  Beyond ``max_input_lag_s`` the node discards input (taken
+        from the reader, so memory stays bounded, and far cheaper than monitoring it) until
+        the lag is back under a tenth of it; the gap this leaves goes through the usual
+        gap / re-initialisation and hold-off rules.
+        """
+        if source_ns is None or self._max_lag_ns <= 0:
+            return False
+        self._lag_ns = lag = time.time_ns() - int(source_ns)
+        if self._dropping:
+            if lag > self._resume_lag_ns:
+                self._drop_one(stream, lag, msg)
+                return True
+            self._dropping = False
+            self._catching_up = [True] * len(self._catching_up)
+            self.log.info(f"overload: caught up ({lag / 1e9:.2f} s behind), "
+                          f"{self.app.core.overload_dropped} input messages dropped so far")
+            return False
+        if lag <= self._max_lag_ns:
+            return False
+        self._flush()   # what was taken before is monitored, in order
+        self._dropping = True
+        self._worst_lag_ns = lag if self._last_drop is None or \
+            time.monotonic() - self._last_drop > OVERLOAD_HOLD_S else max(self._worst_lag_ns, lag)
+        self._drop_one(stream, lag, msg)
+        self._set_overload_message()
+        self.log.warn(self.app.core.overload_message + f" (max_input_lag_s {self._max_lag_ns / 1e9:g})")
+        self._publish_timer_statuses()
+        return True
+
+    def _drop_one(self, stream: int, lag: int, msg: Any = None) -> None:
+        self.app.core.overload_dropped += 1
+        if msg is not None:
+            try:
+                t_ns = stamp_ns(msg.header.stamp)
+            except (AttributeError, TypeError, ValueError):
+                t_ns = None
+            if t_ns is not None and (self._dropped_through_ns is None or t_ns > self._dropped_through_ns):
+                self._dropped_through_ns = t_ns
+        self.stale.note(None, stream)   # the stream is alive, though not monitored
+        self._worst_lag_ns = max(self._worst_lag_ns, lag)
+        self._last_drop = time.monotonic()
+
+    def _partner_dropped(self, stream: int, msg: Any) -> bool:
+        """After an overload episode: a message stamped no later than the last one dropped
+        may have lost its partner on the other stream to the drop; it is discarded too
+        (counted as overload, not as unpaired), until every stream is past that stamp."""
+        try:
+            t_ns = stamp_ns(msg.header.stamp)
+        except (AttributeError, TypeError, ValueError):
+            return False
+        if t_ns <= self._dropped_through_ns:
+            self.app.core.overload_dropped += 1
+            self.stale.note(None, stream)
+            return True
+        self._catching_up[stream] = False
+        if not any(self._catching_up):
+            self._dropped_through_ns = None
+        return False
+
+    def _set_overload_message(self) -> None:
+        core = self.app.core
+        if self._dropping or (self._last_drop is not None and time.monotonic() - self._last_drop <= OVERLOAD_HOLD_S):
+            core.overload_message = (f"overload: input {self._worst_lag_ns / 1e9:.1f} s behind, "
+                                     f"{core.overload_dropped} samples dropped")
+        else:
+            core.overload_message = None
+
     def _on_raw(self, stream: int, cls: Any, data: bytes) -> None:
         try:
             msg = cls.deserialize(bytes(data))
@@ -127,9 +218,13 @@ class ObserverNode:
             self._emit_all(self.app.process([self.app.malformed(stream, self.app.expected_types[stream], exc)]))
             self.stale.note(self.app.core.last_stamp, stream)
             return
-        self._on_msg(stream, msg)
+        self._on_msg(stream, msg, self.runtime.source_timestamp_ns(self._inputs[stream]))
 
-    def _on_msg(self, stream: int, msg: Any) -> None:
+    def _on_msg(self, stream: int, msg: Any, source_ns: int | None = None) -> None:
+        if source_ns is not None and self._behind(stream, source_ns, msg):
+            return
+        if self._dropped_through_ns is not None and self._partner_dropped(stream, msg):
+            return
         self._buf.extend(self.app.samples_from_message(stream, msg))
         # with a backlog (partners already waiting) keep collecting, then one batch
         if not (self.app.backlogged() and len(self._buf) < self._max_batch):
@@ -209,11 +304,18 @@ class ObserverNode:
             self._publish_statuses(recs, stamp)
             return
         self._stale_logged = False
-        if time.monotonic() - self._last_diag >= self._period:
-            recs = core.compose(stamp)
-            for r in recs:
-                r.values.append(TIMER_REPORT)
-            self._publish_statuses(recs, stamp)
+        was_overloaded = core.overload_message is not None
+        self._set_overload_message()
+        if time.monotonic() - self._last_diag >= self._period or (was_overloaded and core.overload_message is None):
+            self._publish_timer_statuses()
+
+    def _publish_timer_statuses(self) -> None:
+        core = self.app.core
+        stamp = self.stale.stale_stamp_ns()
+        recs = core.compose(stamp)
+        for r in recs:
+            r.values.append(TIMER_REPORT)
+        self._publish_statuses(recs, stamp)
 
     def _check_graph(self) -> None:
         """A publisher of another type on an input topic can never be matched (DDS types

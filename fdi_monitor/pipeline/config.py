@@ -51,6 +51,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_batch": (256, "When input queues up (a backlog), up to this many samples go through the monitor's batch path at once (same numbers as step by step); 1 = always one by one."),
     "sync_window_s": (10.0, "Longest wait (stamp time) of a message for its partner on the other input topic (longer than any backlog the executor may deliver one topic at a time)."),
     "sync_queue": (100000, "Most messages of one stream kept waiting for their partner (memory bound under overload; drops are counted as overload)."),
+    "max_input_lag_s": (1.0, "Overload guard: when an input message reaches the node more than this long (wall clock) after its publisher wrote it, input is discarded unmonitored (counted as overload_dropped, WARN) until the node is back within a tenth of it; 0 = off."),
     "input_qos_depth": (0, "Input subscription history: 0 = reliable keep-all (loss-free), N = reliable keep-last N."),
     "output_qos_depth": (0, "Output publisher history: 0 = reliable keep-all (loss-free towards a recorder), N = reliable keep-last N."),
 }
@@ -122,7 +123,7 @@ class ObserverConfig:
         for key in ("stale_timeout_s", "stale_check_period_s", "time_jump_s", "sync_window_s", "state_limit"):
             if not float(full[key]) > 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be > 0")
-        for key in ("warn_hold_s", "diagnostics_period_s", "idle_exit_s", "settle_s"):
+        for key in ("warn_hold_s", "diagnostics_period_s", "idle_exit_s", "settle_s", "max_input_lag_s"):
             if not float(full[key]) >= 0:
                 raise ValueError(f"parameter `{key}` = {full[key]!r}: must be ≥ 0")
         if not float(full["settle_max_s"]) >= float(full["settle_s"]):

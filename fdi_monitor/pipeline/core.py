@@ -21,7 +21,7 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
-from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, MIDDLEWARE_DROPPED_KEY, NOISE_MESSAGE, WARN, WARN_MESSAGE,
+from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, MIDDLEWARE_DROPPED_KEY, OVERLOAD_DROPPED_KEY, NOISE_MESSAGE, WARN, WARN_MESSAGE,
                                          StatusRecord, format_value, status_message)
 
 __all__ = ["Outcome", "ObserverCore", "BatchRun"]
@@ -308,6 +308,10 @@ class ObserverCore:
         # keeps up to date, shown as `dropped_by_middleware` in every status); None: no
         # middleware (the offline replay), no such value
         self.middleware_dropped: int | None = None
+        # set by a live node: input messages discarded unmonitored while it was behind its
+        # input, and while that is (recently) so, the WARN text every status carries
+        self.overload_dropped: int | None = None
+        self.overload_message: str | None = None
 
     # ------------------------------------------------------------------ per sample
     def offer(self, t_ns: int | None, u: np.ndarray | None, y: np.ndarray | None,
@@ -824,6 +828,9 @@ class ObserverCore:
         counters = [(k, str(v)) for k, v in zip(COUNTER_KEYS, c)]
         if self.middleware_dropped is not None:
             counters.append((MIDDLEWARE_DROPPED_KEY, str(int(self.middleware_dropped))))
+        if self.overload_dropped is not None:
+            counters.append((OVERLOAD_DROPPED_KEY, str(int(self.overload_dropped))))
+        overload = self.overload_message
         warn = self._active_warnings(stamp)
         if s is not None:
             level = np.asarray(s.level).tolist()
@@ -894,5 +901,9 @@ class ObserverCore:
                 why = f"input problem: {w[1]}"
                 msg = why if (msg == "OK" or s is None) else f"{msg}; {why}"
                 values = values + [("last_input_problem", f"{w[1]}: {w[2]}" if w[2] else w[1])]
+            if overload is not None:
+                # behind the input: the numbers describe the past, never OK
+                lvl = max(lvl, WARN)
+                msg = overload if (msg == "OK" or s is None) else f"{overload}; {msg}"
             records.append(StatusRecord(self._names[j], self.hardware_id, lvl, msg, values + counters))
         return records

@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
-__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "MIDDLEWARE_DROPPED_KEY", "WARN_MESSAGE",
+__all__ = ["OK", "WARN", "ERROR", "STALE", "LEVEL_NAMES", "COUNTER_KEYS", "MIDDLEWARE_DROPPED_KEY", "OVERLOAD_DROPPED_KEY",
+           "WARN_MESSAGE",
            "NOISE_MESSAGE", "StatusRecord",
            "format_value", "status_message", "stale_records", "to_msg", "from_msg"]
 
@@ -36,6 +37,11 @@ NOISE_MESSAGE = "noise above calibration"
 MIDDLEWARE_DROPPED_KEY = "dropped_by_middleware"
 """The value after :data:`COUNTER_KEYS` in every status of a live node: how many input
 messages the middleware dropped so far (its lost and rejected statuses, a running total)."""
+
+OVERLOAD_DROPPED_KEY = "overload_dropped"
+"""The value after :data:`MIDDLEWARE_DROPPED_KEY` in every status of a live node: how many
+input messages the node discarded unmonitored because it was more than ``max_input_lag_s``
+behind its input (a running total; docs/reliability.md, overload)."""
 
 
 def format_value(v: Any) -> str:

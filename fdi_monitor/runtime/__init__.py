@@ -40,7 +40,8 @@ __all__ = ["init", "ok", "backend", "select_backend", "create_node", "spin", "sp
            "shutdown", "request_shutdown", "messages", "message_class", "ros_type_of", "type_info",
            "qos", "QoSProfile", "ParameterError", "RosArgsError", "RosNameError", "Time",
            "Duration", "time_from_msg", "run_nodes", "BACKEND_ENV", "describe_backend",
-           "wait_for_acknowledgments", "serialize_message", "deserialize_message", "lost_count"]
+           "wait_for_acknowledgments", "serialize_message", "deserialize_message", "lost_count",
+           "source_timestamp_ns"]
 
 BACKEND_ENV = "FDI_MONITOR_BACKEND"
 
@@ -321,6 +322,21 @@ def wait_for_acknowledgments(publisher, timeout_s: float) -> bool:
         raise ValueError(f"wait_for_acknowledgments: timeout_s={timeout_s!r}, expected "
                          "seconds >= 0")
     return _get_backend().wait_for_acknowledgments(publisher, float(timeout_s))
+
+
+def source_timestamp_ns(subscription) -> int | None:
+    """The middleware source timestamp (the writer's wall clock, ns since the epoch) of the
+    oldest sample of ``subscription``'s last take, on the DDS backend (Cyclone's
+    ``SampleInfo.source_timestamp``); None before the first sample, and on rclpy, whose
+    callbacks receive it per message instead (a two-argument callback gets rclpy's
+    ``MessageInfo`` dict with ``'source_timestamp'``).
+
+    Parameters
+    ----------
+    subscription
+        A subscription of the active backend (from ``node.create_subscription``).
+    """
+    return getattr(subscription, "oldest_source_ns", None)
 
 
 def lost_count(subscription) -> int:

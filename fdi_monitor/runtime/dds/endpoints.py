@@ -209,6 +209,9 @@ class Subscription:
         self._take = ddspy_take
         self._ref = self._reader._ref
         self._deserialize = msg_type.deserialize
+        #: the middleware source timestamp (writer's wall clock, ns) of the oldest sample of
+        #: the last take (SampleInfo.source_timestamp); None before the first one
+        self.oldest_source_ns: int | None = None
 
     @property
     def incompatible_events(self) -> list:
@@ -229,6 +232,9 @@ class Subscription:
             from cyclonedds.core import DDSException
 
             raise DDSException(ret, f"take on {self.topic_name}")
+        if ret:
+            # samples come out oldest first: the first one says how far behind the reader is
+            self.oldest_source_ns = ret[0][1].source_timestamp
         if self.raw:
             return [data for data, info in ret if info.valid_data]
         out = []
