@@ -8,8 +8,10 @@ This process publishes the DFIM observer's two inputs (``/dfim/input`` and
 (default 10 000 pairs/s = 20 000 msg/s, ten times the plant's 1 kHz, stamps 1 ms apart as
 the plant's) for ``--duration`` seconds (default 10 minutes), paced in 10 ms ticks; the
 observer runs as its own OS process with its default parameters (``stale_timeout_s`` 5 s
-so that start-up is not STALE).  It counts the observer's fault-estimate outputs (one per
-accepted pair) and samples the observer's resident memory (``/proc/<pid>/status`` VmRSS)
+so that start-up is not STALE, and ``time_jump_s`` 20 s × the rate / 1 kHz: the stamps
+run that much faster than the wall clock, so the gap left by a dropped backlog of about
+``max_input_lag_s`` of wall time is that many seconds of stamps, not a time jump).  It
+counts the observer's fault-estimate outputs (one per accepted pair) and samples the observer's resident memory (``/proc/<pid>/status`` VmRSS)
 every second.  Printed at the end:
 
 * pairs sent, the achieved send rate (the sender is flow-controlled: reliable keep-all
@@ -124,7 +126,11 @@ def main(argv=None) -> int:
     log_path = f"/tmp/bench_soak_observer_{os.getpid()}.log"
     log = open(log_path, "w")
     obs = subprocess.Popen([sys.executable, "-m", "fdi_monitor.nodes.entry", "dfim_observer",
-                            "--ros-args", "-p", "stale_timeout_s:=5.0"],
+                            "--ros-args", "-p", "stale_timeout_s:=5.0",
+                            # the stamps run --pairs-per-s / 1000 times faster than the wall
+                            # clock: a backlog the overload guard drops (max_input_lag_s, 1 s
+                            # of wall time) is that many seconds of stamps, not a time jump
+                            "-p", f"time_jump_s:={max(10.0, 20.0 * args.pairs_per_s / 1000.0):.1f}"],
                            stdout=log, stderr=subprocess.STDOUT,
                            env=dict(os.environ, FDI_MONITOR_BACKEND="dds"))
     try:

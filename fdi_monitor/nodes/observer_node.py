@@ -15,6 +15,10 @@ Configured entirely by parameters (:data:`fdi_monitor.pipeline.config.PARAMETERS
   nothing was published for a period, and STALE for a stream silent longer than
   ``stale_timeout_s``, so ``/diagnostics`` is never silent while the node lives; those
   reports are stamped on the inputs' time base (last stamp + elapsed time).
+* an input-lag guard: an input message that reaches the node more than ``max_input_lag_s``
+  after its publisher wrote it (middleware source timestamp) starts an overload episode:
+  input is discarded unmonitored until the node is back near the present, counted as
+  ``overload_dropped`` and reported as WARN ``overload: …`` (docs/reliability.md, Overload).
 """
 from __future__ import annotations
 
@@ -109,6 +113,8 @@ class ObserverNode:
         self._worst_lag_ns = 0        # the largest lag of the current overload episode
         self._last_drop = None        # monotonic time of the last discarded message
         self._dropped_through_ns = None   # the latest stamp discarded (pairs it may have broken)
+        self._last_dropped: list = [None] * len(app.topics)
+        self._stream_behind = [False] * len(app.topics)
         self._catching_up = [False] * len(app.topics)
         app.core.overload_dropped = 0
         # the running total of input messages the middleware dropped, in every status
@@ -138,52 +144,74 @@ class ObserverNode:
             self.log.warn(f"monitor warm-up failed: {exc}")
 
     # ------------------------------------------------------------------ input
-    def _behind(self, stream: int, source_ns: int | None, msg: Any = None) -> bool:
+    def _behind(self, stream: int, source_ns: int | None, payload: Any) -> bool:
         """The overload guard, per input message: whether to discard it unmonitored.
 
         The lag is the wall clock now minus the message's middleware source timestamp (on
         the DDS backend that of the oldest sample of the batch just taken, so an upper
         bound for the batch).  Beyond ``max_input_lag_s`` the node discards input (taken
-        from the reader, so memory stays bounded, and far cheaper than monitoring it) until
-        the lag is back under a tenth of it; the gap this leaves goes through the usual
-        gap / re-initialisation and hold-off rules.
+        from the reader, so memory stays bounded, and not even decoded: far cheaper than
+        monitoring it) until the lag is back under a tenth of it; the gap this leaves goes
+        through the usual gap / re-initialisation and hold-off rules.  ``payload`` (the
+        message, or ``(class, bytes)`` undecoded) is kept for the last message discarded
+        per stream: decoded once at the end of the episode, its stamp bounds the pairs the
+        drop broke (:meth:`_partner_dropped`).
         """
-        if source_ns is None or self._max_lag_ns <= 0:
-            return False
+        if not source_ns or self._max_lag_ns <= 0:
+            return False   # no source timestamp (None, or 0 from a middleware without one)
         self._lag_ns = lag = time.time_ns() - int(source_ns)
         if self._dropping:
-            if lag > self._resume_lag_ns:
-                self._drop_one(stream, lag, msg)
+            self._stream_behind[stream] = lag > self._resume_lag_ns
+            # every stream must be back: the readers hold different backlogs, and a stream
+            # monitored again while the other is still far behind would only lose partners
+            # (a stream silent for longer than max_input_lag_s does not hold the others)
+            if any(behind and self.stale.silent_for(k) <= self._max_lag_ns * 1e-9
+                   for k, behind in enumerate(self._stream_behind)):
+                self._drop_one(stream, lag, payload)
                 return True
-            self._dropping = False
-            self._catching_up = [True] * len(self._catching_up)
-            self.log.info(f"overload: caught up ({lag / 1e9:.2f} s behind), "
-                          f"{self.app.core.overload_dropped} input messages dropped so far")
+            self._caught_up(lag)
             return False
         if lag <= self._max_lag_ns:
             return False
         self._flush()   # what was taken before is monitored, in order
         self._dropping = True
-        self._worst_lag_ns = lag if self._last_drop is None or \
-            time.monotonic() - self._last_drop > OVERLOAD_HOLD_S else max(self._worst_lag_ns, lag)
-        self._drop_one(stream, lag, msg)
+        self._stream_behind = [True] * len(self._stream_behind)
+        if self._last_drop is None or time.monotonic() - self._last_drop > OVERLOAD_HOLD_S:
+            self._worst_lag_ns = lag   # a new episode
+        self._drop_one(stream, lag, payload)
         self._set_overload_message()
         self.log.warn(self.app.core.overload_message + f" (max_input_lag_s {self._max_lag_ns / 1e9:g})")
         self._publish_timer_statuses()
         return True
 
-    def _drop_one(self, stream: int, lag: int, msg: Any = None) -> None:
+    def _drop_one(self, stream: int, lag: int, payload: Any) -> None:
         self.app.core.overload_dropped += 1
-        if msg is not None:
-            try:
-                t_ns = stamp_ns(msg.header.stamp)
-            except (AttributeError, TypeError, ValueError):
-                t_ns = None
-            if t_ns is not None and (self._dropped_through_ns is None or t_ns > self._dropped_through_ns):
-                self._dropped_through_ns = t_ns
+        self._last_dropped[stream] = payload
         self.stale.note(None, stream)   # the stream is alive, though not monitored
-        self._worst_lag_ns = max(self._worst_lag_ns, lag)
+        if lag > self._worst_lag_ns:
+            self._worst_lag_ns = lag
         self._last_drop = time.monotonic()
+
+    def _caught_up(self, lag: int) -> None:
+        self._dropping = False
+        through = None
+        for k, payload in enumerate(self._last_dropped):
+            self._last_dropped[k] = None
+            if payload is None:
+                continue
+            try:
+                msg = payload[0].deserialize(bytes(payload[1])) if isinstance(payload, tuple) else payload
+                t_ns = stamp_ns(msg.header.stamp)
+            except Exception:  # noqa: BLE001 - an undecodable payload bounds nothing
+                continue
+            through = t_ns if through is None else max(through, t_ns)
+        if through is not None:
+            self._dropped_through_ns = through
+            # messages waiting since before the episode for partners it discarded
+            self.app.core.overload_dropped += self.app.sync.discard_through(through)
+            self._catching_up = [True] * len(self._catching_up)
+        self.log.info(f"overload: caught up ({lag / 1e9:.2f} s behind), "
+                      f"{self.app.core.overload_dropped} input messages dropped so far")
 
     def _partner_dropped(self, stream: int, msg: Any) -> bool:
         """After an overload episode: a message stamped no later than the last one dropped
@@ -211,6 +239,8 @@ class ObserverNode:
             core.overload_message = None
 
     def _on_raw(self, stream: int, cls: Any, data: bytes) -> None:
+        if self._behind(stream, self.runtime.source_timestamp_ns(self._inputs[stream]), (cls, data)):
+            return
         try:
             msg = cls.deserialize(bytes(data))
         except Exception as exc:  # noqa: BLE001 - any decoding failure is a counted input problem
@@ -218,10 +248,10 @@ class ObserverNode:
             self._emit_all(self.app.process([self.app.malformed(stream, self.app.expected_types[stream], exc)]))
             self.stale.note(self.app.core.last_stamp, stream)
             return
-        self._on_msg(stream, msg, self.runtime.source_timestamp_ns(self._inputs[stream]))
+        self._on_msg(stream, msg)
 
     def _on_msg(self, stream: int, msg: Any, source_ns: int | None = None) -> None:
-        if source_ns is not None and self._behind(stream, source_ns, msg):
+        if source_ns and self._behind(stream, source_ns, msg):
             return
         if self._dropped_through_ns is not None and self._partner_dropped(stream, msg):
             return

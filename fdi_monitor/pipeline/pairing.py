@@ -85,6 +85,19 @@ class PairSync:
             return len(pending[self._epoch[stream]])
         return sum(len(d) for d in pending.values())
 
+    def discard_through(self, t_ns: int) -> int:
+        """Give up, without reporting them, the waiting messages stamped no later than
+        ``t_ns`` on both streams (their partners were discarded unmonitored by a live
+        node's overload guard, which counts them); returns how many."""
+        n = 0
+        for pending in self._pending:
+            for waiting in pending.values():
+                old = [t for t in waiting if t <= t_ns]
+                for t in old:
+                    del waiting[t]
+                n += len(old)
+        return n
+
     def idle(self) -> bool:
         """Nothing waits, no step back is under way and both streams are at the same stamp
         of the same time base: the state in which the pairing of one more pair of equal
