@@ -31,7 +31,8 @@ import numpy as np
 from fdi_monitor.pipeline import (OUTPUT_KEYS, ObserverApp, ObserverConfig, PARAMETERS, Sample,
                                   preset_parameters)
 from fdi_monitor.pipeline.app import normalise_type
-from fdi_monitor.pipeline.status import MIDDLEWARE_DROPPED_KEY, STALE, StatusRecord, from_msg, to_msg
+from fdi_monitor.pipeline.status import (MIDDLEWARE_DROPPED_KEY, OVERLOAD_DROPPED_KEY, STALE, StatusRecord, from_msg,
+                                         to_msg)
 
 __all__ = ["ReplayResult", "ReplayInputs", "read_inputs", "replay_bag", "observer_params",
            "write_output_bag", "read_observer_outputs", "compare_outputs", "decode"]
@@ -631,9 +632,12 @@ def read_observer_outputs(bag: str | Path, preset: str | None = None, params: di
 def _sample_statuses(diags) -> list:
     """The statuses that describe samples: without the STALE and the timer reports (those
     depend on the node clock, which a replay does not have), and without the live node's
-    running total of messages the middleware dropped (a replay reads a bag, not a middleware)."""
+    running totals of messages the middleware dropped and the input-lag guard discarded (a
+    replay reads a bag, not a middleware, and is never behind)."""
+    live_only = (MIDDLEWARE_DROPPED_KEY, OVERLOAD_DROPPED_KEY)
+
     def sample_values(values):
-        return [kv for kv in values if kv[0] != MIDDLEWARE_DROPPED_KEY]
+        return [kv for kv in values if kv[0] not in live_only]
 
     return [(st, [(r.name, r.level, r.message, sample_values(r.values)) for r in recs]) for st, recs in diags
             if not any(r.level == STALE or ("report", "timer") in r.values for r in recs)]

@@ -14,7 +14,6 @@ soon as the inputs give the statuses a time base; a compatible publisher pair fe
 observer, and every sample it sends gets its estimate: the node keeps monitoring.
 """
 import re
-import time
 from dataclasses import dataclass
 
 from fdi_monitor import runtime

@@ -7,7 +7,6 @@ running the calibrated monitor from parameters only on the section 6 fault scena
 Short bags (20 s) and two clusters keep it to about a minute on a quiet machine; the
 full-size run and its figures are in docs/own_plant.md."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

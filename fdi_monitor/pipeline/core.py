@@ -21,8 +21,8 @@ from typing import Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from fdi_monitor.pipeline.guard import InputGuard, Verdict
-from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, MIDDLEWARE_DROPPED_KEY, OVERLOAD_DROPPED_KEY, NOISE_MESSAGE, WARN, WARN_MESSAGE,
-                                         StatusRecord, format_value, status_message)
+from fdi_monitor.pipeline.status import (COUNTER_KEYS, ERROR, MIDDLEWARE_DROPPED_KEY, NOISE_MESSAGE, OVERLOAD_DROPPED_KEY,
+                                         WARN, WARN_MESSAGE, StatusRecord, format_value, status_message)
 
 __all__ = ["Outcome", "ObserverCore", "BatchRun"]
 
