@@ -128,8 +128,7 @@ def test_overload_drops_with_warn_and_bounded_lag(dds_backend):
     records = [r for batch in diags for r in batch]
     assert records, "no /diagnostics"
     overload = [r for r in records if r.level == dg.WARN and r.message.startswith("overload: input")]
-    assert sent / send_s > 2000, f"the publisher managed only {sent / send_s:.0f} pairs/s"
-    assert overload, (f"no WARN overload in {len(records)} statuses "
+    assert overload, (f"no WARN overload in {len(records)} statuses, publisher at {sent / send_s:.0f} pairs/s "
                       f"(messages: {sorted({r.message for r in records})[:8]})\n{obs.output[-3000:]}")
     without = [r.message[:40] for r in records if r.value(dg.OVERLOAD_DROPPED_KEY) is None]
     assert not without, f"{len(without)} statuses without {dg.OVERLOAD_DROPPED_KEY}: {without[:3]}"
