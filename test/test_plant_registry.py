@@ -57,7 +57,9 @@ def test_tiny_plant_runs_the_whole_chain(tmp_path):
     monitor = tiny_linear.write_monitor(tmp_path / "cfg")
     spec = tiny_linear.PLANT
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PLANTS), os.environ.get("PYTHONPATH", "")]))
-    obs = dict(spec.observer_parameters, monitor_file=str(monitor), idle_exit_s=2.0)
+    # live == replay needs every sample monitored: the input-lag guard is off (on rclpy the
+    # observer falls behind a 2 kHz stream and would drop, as it is meant to in service)
+    obs = dict(spec.observer_parameters, monitor_file=str(monitor), idle_exit_s=2.0, max_input_lag_s=0.0)
     sim = dict(spec.simulator_parameters, duration_s=6.0, wait_for_subscribers=2, wait_for_truth_subscribers=1,
                wait_timeout_s=90.0, start_delay_s=1.0, realtime_factor=2.0,
                faults="{level: {type: step, amplitude: 0.2, start: 3.0, end: 4.5}}")

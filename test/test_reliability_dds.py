@@ -58,8 +58,10 @@ SILENT_MAX_S = 2.5             # longest wall-time gap between two /diagnostics 
 FUTURE_2038_NS = 2_147_483_647 * 1_000_000_000
 TOPICS = ("/dfim/measurement", "/dfim/input")
 
+# data are published as fast as the observer takes them, so a slow observer (rclpy) is always
+# behind its publisher: the input-lag guard (test_overload_dds.py) is off, every sample counts
 OBSERVER_ARGS = ["-p", f"stale_timeout_s:={STALE_S}", "-p", f"stale_check_period_s:={PERIOD_S}",
-                 "-p", f"warn_hold_s:={WARN_HOLD_S}"]
+                 "-p", f"warn_hold_s:={WARN_HOLD_S}", "-p", "max_input_lag_s:=0.0"]
 
 WRONG_TYPE_PUBLISHER = """
 import sys, threading

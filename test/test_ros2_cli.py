@@ -190,8 +190,10 @@ def test_ros2_run_simulator_to_observer_and_introspection(workspace, backend, tm
     ws, env = workspace
     run_env = dict(env, FDI_MONITOR_BACKEND=backend)
     duration_s = 6.0
+    # "every sample accepted": the input-lag guard is off (on rclpy the observer, still warming
+    # up when the 1 kHz stream starts, falls more than 1 s behind and would drop, as in service)
     observer = Proc([BIN / "ros2", "run", "fdi_monitor", "dfim_observer",
-                     *_params_file(ws, "dfim_observer")], env=run_env, cwd=tmp_path)
+                     *_params_file(ws, "dfim_observer"), "-p", "max_input_lag_s:=0.0"], env=run_env, cwd=tmp_path)
     simulator = None
     try:
         # the observer's first line comes after its subscriptions exist (its start-up, numba

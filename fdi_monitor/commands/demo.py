@@ -94,8 +94,10 @@ def run(args) -> int:
         sim["seed"] = int(args.seed)
     obs = {"monitor_file": monitor} if monitor else {}
     # the observer exits once it has drained its input; on a loaded machine a stalled
-    # simulator can be silent for seconds mid-run, so the silence that ends it is long
-    live_obs = dict(obs, idle_exit_s=IDLE_EXIT_S)
+    # simulator can be silent for seconds mid-run, so the silence that ends it is long.
+    # The demo proves live == replay, which needs every sample monitored: its input-lag guard
+    # is off (on rclpy the observer falls more than 1 s behind a 1 kHz stream and would drop)
+    live_obs = dict(obs, idle_exit_s=IDLE_EXIT_S, max_input_lag_s=0.0)
     stack = Stack(plant, sim_params=sim, obs_params=live_obs, record=bag, log_dir=out / "logs")
     from fdi_monitor import runtime
 
