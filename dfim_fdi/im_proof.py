@@ -165,7 +165,10 @@ def run_live(monitor_path: str | Path, bag: str | Path, seed: int, duration: flo
               obs["residual_topic"], obs["fault_topic"], obs["evaluation_topic"], "/diagnostics"]
     recorder = NodeProcess("recorder", node_command("recorder", params={"output": str(bag), "topics": topics},
                                                     node_name="im_live_recorder"), logs / "live.recorder.log")
-    observer = NodeProcess("observer", node_command("observer", params=dict(obs, idle_exit_s=2.0),
+    # the simulator runs as fast as delivery allows, so the observer is behind by design, not
+    # overloaded: its input-lag guard is off (every sample is monitored, as `validate` does)
+    live_obs = dict(obs, idle_exit_s=2.0, max_input_lag_s=0.0)
+    observer = NodeProcess("observer", node_command("observer", params=live_obs,
                                                     node_name="im_observer"), logs / "live.observer.log")
     simulator = NodeProcess("simulator", node_command("simulator", params={
         "plant": "im", "seed": int(seed), "faults": faults_parameter(faults), "duration_s": float(duration),
