@@ -271,9 +271,9 @@ class FaultMonitor:
         -----
         Per sample: ``obs = observer.step(u, y)``; ``(s, τ, d, level, pattern) =
         evaluator.step_pattern(obs.<source>, u)``; ``fault_estimate = estimate.step(
-        obs.fault_signal)`` (a :class:`~fdi_monitor.evaluation.jump_estimate.JumpTrackingEstimate` also
-        gets ``obs.residual`` and the detections ``d``); ``isolator.lookup(pattern)``.  :meth:`run_batch` runs the
-        same kernels over a block and gives the same numbers.
+        obs.fault_signal, obs.residual, d)`` (the low pass uses the fault signal only, the jump-tracking
+        estimate also the residual and the detections); ``isolator.lookup(pattern)``.  :meth:`run_batch`
+        runs the same kernels over a block and gives the same numbers.
         """
         u = np.ascontiguousarray(u, dtype=float).reshape(-1)
         y = np.ascontiguousarray(y, dtype=float).reshape(-1)
@@ -283,9 +283,7 @@ class FaultMonitor:
         obs = self.observer.step(u, y)
         s, thr, d, lv, pattern = self.evaluator.step_pattern(self._signal(obs), u)
         fs = np.asarray(obs.fault_signal)
-        fe = fs if self.estimate is None else (
-            self.estimate.step(fs, obs.residual, d) if getattr(self.estimate, "needs_flags", False)
-            else self.estimate.step(fs))
+        fe = fs if self.estimate is None else self.estimate.step(fs, obs.residual, d)
         isolated, candidates, unexplained = self.isolator.lookup(int(pattern))
         ms = MonitorStep(float(t), np.asarray(obs.x_hat), np.asarray(obs.y_hat), np.asarray(obs.f_hat),
                          np.asarray(obs.residual), fs, fe, np.asarray(obs.validities),
@@ -308,9 +306,7 @@ class FaultMonitor:
         obs = self.observer.run_batch(U, Y)
         S, T, D, L, P = self.evaluator.batch_pattern(self._signal(obs), U)
         x_hat, y_hat, f_hat, residual, fs, validities = (np.asarray(getattr(obs, f)) for f in _OBS_FIELDS)
-        fe = fs if self.estimate is None else (
-            self.estimate.batch(fs, residual, D) if getattr(self.estimate, "needs_flags", False)
-            else self.estimate.batch(fs))
+        fe = fs if self.estimate is None else self.estimate.batch(fs, residual, D)
         isolated, candidates, unexplained = self.isolator.lookup_batch(P)
         mb = MonitorBatch(t, x_hat, y_hat, f_hat, residual, fs, fe, validities, S, T, D, L,
                           isolated, candidates, unexplained)

@@ -185,8 +185,10 @@ class FaultEstimateFilter:
             self._count[...] = np.array(state["count"], dtype=float).reshape(self._count.shape)
 
     # -- processing ----------------------------------------------------------------------
-    def batch(self, X: np.ndarray) -> np.ndarray:
-        """Estimates for a block ``X`` (K, p); the state advances by K samples."""
+    def batch(self, X: np.ndarray, residual: np.ndarray | None = None, flags: np.ndarray | None = None) -> np.ndarray:
+        """Estimates for a block ``X`` (K, p); the state advances by K samples.  ``residual`` and
+        ``flags`` are the estimate protocol's other inputs (the monitor passes them to every
+        reported estimate); a low pass of the fault signal does not use them."""
         X = np.ascontiguousarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.n_channels:
             raise ValueError(f"fault estimate input: shape {X.shape}, expected (K, {self.n_channels})")
@@ -194,7 +196,7 @@ class FaultEstimateFilter:
             return kern.lowpass(X, self._a, self._y)
         return edge_lowpass(X, self._a_slow, self._a_fast, self._h, self._y, self._yf, self._count)
 
-    def step(self, x: np.ndarray) -> np.ndarray:
+    def step(self, x: np.ndarray, residual: np.ndarray | None = None, flags: np.ndarray | None = None) -> np.ndarray:
         """Estimate for one sample ``x`` (p,): the batch kernel on a block of one sample."""
         return self.batch(np.asarray(x, dtype=float).reshape(1, -1))[0]
 

@@ -280,8 +280,6 @@ class JumpTrackingEstimate:
     (docs/detection.md §3).
     """
 
-    needs_flags = True     # the monitor passes the residual and the per-sample flag
-
     def __init__(self, n_channels: int, sample_time: float, lookback: Any = 0.2, hold: Any = 0.05,
                  blend: Any = 0.5, memory: Any = 3.0, resume_tolerance: Any = 0.5,
                  line_threshold: Any = math.inf, line_min: Any = 1.0, idle_tau: Any = None,
